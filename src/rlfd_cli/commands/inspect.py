@@ -33,9 +33,12 @@ def inspect(
     Patient, profile, trials, model (K, BIC), schedule (sigma in m, k in N/m, share of time
     at k_max), assisted runs, audit log and warnings.
     """
+    from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.files.session import read_session
     from rlfd_cli.workflow.summary import format_summary, session_summary
 
+    if plot is not None and plot.is_dir():  # a figure must never replace the session
+        check_outputs(plot.glob("*.png"), [session])
     with read_session(session) as reader:
         problems = reader.verify() if verify else []
         checked = getattr(reader, "datasets_checked", 0)

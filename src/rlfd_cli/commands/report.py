@@ -49,12 +49,24 @@ def report(
     cannot be read is listed with its error; the exit code is then 6.
     """
     from rlfd_cli.files.atomic import write_atomic
-    from rlfd_cli.report.cohort import cohort_csv, expand_inputs, run_batch, write_cohort_pdf
+    from rlfd_cli.files.identity import check_outputs
+    from rlfd_cli.report.cohort import (
+        cohort_csv,
+        expand_inputs,
+        output_stems,
+        run_batch,
+        write_cohort_pdf,
+    )
 
     paths = expand_inputs(sessions)
     if not paths:
         where = ", ".join(str(p) for p in sessions[:3])
         raise InputError(f"no session files found in {where} (folders are searched for *.h5)")
+    planned = [out / f"{stem}{ext}" for stem in output_stems(paths)
+               for ext in ((".json",) if json_only else (".json", ".pdf"))]
+    if len(paths) > 1:
+        planned += [out / "cohort.csv", out / "cohort.pdf"]
+    check_outputs(planned, paths)  # no output may replace a session (exit 2, nothing written)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

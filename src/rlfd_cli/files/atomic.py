@@ -8,18 +8,28 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 from collections.abc import Iterator
 from pathlib import Path
 
 from rlfd_cli.errors import StorageError
+from rlfd_cli.files.identity import refuse_if_input
 
 
 @contextlib.contextmanager
 def atomic_path(path: Path) -> Iterator[Path]:
-    """Yield a temporary path to write; on success rename it to ``path``."""
+    """Yield a temporary path to write; on success rename it to ``path``.
+
+    An output that is the same file as one of the command's inputs is refused (exit 2), before
+    and again just before the rename. Copies left by a killed writer of ``path`` (their
+    process is gone) are removed first.
+    """
+    refuse_if_input(path)
+    remove_stale_temps(path)
     temp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
         yield temp
+        refuse_if_input(path)
         os.replace(temp, path)
     except OSError as exc:
         raise StorageError(f"cannot write the file: {exc.strerror or exc}", path=path) from None
@@ -27,6 +37,31 @@ def atomic_path(path: Path) -> Iterator[Path]:
         if temp.exists():
             with contextlib.suppress(OSError):
                 temp.unlink()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError, ValueError):
+        return True
+    return True
+
+
+def remove_stale_temps(path: Path) -> None:
+    """Remove ``.<name>.<pid>.tmp`` beside ``path`` whose process no longer runs."""
+    pattern = re.compile(re.escape(f".{path.name}.") + r"(\d{1,10})\.tmp")
+    try:
+        entries = list(os.scandir(path.parent))
+    except OSError:
+        return
+    for entry in entries:
+        match = pattern.fullmatch(entry.name)
+        if match and int(match[1]) != os.getpid() and not _alive(int(match[1])):
+            with contextlib.suppress(OSError):
+                if entry.is_file(follow_symlinks=False):
+                    os.unlink(entry.path)
 
 
 def write_atomic(path: Path, data: bytes) -> None:

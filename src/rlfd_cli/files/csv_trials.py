@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli.errors import InputError
+from rlfd_cli.files.identity import register_input
 
 MIN_SAMPLES = 10  # fewer cannot describe a movement (and gives no usable sample rate)
 MAX_SAMPLES = 1_000_000  # 1000 s at 1 kHz: far beyond any reaching demonstration
@@ -82,6 +83,7 @@ def _columns(header: str, path: Path) -> list[str]:
 def read_trial_csv(path: str | Path) -> Trial:
     """Parse and check one trial CSV; any problem raises InputError naming file and line."""
     path = Path(path)
+    register_input(path)
     try:
         size = path.stat().st_size
     except FileNotFoundError:

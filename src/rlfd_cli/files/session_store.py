@@ -49,6 +49,8 @@ from rlfd_cli.errors import (
     StorageError,
 )
 from rlfd_cli.files.hdf5_data import STRING, check_seal, seal, text_digest
+from rlfd_cli.files.identity import register_input
+from rlfd_cli.files.structure import check_structure
 
 FORMAT = "rlfd-session"
 FORMAT_VERSION = 1
@@ -70,6 +72,7 @@ def _os_user() -> str:
 def open_for_reading(path: str | Path) -> h5py.File:
     """Open a session read-only after checking it is an rlfd session this version reads."""
     path = Path(path)
+    register_input(path)
     if not path.exists():
         raise InputError("session file not found", path=path)
     if not path.is_file():
@@ -124,6 +127,7 @@ def check_format(h5: h5py.File, path: Path) -> None:
             f"format_version {int(version)} was written by a newer rlfd; this rlfd "
             f"{__version__} reads up to {FORMAT_VERSION}: upgrade rlfd", path=path)
     check_seal(h5, str(path))
+    check_structure(h5, str(path))  # links, virtual datasets, declared sizes: before any read
 
 
 class SessionWriter:

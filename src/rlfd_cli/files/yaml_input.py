@@ -18,6 +18,7 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from rlfd_cli.errors import InputError
+from rlfd_cli.files.identity import register_input
 
 #: Profiles and task files are a few hundred bytes; anything this big is not one.
 MAX_YAML_BYTES = 64 * 1024
@@ -96,6 +97,7 @@ def _check_flow_depth(text: str, path: Path) -> None:
 
 def read_text(path: Path, *, max_bytes: int, what: str) -> str:
     """The file's text, refusing missing, oversized, binary and non-UTF-8 files."""
+    register_input(path)
     try:
         size = path.stat().st_size
     except FileNotFoundError:
