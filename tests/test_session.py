@@ -34,6 +34,7 @@ from rlfd_cli.files.session import (
     read_session,
     write_model,
 )
+from rlfd_cli.files.session import write_profile as store_profile
 from rlfd_cli.files.session_store import FORMAT, FORMAT_VERSION, SessionWriter
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.pipeline import FitOptions
@@ -114,10 +115,12 @@ def test_model_and_run_round_trip_exactly(session):
     loaded = load_profile(session.parent / "profile.yaml")
     run_arrays = {k: np.random.default_rng(1).normal(size=(50, 2) if k not in ("t", "k_t", "k_n")
                                                     else (50,)) for k in RUN_UNITS}
+    run_arrays["t"] = np.arange(50) * 1e-3  # a run's ticks (the reader checks they increase)
     with SessionWriter(session, ARGV) as w, w.change("fit", "hand model") as h5:
         fit_id = write_model(h5, gmm, sel, sched, {"trials": ["trial_001"], "seed": 7},
                              loaded.profile, loaded.text, loaded.source)
-        run = add_run(h5, run_arrays, {"mode": "sim", "success": True})
+        run = add_run(h5, run_arrays, {"mode": "patient", "success": True, "run_index": 0,
+                                       "stop_reason": "none", "fit_id": "fit_001"})
     assert fit_id == "fit_001" and run == "run_001"
     with read_session(session) as r:
         m = r.model()
@@ -137,7 +140,7 @@ def test_model_and_run_round_trip_exactly(session):
         stored = r.run("run_001")
         for k, v in run_arrays.items():
             np.testing.assert_array_equal(stored.arrays[k], v)
-        assert stored.attrs["mode"] == "sim" and bool(stored.attrs["success"]) is True
+        assert stored.attrs["mode"] == "patient" and bool(stored.attrs["success"]) is True
         assert r.verify() == []
 
 
@@ -206,9 +209,12 @@ def test_audit_records_every_commit(tmp_path):
     path = tmp_path / "a.h5"
     demo = make_demos(1, duration=0.3)[0]
     before = datetime.now(UTC)
+    loaded = load_profile(write_profile(tmp_path / "profile.yaml"))
     for i in range(3):
         with SessionWriter(path, [*ARGV, str(i)]) as w, w.change(
-                "record", f"commit {i}", patient_id="P1", details={"i": i}) as h5:
+                "record", f"commit {i}", patient_id="P-0001", details={"i": i}) as h5:
+            if i == 0:  # a valid session has its profile (later writers verify it)
+                store_profile(h5, loaded.profile, loaded.text, loaded.source)
             add_trial(h5, DEMONSTRATIONS, demo.t + i, demo.position, None, {})
     after = datetime.now(UTC)
     with read_session(path) as r:

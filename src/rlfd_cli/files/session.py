@@ -35,12 +35,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli.errors import InputError, IntegrityError, RlfdError
+from rlfd_cli.files import attr_schema as schema
 from rlfd_cli.files.hdf5_data import (
     attrs_dict,
     check_seal,
     read_array,
     read_text,
-    require_attr,
     set_json_attr,
     write_array,
     write_text,
@@ -49,7 +49,7 @@ from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.session_store import open_for_reading, read_audit, utc_now, verify_file
 from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
-from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule, damping, stiffness
 
 DEMONSTRATIONS = "demonstrations"
 UNASSISTED = "unassisted"
@@ -99,6 +99,9 @@ class StoredModel:
     schedule: Schedule
     attrs: dict[str, Any]
     profile_yaml: str
+    #: The validated profile the model was fitted with: the one source of the limits the
+    #: controller enforces (the schedule was checked against it when read).
+    profile: Profile | None = None
 
 
 @dataclass(frozen=True)
@@ -274,7 +277,9 @@ class SessionReader:
     @property
     @_guarded
     def attrs(self) -> dict[str, Any]:
-        return attrs_dict(self.h5, self.path)
+        attrs = attrs_dict(self.h5, self.path)
+        schema.check_attrs(attrs, schema.ROOT, "/", self.path)
+        return attrs
 
     @_guarded
     def profile(self) -> tuple[Profile, str, dict[str, Any]]:
@@ -284,7 +289,15 @@ class SessionReader:
                                  path=self.path)
         group = self._group("profile")
         text = read_text(group, "yaml", self.path)
-        return _profile_from(group, text, self.path), text, attrs_dict(group, self.path)
+        profile = _profile_from(group, text, self.path)
+        attrs = attrs_dict(group, self.path)
+        _check_profile_attrs(profile, attrs, group.name, self.path)
+        root_patient = self.h5.attrs.get("patient_id")
+        root_patient = root_patient.decode() if isinstance(root_patient, bytes) else root_patient
+        if root_patient != profile.patient_id:
+            raise IntegrityError(f"/profile is for patient {profile.patient_id!r} but the "
+                                 f"session for {str(root_patient)[:40]!r}", path=self.path)
+        return profile, text, attrs
 
     @_guarded
     def task_text(self) -> str | None:
@@ -311,7 +324,12 @@ class SessionReader:
             raise IntegrityError(f"{where}: datasets have different lengths", path=self.path)
         if t.shape[0] < 2 or not (np.diff(t) > 0).all():
             raise IntegrityError(f"{where}/t is not strictly increasing", path=self.path)
-        return TrialRecord(name, kind, t, position, force, attrs_dict(group, self.path))
+        attrs = attrs_dict(group, self.path)
+        schema.check_attrs(attrs, schema.TRIAL, where, self.path)
+        if "n_samples" in attrs and attrs["n_samples"] != t.shape[0]:
+            raise IntegrityError(f"attribute 'n_samples' of {where} says {attrs['n_samples']} "
+                                 f"but {where}/t holds {t.shape[0]}", path=self.path)
+        return TrialRecord(name, kind, t, position, force, attrs)
 
     def trials(self, kind: str = DEMONSTRATIONS) -> list[TrialRecord]:
         return [self.trial(name, kind) for name in self.trial_names(kind)]
@@ -338,11 +356,18 @@ class SessionReader:
                 covariances[:, 0, 0] <= 0).any():
             raise IntegrityError(f"{g.name}: weights or time variances are not valid",
                                  path=self.path)
-        selection = KSelection(
-            np.asarray(require_attr(g, "bic_k", list, self.path)),
-            np.asarray(require_attr(g, "bic", list, self.path), dtype=float),
-            int(require_attr(g, "K", int, self.path)),
-            str(require_attr(g, "k_rule", str, self.path)))
+        gmm_attrs = attrs_dict(g, self.path)
+        schema.check_attrs(gmm_attrs, schema.GMM, g.name, self.path, schema.GMM_REQUIRED)
+        if len(gmm_attrs["bic_k"]) != len(gmm_attrs["bic"]) or not gmm_attrs["bic_k"]:
+            raise IntegrityError(f"{g.name}: the BIC table has {len(gmm_attrs['bic_k'])} K "
+                                 f"values but {len(gmm_attrs['bic'])} BIC values",
+                                 path=self.path)
+        if gmm_attrs["K"] != k:
+            raise IntegrityError(f"{g.name}: attribute K is {gmm_attrs['K']} but the model has "
+                                 f"{k} components", path=self.path)
+        selection = KSelection(np.asarray(gmm_attrs["bic_k"]),
+                               np.asarray(gmm_attrs["bic"], dtype=float),
+                               int(gmm_attrs["K"]), str(gmm_attrs["k_rule"]))
         s = self._group(f"{where}/schedule")
         arrays = {name: _finite(read_array(s, name, self.path,
                                            shape_tail=SCHEDULE_TAILS.get(name, ())),
@@ -351,21 +376,21 @@ class SessionReader:
         n = arrays["t"].shape[0]
         if n < 1 or any(a.shape[0] != n for a in arrays.values()):
             raise IntegrityError(f"{s.name}: datasets have different lengths", path=self.path)
-        limits = {key: float(require_attr(s, key, (int, float), self.path))
-                  for key in ("f_max", "k_max", "tau")}
-        if not all(np.isfinite(v) and v > 0 for v in limits.values()):
-            raise IntegrityError(f"{s.name}: f_max, k_max and tau must be positive",
-                                 path=self.path)
-        for name in ("k_t", "k_n", "c_t", "c_n"):
-            if (arrays[name] <= 0).any():
-                raise IntegrityError(f"{s.name}/{name} is not positive everywhere",
-                                     path=self.path)
+        schedule_attrs = attrs_dict(s, self.path)
+        schema.check_attrs(schedule_attrs, schema.SCHEDULE, s.name, self.path,
+                           ("dt", "f_max", "k_max", "tau"))
+        limits = {key: float(schedule_attrs[key]) for key in ("f_max", "k_max", "tau")}
+        profile_group = self._group(f"{where}/profile")
+        profile_text = read_text(profile_group, "yaml", self.path)
+        profile = _profile_from(profile_group, profile_text, self.path)
+        _check_profile_attrs(profile, attrs_dict(profile_group, self.path), profile_group.name,
+                             self.path)
         schedule = Schedule(**arrays, **limits)
-        profile_text = read_text(self._group(f"{where}/profile"), "yaml", self.path)
-        require_attr(group, "fit_id", str, self.path)
+        check_schedule(schedule, float(schedule_attrs["dt"]), profile, s.name, self.path)
+        model_attrs = attrs_dict(group, self.path)
+        schema.check_attrs(model_attrs, schema.MODEL, group.name, self.path, ("fit_id",))
         return StoredModel(GaussianMixture(weights, means, covariances), selection, schedule,
-                           {**attrs_dict(g, self.path), **attrs_dict(group, self.path)},
-                           profile_text)
+                           {**gmm_attrs, **model_attrs}, profile_text, profile)
 
     @_guarded
     def model_history(self) -> list[str]:
@@ -380,7 +405,10 @@ class SessionReader:
 
     @_guarded
     def run_attrs(self, name: str) -> dict[str, Any]:
-        return attrs_dict(self._group(f"{ASSISTANCE}/{name}"), self.path)
+        group = self._group(f"{ASSISTANCE}/{name}")
+        attrs = attrs_dict(group, self.path)
+        schema.check_attrs(attrs, schema.RUN, group.name, self.path, schema.RUN_REQUIRED)
+        return attrs
 
     @_guarded
     def run(self, name: str) -> RunRecord:
@@ -391,16 +419,23 @@ class SessionReader:
         if any(a.shape[0] != n for a in arrays.values()):
             raise IntegrityError(f"{group.name}: datasets have different lengths",
                                  path=self.path)
-        return RunRecord(name, arrays, attrs_dict(group, self.path))
+        if n > 1 and not (np.diff(arrays["t"]) > 0).all():
+            raise IntegrityError(f"{group.name}/t is not strictly increasing", path=self.path)
+        return RunRecord(name, arrays, self.run_attrs(name))
 
     @_guarded
     def audit(self) -> list[dict[str, Any]]:
         return read_audit(self.h5, self.path)
 
     def verify(self) -> list[str]:
-        """Check every dataset's checksum, every attribute seal and the audit log; return
-        the problems found (empty when the file verifies)."""
+        """Check every dataset's checksum, every attribute seal and the audit log, then read
+        every item as the commands do (:func:`rlfd_cli.files.validity.content_problems`);
+        return the problems found (empty when the file verifies)."""
+        from rlfd_cli.files.validity import content_problems
+
         problems = verify_file(self.h5, self.path)
+        if not problems:  # content checks need the checksums to hold
+            problems = content_problems(self)
         count = 0
 
         def visit(name: str, item: Any) -> None:
@@ -423,6 +458,66 @@ class SessionReader:
             raise IntegrityError(f"/{name} is not a group", path=self.path)
         check_seal(item, self.path)
         return item
+
+
+#: Relative tolerance when a stored value must equal one computed from others.
+SAME = 1e-9
+
+
+def _check_profile_attrs(profile: Profile, attrs: dict[str, Any], where: str,
+                         path: str) -> None:
+    """The attributes of a profile group must say what its (validated) YAML says."""
+    schema.check_attrs(attrs, schema.PROFILE, where, path)
+    for key in ("patient_id", "f_max", "k_max", "tau"):
+        if key in attrs and attrs[key] != getattr(profile, key):
+            raise IntegrityError(f"attribute {key!r} of {where} is {attrs[key]!r} but its "
+                                 f"yaml says {getattr(profile, key)!r}", path=path)
+
+
+def check_schedule(schedule: Schedule, dt: float, profile: Profile, where: str,
+                   path: str) -> None:
+    """A stored schedule must agree with the profile it was fitted with and with the real
+    control period: same f_max, k_max and tau; a 1 kHz grid from 0; stiffness
+    min(f_max / 3 sigma, k_max) and damping tau k. Every disagreement is named in one
+    integrity error (a stored file cannot loosen the limits the controller enforces)."""
+    problems = schedule_problems(schedule, dt, profile)
+    if problems:
+        raise IntegrityError("; ".join(f"{where}/{p}" for p in problems), path=path)
+
+
+def schedule_problems(schedule: Schedule, dt: float, profile: Profile) -> list[str]:
+    """What in ``schedule`` disagrees with ``profile`` and the control period (see above)."""
+    problems = []
+    for key in ("f_max", "k_max", "tau"):
+        stored, allowed = getattr(schedule, key), getattr(profile, key)
+        if not np.isclose(stored, allowed, rtol=SAME, atol=0.0):
+            problems.append(f"{key} is {stored!r} but the model's profile says {allowed!r}")
+    if not np.isclose(dt, CONTROL_PERIOD, rtol=SAME, atol=0.0):
+        problems.append(f"dt is {dt!r} s but the controller ticks every {CONTROL_PERIOD} s")
+    t = schedule.t
+    if t.ndim != 1 or t.shape[0] < 2:
+        return [*problems, "t must hold at least two ticks"]
+    step = np.diff(t)
+    if abs(t[0]) > 1e-12 or not np.allclose(step, CONTROL_PERIOD, rtol=1e-6, atol=0.0):
+        problems.append(f"t is not the control grid 0, {CONTROL_PERIOD}, ... s (spacing "
+                        f"{float(step.min())!r} to {float(step.max())!r} s)")
+    for axis in ("t", "n"):
+        sigma = getattr(schedule, f"sigma_{axis}")
+        if (sigma < 0).any():
+            problems.append(f"sigma_{axis} holds negative standard deviations")
+            continue
+        k = getattr(schedule, f"k_{axis}")
+        if (k <= 0).any() or (k > profile.k_max * (1 + SAME)).any():
+            problems.append(f"k_{axis} leaves (0, k_max = {profile.k_max!r} N/m]: it reaches "
+                            f"{float(k.max())!r} N/m")
+        elif not np.allclose(k, stiffness(sigma, profile.f_max, profile.k_max),
+                             rtol=1e-6, atol=0.0):
+            problems.append(f"k_{axis} is not min(f_max / 3 sigma, k_max) of the stored "
+                            f"sigma_{axis}")
+        c = getattr(schedule, f"c_{axis}")
+        if not np.allclose(c, damping(k, profile.tau), rtol=1e-6, atol=0.0):
+            problems.append(f"c_{axis} is not tau k of the stored stiffness")
+    return problems
 
 
 def _profile_from(group: h5py.Group, text: str, path: str) -> Profile:

@@ -48,6 +48,7 @@ from rlfd_cli.errors import (
     SessionInUseError,
     StorageError,
 )
+from rlfd_cli.files.attr_schema import AUDIT_ENTRY, check_attrs
 from rlfd_cli.files.hdf5_data import STRING, check_seal, seal, text_digest
 from rlfd_cli.files.identity import register_input
 from rlfd_cli.files.structure import check_structure
@@ -201,14 +202,17 @@ class SessionWriter:
         later changes build on commits this writer made itself under the lock."""
         if self._verified:
             return
+        from rlfd_cli.files.session import SessionReader
+
         h5 = open_for_reading(self.path)
-        try:
-            problems = verify_file(h5, str(self.given))
+        try:  # the same checks as inspect --verify: checksums, seals, audit, every item
+            problems = SessionReader(h5, str(self.given)).verify()
         finally:
             h5.close()
         if problems:
+            first = problems[0].removeprefix(f"{self.given}: ")
             raise IntegrityError(
-                f"does not verify ({problems[0]}{'; ...' if len(problems) > 1 else ''}); "
+                f"does not verify ({first}{'; ...' if len(problems) > 1 else ''}); "
                 "nothing was written: run rlfd inspect --verify", path=self.given)
         self._verified = True
 
@@ -360,14 +364,21 @@ def _as_text(value: Any) -> str:
 def read_audit(h5: h5py.File, file_name: str) -> list[dict[str, Any]]:
     """The audit entries, verified: checksum, hash chain (append-only), and the entry count
     and last entry recorded in the (sealed) root attributes."""
-    expected_entries = int(h5.attrs.get("audit_entries", 0))
+    expected_entries = h5.attrs.get("audit_entries", 0)
+    if not isinstance(expected_entries, int | np.integer) or isinstance(
+            expected_entries, bool | np.bool_) or not 0 <= expected_entries <= 10**9:
+        raise IntegrityError("root attribute 'audit_entries' is not a count", path=file_name)
+    expected_entries = int(expected_entries)
     if "audit" not in h5:
         if expected_entries:
             raise IntegrityError(f"/audit is missing ({expected_entries} entries recorded)",
                                  path=file_name)
         return []
     try:
-        lines = [_as_text(x) for x in h5["audit"][()]]
+        log = h5["audit"]
+        if not isinstance(log, h5py.Dataset) or log.ndim != 1 or log.dtype.kind != "O":
+            raise IntegrityError("/audit is not a list of text entries", path=file_name)
+        lines = [_as_text(x) for x in log[()]]
         expected = h5["audit"].attrs.get("sha256")
     except Exception as exc:
         raise IntegrityError(f"cannot read /audit: {exc}", path=file_name) from None
@@ -380,6 +391,9 @@ def read_audit(h5: h5py.File, file_name: str) -> list[dict[str, Any]]:
             entry = json.loads(line)
         except json.JSONDecodeError:
             raise IntegrityError(f"audit entry {seq} is not JSON", path=file_name) from None
+        if not isinstance(entry, dict):
+            raise IntegrityError(f"audit entry {seq} is not a JSON object", path=file_name)
+        check_attrs(entry, AUDIT_ENTRY, f"audit entry {seq}", file_name, tuple(AUDIT_ENTRY))
         if entry.get("seq") != seq or entry.get("prev_sha256") != previous:
             raise IntegrityError(f"audit entry {seq} breaks the hash chain (log was edited)",
                                  path=file_name)

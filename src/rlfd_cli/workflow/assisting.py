@@ -12,7 +12,7 @@ import numpy as np
 
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
-from rlfd_cli.errors import InputError
+from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.session import add_run, read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, Task, task_from_text
@@ -110,7 +110,13 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
             task, task_source = _load_task(session, reader.task_text(), task_override)
             first = len(reader.run_names())
         schedule = model.schedule
-        limits = safety_limits(options, schedule.k_max, schedule.f_max, task)
+        # The limits come from one place: the model's profile, validated against its
+        # documented bounds; the reader checked the schedule against it and the 1 ms period.
+        profile = model.profile
+        if profile is None:
+            raise IntegrityError("the model has no profile to take its limits from",
+                                 path=session)
+        limits = safety_limits(options, profile.k_max, profile.f_max, task)
         table = control_table(schedule, limits)
         if options.worst_case:
             amplitude = schedule.f_max / math.sqrt(2.0)

@@ -1,0 +1,54 @@
+"""What a valid session is, in one place: every item read through the reader's own checks.
+
+``rlfd inspect --verify``, every writer before its first change (``record``, ``fit``,
+``assist``) and, item by item, ``report`` and ``inspect`` apply the same checks, so a file
+one of them accepts is accepted by all, and one any of them refuses is reported by verify.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from rlfd_cli.errors import RlfdError
+
+if TYPE_CHECKING:
+    from rlfd_cli.files.session import SessionReader
+
+
+def content_problems(reader: SessionReader) -> list[str]:
+    """Every item the commands would refuse (empty when all of them read)."""
+    from rlfd_cli.files.session import TRIAL_GROUPS
+    from rlfd_cli.files.task import task_from_text
+
+    problems: list[str] = []
+
+    def attempt(read: Callable[[], Any]) -> Any:
+        try:
+            return read()
+        except RlfdError as exc:
+            if str(exc) not in problems:
+                problems.append(str(exc))
+            return None
+
+    attempt(lambda: reader.attrs)
+    profile = attempt(reader.profile)
+    text = attempt(reader.task_text)
+    if text is not None:
+        attempt(lambda: task_from_text(text, f"{reader.path}:/task/yaml"))
+    for kind in TRIAL_GROUPS:
+        for name in attempt(lambda k=kind: reader.trial_names(k)) or []:
+            attempt(lambda n=name, k=kind: reader.trial(n, k))
+    wheres = (["model"] if attempt(reader.has_model) else []) + (
+        attempt(reader.model_history) or [])
+    for where in wheres:
+        model = attempt(lambda w=where: reader.model(w))
+        if model is not None and profile is not None and model.profile is not None \
+                and model.profile.patient_id != profile[0].patient_id:
+            problems.append(f"{reader.path}: /{where}/profile is for patient "
+                            f"{model.profile.patient_id!r}, the session for "
+                            f"{profile[0].patient_id!r}")
+    for name in attempt(reader.run_names) or []:
+        attempt(lambda n=name: reader.run(n))
+    attempt(reader.audit)
+    return problems
