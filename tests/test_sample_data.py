@@ -25,7 +25,7 @@ SCRIPT = SAMPLE / "make_sample_data.sh"
 TASK = SAMPLE / "task_two_gaps.yaml"
 PAPER = ROOT / "profiles" / "paper.yaml"
 BUNDLED = ROOT / "src" / "rlfd_cli" / "bundled"
-DIGITS = 10  # rlfd export writes 10 significant digits
+DIGITS = 17  # rlfd export writes every float64 exactly (repr: at most 17 significant digits)
 #: The fit's attributes (docs/session-format.md: on /model/gmm).
 FIT_ATTRS = ("seed", "fit_rate_hz", "time_alignment", "k", "k_range_json", "k_gain_fraction",
              "t_end", "n_samples", "n_fit_samples", "trials_json")

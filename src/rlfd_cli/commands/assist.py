@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
+from rlfd_cli.options import FORCE_TRIP_MAX, RISE_LIMIT_MAX, SEED_MAX, finite
 
 
 def assist(
@@ -22,7 +23,8 @@ def assist(
     ] = 3,
     seed: Annotated[
         int,
-        typer.Option("--seed", metavar="S", min=0, help="Random seed of the simulated patient."),
+        typer.Option("--seed", metavar="S", min=0, max=SEED_MAX,
+                     help="Random seed of the simulated patient."),
     ] = 0,
     worst_case: Annotated[
         bool,
@@ -35,7 +37,8 @@ def assist(
     max_speed: Annotated[
         float,
         typer.Option(
-            "--max-speed", metavar="M_PER_S", min=0.01, max=5.0, help="Commanded-speed limit [m/s]."
+            "--max-speed", metavar="M_PER_S", min=0.01, max=5.0, callback=finite,
+            help="Commanded-speed limit [m/s]."
         ),
     ] = 0.5,
     stiffness_rise_limit: Annotated[
@@ -44,6 +47,8 @@ def assist(
             "--stiffness-rise-limit",
             metavar="N_PER_M_S",
             min=1.0,
+            max=RISE_LIMIT_MAX,
+            callback=finite,
             help="Limit on how fast stiffness may rise "
             "[N/m/s]; the schedule then rises early, before a gap. Default: off (the paper).",
         ),
@@ -54,6 +59,8 @@ def assist(
             "--force-trip",
             metavar="N",
             min=0.1,
+            max=FORCE_TRIP_MAX,
+            callback=finite,
             help="Protective stop above this measured force [N] (default 2.5 x f_max).",
         ),
     ] = None,

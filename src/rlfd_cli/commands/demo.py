@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
+from rlfd_cli.options import SEED_MAX
 
 
 def demo(
@@ -26,6 +27,7 @@ def demo(
             "--seed",
             metavar="S",
             min=0,
+            max=SEED_MAX,
             help="Random seed of the simulated people (same seed, same results).",
         ),
     ] = 0,

@@ -35,11 +35,13 @@ def export(
 ) -> None:
     """Write SESSION's trials as CSV files.
 
-    Each demonstration becomes <trial>.csv with columns t,x1,x2[,f1,f2] in s, m, N (10
-    significant digits). Existing files are never overwritten.
+    Each demonstration becomes <trial>.csv with columns t,x1,x2[,f1,f2] in s, m, N, every
+    value written exactly (up to 17 significant digits), so the files import back bit for
+    bit. Existing files are never overwritten.
     """
     from rlfd_cli.files.atomic import write_atomic
     from rlfd_cli.files.csv_trials import trial_csv_text
+    from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, read_session
 
     kind = UNASSISTED if unassisted else DEMONSTRATIONS
@@ -55,6 +57,7 @@ def export(
     existing = [str(p) for p in targets if p.exists()]
     if existing:
         raise InputError(f"would overwrite {existing[0]}; choose an empty folder", path=out)
+    check_outputs(targets, [session])
     for trial, target in zip(trials, targets, strict=True):
         write_atomic(target, trial_csv_text(trial.t, trial.position, trial.force).encode())
         console.out(f"{target}: {trial.t.shape[0]} samples ({trial.name})")

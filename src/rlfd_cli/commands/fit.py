@@ -9,6 +9,7 @@ import typer
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
+from rlfd_cli.options import SEED_MAX
 
 
 def _parse_k_range(text: str) -> tuple[int, int]:
@@ -50,7 +51,8 @@ def fit(
         typer.Option("--k-range", metavar="LO:HI", help="Candidate K for BIC selection, LO:HI."),
     ] = "1:12",
     seed: Annotated[
-        int, typer.Option("--seed", metavar="S", help="Random seed of the EM fit.")
+        int, typer.Option("--seed", metavar="S", min=0, max=SEED_MAX,
+                          help="Random seed of the EM fit.")
     ] = 0,
     fit_rate: Annotated[
         float,

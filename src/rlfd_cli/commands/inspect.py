@@ -39,7 +39,7 @@ def inspect(
 
     if plot is not None and plot.is_dir():  # a figure must never replace the session
         check_outputs(plot.glob("*.png"), [session])
-    with read_session(session) as reader:
+    with read_session(session, structure=not verify) as reader:
         problems = reader.verify() if verify else []
         checked = getattr(reader, "datasets_checked", 0)
         if problems:

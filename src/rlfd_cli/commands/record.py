@@ -9,6 +9,7 @@ import typer
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
+from rlfd_cli.options import SEED_MAX
 
 
 def record(
@@ -42,7 +43,8 @@ def record(
         typer.Option("--trials", metavar="N", min=1, max=100, help="Number of simulated trials."),
     ] = 5,
     seed: Annotated[
-        int, typer.Option("--seed", metavar="S", min=0, help="Random seed of the simulated people.")
+        int, typer.Option("--seed", metavar="S", min=0, max=SEED_MAX,
+                          help="Random seed of the simulated people.")
     ] = 0,
     unassisted: Annotated[
         bool,

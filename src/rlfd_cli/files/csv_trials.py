@@ -31,6 +31,7 @@ MAX_ABS_POSITION = 5.0  # m: a planar rehabilitation workspace is well under 1 m
 MAX_LINE_BYTES = 1024  # a row of 5 numbers is under 120 bytes; the header under 30
 SHOW = 40  # characters of a bad value or name shown in a message
 MAX_TIME_STEP = 0.5  # s: a movement sampled below 2 Hz cannot be learnt (t in ms looks so)
+MIN_TIME_STEP = 1e-6  # s: no handle is sampled above 1 MHz; smaller steps are clock faults
 MAX_DURATION = 1000.0  # s: as MAX_SAMPLES at 1 kHz
 MAX_ABS_FORCE = 1000.0  # N
 REQUIRED = ("t", "x1", "x2")
@@ -138,7 +139,14 @@ def read_trial_csv(path: str | Path) -> Trial:
             f"column t: time must increase strictly (t = {t[i]:g} s after {t[i - 1]:g} s)",
             path=path, line=_data_line(path, i),
         )
-    step = float(np.median(np.diff(t)))
+    steps = np.diff(t)
+    if steps.min() < MIN_TIME_STEP:
+        i = int(np.argmin(steps)) + 1
+        raise InputError(
+            f"column t: samples {steps[i - 1]:.3g} s apart (t = {t[i]!r} s after {t[i - 1]!r} s);"
+            f" time steps must be at least {MIN_TIME_STEP:g} s (sampling at most 1 MHz)",
+            path=path, line=_data_line(path, i))
+    step = float(np.median(steps))
     if step > MAX_TIME_STEP:
         raise InputError(f"column t: samples are {step:g} s apart (below "
                          f"{1 / MAX_TIME_STEP:g} Hz); is t in milliseconds? t must be in "
@@ -223,15 +231,12 @@ def _check_range(values: NDArray, limit: float, prefix: str, unit: str, path: Pa
         )
 
 
-#: Significant digits of exported values: 0.1 nm on positions, 1e-10 relative on the rest.
-EXPORT_DIGITS = 10
-
-
 def trial_csv_text(t: NDArray, position: NDArray, force: NDArray | None) -> str:
-    """A trial in the CSV format :func:`read_trial_csv` reads (EXPORT_DIGITS digits)."""
+    """A trial in the CSV format :func:`read_trial_csv` reads, every value written exactly
+    (shortest repr that reads back to the same float64: up to 17 significant digits), so
+    times on an epoch clock stay distinct and the export imports back bit for bit."""
     columns = [t[:, None], position] + ([force] if force is not None else [])
     header = "t,x1,x2" + (",f1,f2" if force is not None else "")
     rows = np.hstack(columns)
-    spec = f".{EXPORT_DIGITS}g"
-    lines = [header] + [",".join(format(float(v), spec) for v in row) for row in rows]
+    lines = [header] + [",".join(repr(float(v)) for v in row) for row in rows]
     return "\n".join(lines) + "\n"

@@ -36,6 +36,7 @@ from numpy.typing import NDArray
 
 from rlfd_cli.errors import InputError, IntegrityError, RlfdError
 from rlfd_cli.files import attr_schema as schema
+from rlfd_cli.files.csv_trials import MIN_TIME_STEP
 from rlfd_cli.files.hdf5_data import (
     attrs_dict,
     check_seal,
@@ -322,8 +323,9 @@ class SessionReader:
                             f"{where}/force", self.path)
         if position.shape[0] != t.shape[0] or (force is not None and force.shape[0] != t.shape[0]):
             raise IntegrityError(f"{where}: datasets have different lengths", path=self.path)
-        if t.shape[0] < 2 or not (np.diff(t) > 0).all():
-            raise IntegrityError(f"{where}/t is not strictly increasing", path=self.path)
+        if t.shape[0] < 2 or not (np.diff(t) >= MIN_TIME_STEP).all():
+            raise IntegrityError(f"{where}/t is not strictly increasing in steps of at least "
+                                 f"{MIN_TIME_STEP:g} s", path=self.path)
         attrs = attrs_dict(group, self.path)
         schema.check_attrs(attrs, schema.TRIAL, where, self.path)
         if "n_samples" in attrs and attrs["n_samples"] != t.shape[0]:
@@ -529,9 +531,10 @@ def _profile_from(group: h5py.Group, text: str, path: str) -> Profile:
 
 
 @contextmanager
-def read_session(path: str | Path) -> Iterator[SessionReader]:
-    """Open a session read-only (never modifies it) for the duration of the block."""
-    h5 = open_for_reading(path)
+def read_session(path: str | Path, *, structure: bool = True) -> Iterator[SessionReader]:
+    """Open a session read-only (never modifies it) for the duration of the block; with
+    ``structure`` false the structure checks are left to :meth:`SessionReader.verify`."""
+    h5 = open_for_reading(path, structure=structure)
     try:
         yield SessionReader(h5, path)
     finally:

@@ -51,7 +51,7 @@ from rlfd_cli.errors import (
 from rlfd_cli.files.attr_schema import AUDIT_ENTRY, check_attrs
 from rlfd_cli.files.hdf5_data import STRING, check_seal, seal, text_digest
 from rlfd_cli.files.identity import register_input
-from rlfd_cli.files.structure import check_structure
+from rlfd_cli.files.structure import check_structure, structure_problems
 
 FORMAT = "rlfd-session"
 FORMAT_VERSION = 1
@@ -70,8 +70,10 @@ def _os_user() -> str:
         return f"uid:{os.getuid()}"
 
 
-def open_for_reading(path: str | Path) -> h5py.File:
-    """Open a session read-only after checking it is an rlfd session this version reads."""
+def open_for_reading(path: str | Path, *, structure: bool = True) -> h5py.File:
+    """Open a session read-only after checking it is an rlfd session this version reads and,
+    unless ``structure`` is false (verify lists those problems itself), self-contained and of
+    plausible size (:mod:`rlfd_cli.files.structure`)."""
     path = Path(path)
     register_input(path)
     if not path.exists():
@@ -93,6 +95,8 @@ def open_for_reading(path: str | Path) -> h5py.File:
                              path=path) from None
     try:
         check_format(h5, path)
+        if structure:
+            check_structure(h5, str(path))  # links, virtual datasets, sizes: before any read
     except BaseException:
         h5.close()
         raise
@@ -128,7 +132,6 @@ def check_format(h5: h5py.File, path: Path) -> None:
             f"format_version {int(version)} was written by a newer rlfd; this rlfd "
             f"{__version__} reads up to {FORMAT_VERSION}: upgrade rlfd", path=path)
     check_seal(h5, str(path))
-    check_structure(h5, str(path))  # links, virtual datasets, declared sizes: before any read
 
 
 class SessionWriter:
@@ -417,7 +420,9 @@ def verify_file(h5: h5py.File, file_name: str) -> list[str]:
     file verifies."""
     from rlfd_cli.files.hdf5_data import read_array, read_text
 
-    problems: list[str] = []
+    problems: list[str] = structure_problems(h5, file_name)
+    if problems:  # reading would follow links or allocate what the file only declares
+        return problems
 
     def visit(name: str, item: Any) -> None:
         try:

@@ -10,9 +10,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
-import signal
 from collections.abc import Callable, Iterable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -109,8 +107,8 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool) -> dict[st
         doc, data = session_report(path)
     except RlfdError as exc:
         return cohort_row(path, None, error=str(exc))
-    except Exception as exc:  # a damaged file can fail deep inside h5py or numpy
-        return cohort_row(path, None, error=f"{type(exc).__name__}: {exc}")
+    except Exception as exc:  # a bug: one clean line, not the raw exception
+        return cohort_row(path, None, error=unexpected(path, "reading it", exc))
     json_path, pdf_path = out_dir / f"{stem}.json", out_dir / f"{stem}.pdf"
     outputs: dict[str, Any] = {"report_json": str(json_path)}
     written: list[Path] = []
@@ -126,11 +124,20 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool) -> dict[st
         for done in written:
             with contextlib.suppress(OSError):
                 done.unlink()
-        if isinstance(exc, StorageError | KeyboardInterrupt) or not isinstance(exc, Exception):
+        if isinstance(exc, OSError):  # only a real write failure stops the batch (exit 5)
+            raise StorageError(f"cannot write the report: {exc.strerror or exc} (disk full "
+                               "or file size limit?)", path=pdf_path) from None
+        if isinstance(exc, RlfdError) or not isinstance(exc, Exception):
             raise
-        raise StorageError(f"cannot write the report (disk full or file size limit?): "
-                           f"{str(exc)[:200]}", path=pdf_path) from None
+        return cohort_row(path, None, error=unexpected(path, "drawing its report", exc))
     return cohort_row(path, doc, outputs=outputs)
+
+
+def unexpected(path: Path, doing: str, exc: BaseException) -> str:
+    """The error-row text for an exception rlfd did not expect (a bug), on one line."""
+    detail = (str(exc).splitlines() or [""])[0].strip("'\" ")[:120]
+    return (f"internal error while {doing} ({detail or 'no detail'}): a bug in rlfd; run "
+            f"'rlfd --debug report {path}' and report it")
 
 
 def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int = 2,
@@ -141,29 +148,19 @@ def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int
     if len(paths) <= 1 or workers <= 1:
         return [report_one(p, out_dir, s, json_only)
                 for p, s in progress(list(zip(paths, stems, strict=True)), len(paths))]
-    rows: list[dict[str, Any] | None] = [None] * len(paths)
-    jobs = list(enumerate(zip(paths, stems, strict=True)))
-    workers = min(workers, len(paths))
-    # Workers ignore Ctrl-C; the main process stops handing out sessions and lets the ones
-    # in flight finish (a few seconds), so an interrupted batch leaves only whole reports.
-    with ProcessPoolExecutor(max_workers=workers, initializer=_ignore_sigint) as pool:
-        running: dict[Future, int] = {}
-        try:
-            for _ in progress(range(len(jobs)), len(jobs)):
-                while len(running) < workers and jobs:
-                    i, (p, s) = jobs.pop(0)
-                    running[pool.submit(report_one, p, out_dir, s, json_only)] = i
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                future = next(iter(done))
-                rows[running.pop(future)] = future.result()
-        except BaseException:
-            wait(running)
-            raise
-    return [row for row in rows if row is not None]
+    from rlfd_cli.files.atomic import remove_stale_temps
+    from rlfd_cli.workflow.batch_pool import WorkerDied, run_jobs
 
-
-def _ignore_sigint() -> None:
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Workers ignore Ctrl-C (the ones in flight finish: only whole reports are left); a
+    # worker that dies fails its own session only; workers end when this process does.
+    jobs = [(p, out_dir, s, json_only) for p, s in zip(paths, stems, strict=True)]
+    rows = run_jobs(report_one, jobs, workers, progress=progress)
+    for i, row in enumerate(rows):
+        if isinstance(row, WorkerDied):
+            for ext in (".pdf", ".json"):
+                remove_stale_temps(out_dir / f"{stems[i]}{ext}")
+            rows[i] = cohort_row(paths[i], None, error=row.describe())
+    return rows
 
 
 def cohort_csv(rows: list[dict[str, Any]]) -> bytes:

@@ -6,9 +6,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rlfd_cli import console
-from rlfd_cli.errors import InputError
+from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import DEMONSTRATIONS, read_session, write_model
+from rlfd_cli.files.session import DEMONSTRATIONS, SessionReader, read_session, write_model
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.model.pipeline import (
     FitOptions,
@@ -61,4 +61,10 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
         with writer.change("fit", summary, details={"trials": names}) as h5:
             fit_id = write_model(h5, result.gmm, result.selection, result.schedule, attrs,
                                  chosen, text, source)
+            try:  # never commit a model that the readers would refuse
+                SessionReader(h5, str(session)).model()
+            except IntegrityError as exc:
+                raise InputError(f"the fitted model is not valid, nothing written ("
+                                 f"{str(exc).removeprefix(f'{session}: ')[:200]}); check the "
+                                 "demonstrations' units and values", path=session) from None
     return FitReport(fit_id, result, names, source)

@@ -1,0 +1,27 @@
+"""Bounds of command-line options shared by several commands, in one place.
+
+Typer applies ``min``/``max``; :func:`finite` also refuses ``nan`` (which passes any range
+check) and ``inf``. All refusals are usage errors (exit 2).
+"""
+
+from __future__ import annotations
+
+import math
+
+import typer
+
+#: Seeds go into ``numpy.random.default_rng([seed, k])``, into scikit-learn's EM (which takes
+#: at most 2**32 - 1) and into int64 HDF5 attributes: one range for all of them.
+SEED_MAX = 2**32 - 1
+#: A force trip above 1000 N (10 x the largest allowed f_max) would never protect anyone.
+FORCE_TRIP_MAX = 1000.0
+#: At 1e7 N/m/s the stiffness may rise by the largest k_max (1e4 N/m) within one 1 ms tick:
+#: a higher limit never acts.
+RISE_LIMIT_MAX = 1e7
+
+
+def finite(value: float | None) -> float | None:
+    """Typer callback: refuse NaN and infinities (None means "not given")."""
+    if value is not None and not math.isfinite(value):
+        raise typer.BadParameter(f"{value} is not a finite number")
+    return value
