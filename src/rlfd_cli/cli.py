@@ -73,9 +73,10 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI and exit with the documented code."""
     args = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in args or os.environ.get("RLFD_DEBUG") == "1"
-    from rlfd_cli import interrupts
+    from rlfd_cli import diagnostics, interrupts
 
     interrupts.install()
+    diagnostics.install(debug=debug)  # warnings and library logs: one clean line each
     code = run(args, debug=debug)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # finished: a late Ctrl-C must not disturb exit
     if code == ExitCode.INTERRUPTED:

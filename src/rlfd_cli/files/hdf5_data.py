@@ -71,6 +71,23 @@ def check_seal(obj: h5py.HLObject, file_name: str) -> None:
                              "is corrupt", path=file_name)
 
 
+def printable(value: Any) -> Any:
+    """``value`` with every string made storable as UTF-8: bytes that are not UTF-8 (file
+    names on POSIX, kept by Python as surrogates) become ``\\xNN`` escapes. Lists, tuples and
+    dicts are converted throughout."""
+    if isinstance(value, str):
+        try:
+            value.encode("utf-8")
+            return value
+        except UnicodeEncodeError:
+            return value.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    if isinstance(value, list | tuple):
+        return [printable(v) for v in value]
+    if isinstance(value, dict):
+        return {printable(k): printable(v) for k, v in value.items()}
+    return value
+
+
 def text_digest(text: str) -> str:
     """sha256 (hex) of a text's UTF-8 bytes."""
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
@@ -93,6 +110,7 @@ def write_array(group: h5py.Group, name: str, data: Any, units: str, **attrs: An
 
 def write_text(group: h5py.Group, name: str, text: str, **attrs: Any) -> None:
     """Create a scalar UTF-8 string dataset with checksum."""
+    text = printable(text)
     dataset = group.create_dataset(name, data=text, dtype=STRING)
     dataset.attrs["sha256"] = text_digest(text)
     for key, value in attrs.items():
@@ -195,4 +213,4 @@ def require_attr(obj: h5py.HLObject, key: str, kind: type | tuple[type, ...],
 
 def set_json_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
     """Store a structured attribute as JSON text under ``<key>_json``."""
-    obj.attrs[f"{key}_json"] = json.dumps(value)
+    obj.attrs[f"{key}_json"] = json.dumps(printable(value))

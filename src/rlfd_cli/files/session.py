@@ -40,6 +40,7 @@ from rlfd_cli.files.csv_trials import MIN_TIME_STEP
 from rlfd_cli.files.hdf5_data import (
     attrs_dict,
     check_seal,
+    printable,
     read_array,
     read_text,
     set_json_attr,
@@ -151,8 +152,8 @@ def _profile_attrs(group: h5py.Group, profile: Profile, source: str) -> None:
     group.attrs["f_max"] = profile.f_max
     group.attrs["k_max"] = profile.k_max
     group.attrs["tau"] = profile.tau
-    group.attrs["notes"] = profile.notes or ""
-    group.attrs["source"] = source
+    group.attrs["notes"] = printable(profile.notes or "")
+    group.attrs["source"] = printable(source)
     group.attrs["units_json"] = json.dumps({"f_max": "N", "k_max": "N/m", "tau": "s"})
 
 
@@ -160,8 +161,8 @@ def write_task(h5: h5py.File, text: str, task_id: str, source: str) -> None:
     """Store the task definition the simulated trials used (once)."""
     group = h5.create_group("task")
     write_text(group, "yaml", text)
-    group.attrs["task_id"] = task_id
-    group.attrs["source"] = source
+    group.attrs["task_id"] = printable(task_id)
+    group.attrs["source"] = printable(source)
 
 
 def add_trial(h5: h5py.File, kind: str, t: NDArray, position: NDArray,
@@ -221,6 +222,15 @@ def write_model(h5: h5py.File, gmm: GaussianMixture, selection: KSelection,
     return fit_id
 
 
+def read_back_model(h5: h5py.File, path: str | Path, where: str = "model") -> StoredModel:
+    """Read a model just written into an uncommitted copy, with every reader check (the
+    commit reseals anyway; sealing here lets the seal checks pass)."""
+    from rlfd_cli.files.session_store import seal_all
+
+    seal_all(h5)
+    return SessionReader(h5, path).model(where)
+
+
 def add_run(h5: h5py.File, arrays: dict[str, NDArray], attrs: dict[str, Any]) -> str:
     """Append an assisted run under /assistance/run_<n>; returns its name."""
     parent = h5.require_group(ASSISTANCE)
@@ -238,7 +248,7 @@ def _set_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
     if isinstance(value, dict | list) or value is None:
         set_json_attr(obj, key, value)
     else:
-        obj.attrs[key] = value
+        obj.attrs[key] = printable(value)
 
 
 # -- reading ----------------------------------------------------------------------------------

@@ -49,7 +49,7 @@ from rlfd_cli.errors import (
     StorageError,
 )
 from rlfd_cli.files.attr_schema import AUDIT_ENTRY, check_attrs
-from rlfd_cli.files.hdf5_data import STRING, check_seal, seal, text_digest
+from rlfd_cli.files.hdf5_data import STRING, check_seal, printable, seal, text_digest
 from rlfd_cli.files.identity import register_input
 from rlfd_cli.files.structure import check_structure, structure_problems
 
@@ -175,11 +175,28 @@ class SessionWriter:
                 f"session is in use by another rlfd process{holder}; try again when it "
                 "has finished", path=self.path) from None
         self._lock_fd = fd
+        self._refuse_hard_links()
         with contextlib.suppress(OSError):
             os.ftruncate(fd, 0)
-            os.write(fd, f"pid {os.getpid()}: {' '.join(self.argv)[:200]}\n".encode())
+            line = f"pid {os.getpid()}: {' '.join(self.argv)[:200]}\n"
+            os.write(fd, line.encode("utf-8", "surrogateescape"))
         self._remove_stale_copies()
         return self
+
+    def _refuse_hard_links(self) -> None:
+        """A session with several hard links would be locked once per name, and the first
+        commit (a rename) would split it in two: refuse to write to it (exit 2)."""
+        try:
+            links = os.stat(self.path).st_nlink
+        except FileNotFoundError:
+            return
+        if links > 1:
+            self.__exit__()
+            raise InputError(
+                f"the session file has {links} hard links (names for the same file); rlfd "
+                "cannot lock or update it safely through any of them: make it one file "
+                "(cp it to a new name, then use that) and try again; nothing was written",
+                path=self.given)
 
     def __exit__(self, *exc_info: object) -> None:
         if self._lock_fd is not None:
@@ -249,7 +266,7 @@ class SessionWriter:
                 yield h5
                 interrupts.check()  # a Ctrl-C Python dropped still stops before the commit
                 _append_audit(h5, action, summary, self.argv, details or {})
-                _seal_all(h5)
+                seal_all(h5)
                 h5.close()
                 h5 = None
                 _write_durably(temp, buffer.getbuffer(), like=self.path)
@@ -352,7 +369,7 @@ def _append_audit(h5: h5py.File, action: str, summary: str, argv: list[str],
         "details": details,
         "prev_sha256": previous,
     }
-    line = json.dumps(entry, sort_keys=True)
+    line = json.dumps(printable(entry), sort_keys=True)  # file names need not be UTF-8
     log.resize((log.shape[0] + 1,))
     log[-1] = line
     log.attrs["sha256"] = text_digest("\n".join(_as_text(x) for x in log[()]))
@@ -409,7 +426,7 @@ def read_audit(h5: h5py.File, file_name: str) -> list[dict[str, Any]]:
     return entries
 
 
-def _seal_all(h5: h5py.File) -> None:
+def seal_all(h5: h5py.File) -> None:
     """Seal the attributes of every object (the root, groups, datasets) before a commit."""
     seal(h5)
     h5.visititems(lambda _, item: seal(item))

@@ -124,13 +124,27 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool) -> dict[st
         for done in written:
             with contextlib.suppress(OSError):
                 done.unlink()
-        if isinstance(exc, OSError):  # only a real write failure stops the batch (exit 5)
-            raise StorageError(f"cannot write the report: {exc.strerror or exc} (disk full "
-                               "or file size limit?)", path=pdf_path) from None
+        failed_write = write_failure(exc)
+        if failed_write is not None:  # only a real write failure stops the batch (exit 5)
+            raise StorageError(f"cannot write the report: {failed_write.strerror or failed_write}"
+                               " (disk full or file size limit?)", path=pdf_path) from None
         if isinstance(exc, RlfdError) or not isinstance(exc, Exception):
             raise
         return cohort_row(path, None, error=unexpected(path, "drawing its report", exc))
     return cohort_row(path, doc, outputs=outputs)
+
+
+def write_failure(exc: BaseException) -> OSError | None:
+    """The OSError behind ``exc`` (itself, or what it was raised while handling: a PDF
+    writer's compressor fails after the disk refused a write), or None."""
+    seen: set[int] = set()
+    current: BaseException | None = exc
+    while current is not None and id(current) not in seen:
+        if isinstance(current, OSError):
+            return current
+        seen.add(id(current))
+        current = current.__cause__ or current.__context__
+    return None
 
 
 def unexpected(path: Path, doing: str, exc: BaseException) -> str:

@@ -8,7 +8,7 @@ from pathlib import Path
 from rlfd_cli import console
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import DEMONSTRATIONS, SessionReader, read_session, write_model
+from rlfd_cli.files.session import DEMONSTRATIONS, read_back_model, read_session, write_model
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.model.pipeline import (
     FitOptions,
@@ -62,7 +62,7 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
             fit_id = write_model(h5, result.gmm, result.selection, result.schedule, attrs,
                                  chosen, text, source)
             try:  # never commit a model that the readers would refuse
-                SessionReader(h5, str(session)).model()
+                read_back_model(h5, session)
             except IntegrityError as exc:
                 raise InputError(f"the fitted model is not valid, nothing written ("
                                  f"{str(exc).removeprefix(f'{session}: ')[:200]}); check the "
