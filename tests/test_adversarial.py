@@ -123,11 +123,13 @@ def run_limited(
     timeout: float = TIMEOUT,
     fsize: int | None = None,
     drop_caps: bool = False,
+    env_extra: dict[str, str] | None = None,
 ) -> Result:
     """``python -m rlfd_cli ARGV`` in ``cwd`` under RLIMIT_AS (and optionally RLIMIT_FSIZE
     or without DAC capabilities); killed after ``timeout`` s. Peak RSS from wait4."""
     env = {k: v for k, v in os.environ.items() if k != "RLFD_DEBUG"}
     env["MPLBACKEND"] = "Agg"
+    env.update(env_extra or {})
     start = time.monotonic()
     proc = subprocess.Popen(
         [sys.executable, "-m", "rlfd_cli", *argv],
@@ -264,6 +266,7 @@ class Case:
     overlaps: str | None = None  # id of the test_bad_inputs.py case with the same input
     xfail: str | None = None
     heavy: bool = False  # started first in the pool
+    env: dict[str, str] = field(default_factory=dict)  # extra environment of the CLI run
 
 
 @dataclass
@@ -1992,6 +1995,7 @@ def run_case(case: Case, root: Path, base: Path) -> Outcome:
         timeout=case.timeout,
         fsize=case.fsize(folder) if case.fsize else None,
         drop_caps=case.drop_caps,
+        env_extra={k: v.replace("{folder}", str(folder)) for k, v in case.env.items()},
     )
     return Outcome(result, before, tree_state(folder), folder)
 

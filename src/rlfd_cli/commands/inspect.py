@@ -42,6 +42,9 @@ def inspect(
     with read_session(session, structure=not verify) as reader:
         problems = reader.verify() if verify else []
         checked = getattr(reader, "datasets_checked", 0)
+        if len(problems) == 1:  # one problem: it is the error line
+            raise IntegrityError("1 integrity problem(s) found: "
+                                 f"{problems[0].removeprefix(f'{session}: ')}", path=session)
         if problems:
             for problem in problems:
                 console.info(problem)

@@ -49,6 +49,7 @@ from rlfd_cli.files.hdf5_data import (
 )
 from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.session_store import open_for_reading, read_audit, utc_now, verify_file
+from rlfd_cli.files.structure import structure_problems
 from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule, damping, stiffness
@@ -443,11 +444,16 @@ class SessionReader:
         """Check every dataset's checksum, every attribute seal and the audit log, then read
         every item as the commands do (:func:`rlfd_cli.files.validity.content_problems`);
         return the problems found (empty when the file verifies)."""
-        from rlfd_cli.files.validity import content_problems
+        from rlfd_cli.files.validity import content_problems, read_by_content_checks
 
-        problems = verify_file(self.h5, self.path)
-        if not problems:  # content checks need the checksums to hold
-            problems = content_problems(self)
+        # One pass over the data: the datasets the content checks read are checksummed
+        # there; the rest (and every seal, and the audit log) here.
+        problems = verify_file(self.h5, self.path, read_by_content_checks)
+        if structure_problems(self.h5, self.path):
+            return problems  # links or implausible sizes: nothing more may be read
+        for problem in content_problems(self):
+            if problem not in problems:
+                problems.append(problem)
         count = 0
 
         def visit(name: str, item: Any) -> None:

@@ -23,7 +23,6 @@ import contextlib
 import errno
 import fcntl
 import getpass
-import io
 import json
 import os
 import platform
@@ -32,7 +31,7 @@ import shutil
 import stat
 import sys
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -187,10 +186,11 @@ class SessionWriter:
         """A session with several hard links would be locked once per name, and the first
         commit (a rename) would split it in two: refuse to write to it (exit 2)."""
         try:
-            links = os.stat(self.path).st_nlink
-        except FileNotFoundError:
+            st = os.stat(self.path)
+        except OSError:
             return
-        if links > 1:
+        links = st.st_nlink
+        if stat.S_ISREG(st.st_mode) and links > 1:
             self.__exit__()
             raise InputError(
                 f"the session file has {links} hard links (names for the same file); rlfd "
@@ -237,11 +237,15 @@ class SessionWriter:
         self._verified = True
 
     @contextlib.contextmanager
-    def change(self, action: str, summary: str, *, patient_id: str | None = None,
-               details: dict[str, Any] | None = None) -> Iterator[h5py.File]:
+    def change(self, action: str, summary: str | Callable[[], str], *,
+               patient_id: str | None = None,
+               details: dict[str, Any] | Callable[[], dict[str, Any]] | None = None,
+               ) -> Iterator[h5py.File]:
         """Yield a writable copy of the session; on normal exit commit it atomically.
 
         ``patient_id`` is required when the session does not exist yet (it is created).
+        ``summary`` and ``details`` may be functions, called at commit time (when what the
+        change did is known).
         On any exception, including KeyboardInterrupt, the copy is discarded and the session
         stays exactly as it was.
         """
@@ -253,10 +257,10 @@ class SessionWriter:
             try:
                 # HDF5 works on an in-memory copy; only plain Python writes touch the disk, so
                 # a full disk is a clean OSError (HDF5 itself misbehaves after a failed write).
-                buffer = io.BytesIO()
+                buffer = MemoryFile()
                 if self.path.exists():
                     self._verify_once()  # never build on a file that does not verify
-                    buffer.write(self.path.read_bytes())
+                    buffer.load(self.path)
                     h5 = h5py.File(buffer, "r+", locking=False)
                 else:
                     if patient_id is None:
@@ -265,11 +269,14 @@ class SessionWriter:
                     _initialise(h5, patient_id)
                 yield h5
                 interrupts.check()  # a Ctrl-C Python dropped still stops before the commit
-                _append_audit(h5, action, summary, self.argv, details or {})
+                _append_audit(h5, action, summary() if callable(summary) else summary,
+                              self.argv, (details() if callable(details) else details) or {})
                 seal_all(h5)
                 h5.close()
                 h5 = None
-                _write_durably(temp, buffer.getbuffer(), like=self.path)
+                with memoryview(buffer.data) as view:
+                    _write_durably(temp, view, like=self.path)
+                buffer.data = bytearray()
                 os.replace(temp, self.path)
                 _fsync_dir(self.path.parent)
                 self.commits += 1
@@ -288,6 +295,80 @@ class SessionWriter:
             if temp.exists():
                 with contextlib.suppress(OSError):
                     temp.unlink()
+
+
+class MemoryFile:
+    """A growable in-memory file for h5py (its ``fileobj`` driver), holding the session's
+    bytes once: the file is read straight into it (``readinto``), grows in place, and is
+    written out from it without a copy. (``io.BytesIO`` needs a second copy to load.)"""
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.pos = 0
+
+    def load(self, path: Path) -> None:
+        with path.open("rb") as handle:
+            size = os.fstat(handle.fileno()).st_size
+            self.data = bytearray(size)
+            with memoryview(self.data) as view:
+                done = 0
+                while done < size:
+                    n = handle.readinto(view[done:])
+                    if not n:
+                        break
+                    done += n
+            del self.data[done:]
+        self.pos = 0
+
+    def readinto(self, target: Any) -> int:
+        n = max(0, min(len(target), len(self.data) - self.pos))
+        with memoryview(self.data) as view:
+            target[:n] = view[self.pos:self.pos + n]
+        self.pos += n
+        return n
+
+    def read(self, size: int = -1) -> bytes:
+        end = len(self.data) if size is None or size < 0 else self.pos + size
+        chunk = bytes(self.data[self.pos:end])
+        self.pos += len(chunk)
+        return chunk
+
+    def write(self, chunk: Any) -> int:
+        with memoryview(chunk) as view:
+            n = view.nbytes
+            if self.pos > len(self.data):
+                self.data.extend(bytes(self.pos - len(self.data)))
+            self.data[self.pos:self.pos + n] = view.cast("B")
+        self.pos += n
+        return n
+
+    def seek(self, offset: int, whence: int = 0) -> int:
+        base = {0: 0, 1: self.pos, 2: len(self.data)}[whence]
+        self.pos = max(0, base + offset)
+        return self.pos
+
+    def tell(self) -> int:
+        return self.pos
+
+    def truncate(self, size: int | None = None) -> int:
+        size = self.pos if size is None else size
+        if size < len(self.data):
+            del self.data[size:]
+        else:
+            self.data.extend(bytes(size - len(self.data)))
+        return size
+
+    def flush(self) -> None:
+        pass
+
+    def readable(self) -> bool:
+        return True
+
+    def writable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return True
 
 
 def _write_durably(path: Path, data: memoryview, *, like: Path) -> None:
@@ -432,9 +513,11 @@ def seal_all(h5: h5py.File) -> None:
     h5.visititems(lambda _, item: seal(item))
 
 
-def verify_file(h5: h5py.File, file_name: str) -> list[str]:
+def verify_file(h5: h5py.File, file_name: str,
+                read_later: Callable[[str], bool] | None = None) -> list[str]:
     """Every problem found: dataset checksums, attribute seals, the audit log. Empty if the
-    file verifies."""
+    file verifies. Datasets for which ``read_later(name)`` is true only have their seal
+    checked here: the caller reads (and so checksums) them itself."""
     from rlfd_cli.files.hdf5_data import read_array, read_text
 
     problems: list[str] = structure_problems(h5, file_name)
@@ -444,7 +527,8 @@ def verify_file(h5: h5py.File, file_name: str) -> list[str]:
     def visit(name: str, item: Any) -> None:
         try:
             check_seal(item, file_name)
-            if isinstance(item, h5py.Dataset) and name != "audit":
+            if isinstance(item, h5py.Dataset) and name != "audit" and not (
+                    read_later and read_later(name)):
                 base = name.rsplit("/", 1)[-1]
                 if item.dtype.kind in "fiub":
                     read_array(item.parent, base, file_name)

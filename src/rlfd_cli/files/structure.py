@@ -62,7 +62,8 @@ def structure_problems(h5: h5py.File, file_name: str) -> list[str]:
     except _TooManyError:
         problems.append(f"holds more than {MAX_OBJECTS} objects")
     except Exception as exc:  # damaged B-trees or object headers
-        problems.append(f"damaged HDF5 structure: {str(exc)[:160]}")
+        if not problems:  # else the damage was already named where the walk met it
+            problems.append(f"damaged HDF5 structure: {str(exc)[:160]}")
     return [f"{file_name}: {p}" for p in problems]
 
 

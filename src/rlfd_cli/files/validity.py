@@ -7,6 +7,7 @@ one of them accepts is accepted by all, and one any of them refuses is reported 
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -14,6 +15,36 @@ from rlfd_cli.errors import RlfdError
 
 if TYPE_CHECKING:
     from rlfd_cli.files.session import SessionReader
+
+
+def read_by_content_checks(name: str) -> bool:
+    """True for a dataset (path without the leading /) that :func:`content_problems` reads,
+    and so checksums; verify then leaves its checksum to that pass."""
+    return _READ.fullmatch(name) is not None
+
+
+def _read_pattern() -> re.Pattern[str]:
+    from rlfd_cli.files.session import RUN_UNITS, SCHEDULE_UNITS
+
+    model = r"(model|model_history/fit_\d+)"
+    return re.compile("|".join([
+        r"(profile|task)/yaml",
+        r"(demonstrations|unassisted)/trial_\d+/(t|position|force)",
+        model + r"/gmm/(weights|means|covariances)",
+        model + r"/profile/yaml",
+        model + "/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
+        r"assistance/run_\d+/(" + "|".join(RUN_UNITS) + ")",
+    ]))
+
+
+class _Lazy:
+    def fullmatch(self, name: str) -> re.Match[str] | None:
+        global _READ
+        _READ = _read_pattern()
+        return _READ.fullmatch(name)
+
+
+_READ: Any = _Lazy()
 
 
 def content_problems(reader: SessionReader) -> list[str]:

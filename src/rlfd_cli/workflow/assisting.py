@@ -13,6 +13,7 @@ import numpy as np
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
 from rlfd_cli.errors import InputError, IntegrityError
+from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.session import add_run, read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, Task, task_from_text
@@ -23,6 +24,7 @@ from rlfd_cli.sim.closed_loop import AssistLog
 from rlfd_cli.sim.people import PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.sim.scenarios import HOLD_TIME, WORST_CASE_SIGNS, simulate_assisted
+from rlfd_cli.workflow.memory import budget_bytes, describe
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
 
@@ -111,6 +113,72 @@ def _load_task(session: Path, reader_text: str | None,
     return task_from_text(reader_text, f"{session}:/task/yaml"), "session:/task"
 
 
+#: Bytes per tick and run: simulation working set (inputs, noise, logs, stored arrays)...
+WORKING_BYTES_PER_TICK = 480
+#: ...and what a run adds to the in-memory session once stored (13 float64, gzip).
+STORED_BYTES_PER_TICK = 96
+#: Memory one chunk of side-by-side runs may use.
+CHUNK_BYTES = 128 * 2**20
+BASELINE_BYTES = 200 * 2**20  # Python, numpy, h5py, the model
+
+
+def runs_per_chunk(n_ticks: int, n_runs: int, side_by_side: bool) -> int:
+    """How many runs to simulate side by side at once (all of them when they fit)."""
+    if not side_by_side:
+        return 1
+    return max(1, min(n_runs, CHUNK_BYTES // max(1, n_ticks * WORKING_BYTES_PER_TICK)))
+
+
+def check_memory(session: Path, n_ticks: int, n_runs: int, chunk: int) -> None:
+    """Refuse (exit 2) before starting when the runs would not fit in memory."""
+    try:
+        size = session.stat().st_size
+    except OSError:
+        size = 0
+    need = (BASELINE_BYTES + 1.1 * size + n_runs * n_ticks * STORED_BYTES_PER_TICK
+            + chunk * n_ticks * WORKING_BYTES_PER_TICK)
+    budget = budget_bytes()
+    if need > budget:
+        room = budget - BASELINE_BYTES - 1.1 * size - n_ticks * WORKING_BYTES_PER_TICK
+        most = max(0, int(room // (n_ticks * STORED_BYTES_PER_TICK)))
+        hint = f"use --trials {most} or fewer" if most else "the runs are too long for " \
+            "this machine"
+        raise InputError(
+            f"{n_runs} run(s) of {n_ticks / 1000:.0f} s at 1 kHz would need about "
+            f"{describe(need)} of memory, more than the {describe(max(budget, 0))} available: "
+            f"{hint} (nothing was run or written)", path=session)
+
+
+def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: Task,
+               task_source: str, fit_id: Any, options: AssistOptions, profile: Profile,
+               mode: str, index: int, force: tuple[float, float] | None,
+               style: PatientStyle, params: RobotParameters,
+               side_by_side: bool) -> tuple[dict[str, Any], str, int]:
+    """The attributes of one stored run, its label and its number of safety events."""
+    outcome = evaluate_path(log.position, task) if log.t.shape[0] else None
+    events = run_events(log, table, limits)
+    attrs: dict[str, Any] = {
+        "mode": mode, "seed": options.seed, "run_index": index, "fit_id": fit_id,
+        "task_source": task_source, "task_id": task.task_id, "stop_reason": log.stop_reason,
+        "stop_time_s": -1.0 if log.stop_time is None else log.stop_time,
+        "f_max": profile.f_max, "k_max": profile.k_max, "tau": profile.tau,
+        "hold_time_s": HOLD_TIME, "limits": limits.as_attrs(), "safety_events": events,
+        "robot": params.as_attrs(),
+        "person": style.as_attrs() if force is None else {"constant_force_tn": force},
+        "side_by_side": side_by_side,
+    }
+    if force is not None:
+        attrs["worst_case_force_tn"] = list(force)
+    attrs.update(outcome_attrs(outcome) if outcome else {
+        "success": False, "collisions": 0, "goal_reached": False,
+        "final_distance_m": float("nan")})
+    if log.stop_reason != "none":
+        attrs["success"] = False
+    label = (f"F_T={force[0]:+.2f} N, F_N={force[1]:+.2f} N" if force is not None
+             else f"patient seed {options.seed} run {index}")
+    return attrs, label, len(events)
+
+
 def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                    task_override: LoadedTask | None = None,
                    progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
@@ -142,46 +210,39 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
             indices = list(range(first, first + options.trials))
         style = PatientStyle()
         params = RobotParameters()
-        logs = simulate_assisted(table, limits, task, schedule.f_max, options.seed, indices,
-                                 worst_case=forces, style=style, params=params,
-                                 side_by_side=options.side_by_side)
         mode = "worst_case" if forces else "patient"
-        prepared = []
-        for k, log in progress(list(enumerate(logs)), len(logs)):
-            outcome = evaluate_path(log.position, task) if log.t.shape[0] else None
-            events = run_events(log, table, limits)
-            attrs: dict[str, Any] = {
-                "mode": mode, "seed": options.seed, "run_index": indices[k],
-                "fit_id": model.attrs.get("fit_id"), "task_source": task_source,
-                "task_id": task.task_id, "stop_reason": log.stop_reason,
-                "stop_time_s": -1.0 if log.stop_time is None else log.stop_time,
-                "f_max": schedule.f_max, "k_max": schedule.k_max, "tau": schedule.tau,
-                "hold_time_s": HOLD_TIME, "limits": limits.as_attrs(),
-                "safety_events": events, "robot": params.as_attrs(),
-                "person": style.as_attrs() if not forces else {"constant_force_tn": forces[k]},
-                "side_by_side": bool(options.side_by_side and len(logs) > 1),
-            }
-            if forces:
-                attrs["worst_case_force_tn"] = list(forces[k])
-            attrs.update(outcome_attrs(outcome) if outcome else {
-                "success": False, "collisions": 0, "goal_reached": False,
-                "final_distance_m": float("nan")})
-            if log.stop_reason != "none":
-                attrs["success"] = False
-            label = (f"F_T={forces[k][0]:+.2f} N, F_N={forces[k][1]:+.2f} N" if forces
-                     else f"patient seed {options.seed} run {indices[k]}")
-            prepared.append((log, attrs, label, len(events)))
-        # The runs were simulated together, so they are committed together: one atomic
-        # change (one copy of the file), whatever the number of runs.
-        successes = sum(bool(a["success"]) for _, a, _, _ in prepared)
-        summaries = []
-        with writer.change("assist", f"{len(prepared)} {mode} run(s), {successes} "
-                           f"successful (seed {options.seed})",
-                           details={"runs": [lab for _, _, lab, _ in prepared]}) as h5:
-            for log, attrs, label, n_events in prepared:
-                name = add_run(h5, run_arrays(log, table), attrs)
-                summaries.append(RunSummary(
-                    name, mode, label, bool(attrs["success"]), int(attrs["collisions"]),
-                    bool(attrs["goal_reached"]), float(attrs["final_distance_m"]),
-                    log.stop_reason, n_events))
+        n_ticks = table.t.shape[0] + round(HOLD_TIME / params.dt)
+        chunk = runs_per_chunk(n_ticks, len(indices), options.side_by_side)
+        check_memory(session, n_ticks, len(indices), chunk)
+        summaries: list[RunSummary] = []
+        labels: list[str] = []
+
+        def summary() -> str:
+            successes = sum(r.success for r in summaries)
+            return (f"{len(summaries)} {mode} run(s), {successes} successful "
+                    f"(seed {options.seed})")
+
+        # One atomic change for the whole command, as before; runs are simulated in chunks
+        # and stored (compressed) as each chunk ends, so memory stays bounded by a chunk.
+        with writer.change("assist", summary, details=lambda: {"runs": labels}) as h5:
+            starts = list(range(0, len(indices), chunk))
+            for begin in progress(starts, len(starts)):
+                part = indices[begin:begin + chunk]
+                part_forces = forces[begin:begin + chunk] if forces else None
+                logs = simulate_assisted(table, limits, task, profile.f_max, options.seed,
+                                         part, worst_case=part_forces, style=style,
+                                         params=params, side_by_side=options.side_by_side)
+                for k, log in enumerate(logs):
+                    force = part_forces[k] if part_forces else None
+                    attrs, label, n_events = _run_attrs(
+                        log, table, limits, task, task_source, model.attrs.get("fit_id"),
+                        options, profile, mode, part[k], force, style, params,
+                        bool(options.side_by_side and len(logs) > 1))
+                    name = add_run(h5, run_arrays(log, table), attrs)
+                    labels.append(label)
+                    summaries.append(RunSummary(
+                        name, mode, label, bool(attrs["success"]), int(attrs["collisions"]),
+                        bool(attrs["goal_reached"]), float(attrs["final_distance_m"]),
+                        log.stop_reason, n_events))
+                del logs
     return summaries
