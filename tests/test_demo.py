@@ -122,7 +122,7 @@ def test_demo_report_matches_the_session(demo):
                             float(demo.stored["k_n"].max()))
     if not shutil.which("pdftotext"):
         pytest.skip("pdftotext not installed")
-    done = subprocess.run(["pdftotext", str(demo.folder / "session.pdf"), "-"],
+    done = subprocess.run(["pdftotext", "-layout", str(demo.folder / "session.pdf"), "-"],
                           capture_output=True, text=True, timeout=60)
     assert done.returncode == 0, done.stderr
     firsts = [page.strip().splitlines()[0] for page in done.stdout.split("\f")

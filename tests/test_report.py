@@ -34,7 +34,7 @@ from conftest import make_demos, run_cli, snapshot, write_demo_csvs, write_profi
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
 PAPER_PROFILE = ROOT / "profiles" / "paper.yaml"
-RUN_TABLE_TITLE = "Trials and runs (continued)"
+RUN_TABLE_TITLE = "Trials and runs"
 FIGURE_TITLES = ("Fig. 7 -", "Fig. 8 -", "Fig. 9 -", "Fig. 10 -")
 
 needs_poppler = pytest.mark.skipif(
@@ -54,7 +54,7 @@ def pdf_pages(path: Path) -> int:
 
 def pdf_page_texts(path: Path) -> list[str]:
     """The text of each page (pdftotext separates pages by form feeds)."""
-    done = subprocess.run(["pdftotext", str(path), "-"], capture_output=True, text=True,
+    done = subprocess.run(["pdftotext", "-layout", str(path), "-"], capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 0, done.stderr
     pages = done.stdout.split("\f")
@@ -171,9 +171,9 @@ def test_report_writes_one_pdf_and_one_json_and_nothing_else(report):
 
 @needs_poppler
 def test_pdf_page_count_matches_the_code_and_the_layout(report, stored):
-    """pdfinfo's count = the count rlfd reports = the layout: the summary page (plus table
-    continuation pages when the runs do not fit), Fig. 7, Fig. 8, Fig. 9, and one Fig. 10
-    page per 4 worst-case runs."""
+    """pdfinfo's count = the count rlfd reports = the layout: the summary page, the table of
+    trials and runs (more pages when the rows do not fit), Fig. 7, Fig. 8, Fig. 9, and one
+    Fig. 10 page per 4 worst-case runs."""
     pages = pdf_pages(report.pdf)
     assert pages == report.row["pages"]
     texts = pdf_page_texts(report.pdf)
@@ -182,9 +182,9 @@ def test_pdf_page_count_matches_the_code_and_the_layout(report, stored):
     continued = 0
     while texts[1 + continued].lstrip().startswith(RUN_TABLE_TITLE):
         continued += 1
-    # 13 rows (5 + 2 trials, 2 + 4 runs): at most one continuation page (the table test
-    # below checks that every row is on one of these pages)
-    assert continued in (0, 1)
+    # 13 rows (5 + 2 trials, 2 + 4 runs) fit on one table page (the table test below checks
+    # that every row is on one of these pages)
+    assert continued == 1
     worst = [n for n, r in stored["runs"].items() if text_attr(r["attrs"]["mode"]) ==
              "worst_case"]
     assert len(worst) == 4
@@ -210,7 +210,7 @@ def test_pdf_table_has_one_row_per_trial_and_run(report, stored):
     assert found == expected
     assert len(re.findall(r"worst case \([+-]\d+\.\d, [+-]\d+\.\d\) N", table)) == 4
     first = texts[0]
-    assert "Trials: 5 demonstrations, 2 patient alone, 2 assisted, 4 worst case" in first
+    assert "5 demonstrations, 2 patient alone, 2 assisted, 4 worst case" in first
     assert f"Model fit_001: K = {stored['model']['K']} Gaussians from 5 demonstrations" in first
     assert f"Session {stored['root']['session_id']}" in first
 

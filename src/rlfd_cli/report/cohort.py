@@ -23,7 +23,9 @@ from rlfd_cli.files.atomic import write_atomic
 COHORT_COLUMNS = [
     "session_file", "status", "error", "report_pdf", "report_json", "pages", "session_id",
     "patient_id", "created_utc", "last_changed_utc", "n_demonstrations", "n_unassisted",
-    "n_assisted", "n_worst_case", "K", "unassisted_success_rate", "assisted_success_rate",
+    "n_assisted", "n_worst_case", "K", "data_origin", "unassisted_success_rate",
+    "assisted_success_rate", "assisted_goal_reached_rate", "assisted_collision_free_rate",
+    "assisted_total_collisions", "assisted_protective_stops",
     "assisted_mean_collisions", "worst_case_collisions", "unassisted_mean_final_distance_mm",
     "assisted_mean_final_distance_mm", "assisted_mean_rms_deviation_mm",
     "assisted_mean_peak_force_n", "assisted_mean_sparc", "assisted_mean_k_t_n_per_m",
@@ -66,6 +68,30 @@ def _mm(value: Any) -> Any:
     return None if value is None else value * 1000.0
 
 
+def _origin_word(origin: dict[str, Any] | None) -> str | None:
+    if not origin:
+        return None
+    if origin["simulated"]:
+        return "simulated"
+    if origin["simulated_trials"] or origin["simulated_runs"]:
+        return "mixed"
+    return "measured"
+
+
+def display_names(paths: list[Path]) -> list[str]:
+    """The shortest trailing part of each path that tells it apart from the others:
+    ``a/session.h5`` and ``b/session.h5`` rather than two ``session.h5``."""
+    parts = [Path(p).parts for p in paths]
+    names = []
+    for i, own in enumerate(parts):
+        depth = 1
+        while depth < len(own) and any(j != i and other[-depth:] == own[-depth:]
+                                       for j, other in enumerate(parts)):
+            depth += 1
+        names.append(str(Path(*own[-depth:])) if own else str(paths[i]))
+    return names
+
+
 def cohort_row(path: Path, doc: dict[str, Any] | None, error: str | None = None,
                outputs: dict[str, Any] | None = None) -> dict[str, Any]:
     """One cohort row (COHORT_COLUMNS) from a session's report document."""
@@ -83,8 +109,13 @@ def cohort_row(path: Path, doc: dict[str, Any] | None, error: str | None = None,
         "n_demonstrations": len(doc["demonstrations"]), "n_unassisted": len(doc["unassisted"]),
         "n_assisted": len(doc["assisted"]), "n_worst_case": len(doc["worst_case"]),
         "K": doc["model"]["K"] if doc["model"] else None,
+        "data_origin": _origin_word(doc.get("data_origin")),
         "unassisted_success_rate": alone.get("success_rate"),
         "assisted_success_rate": assisted.get("success_rate"),
+        "assisted_goal_reached_rate": assisted.get("goal_reached_rate"),
+        "assisted_collision_free_rate": assisted.get("collision_free_rate"),
+        "assisted_total_collisions": assisted.get("total_collisions"),
+        "assisted_protective_stops": assisted.get("protective_stops"),
         "assisted_mean_collisions": assisted.get("mean_collisions"),
         "worst_case_collisions": (sum(int(r.get("collisions", 0)) for r in doc["worst_case"])
                                   if worst else None),
@@ -177,14 +208,19 @@ def cohort_csv(rows: list[dict[str, Any]]) -> bytes:
 
 
 def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
-    """A cohort page (more when needed): one table row per session."""
+    """The cohort summary: a chart of each patient's sessions over time (assisted success
+    and collisions), then the table, one row per session (more pages when needed)."""
     import matplotlib.pyplot as plt
 
-    from rlfd_cli.report.pdf import PAGE, ROW_HEIGHT, _table, save_pages
+    from rlfd_cli.report.cohort_chart import cohort_chart_page
+    from rlfd_cli.report.figure_pages import PAGE
+    from rlfd_cli.report.pdf import add_footers, save_pages
+    from rlfd_cli.report.tables import ROW_HEIGHT, draw_table
 
-    columns = ["Session file", "Patient", "Status", "Demos", "Alone:\nsuccess [%]",
-               "Assisted:\nsuccess [%]", "Assisted:\ncollisions", "Worst case:\ncollisions",
-               "Assisted: dist.\nto B [mm]", "Assisted: RMS\ndev. [mm]", "Mean k_n\n[N/m]"]
+    columns = ["Session", "Patient", "Created (UTC)", "Status", "Data", "Alone:\nsuccess [%]",
+               "Assisted:\nreached B [%]", "Assisted: no\ncollision [%]",
+               "Assisted:\ncollisions", "Worst case:\ncollisions", "Assisted: dist.\nto B [mm]",
+               "Assisted: RMS\ndev. [mm]"]
 
     def pct(v: Any) -> str:
         return "-" if v is None else f"{100 * v:.0f}"
@@ -192,28 +228,34 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
     def num(v: Any, digits: int = 1) -> str:
         return "-" if v is None else f"{v:.{digits}f}"
 
-    table = [[Path(r["session_file"]).name, r["patient_id"] or "-",
-              "ok" if r["status"] == "ok" else "ERROR", num(r["n_demonstrations"], 0),
-              pct(r["unassisted_success_rate"]), pct(r["assisted_success_rate"]),
-              num(r["assisted_mean_collisions"]), num(r["worst_case_collisions"], 0),
+    names = display_names([Path(r["session_file"]) for r in rows])
+    table = [[name, r["patient_id"] or "-", (r["created_utc"] or "-")[:16].replace("T", " "),
+              "ok" if r["status"] == "ok" else "ERROR", r.get("data_origin") or "-",
+              pct(r["unassisted_success_rate"]), pct(r.get("assisted_goal_reached_rate")),
+              pct(r.get("assisted_collision_free_rate")),
+              num(r.get("assisted_total_collisions"), 0), num(r["worst_case_collisions"], 0),
               num(r["assisted_mean_final_distance_mm"]),
-              num(r["assisted_mean_rms_deviation_mm"]), num(r["assisted_mean_k_n_n_per_m"], 0)]
-             for r in rows]
-    failed = [r for r in rows if r["status"] != "ok"]
+              num(r["assisted_mean_rms_deviation_mm"])]
+             for name, r in zip(names, rows, strict=True)]
+    failed = [(n, r) for n, r in zip(names, rows, strict=True) if r["status"] != "ok"]
+    figures = [cohort_chart_page(rows, names, len(failed))]
     per_page = int(0.80 / ROW_HEIGHT - 2)
-    figures = []
+    widths = [0.17, 0.08, 0.11, 0.05, 0.07, 0.07, 0.08, 0.08, 0.07, 0.07, 0.08, 0.07]
     for start in range(0, max(len(table), 1), per_page):
         fig = plt.figure(figsize=PAGE)
-        fig.text(0.04, 0.95, f"rlfd cohort summary: {len(rows)} session(s), "
-                 f"{len(failed)} failed", fontsize=15, weight="bold")
-        bottom = _table(fig, 0.04, 0.91, 0.92, columns, table[start:start + per_page],
-                        [0.16, 0.09, 0.06, 0.06, 0.09, 0.09, 0.09, 0.09, 0.09, 0.09, 0.09],
-                        font=7.5)
+        fig.text(0.04, 0.95, f"Sessions ({len(rows)}, {len(failed)} failed)", fontsize=13,
+                 weight="bold")
+        bottom = draw_table(fig, 0.04, 0.91, 0.92, columns, table[start:start + per_page],
+                            widths, font=7.0)
         if start + per_page >= len(table):
-            for i, r in enumerate(failed[:8]):
-                fig.text(0.04, bottom - 0.04 - 0.03 * i,
-                         f"{Path(r['session_file']).name}: {r['error'][:150]}",
+            for i, (name, r) in enumerate(failed[:8]):
+                fig.text(0.04, bottom - 0.04 - 0.03 * i, f"{name}: {r['error'][:150]}",
                          fontsize=8, color="tab:red")
         figures.append(fig)
+    origins = {r.get("data_origin") for r in rows if r.get("data_origin")}
+    origin = ("SIMULATED DATA: no person was measured" if origins == {"simulated"}
+              else "Includes SIMULATED data" if origins & {"simulated", "mixed"}
+              else "Measured data" if origins else "")
+    add_footers(figures, origin, "cohort")
     save_pages(figures, path)
     return len(figures)

@@ -1,12 +1,15 @@
-"""Figures like the paper's (Figs 7c, 8a, 8b-c), drawn with matplotlib's Agg backend.
+"""Figures like the paper's (Figs 7-10), drawn with matplotlib's Agg backend.
 
 Each ``plot_*`` function draws on given axes, so the PNGs of ``rlfd inspect --plot`` and the
-pages of ``rlfd report`` share them.
+pages of ``rlfd report`` share them. Conventions on every figure: positions in mm, the GMR
+mean (the robot's target) dashed red and no run ever red, wall collisions as yellow crosses
+where they happened, legends outside the data.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
@@ -15,22 +18,33 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.patches import Circle, Ellipse, Rectangle
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
 
 from rlfd_cli.errors import StorageError
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.files.session import SessionReader, TrialRecord
 from rlfd_cli.files.task import Task
-from rlfd_cli.geometry import wall_pieces
+from rlfd_cli.geometry import passage_normal, wall_contact, wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
 
 MM = 1000.0  # figures show positions in mm for readability; axis labels say so
 MAX_LINE_POINTS = 1500  # 1 kHz trajectories are drawn thinned to this: same picture, faster
-LEGEND = "lower right"  # empty in the workspace of the sample task; "best" costs ~0.1 s each
 DEMO_COLOUR = "0.25"
-MEAN_COLOUR = "tab:blue"
+BAND_COLOUR = "tab:blue"  # Fig. 8: the learnt mean and its band
+TARGET_COLOUR = "tab:red"  # the GMR mean as the robot's target (Figs 9, 10); no run is red
 WALL_COLOUR = "0.15"
+SIGMA_COLOUR = "tab:blue"
+STIFFNESS_COLOUR = "tab:red"
+COLLISION_STYLE = {"marker": "X", "ms": 11, "mfc": "gold", "mec": "black", "mew": 1.0,
+                   "ls": "none", "zorder": 6}
+#: Colours of individual runs: none of them is the target's red, B's green or B′'s purple.
+RUN_COLOURS = ("tab:blue", "tab:orange", "tab:brown", "tab:cyan", "tab:pink", "tab:olive",
+               "tab:gray", "navy")
+MANY_RUNS = 7  # from this many runs on, runs are drawn in one style with the median marked
+CORNER_TURN_DEG = 30.0  # a turn of the mean path by at least this much is a "corner"
+CORNER_RATE = 1.0  # rad/s: heading rate above which the mean path is turning
 
 
 def thin(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -50,34 +64,228 @@ def _ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float, **kwargs) -> Ellip
     return Ellipse(tuple(mean), width, height, angle=angle, **kwargs)
 
 
-def plot_demonstrations(ax: Axes, trials: Sequence[TrialRecord], gmm: GaussianMixture | None,
-                        title: str = "Demonstrations and GMM (x1-x2 projection)",
-                        task: Task | None = None) -> None:
-    """Trials as lines and each component's 2-sigma ellipse on the plane (Fig. 7c), over the
-    task when given."""
-    if task is not None:
-        plot_task(ax, task)
-    for i, trial in enumerate(trials):
-        (path,) = thin(trial.position)
-        ax.plot(path[:, 0] * MM, path[:, 1] * MM, color=DEMO_COLOUR, lw=1,
-                label="demonstrations" if i == 0 else None)
-    if gmm is not None:
-        colours = plt.get_cmap("tab10")
-        for i in range(gmm.n_components):
-            ax.add_patch(_ellipse(gmm.means[i, 1:] * MM, gmm.covariances[i, 1:, 1:] * MM * MM,
-                                  2.0, facecolor=colours(i % 10), alpha=0.3,
-                                  edgecolor=colours(i % 10), lw=1.5))
-            ax.annotate(f"{i + 1}\n{gmm.means[i, 0]:.1f} s", gmm.means[i, 1:] * MM,
-                        fontsize=7, ha="center", va="center")
+def fit_limits(ax: Axes, points: Sequence[np.ndarray], margin: float = 0.08) -> None:
+    """Axis limits (mm) that hold every point (m) with a margin, in equal aspect: the axes
+    box shrinks to the data's shape (anchored at its top), so no axis runs far beyond the
+    data; page layouts give each panel a box of about the data's shape."""
+    pts = np.vstack([np.asarray(p, dtype=float).reshape(-1, 2) for p in points]) * MM
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.size == 0:
+        return
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = np.maximum(hi - lo, 1.0)
+    lo, hi = lo - margin * span, hi + margin * span
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal", adjustable="box", anchor="N")
+
+
+def task_points(task: Task) -> list[np.ndarray]:
+    """A, B and B′ (m): what every path figure must show."""
+    return [np.asarray(task.start), np.asarray(task.goal.position), np.asarray(task.decoy)]
+
+
+# -- the task ---------------------------------------------------------------------------------
+def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
+    """The game (Fig. 7): workspace, walls with their openings, A, B with its tolerance, B′.
+    Limits are the workspace; callers may zoom with :func:`fit_limits`."""
+    (x_lo, x_hi), (y_lo, y_hi) = task.workspace.x1, task.workspace.x2
+    ax.add_patch(Rectangle((x_lo * MM, y_lo * MM), (x_hi - x_lo) * MM, (y_hi - y_lo) * MM,
+                           fill=False, ls="--", lw=0.8, edgecolor="0.6"))
+    for gap in task.gaps:
+        for piece in wall_pieces(gap):
+            ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color=WALL_COLOUR, lw=4,
+                    solid_capstyle="butt", zorder=3)
+        if labels:  # beside the middle of a solid piece, where no path goes
+            piece = wall_pieces(gap)[1]
+            middle = piece.mean(axis=0) * MM
+            normal = passage_normal(gap)
+            side = normal if normal @ np.array([1.0, 1.0]) > 0 else -normal
+            ax.annotate(f"gap {gap.name}", middle, fontsize=8, xytext=tuple(7 * side),
+                        textcoords="offset points", color=WALL_COLOUR, weight="bold",
+                        ha="left" if side[0] > 0.5 else "center",
+                        va="bottom" if side[1] > 0.5 else "center",
+                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
+                              "alpha": 0.8}, zorder=7, annotation_clip=True)
+    a, b, decoy = (np.asarray(p) * MM for p in task_points(task))
+    ax.plot(*a, "o", color="tab:green", ms=7, zorder=5)
+    ax.add_patch(Circle(tuple(b), task.goal.tolerance * MM, facecolor="tab:green", alpha=0.2,
+                        edgecolor="tab:green", zorder=2))
+    ax.plot(*b, "*", color="tab:green", ms=11, zorder=5)
+    ax.plot(*decoy, "x", color="tab:purple", ms=8, mew=2, zorder=5)
+    if labels:
+        box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}
+        ax.annotate("A", a, xytext=(-13, -4), textcoords="offset points", weight="bold",
+                    bbox=box, zorder=7)
+        ax.annotate("B", b, xytext=(-14, 6), textcoords="offset points", weight="bold",
+                    color="darkgreen", bbox=box, zorder=7)
+        ax.annotate("B′", decoy, xytext=(6, -12), textcoords="offset points",
+                    color="tab:purple", weight="bold", bbox=box, zorder=7)
+    ax.set_xlim(x_lo * MM, x_hi * MM)
+    ax.set_ylim(y_lo * MM, y_hi * MM)
+    ax.set_aspect("equal")
     ax.set_xlabel("x1 [mm]")
     ax.set_ylabel("x2 [mm]")
+    ax.grid(True, alpha=0.25)
+
+
+def task_legend_handles(task: Task | None) -> list:
     if task is None:
-        ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(title + (f", K = {gmm.n_components} (2-sigma ellipses)" if gmm else ""))
-    ax.legend(loc=LEGEND, fontsize=8)
+        return []
+    return [Line2D([], [], color=WALL_COLOUR, lw=4, label="walls (gaps open)"),
+            Line2D([], [], marker="o", color="tab:green", ls="none", label="A start"),
+            Line2D([], [], marker="*", color="tab:green", ms=10, ls="none",
+                   label=f"B goal (±{task.goal.tolerance * MM:g} mm)"),
+            Line2D([], [], marker="x", color="tab:purple", mew=2, ls="none",
+                   label="B′ where the patient aims")]
+
+
+# -- collisions -------------------------------------------------------------------------------
+def collision_points(path: np.ndarray, task: Task | None) -> np.ndarray:
+    """Where each collision episode began (m, shape (k, 2)): the first sample in contact
+    with a wall, or the start of a step through one (see rlfd_cli.geometry)."""
+    if task is None or path.shape[0] < 2:
+        return np.empty((0, 2))
+    found = []
+    for gap in task.gaps:
+        touching, steps = wall_contact(path, gap, task.handle_radius)
+        flag = touching.copy()
+        flag[:-1] |= steps
+        starts = np.flatnonzero(flag & ~np.r_[False, flag[:-1]])
+        found.extend(path[i] for i in starts)
+    return np.array(found).reshape(-1, 2)
+
+
+def mark_collisions(ax: Axes, paths: Sequence[np.ndarray], task: Task | None) -> int:
+    """Yellow crosses where collisions happened; returns how many were drawn."""
+    points = [collision_points(p, task) for p in paths]
+    points = np.vstack(points) if points else np.empty((0, 2))
+    if points.size:
+        ax.plot(points[:, 0] * MM, points[:, 1] * MM, **COLLISION_STYLE)
+    return int(points.shape[0])
+
+
+def collision_handle(count: int) -> Line2D:
+    return Line2D([], [], label=f"wall collision ({count})", **COLLISION_STYLE)
+
+
+# -- paths ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class PathStyle:
+    """How one path is drawn: its label (None: no legend entry), colour, width."""
+
+    label: str | None
+    colour: str
+    lw: float = 1.2
+    alpha: float = 1.0
+    zorder: float = 4
+
+
+def run_styles(labels: Sequence[str], median: int | None = None) -> list[PathStyle]:
+    """Distinct colours for a few paths; for many, one thin grey style and the median
+    (index ``median``) in blue, so a figure of 20 runs stays readable."""
+    n = len(labels)
+    if n < MANY_RUNS or median is None:
+        return [PathStyle(lab, RUN_COLOURS[i % len(RUN_COLOURS)]) for i, lab in
+                enumerate(labels)]
+    styles = [PathStyle(f"all {n} runs" if i == 0 else None, "0.55", lw=0.7, alpha=0.7,
+                        zorder=3) for i in range(n)]
+    styles[median] = PathStyle(f"median run: {labels[median]}", "tab:blue", lw=2.0, zorder=5)
+    if median == 0:
+        styles[1] = PathStyle(f"all {n} runs", "0.55", lw=0.7, alpha=0.7, zorder=3)
+    return styles
+
+
+def plot_paths(ax: Axes, paths: Sequence[np.ndarray], styles: Sequence[PathStyle],
+               task: Task | None, title: str, mean: np.ndarray | None = None,
+               end_markers: bool = False) -> list:
+    """Trajectories (n, 2) m over the task, the GMR mean when given, and the collisions;
+    returns the legend handles (the caller puts the legend where it fits)."""
+    if task is not None:
+        plot_task(ax, task)
+    handles: list = []
+    for path, style in zip(paths, styles, strict=True):
+        (drawn,) = thin(path)
+        (line,) = ax.plot(drawn[:, 0] * MM, drawn[:, 1] * MM, lw=style.lw, color=style.colour,
+                          alpha=style.alpha, zorder=style.zorder, label=style.label)
+        if end_markers and path.shape[0]:
+            ax.plot(path[-1, 0] * MM, path[-1, 1] * MM, "o", ms=5, color=style.colour,
+                    mec="black", mew=0.6, zorder=6)
+        if style.label:
+            handles.append(line)
+    if mean is not None:
+        (m,) = thin(mean)
+        (line,) = ax.plot(m[:, 0] * MM, m[:, 1] * MM, color=TARGET_COLOUR, lw=1.5, ls="--",
+                          label="GMR mean (the robot's target)", zorder=4)
+        handles.append(line)
+    count = mark_collisions(ax, paths, task)
+    if task is not None:
+        handles.append(collision_handle(count))
+        fit_limits(ax, [*paths, *task_points(task)] + ([mean] if mean is not None else []),
+                   margin=0.1)
+    else:
+        fit_limits(ax, list(paths))
+        ax.set_xlabel("x1 [mm]")
+        ax.set_ylabel("x2 [mm]")
+        ax.grid(True, alpha=0.3)
+    ax.set_title(title, fontsize=10)
+    return handles
+
+
+def median_index(values: Sequence[float | None]) -> int | None:
+    """Index of the median of the finite values (the lower one for an even count)."""
+    finite = [(v, i) for i, v in enumerate(values) if v is not None and np.isfinite(v)]
+    if not finite:
+        return None
+    finite.sort()
+    return finite[(len(finite) - 1) // 2][1]
+
+
+# -- Fig. 7c: the GMM -------------------------------------------------------------------------
+def plot_demonstrations(ax: Axes, trials: Sequence[TrialRecord], gmm: GaussianMixture | None,
+                        title: str = "Demonstrations and GMM", task: Task | None = None,
+                        n_std: float = 2.0) -> list:
+    """Trials as lines and each component's n-sigma ellipse on the plane (Fig. 7c), over the
+    task when given. Components are numbered in time order; the legend gives each one's
+    mean time. Returns the legend handles."""
+    if task is not None:
+        plot_task(ax, task)
+    handles: list = []
+    for i, trial in enumerate(trials):
+        (path,) = thin(trial.position)
+        (line,) = ax.plot(path[:, 0] * MM, path[:, 1] * MM, color=DEMO_COLOUR, lw=1,
+                          label="demonstrations" if i == 0 else None, zorder=4)
+        if i == 0:
+            handles.append(line)
+    points = [tr.position for tr in trials]
+    if gmm is not None:
+        colours = plt.get_cmap("tab10")
+        order = np.argsort(gmm.means[:, 0])
+        for number, i in enumerate(order, start=1):
+            colour = colours(number % 10)
+            mean, cov = gmm.means[i, 1:], gmm.covariances[i, 1:, 1:]
+            ax.add_patch(_ellipse(mean * MM, cov * MM * MM, n_std, facecolor=colour,
+                                  alpha=0.3, edgecolor=colour, lw=1.5, zorder=2))
+            ax.annotate(str(number), mean * MM, fontsize=7, ha="center", va="center",
+                        weight="bold", zorder=8,
+                        bbox={"boxstyle": "circle,pad=0.15", "fc": "white", "ec": colour})
+            handles.append(Patch(facecolor=colour, alpha=0.5, edgecolor=colour,
+                                 label=f"{number}: mean time {gmm.means[i, 0]:.1f} s"))
+            values, vectors = np.linalg.eigh(cov)
+            reach = n_std * np.sqrt(np.maximum(values, 0.0))[:, None] * vectors.T
+            points.append(np.vstack([mean + reach, mean - reach]))
+    if task is not None:
+        points += task_points(task)
+    fit_limits(ax, points, margin=0.04)
+    ax.set_xlabel("x1 [mm]")
+    ax.set_ylabel("x2 [mm]")
+    ax.set_title(title + (f", K = {gmm.n_components} Gaussians ({n_std:g}σ ellipses)"
+                          if gmm else ""), fontsize=10)
     ax.grid(True, alpha=0.3)
+    return handles
 
 
+# -- Fig. 8a: the mean path and its band ------------------------------------------------------
 def band_edges(schedule: Schedule, n_std: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
     """The two edges (n, 2) m of the n-sigma band across the mean path: mu +- n sqrt(v^T S v)
     v, with v the unit normal of the path at each tick (from theta, eq. 6)."""
@@ -87,111 +295,153 @@ def band_edges(schedule: Schedule, n_std: float = 3.0) -> tuple[np.ndarray, np.n
     return schedule.mu + offset, schedule.mu - offset
 
 
+def spaced_labels(points: np.ndarray, min_gap: float) -> list[int]:
+    """Indices of the points to label so that no two labels are closer than ``min_gap``
+    (same unit as the points), keeping the first."""
+    kept: list[int] = []
+    for i, p in enumerate(points):
+        if all(np.hypot(*(p - points[j])) >= min_gap for j in kept):
+            kept.append(i)
+    return kept
+
+
 def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = (),
-                  n_std: float = 3.0, ellipses_every: float = 1.0) -> None:
+                  n_std: float = 3.0, ellipses_every: float = 1.0,
+                  task: Task | None = None) -> list:
     """GMR mean path with its n-sigma band across the path, and full n-sigma ellipses every
-    ``ellipses_every`` s (Fig. 8a)."""
-    left, right = band_edges(schedule, n_std)
-    outline = np.vstack([left, right[::-1]]) * MM
-    ax.fill(outline[:, 0], outline[:, 1], color=MEAN_COLOUR, alpha=0.18, lw=0,
-            label=f"{n_std:g}-sigma band across the path")
-    step = max(1, round(ellipses_every / schedule.dt))
-    for i in range(0, schedule.t.shape[0], step):
-        ax.add_patch(_ellipse(schedule.mu[i] * MM, schedule.sigma[i] * MM * MM, n_std,
-                              facecolor="none", edgecolor=MEAN_COLOUR, lw=0.8, alpha=0.8))
-        ax.annotate(f"{schedule.t[i]:.0f} s", schedule.mu[i] * MM, fontsize=7,
-                    xytext=(4, -10), textcoords="offset points", color=MEAN_COLOUR)
-    for i, trial in enumerate(trials):
-        (path,) = thin(trial.position)
-        ax.plot(path[:, 0] * MM, path[:, 1] * MM, color=DEMO_COLOUR,
-                lw=0.6, alpha=0.7, label="demonstrations" if i == 0 else None)
-    (mean,) = thin(schedule.mu)
-    ax.plot(mean[:, 0] * MM, mean[:, 1] * MM, color=MEAN_COLOUR, lw=2,
-            label="GMR mean")
-    ax.set_xlabel("x1 [mm]")
-    ax.set_ylabel("x2 [mm]")
-    ax.set_aspect("equal", adjustable="datalim")
-    ax.set_title(f"GMR mean, {n_std:g}-sigma band (ellipses every {ellipses_every:g} s)")
-    ax.legend(loc=LEGEND, fontsize=8)
-    ax.grid(True, alpha=0.3)
-
-
-def plot_sigma_and_stiffness(ax: Axes, schedule: Schedule, axis: str) -> None:
-    """sigma_axis (mm, left) and k_axis (N/m, right) over time (Fig. 8b for "t", 8c for "n")."""
-    name = {"t": "tangential", "n": "normal"}[axis]
-    sigma = getattr(schedule, f"sigma_{axis}") * MM
-    k = getattr(schedule, f"k_{axis}")
-    t, sigma, k = thin(schedule.t, sigma, k)
-    ax.plot(t, sigma, color="tab:blue", lw=1.5)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"sigma_{axis} [mm]", color="tab:blue")
-    ax.tick_params(axis="y", colors="tab:blue")
-    ax.set_ylim(bottom=0)
-    ax.grid(True, alpha=0.3)
-    right = ax.twinx()
-    right.plot(t, k, color="tab:red", lw=1.5)
-    right.axhline(schedule.k_max, color="tab:red", ls=":", lw=1)
-    right.text(schedule.t[-1], schedule.k_max, " k_max", color="tab:red", fontsize=7,
-               va="bottom", ha="right")
-    right.set_ylabel(f"k_{axis} [N/m]", color="tab:red")
-    right.tick_params(axis="y", colors="tab:red")
-    right.set_ylim(0, schedule.k_max * 1.1)
-    ax.set_title(f"{name.capitalize()}: sigma_{axis} (blue) and k_{axis} = "
-                 f"min(f_max / 3 sigma_{axis}, k_max) (red)", fontsize=10)
-
-
-def plot_task(ax: Axes, task: Task) -> None:
-    """The game (Fig. 7): workspace, walls with their openings, A, B with its tolerance, B'."""
-    (x_lo, x_hi), (y_lo, y_hi) = task.workspace.x1, task.workspace.x2
-    ax.add_patch(Rectangle((x_lo * MM, y_lo * MM), (x_hi - x_lo) * MM, (y_hi - y_lo) * MM,
-                           fill=False, ls="--", lw=0.8, edgecolor="0.6"))
-    for gap in task.gaps:
-        for piece in wall_pieces(gap):
-            ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color=WALL_COLOUR, lw=4,
-                    solid_capstyle="butt")
-        ax.annotate(f"gap {gap.name}", np.asarray(gap.centre) * MM, fontsize=9,
-                    xytext=(8, 8), textcoords="offset points", color=WALL_COLOUR,
-                    weight="bold")
-    a, b, decoy = (np.asarray(p) * MM for p in (task.start, task.goal.position, task.decoy))
-    ax.plot(*a, "o", color="tab:green", ms=8)
-    ax.annotate("A", a, xytext=(-14, -4), textcoords="offset points", weight="bold")
-    ax.add_patch(Circle(tuple(b), task.goal.tolerance * MM, facecolor="tab:green", alpha=0.25,
-                        edgecolor="tab:green"))
-    ax.plot(*b, "*", color="tab:green", ms=12)
-    ax.annotate("B", b, xytext=(6, 6), textcoords="offset points", weight="bold")
-    ax.plot(*decoy, "x", color="tab:purple", ms=9, mew=2)
-    ax.annotate("B'", decoy, xytext=(6, -12), textcoords="offset points", color="tab:purple",
-                weight="bold")
-    ax.set_xlim(x_lo * MM, x_hi * MM)
-    ax.set_ylim(y_lo * MM, y_hi * MM)
-    ax.set_aspect("equal")
-    ax.set_xlabel("x1 [mm]")
-    ax.set_ylabel("x2 [mm]")
-    ax.grid(True, alpha=0.25)
-
-
-def plot_paths(ax: Axes, paths: Sequence[tuple[str, np.ndarray]], task: Task | None,
-               title: str, mean: np.ndarray | None = None,
-               colours: Sequence[str] | None = None) -> None:
-    """Trajectories (label, (n, 2) m) over the task, with the GMR mean path when given."""
+    ``ellipses_every`` s (Fig. 8a), over the task when given. Returns legend handles."""
     if task is not None:
         plot_task(ax, task)
-    for k, (label, path) in enumerate(paths):
-        colour = colours[k] if colours else None
-        (path,) = thin(path)
-        ax.plot(path[:, 0] * MM, path[:, 1] * MM, lw=1.2, label=label, color=colour)
-    if mean is not None:
-        (mean,) = thin(mean)
-        ax.plot(mean[:, 0] * MM, mean[:, 1] * MM, color="tab:red", lw=1.5, ls="--",
-                label="GMR mean (target)")
-    if task is None:
-        ax.set_aspect("equal", adjustable="datalim")
-        ax.set_xlabel("x1 [mm]")
-        ax.set_ylabel("x2 [mm]")
-        ax.grid(True, alpha=0.3)
-    ax.set_title(title)
-    if paths or mean is not None:
-        ax.legend(loc=LEGEND, fontsize=7)
+    left, right = band_edges(schedule, n_std)
+    outline = np.vstack([left, right[::-1]]) * MM
+    band = ax.fill(outline[:, 0], outline[:, 1], color=BAND_COLOUR, alpha=0.25, lw=0,
+                   label=f"{n_std:g}σ band across the path", zorder=2)[0]
+    step = max(1, round(ellipses_every / schedule.dt))
+    ticks = np.arange(0, schedule.t.shape[0], step)
+    for i in ticks:
+        ax.add_patch(_ellipse(schedule.mu[i] * MM, schedule.sigma[i] * MM * MM, n_std,
+                              facecolor="none", edgecolor=BAND_COLOUR, lw=0.6, alpha=0.6,
+                              zorder=3))
+    handles = [band]
+    for i, trial in enumerate(trials):
+        (path,) = thin(trial.position)
+        (line,) = ax.plot(path[:, 0] * MM, path[:, 1] * MM, color=DEMO_COLOUR, lw=0.6,
+                          alpha=0.6, label="demonstrations" if i == 0 else None, zorder=3)
+        if i == 0:
+            handles.append(line)
+    (mean,) = thin(schedule.mu)
+    handles.append(ax.plot(mean[:, 0] * MM, mean[:, 1] * MM, color=BAND_COLOUR, lw=2,
+                           label="GMR mean", zorder=4)[0])
+    handles.append(Patch(facecolor="none", edgecolor=BAND_COLOUR,
+                         label=f"{n_std:g}σ ellipse every {ellipses_every:g} s"))
+    points = [left, right, *(tr.position for tr in trials)]
+    if task is not None:
+        points += task_points(task)
+    fit_limits(ax, points, margin=0.05)
+    # time labels: beside the band (along the normal, outside it), never two on one spot
+    x_span = np.diff(ax.get_xlim())[0]
+    normal = np.column_stack([-np.sin(schedule.theta), np.cos(schedule.theta)])
+    at = (left[ticks] + 0.004 * normal[ticks]) * MM
+    for k in spaced_labels(at, 0.045 * x_span):
+        i = ticks[k]
+        ax.annotate(f"{schedule.t[i]:.0f} s", at[k], fontsize=7, color="navy", ha="center",
+                    va="center", zorder=8,
+                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
+                          "alpha": 0.85})
+    ax.set_xlabel("x1 [mm]")
+    ax.set_ylabel("x2 [mm]")
+    ax.set_title(f"(a) GMR mean and its {n_std:g}σ band", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    return handles
+
+
+# -- Fig. 8b-c: sigma and stiffness -----------------------------------------------------------
+@dataclass(frozen=True)
+class Corner:
+    """A span of time where the mean path turns by ``turn_deg`` degrees."""
+
+    start_s: float
+    end_s: float
+    turn_deg: float
+
+
+def corners(schedule: Schedule) -> list[Corner]:
+    """Spans where the GMR mean's heading changes faster than CORNER_RATE and by at least
+    CORNER_TURN_DEG in total, while it moves (heading is meaningless at rest)."""
+    t = schedule.t
+    if t.shape[0] < 3:
+        return []
+    heading = np.unwrap(schedule.theta)
+    rate = np.abs(np.gradient(heading, t))
+    speed = np.linalg.norm(np.gradient(schedule.mu, t, axis=0), axis=1)
+    turning = (rate > CORNER_RATE) & (speed > 0.1 * speed.max())
+    edges = np.flatnonzero(np.diff(np.r_[0, turning.astype(int), 0]))
+    found = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        turn = float(np.degrees(abs(heading[b - 1] - heading[a])))
+        if turn >= CORNER_TURN_DEG:
+            found.append(Corner(float(t[a]), float(t[b - 1]), turn))
+    return found
+
+
+def arrival_time(schedule: Schedule, slow: float = 0.15) -> float | None:
+    """When the GMR mean comes to rest for good (speed below ``slow`` of its peak until the
+    end), or None if it is still moving at the end."""
+    t = schedule.t
+    if t.shape[0] < 3:
+        return None
+    speed = np.linalg.norm(np.gradient(schedule.mu, t, axis=0), axis=1)
+    moving = np.flatnonzero(speed >= slow * speed.max())
+    if moving.size == 0 or moving[-1] >= t.shape[0] - 1:
+        return None
+    return float(t[moving[-1] + 1])
+
+
+def mark_corners(ax: Axes, spans: Sequence[Corner], label: bool) -> None:
+    for c in spans:
+        ax.axvspan(c.start_s, c.end_s, color="0.85", zorder=0)
+        if label:
+            ax.text((c.start_s + c.end_s) / 2, 0.03, f"corner\n{c.turn_deg:.0f}°",
+                    transform=ax.get_xaxis_transform(), fontsize=7, ha="center",
+                    va="bottom", color="0.3")
+
+
+def plot_sigma(ax: Axes, schedule: Schedule, axis: str) -> None:
+    """sigma_axis (mm) over time: how much the demonstrations varied (Fig. 8b/c, top)."""
+    sigma = getattr(schedule, f"sigma_{axis}") * MM
+    t, sigma = thin(schedule.t, sigma)
+    ax.plot(t, sigma, color=SIGMA_COLOUR, lw=1.5, label=f"σ_{axis}")
+    ax.set_ylabel(f"σ_{axis} [mm]")
+    ax.set_ylim(0, max(float(sigma.max()) * 1.15, 1e-3))
+    ax.grid(True, alpha=0.3)
+
+
+def plot_stiffness(ax: Axes, schedule: Schedule, axis: str) -> None:
+    """k_axis (N/m) over time with the k_max cap (Fig. 8b/c, bottom); the cap is named in
+    the legend, not on the curve."""
+    k = getattr(schedule, f"k_{axis}")
+    t, k = thin(schedule.t, k)
+    ax.plot(t, k, color=STIFFNESS_COLOUR, lw=1.5,
+            label=f"k_{axis} = min(f_max / 3σ_{axis}, k_max)")
+    ax.axhline(schedule.k_max, color=STIFFNESS_COLOUR, ls=":", lw=1,
+               label=f"k_max = {schedule.k_max:g} N/m")
+    ax.set_ylabel(f"k_{axis} [N/m]")
+    ax.set_ylim(0, schedule.k_max * 1.45)
+    ax.set_xlabel("time [s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=6.5, framealpha=0.9)
+
+
+def plot_sigma_and_stiffness(top: Axes, bottom: Axes, schedule: Schedule, axis: str,
+                             title: str) -> None:
+    """Fig. 8b (axis "t") or 8c ("n"): sigma on ``top``, stiffness on ``bottom``, corners
+    shaded on both."""
+    plot_sigma(top, schedule, axis)
+    plot_stiffness(bottom, schedule, axis)
+    spans = corners(schedule)
+    mark_corners(top, spans, label=False)
+    mark_corners(bottom, spans, label=True)
+    top.set_title(title, fontsize=10)
 
 
 def gap_times(schedule: Schedule, task: Task) -> dict[str, float]:
@@ -203,23 +453,28 @@ def gap_times(schedule: Schedule, task: Task) -> dict[str, float]:
     return out
 
 
+def mark_gap_times(ax: Axes, times: dict[str, float], label: bool = True) -> None:
+    for name, value in times.items():
+        ax.axvline(value, color=WALL_COLOUR, ls=":", lw=1)
+        if label:  # inside the top of the axes, clear of the title
+            ax.text(value, 0.98, f"t_{name}", transform=ax.get_xaxis_transform(), fontsize=7,
+                    va="top", ha="center", color=WALL_COLOUR, zorder=8,
+                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none"})
+
+
+# -- Fig. 9b-c --------------------------------------------------------------------------------
 def normal_components(t: np.ndarray, force: np.ndarray, position: np.ndarray,
                       schedule: Schedule) -> tuple[np.ndarray, np.ndarray]:
     """Force (N) and velocity (m/s) along the path's normal at each run tick (Fig. 9b-c);
-    after the schedule's end its final direction is used."""
+    after the schedule's end its final direction is used. The normal is the tangent turned
+    by +90°, i.e. positive to the left of the direction of travel."""
     idx = np.minimum(np.arange(t.shape[0]), schedule.theta.shape[0] - 1)
     normal = np.column_stack([-np.sin(schedule.theta[idx]), np.cos(schedule.theta[idx])])
     velocity = np.gradient(position, t, axis=0) if t.shape[0] > 1 else np.zeros_like(position)
     return np.einsum("ni,ni->n", force, normal), np.einsum("ni,ni->n", velocity, normal)
 
 
-def mark_gap_times(ax: Axes, times: dict[str, float]) -> None:
-    for name, value in times.items():
-        ax.axvline(value, color=WALL_COLOUR, ls=":", lw=1)
-        ax.text(value, 1.0, f" t_{name}", transform=ax.get_xaxis_transform(), fontsize=8,
-                va="top", color=WALL_COLOUR)
-
-
+# -- inspect --plot ---------------------------------------------------------------------------
 def save_figure(fig: plt.Figure, path: Path) -> Path:
     """Write a PNG atomically (temp file + rename) and close the figure."""
     try:
@@ -239,18 +494,22 @@ def write_session_figures(reader: SessionReader, folder: Path) -> list[Path]:
     trials = reader.trials()
     model = reader.model() if reader.has_model() else None
     written = []
-    fig, ax = plt.subplots(figsize=(7, 6))
-    plot_demonstrations(ax, trials, model.gmm if model else None)
-    fig.subplots_adjust(left=0.12, right=0.97, bottom=0.09, top=0.93)
+    fig, ax = plt.subplots(figsize=(8, 6))
+    handles = plot_demonstrations(ax, trials, model.gmm if model else None)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=7)
+    fig.subplots_adjust(left=0.1, right=0.75, bottom=0.09, top=0.93)
     written.append(save_figure(fig, folder / "fig7c_demonstrations_gmm.png"))
     if model is not None:
-        fig, ax = plt.subplots(figsize=(7, 6))
-        plot_gmr_band(ax, model.schedule, trials)
-        fig.subplots_adjust(left=0.12, right=0.97, bottom=0.09, top=0.93)
+        fig, ax = plt.subplots(figsize=(8, 6))
+        handles = plot_gmr_band(ax, model.schedule, trials)
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=7)
+        fig.subplots_adjust(left=0.1, right=0.75, bottom=0.09, top=0.93)
         written.append(save_figure(fig, folder / "fig8a_gmr_band.png"))
-        fig, axes = plt.subplots(2, 1, figsize=(8, 7), sharex=True)
-        plot_sigma_and_stiffness(axes[0], model.schedule, "t")
-        plot_sigma_and_stiffness(axes[1], model.schedule, "n")
-        fig.subplots_adjust(left=0.1, right=0.88, bottom=0.08, top=0.95, hspace=0.3)
+        fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+        for col, axis in enumerate(("t", "n")):
+            name = {"t": "(b) Tangential", "n": "(c) Normal"}[axis]
+            plot_sigma_and_stiffness(axes[0, col], axes[1, col], model.schedule, axis, name)
+        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.09, top=0.94, hspace=0.15,
+                            wspace=0.25)
         written.append(save_figure(fig, folder / "fig8bc_sigma_stiffness.png"))
     return written

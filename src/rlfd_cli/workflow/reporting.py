@@ -27,14 +27,22 @@ from rlfd_cli.files.session_store import utc_now
 from rlfd_cli.files.task import Task, task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.metrics import trajectory_metrics
+from rlfd_cli.workflow.conditions import data_origin, run_conditions
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.summary import model_summary
 
 REPORT_FORMAT = "rlfd-report"
 REPORT_VERSION = 1
 RUN_OUTCOME_KEYS = ("mode", "seed", "run_index", "fit_id", "success", "collisions",
-                    "collisions_by_gap", "passed", "goal_reached", "final_distance_m",
-                    "stop_reason", "stop_time_s", "worst_case_force_tn", "safety_events")
+                    "collisions_by_gap", "passed", "passed_in_order", "goal_reached",
+                    "final_distance_m", "left_workspace", "stop_reason", "stop_time_s",
+                    "worst_case_force_tn", "safety_events")
+#: Safety settings of a run that define its condition with the fit (``limits`` attribute);
+#: ``k_max`` and the workspace come with the model and the task.
+CONDITION_LIMITS = ("stiffness_rise_limit", "max_speed", "force_trip")
+#: Run attributes that, when a run has them, are part of its condition too (an energy tank,
+#: a handle other than the default).
+CONDITION_EXTRAS = ("tank", "energy_tank", "handle")
 
 
 @dataclass
@@ -90,10 +98,17 @@ def _group_summary(entries: list[dict[str, Any]]) -> dict[str, Any] | None:
         values = [e["metrics"].get(key) for e in entries if e["metrics"].get(key) is not None]
         return float(np.mean(values)) if values else None
 
+    def rate(test) -> float | None:
+        return float(np.mean([bool(test(o)) for o in known])) if known else None
+
     return {
         "n": len(entries),
-        "success_rate": (float(np.mean([bool(o["success"]) for o in known])) if known
-                         else None),
+        "success_rate": rate(lambda o: o["success"]),
+        "goal_reached_rate": rate(lambda o: o.get("goal_reached")),
+        "collision_free_rate": rate(lambda o: o.get("collisions", 0) == 0),
+        "total_collisions": sum(int(o.get("collisions", 0)) for o in known) if known else None,
+        "protective_stops": sum(o.get("stop_reason", "none") not in ("none", None)
+                                for o in outcomes),
         "mean_collisions": (float(np.mean([o["collisions"] for o in known])) if known
                             else None),
         "mean_final_distance_m": (float(np.mean([o["final_distance_m"] for o in known]))
@@ -128,6 +143,9 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
     alone = [_trial_entry(tr, task, model) for tr in data.unassisted]
     runs = [_run_entry(run, task, models.get(str(run.attrs.get("fit_id")), model))
             for run in data.runs]
+    conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
+    for entry, run in zip(runs, data.runs, strict=True):
+        entry["condition"] = conditions.of_run[run.name]
     patient_runs = [r for r in runs if r.get("mode") == "patient"]
     worst = [r for r in runs if r.get("mode") == "worst_case"]
     doc: dict[str, Any] = {
@@ -142,8 +160,10 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
             "rlfd_version": attrs.get("rlfd_version"), "format_version":
                 attrs.get("format_version"), "audit_entries": len(audit),
         },
+        "data_origin": data_origin(data.demonstrations + data.unassisted, data.runs),
         "profile": {**profile.model_dump(), "source": profile_attrs.get("source")},
         "task": task.model_dump() if task else None,
+        "conditions": conditions.table,
         "model": model_summary(model) if model else None,
         "demonstrations": demos,
         "unassisted": alone,
@@ -153,5 +173,10 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
                        "unassisted": _group_summary(alone),
                        "assisted": _group_summary(patient_runs),
                        "worst_case": _group_summary(worst)},
+        "comparison_by_condition": [
+            {"condition": c["id"],
+             "assisted": _group_summary([r for r in patient_runs if r["condition"] == c["id"]]),
+             "worst_case": _group_summary([r for r in worst if r["condition"] == c["id"]])}
+            for c in conditions.table],
     }
     return doc, data

@@ -1,0 +1,84 @@
+"""The first page of the cohort PDF: each patient's sessions over time, assisted success
+and wall collisions, so progress (or its absence) shows at a glance."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.dates as mdates
+import matplotlib.pyplot as plt
+from matplotlib.ticker import MaxNLocator
+
+from rlfd_cli.report.figure_pages import PAGE
+from rlfd_cli.report.figures import RUN_COLOURS
+
+
+def _when(text: str | None) -> datetime | None:
+    if not text:
+        return None
+    try:
+        return datetime.fromisoformat(text.replace("Z", "+00:00"))
+    except ValueError:
+        return None
+
+
+def patient_series(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
+    """Reported sessions with assisted runs, by patient, in time order of creation."""
+    series: dict[str, list[dict[str, Any]]] = {}
+    for r in rows:
+        when = _when(r.get("created_utc"))
+        if r["status"] != "ok" or when is None or not r.get("n_assisted"):
+            continue
+        series.setdefault(r["patient_id"] or "?", []).append({**r, "_when": when})
+    for points in series.values():
+        points.sort(key=lambda p: p["_when"])
+    return series
+
+
+def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], failed: int) -> plt.Figure:
+    fig = plt.figure(figsize=PAGE)
+    fig.text(0.04, 0.95, f"rlfd cohort summary: {len(rows)} session(s), {failed} failed",
+             fontsize=15, weight="bold")
+    series = patient_series(rows)
+    top = fig.add_axes((0.07, 0.53, 0.70, 0.34))
+    bottom = fig.add_axes((0.07, 0.12, 0.70, 0.34), sharex=top)
+    label_of = {r["session_file"]: n for r, n in zip(rows, names, strict=True)}
+    for k, (patient, points) in enumerate(sorted(series.items())):
+        colour = RUN_COLOURS[k % len(RUN_COLOURS)]
+        when = [p["_when"] for p in points]
+        success = [100 * (p["assisted_success_rate"] or 0.0) for p in points]
+        collisions = [p.get("assisted_total_collisions") or 0 for p in points]
+        top.plot(when, success, "o-", color=colour, label=f"patient {patient}")
+        bottom.plot(when, collisions, "s-", color=colour, label=f"patient {patient}")
+        if len(rows) <= 12:  # name the points; stagger labels of sessions at one time
+            for i, (p, y) in enumerate(zip(points, success, strict=True)):
+                top.annotate(label_of[p["session_file"]], (p["_when"], y), fontsize=6.5,
+                             xytext=(4, -10 - 9 * (i % 4)), textcoords="offset points",
+                             color=colour)
+    top.set_ylabel("assisted runs that reached B\nwithout a wall collision [%]")
+    top.set_ylim(-5, 105)
+    bottom.set_ylabel("wall collisions in\nassisted runs (count)")
+    most = max((p.get("assisted_total_collisions") or 0 for ps in series.values()
+                for p in ps), default=0)
+    bottom.set_ylim(-0.5, max(most, 1) + 0.5)
+    bottom.yaxis.set_major_locator(MaxNLocator(integer=True))
+    bottom.set_xlabel("session created (UTC)")
+    locator = mdates.AutoDateLocator(maxticks=8)
+    bottom.xaxis.set_major_locator(locator)
+    bottom.xaxis.set_major_formatter(mdates.ConciseDateFormatter(locator))
+    for ax in (top, bottom):
+        ax.grid(True, alpha=0.3)
+    top.tick_params(labelbottom=False)
+    if series:
+        top.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    else:
+        top.text(0.5, 0.5, "no reported session has assisted runs", ha="center",
+                 transform=top.transAxes, color="0.4")
+    fig.text(0.79, 0.40, "One point per session with\nassisted runs; lines join a\n"
+             "patient's sessions in the order\nthey were created. The table\non the next "
+             "page lists every\nsession.", fontsize=8.5, va="top")
+    return fig

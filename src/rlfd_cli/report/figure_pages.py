@@ -1,0 +1,231 @@
+"""The figure pages of the session report: Figs 7-10 of the paper, from one session."""
+
+from __future__ import annotations
+
+import textwrap
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from rlfd_cli.files.session import RunRecord
+from rlfd_cli.report.figures import (
+    MM,
+    PathStyle,
+    arrival_time,
+    corners,
+    gap_times,
+    mark_gap_times,
+    median_index,
+    normal_components,
+    plot_demonstrations,
+    plot_gmr_band,
+    plot_paths,
+    plot_sigma_and_stiffness,
+    run_styles,
+    task_legend_handles,
+    thin,
+)
+from rlfd_cli.workflow.reporting import ReportData
+
+PAGE = (11.69, 8.27)  # A4 landscape, inches
+WORST_COLOURS = ("tab:blue", "tab:orange", "tab:cyan", "tab:brown")  # none is the mean's red
+
+
+def _legend_below(ax, handles: list, ncol: int = 2) -> None:
+    if handles:
+        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13),
+                  fontsize=7, ncol=ncol, frameon=False)
+
+
+def demonstration_page(data: ReportData) -> plt.Figure:
+    fig = plt.figure(figsize=PAGE)
+    fig.suptitle("Fig. 7 - The task, the patient alone, the demonstrations and the GMM",
+                 fontsize=13, weight="bold")
+    left_w = 0.27
+    rows = [(0.55, 0.33), (0.10, 0.33)] if data.unassisted else [(0.10, 0.78)]
+    if data.unassisted:
+        ax = fig.add_axes((0.05, rows[0][0], left_w, rows[0][1]))
+        paths = [tr.position for tr in data.unassisted]
+        styles = run_styles([tr.name for tr in data.unassisted])
+        handles = plot_paths(ax, paths, styles, data.task,
+                             "(a) Patient alone (aims at B′)")
+        ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+                  frameon=False)
+    ax = fig.add_axes((0.05, rows[-1][0], left_w, rows[-1][1]))
+    paths = [tr.position for tr in data.demonstrations]
+    handles = plot_paths(ax, paths, run_styles([tr.name for tr in data.demonstrations]),
+                         data.task, "(b) Demonstrations (therapist with patient)")
+    ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
+              frameon=False)
+    ax = fig.add_axes((0.43, 0.20, 0.54, 0.68))
+    handles = plot_demonstrations(ax, data.demonstrations,
+                                  data.model.gmm if data.model else None, title="(c) GMM",
+                                  task=data.task)
+    _legend_below(ax, handles, ncol=3)
+    if data.model is not None:
+        note = ("(c) Each ellipse spans 2 standard deviations (2σ) of one Gaussian, so that "
+                "neighbouring components stay apart; the 3σ band of the path learnt from "
+                "them is in Fig. 8 (a).")
+        for i, line in enumerate(textwrap.wrap(note, 120)):
+            fig.text(0.43, 0.07 - 0.02 * i, line, fontsize=8)
+    return fig
+
+
+def schedule_page(data: ReportData) -> plt.Figure:
+    schedule = data.model.schedule
+    fig = plt.figure(figsize=PAGE)
+    fig.suptitle("Fig. 8 - What was learnt: the mean path, its variability, the stiffness",
+                 fontsize=13, weight="bold")
+    ax = fig.add_axes((0.06, 0.30, 0.39, 0.58))
+    handles = plot_gmr_band(ax, schedule, data.demonstrations, task=data.task)
+    _legend_below(ax, handles + task_legend_handles(data.task)[:1])
+    times = gap_times(schedule, data.task) if data.task else {}
+    for col, (axis, title) in enumerate((("t", "(b) Tangential (along the path)"),
+                                         ("n", "(c) Normal (across the path)"))):
+        x = 0.52 + col * 0.25
+        top = fig.add_axes((x, 0.60, 0.21, 0.28))
+        bottom = fig.add_axes((x, 0.25, 0.21, 0.32), sharex=top)
+        plot_sigma_and_stiffness(top, bottom, schedule, axis, title)
+        top.tick_params(labelbottom=False)
+        mark_gap_times(top, times)
+        mark_gap_times(bottom, times, label=False)
+    notes = [
+        "Top: σ, how much the demonstrations varied at each moment; bottom: the stiffness "
+        "k = f_max / (3σ), capped at k_max, so the robot holds firmly where the therapist "
+        "varied little. Dotted lines: t_C, t_D, when the mean path is in gap C and gap D.",
+    ]
+    spans = corners(schedule)
+    if spans:
+        where = ", ".join(f"t ≈ {(c.start_s + c.end_s) / 2:.1f} s ({c.turn_deg:.0f}°)"
+                          for c in spans)
+        notes.append(
+            f"Grey: the mean path turns a corner ({where}). There the tangent and normal "
+            "directions turn with the path, so spread that was across the path becomes "
+            "along it and σ_t, σ_n change within a fraction of a second; short peaks of "
+            "k_t there come from this turn of the frame, not from a narrower passage.")
+    arrival = arrival_time(schedule)
+    if arrival is not None:
+        after = schedule.t >= arrival
+        peak = float(schedule.k_t[after].max())
+        if peak > 1.5 * float(np.median(schedule.k_t)):
+            notes.append(
+                f"From t ≈ {arrival:.1f} s the mean path comes to rest at B: every "
+                "demonstration ends there, so σ_t shrinks and k_t rises (to "
+                f"{peak:.0f} N/m) to hold the patient at the goal.")
+    y = 0.15
+    for note in notes:
+        for line in textwrap.wrap(note, 160):
+            fig.text(0.05, y, line, fontsize=8)
+            y -= 0.022
+    return fig
+
+
+def _median_by(runs: list[RunRecord], metric: dict[str, float | None]) -> int | None:
+    return median_index([metric.get(r.name) for r in runs])
+
+
+def assisted_page(data: ReportData, runs: list[RunRecord],
+                  rms: dict[str, float | None]) -> plt.Figure:
+    """Fig. 9: paths (many runs in one style, the median by RMS deviation marked), normal
+    force and normal velocity. ``rms`` maps run name to its RMS deviation (m)."""
+    schedule = data.model.schedule
+    fig = plt.figure(figsize=PAGE)
+    fig.suptitle(f"Fig. 9 - Assisted runs ({len(runs)}): paths, normal force and normal "
+                 "velocity", fontsize=13, weight="bold")
+    median = _median_by(runs, rms)
+    labels = [f"{r.name} ({'success' if r.attrs.get('success') else 'failed'})" for r in runs]
+    styles = run_styles(labels, median)
+    ax = fig.add_axes((0.05, 0.24, 0.36, 0.64))
+    handles = plot_paths(ax, [r.arrays["position"] for r in runs], styles, data.task,
+                         "(a) Assisted paths", mean=schedule.mu)
+    _legend_below(ax, handles)
+    if median is not None and len(runs) >= 7:
+        fig.text(0.05, 0.035, f"Median run: the run with the median RMS deviation from the "
+                 f"mean path ({rms[runs[median].name] * MM:.1f} mm).", fontsize=8)
+    ax_f = fig.add_axes((0.50, 0.56, 0.46, 0.32))
+    ax_v = fig.add_axes((0.50, 0.12, 0.46, 0.32), sharex=ax_f)
+    for r, style in zip(runs, styles, strict=True):
+        a = r.arrays
+        if a["t"].shape[0] < 2:
+            continue
+        f_n, v_n = normal_components(a["t"], a["force"], a["position"], schedule)
+        t, f_n, v_n = thin(a["t"], f_n, v_n)
+        kwargs = {"lw": max(0.6, style.lw * 0.7), "color": style.colour, "alpha": style.alpha,
+                  "zorder": style.zorder}
+        ax_f.plot(t, f_n, **kwargs)
+        ax_v.plot(t, v_n * MM, **kwargs)
+    f_max = schedule.f_max
+    for sign in (1, -1):
+        ax_f.axhline(sign * f_max, color="0.3", ls=":", lw=1)
+    ax_f.set_ylabel("F_N [N]")
+    ax_f.set_title(f"(b) Patient's force across the path, F_N (dotted: ±f_max = {f_max:g} N)",
+                   fontsize=10)
+    ax_v.set_ylabel("v_N [mm/s]")
+    ax_v.set_title("(c) Handle velocity across the path, v_N", fontsize=10)
+    times = gap_times(schedule, data.task) if data.task else {}
+    for ax in (ax_f, ax_v):
+        ax.set_xlabel("time [s]")
+        ax.grid(True, alpha=0.3)
+        mark_gap_times(ax, times)
+    sign = ("Sign: F_N and v_N are positive to the left of the direction of travel (the "
+            "path's normal is its tangent turned by +90°). Colours as in (a).")
+    for i, line in enumerate(textwrap.wrap(sign, 100)):
+        fig.text(0.50, 0.05 - 0.018 * i, line, fontsize=8)
+    return fig
+
+
+def worst_case_page(data: ReportData, runs: list[RunRecord], doc_entries: dict[str, dict],
+                    tolerance_m: float | None) -> plt.Figure:
+    """Fig. 10: paths under a constant force of f_max, collisions marked, each run's final
+    distance to B and its share within the 3σ band as measured (no claim beyond them)."""
+    fig = plt.figure(figsize=PAGE)
+    f_max = data.model.schedule.f_max if data.model else float("nan")
+    fig.suptitle(f"Fig. 10 - Worst case: a constant force of f_max = {f_max:g} N in four "
+                 "directions", fontsize=13, weight="bold")
+    ax = fig.add_axes((0.05, 0.20, 0.50, 0.68))
+    colours = [WORST_COLOURS[i % len(WORST_COLOURS)] for i in range(len(runs))]
+    styles = []
+    for r, colour in zip(runs, colours, strict=True):
+        f_t, f_n = r.attrs.get("worst_case_force_tn", (np.nan, np.nan))
+        styles.append(PathStyle(f"{r.name}: F_T {f_t:+.2f} N, F_N {f_n:+.2f} N", colour,
+                                lw=1.3))
+    handles = plot_paths(ax, [r.arrays["position"] for r in runs], styles, data.task,
+                         "Paths under a constant tangent-normal force (dots: where each "
+                         "ended)", mean=data.model.schedule.mu if data.model else None,
+                         end_markers=True)
+    _legend_below(ax, handles)
+    notes = ("Each run replaces the patient by a constant force of magnitude f_max, the same "
+             "in the tangent-normal frame all along (paper, Fig. 10). The stiffness "
+             "k = f_max / (3σ) is chosen so that such a push holds the handle near the edge "
+             "of the demonstrated 3σ band wherever k is below k_max; below is what happened.")
+    y = 0.86
+    for line in textwrap.wrap(notes, 58):
+        fig.text(0.60, y, line, fontsize=9)
+        y -= 0.03
+    y -= 0.02
+    goal = f"the {tolerance_m * MM:g} mm goal tolerance" if tolerance_m else "the goal"
+    for r, colour in zip(runs, colours, strict=True):
+        e = doc_entries.get(r.name, {})
+        dist = r.attrs.get("final_distance_m")
+        reached = bool(r.attrs.get("goal_reached"))
+        n = int(r.attrs.get("collisions", 0))
+        share = (e.get("metrics") or {}).get("share_within_3sigma")
+        lines = [f"{r.name}: " + ("no wall collision" if n == 0 else
+                                  f"{n} wall collision{'s' if n != 1 else ''}"),
+                 ("   final distance to B: -" if dist is None or not np.isfinite(dist) else
+                  f"   final distance to B: {dist * MM:.1f} mm "
+                  f"({'within' if reached else 'outside'} {goal})")]
+        if share is not None:
+            lines.append(f"   {share * 100:.0f}% of samples within the 3σ band")
+        stop = r.attrs.get("stop_reason", "none")
+        if stop != "none":
+            lines.append(f"   protective stop: {stop.replace('_', ' ')}")
+        for line in lines:
+            fig.text(0.60, y, line, fontsize=9, color=colour if line == lines[0] else "0.1",
+                     weight="bold" if line == lines[0] else "normal")
+            y -= 0.028
+        y -= 0.012
+    return fig

@@ -1,0 +1,154 @@
+"""The report's tables: the rows (plain text with units) and drawing them on a page.
+
+Row heights are fixed fractions of the page, so nothing overlaps whatever the number of rows.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+MM = 1000.0
+ROW_HEIGHT = 0.024  # figure fraction per table row
+RUN_ROW_HEIGHT = 0.021  # the per-run table
+HEADER_ROWS = 1.6  # the header row is taller (two-line labels)
+
+
+def fmt(value: Any, scale: float = 1.0, digits: int = 1) -> str:
+    """A table cell: '-' for a value that does not exist (None, NaN), never 'nan'."""
+    if value is None or (isinstance(value, float) and not np.isfinite(value)):
+        return "-"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    return f"{value * scale:.{digits}f}"
+
+
+def _outcome(entry: dict[str, Any]) -> dict[str, Any]:
+    return entry.get("outcome") or entry
+
+
+def _stop(o: dict[str, Any]) -> str:
+    reason = o.get("stop_reason", "none")
+    return "-" if reason in ("none", None) else reason.replace("_", " ")
+
+
+#: (header, cell function) of the per-run table; the first two columns are always shown.
+def run_columns(several_conditions: bool) -> list[tuple[str, Any]]:
+    columns: list[tuple[str, Any]] = [
+        ("Trial / run", lambda e, o, m: e["name"]),
+        ("Kind", lambda e, o, m: e["_kind"]),
+    ]
+    if several_conditions:
+        columns.append(("Condition", lambda e, o, m: e.get("condition") or "-"))
+    columns += [
+        ("Reached B", lambda e, o, m: fmt(o.get("goal_reached")) if "goal_reached" in o
+         else "-"),
+        ("Wall\ncollisions", lambda e, o, m: fmt(o.get("collisions"), digits=0)),
+        ("Final dist.\nto B [mm]", lambda e, o, m: fmt(o.get("final_distance_m"), MM)),
+        ("Protective\nstop", lambda e, o, m: _stop(o)),
+        ("Movement\ntime [s]", lambda e, o, m: fmt(m.get("movement_time_s"))),
+        ("RMS dev. from\nmean [mm]", lambda e, o, m: fmt(m.get("rms_deviation_m"), MM)),
+        ("Within 3σ\nband [%]", lambda e, o, m: fmt(m.get("share_within_3sigma"), 100, 0)),
+        ("Peak force\n[N]", lambda e, o, m: fmt(m.get("peak_force_n"))),
+        ("SPARC\n[-]", lambda e, o, m: fmt(m.get("sparc"), digits=2)),
+    ]
+    return columns
+
+
+def run_table(doc: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    """One row per demonstration, unassisted trial and run; columns that hold the same
+    value on every row are dropped (the name and kind columns always stay)."""
+    entries = []
+    for kind, key in (("demonstration", "demonstrations"), ("patient alone", "unassisted"),
+                      ("assisted", "assisted"), ("worst case", "worst_case")):
+        for e in doc[key]:
+            label = kind
+            if e.get("worst_case_force_tn"):
+                f_t, f_n = e["worst_case_force_tn"]
+                label = f"worst case ({f_t:+.1f}, {f_n:+.1f}) N"
+            entries.append({**e, "_kind": label})
+    columns = run_columns(len(doc.get("conditions") or []) > 1)
+    rows = [[cell(e, _outcome(e), e.get("metrics") or {}) for _, cell in columns]
+            for e in entries]
+    keep = [i for i in range(len(columns))
+            if i < 2 or len(rows) < 2 or len({r[i] for r in rows}) > 1]
+    return [columns[i][0] for i in keep], [[r[i] for i in keep] for r in rows]
+
+
+COMPARISON_ROWS = [
+    ("Trials / runs", "n", 1.0, 0),
+    ("Reached B (within the goal tolerance) [%]", "goal_reached_rate", 100.0, 0),
+    ("Without any wall collision [%]", "collision_free_rate", 100.0, 0),
+    ("Success: both, gaps passed in order [%]", "success_rate", 100.0, 0),
+    ("Wall collisions (total)", "total_collisions", 1.0, 0),
+    ("Protective stops", "protective_stops", 1.0, 0),
+    ("Mean final distance to B [mm]", "mean_final_distance_m", MM, 1),
+    ("Mean RMS deviation from the mean path [mm]", "rms_deviation_m", MM, 1),
+    ("Mean share within the 3σ band [%]", "share_within_3sigma", 100.0, 0),
+    ("Mean peak force [N]", "peak_force_n", 1.0, 1),
+    ("Mean SPARC (closer to 0 = smoother)", "sparc", 1.0, 2),
+]
+
+
+def comparison_groups(doc: dict[str, Any]) -> list[tuple[str, dict[str, Any]]]:
+    """(column title, group summary) for the comparison table: demonstrations, the patient
+    alone, then assisted and worst case per condition (one column each)."""
+    c = doc["comparison"]
+    groups = [(title, c[key]) for title, key in (("Demonstrations", "demonstrations"),
+                                                 ("Patient alone", "unassisted")) if c[key]]
+    by_condition = doc.get("comparison_by_condition") or []
+    several = len(by_condition) > 1
+    for what, key in (("Assisted", "assisted"), ("Worst case", "worst_case")):
+        for entry in by_condition:
+            if entry[key]:
+                groups.append((f"{what} ({entry['condition']})" if several else what,
+                               entry[key]))
+    return groups
+
+
+def comparison_table(doc: dict[str, Any]) -> tuple[list[str], list[list[str]]]:
+    groups = comparison_groups(doc)
+    rows = []
+    for label, key, scale, digits in COMPARISON_ROWS:
+        row = [label]
+        for _, summary in groups:
+            value = summary.get(key, summary["metric_means"].get(key))
+            row.append(fmt(value, scale, digits))
+        rows.append(row)
+    titles = [title.replace("Demonstrations", "Demon-\nstrations").replace(" (", "\n(")
+              .replace("Patient alone", "Patient\nalone").replace("Worst case", "Worst\ncase")
+              for title, _ in groups]
+    return ["Measure", *titles], rows
+
+
+def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: list[str],
+               rows: list[list[str]], widths: list[float], font: float = 8.0,
+               row_height: float = ROW_HEIGHT, first_column_left: bool = False) -> float:
+    """Draw a table whose top-left corner is at (left, top) in figure fraction; returns its
+    bottom."""
+    height = row_height * (len(rows) + HEADER_ROWS)
+    ax = fig.add_axes((left, top - height, width, height))
+    ax.axis("off")
+    if not rows:
+        ax.text(0, 1, "none", va="top", fontsize=font)
+        return top - height
+    table = ax.table(cellText=rows, colLabels=columns, cellLoc="center", colWidths=widths,
+                     bbox=(0, 0, 1, 1))
+    table.auto_set_font_size(False)
+    table.set_fontsize(font)
+    unit = 1.0 / (len(rows) + HEADER_ROWS)
+    for (row, col), cell in table.get_celld().items():
+        cell.set_edgecolor("0.75")
+        cell.set_height(unit * (HEADER_ROWS if row == 0 else 1.0))
+        if row == 0:
+            cell.set_facecolor("0.9")
+            cell.set_text_props(weight="bold")
+        elif col == 0 and first_column_left:
+            cell.set_text_props(ha="left")
+            cell.PAD = 0.02
+    return top - height

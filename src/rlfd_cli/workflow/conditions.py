@@ -1,0 +1,128 @@
+"""What a report says about where its data came from and under which conditions runs were made.
+
+*Data origin.* A trial's ``source`` attribute says how it entered the session:
+``simulator:...`` (``rlfd record --task``) or ``csv:<file>`` (``rlfd record --from-csv``, a
+measured recording). Assisted and worst-case runs are always simulated: rlfd has no
+hardware back end, so every run is the simulated robot with a simulated patient (or a
+constant force). A run that names another ``backend`` attribute is counted as measured.
+
+*Conditions.* Runs are comparable only when they used the same model (``fit_id``) and the
+same safety settings (stiffness-rise limit, speed limit, force trip, and a tank or handle
+setting when a run has one). Each distinct combination is one condition, named A, B, C, ...
+in the order its first run was made.
+"""
+
+from __future__ import annotations
+
+import json
+import string
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from rlfd_cli.files.session import RunRecord, TrialRecord
+
+SIMULATED_BACKEND = "simulator"
+
+
+def is_simulated_trial(trial: TrialRecord) -> bool:
+    """True unless the trial was imported from a file (``source`` ``csv:...``)."""
+    return not str(trial.attrs.get("source", "")).startswith("csv:")
+
+
+def is_simulated_run(run: RunRecord) -> bool:
+    return str(run.attrs.get("backend", SIMULATED_BACKEND)) == SIMULATED_BACKEND
+
+
+def data_origin(trials: Sequence[TrialRecord], runs: Sequence[RunRecord]) -> dict[str, Any]:
+    """Counts of simulated and measured trials and runs, and one sentence saying so."""
+    sim_trials = sum(is_simulated_trial(t) for t in trials)
+    sim_runs = sum(is_simulated_run(r) for r in runs)
+    measured_trials, measured_runs = len(trials) - sim_trials, len(runs) - sim_runs
+    everything_simulated = measured_trials == 0 and measured_runs == 0
+    if everything_simulated:
+        text = ("SIMULATED DATA: every trial and run here comes from rlfd's simulator "
+                "(simulated therapist, patient and robot); no person was measured.")
+    elif sim_trials == 0 and sim_runs == 0:
+        text = "Measured data: every trial was imported from a recording."
+    else:
+        parts = []
+        if measured_trials:
+            parts.append(f"{measured_trials} trial(s) imported from recordings (measured)")
+        if sim_trials:
+            parts.append(f"{sim_trials} trial(s) SIMULATED")
+        if sim_runs:
+            parts.append(f"all {sim_runs} assisted run(s) SIMULATED (simulated robot and "
+                         "patient)")
+        text = "Mixed data: " + "; ".join(parts) + "."
+    return {"simulated": everything_simulated, "simulated_trials": sim_trials,
+            "measured_trials": measured_trials, "simulated_runs": sim_runs,
+            "measured_runs": measured_runs, "statement": text}
+
+
+def _setting(value: Any) -> Any:
+    """A condition value in a comparable, JSON-able form (0 or None: off)."""
+    if isinstance(value, dict | list):
+        return json.dumps(value, sort_keys=True)
+    if isinstance(value, float) and value == 0.0:
+        return None
+    return value
+
+
+@dataclass(frozen=True)
+class Conditions:
+    """The distinct conditions (``table``, JSON-able) and each run's condition id."""
+
+    table: list[dict[str, Any]]
+    of_run: dict[str, str]
+
+
+def condition_key(run: RunRecord, limit_keys: Sequence[str],
+                  extra_keys: Sequence[str]) -> dict[str, Any]:
+    limits = run.attrs.get("limits") or {}
+    key: dict[str, Any] = {"fit_id": run.attrs.get("fit_id")}
+    for name in limit_keys:
+        key[name] = _setting(limits.get(name))
+    for name in extra_keys:
+        if name in run.attrs or name in limits:
+            key[name] = _setting(run.attrs.get(name, limits.get(name)))
+    return key
+
+
+def condition_id(index: int) -> str:
+    letters = string.ascii_uppercase
+    return letters[index] if index < len(letters) else f"C{index + 1}"
+
+
+def run_conditions(runs: Sequence[RunRecord], limit_keys: Sequence[str],
+                   extra_keys: Sequence[str]) -> Conditions:
+    """Group runs by (fit, safety settings); conditions numbered in order of first use."""
+    table: list[dict[str, Any]] = []
+    of_run: dict[str, str] = {}
+    for run in runs:
+        key = condition_key(run, limit_keys, extra_keys)
+        match = next((c for c in table if c["settings"] == key), None)
+        if match is None:
+            match = {"id": condition_id(len(table)), "settings": key, "runs": []}
+            table.append(match)
+        match["runs"].append(run.name)
+        of_run[run.name] = match["id"]
+    for c in table:
+        c["label"] = condition_label(c["settings"])
+    return Conditions(table, of_run)
+
+
+def condition_label(settings: dict[str, Any]) -> str:
+    """Plain words for a condition, e.g. "model fit_002; stiffness-rise limit 500 N/m/s"."""
+    parts = [f"model {settings.get('fit_id')}"]
+    rise = settings.get("stiffness_rise_limit")
+    parts.append("no stiffness-rise limit" if rise is None
+                 else f"stiffness-rise limit {rise:g} N/m/s")
+    if settings.get("max_speed") is not None:
+        parts.append(f"speed limit {settings['max_speed']:g} m/s")
+    if settings.get("force_trip") is not None:
+        parts.append(f"force trip {settings['force_trip']:g} N")
+    for name in ("tank", "energy_tank", "handle"):
+        if name in settings:
+            parts.append(f"{name.replace('_', ' ')} {settings[name]}")
+    return "; ".join(parts)
