@@ -33,7 +33,7 @@ app = typer.Typer(
     name="rlfd",
     help=HELP,
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
     rich_markup_mode=None,
     context_settings={"help_option_names": ["-h", "--help"]},
@@ -50,23 +50,93 @@ def _version(value: bool) -> None:
 def _root(
     version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
                                           help="Print the version and exit.")] = False,
-    debug: Annotated[bool, typer.Option("--debug",
-                                        help="Show Python tracebacks on errors.")] = False,
 ) -> None:
     """Robot learning from demonstration for rehabilitation."""
 
 
+#: The examples that end each command's --help. They run as written from the repository
+#: root (on the bundled profile, task and sample session) and in this order, each using
+#: what the ones before made; tests/test_cli_guidance.py runs every one.
+EXAMPLES: dict[str, list[str]] = {
+    "profile validate": ["rlfd profile validate profiles/paper.yaml"],
+    "record": ["rlfd record S.h5 --profile profiles/paper.yaml "
+               "--task sample_data/task_two_gaps.yaml --trials 5",
+               "rlfd record S.h5 --task sample_data/task_two_gaps.yaml --unassisted "
+               "--trials 3"],
+    "fit": ["rlfd fit S.h5"],
+    "assist": ["rlfd assist S.h5 --trials 3 --seed 2",
+               "rlfd assist S.h5 --worst-case --stiffness-rise-limit 500"],
+    "inspect": ["rlfd inspect S.h5", "rlfd inspect sample_data/session.h5 --json"],
+    "report": ["rlfd report S.h5 --out reports/",
+               "rlfd report S.h5 sample_data/session.h5 --out cohort/"],
+    "export": ["rlfd export S.h5 --out csv/", "rlfd export S.h5 --assisted --out runs/ --json"],
+    "demo": ["rlfd demo --out rlfd-demo"],
+}
+
+
+def epilog(name: str) -> str:
+    """The --help epilog of a command: its examples (click keeps "\b" blocks as written)."""
+    return "\b\nExamples (from the repository root):\n" + "\n".join(
+        f"  {line}" for line in EXAMPLES[name])
+
+
 profile_app = typer.Typer(help="Check patient profiles (F_max, k_max, tau).",
                           no_args_is_help=True)
-profile_app.command("validate")(profile.validate)
+profile_app.command("validate", epilog=epilog("profile validate"))(profile.validate)
 app.add_typer(profile_app, name="profile")
-app.command("record")(record.record)
-app.command("fit")(fit.fit)
-app.command("inspect")(inspect.inspect)
-app.command("assist")(assist.assist)
-app.command("report")(report.report)
-app.command("demo")(demo.demo)
-app.command("export")(export.export)
+for _name, _function in (("record", record.record), ("fit", fit.fit),
+                         ("inspect", inspect.inspect), ("assist", assist.assist),
+                         ("report", report.report), ("demo", demo.demo),
+                         ("export", export.export)):
+    app.command(_name, epilog=epilog(_name))(_function)
+
+
+def _set_quiet(ctx, param, value: bool) -> None:
+    if value:
+        console.set_verbosity(console.QUIET)
+
+
+def _set_verbose(ctx, param, value: bool) -> None:
+    if value:
+        console.set_verbosity(console.VERBOSE)
+
+
+def _shared(
+    quiet: Annotated[bool, typer.Option("-q", "--quiet", callback=_set_quiet, expose_value=False,
+                                        help="Print only data and errors (no progress).")
+                     ] = False,
+    verbose: Annotated[bool, typer.Option("-v", "--verbose", callback=_set_verbose,
+                                          expose_value=False,
+                                          help="Print more about each step (to stderr).")
+                       ] = False,
+    debug: Annotated[bool, typer.Option("--debug", expose_value=False,
+                                        help="Show Python tracebacks on errors.")] = False,
+) -> None:
+    """Holds the options every command shares (see shared_options)."""
+
+
+def shared_options() -> list:
+    """-q/--quiet, -v/--verbose and --debug, for every command (and the root), so they work
+    before or after the subcommand; made fresh for each command."""
+    holder = typer.Typer(add_completion=False)
+    holder.command()(_shared)
+    return list(typer.main.get_command(holder).params)
+
+
+def build_command():
+    """The click command tree of ``rlfd``, with the shared options on every command."""
+    root = typer.main.get_command(app)
+
+    def walk(command, is_root: bool) -> None:
+        names = {name for p in command.params for name in p.opts}
+        for option in shared_options():
+            if not set(option.opts) & names:
+                command.params.append(option)
+        for sub in getattr(command, "commands", {}).values():
+            walk(sub, False)
+
+    walk(root, True)
+    return root
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -90,14 +160,17 @@ def main(argv: list[str] | None = None) -> None:
 def run(args: list[str], *, debug: bool = False) -> int:
     """Run the CLI on ``args``; return the exit code instead of exiting."""
     console.COMMAND_LINE[:] = ["rlfd", *args]
+    console.set_verbosity(console.NORMAL)
     try:
-        command = typer.main.get_command(app)
+        command = build_command()
         result = command.main(args=args, prog_name="rlfd", standalone_mode=False)
         if result == ExitCode.INTERRUPTED:  # typer turns KeyboardInterrupt into Exit(130)
             return _interrupted()
         return int(result) if isinstance(result, int) else ExitCode.OK
     except (typer.Abort, KeyboardInterrupt):
         return _interrupted()
+    except SystemExit as exc:  # shell completion and --install-completion end this way
+        return int(exc.code or 0) if not isinstance(exc.code, str) else ExitCode.INVALID_INPUT
     except typer.TyperException as exc:  # usage errors (typer bundles its own click)
         ctx = getattr(exc, "ctx", None)
         if type(exc).__name__ == "NoArgsIsHelpError":  # bare `rlfd`: the help, as --help

@@ -16,6 +16,16 @@ T = TypeVar("T")
 #: The command line of this invocation (set by :func:`rlfd_cli.cli.run`), for audit logs.
 COMMAND_LINE: list[str] = ["rlfd"]
 
+QUIET, NORMAL, VERBOSE = 0, 1, 2
+#: How much goes to stderr: set by -q/--quiet and -v/--verbose (see rlfd_cli.cli). Errors
+#: and warnings are always shown, and data on stdout never depends on it.
+VERBOSITY = NORMAL
+
+
+def set_verbosity(level: int) -> None:
+    global VERBOSITY
+    VERBOSITY = level
+
 
 def _jsonable(value: Any) -> Any:
     """Convert numpy scalars/arrays and non-finite floats to plain JSON values."""
@@ -46,8 +56,22 @@ def out(text: str = "") -> None:
 
 
 def info(text: str) -> None:
-    """Print a diagnostic line to stderr."""
+    """Print a diagnostic line to stderr (always: problems the user must see)."""
     sys.stderr.write(text + "\n")
+
+
+def note(text: str) -> None:
+    """Print a progress or guidance line to stderr (not with --quiet)."""
+    if VERBOSITY >= NORMAL:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
+
+
+def detail(text: str) -> None:
+    """Print a line to stderr only with --verbose."""
+    if VERBOSITY >= VERBOSE:
+        sys.stderr.write(text + "\n")
+        sys.stderr.flush()
 
 
 def warn(text: str) -> None:
@@ -56,8 +80,9 @@ def warn(text: str) -> None:
 
 
 def progress(items: Iterable[T], total: int, description: str) -> Iterator[T]:
-    """Yield ``items``, drawing a progress bar on stderr only when it is a terminal."""
-    if not sys.stderr.isatty():
+    """Yield ``items``, drawing a progress bar on stderr only when it is a terminal (and not
+    with --quiet)."""
+    if not sys.stderr.isatty() or VERBOSITY < NORMAL:
         yield from items
         return
     from rich.console import Console

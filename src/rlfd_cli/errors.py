@@ -20,6 +20,7 @@ class ExitCode(IntEnum):
     INTEGRITY = 4  # a checksum or the audit chain does not verify; file corrupt
     IO_FAILURE = 5  # cannot write: permission denied, disk full, read-only file system
     PARTIAL_FAILURE = 6  # a batch finished but some items failed (listed in the output)
+    RUN_STOPPED = 7  # a run ended with a protective stop or without a valid final position
     INTERRUPTED = 130  # Ctrl-C (SIGINT): stopped cleanly, nothing half-written
 
 
@@ -64,3 +65,10 @@ class PartialFailureError(RlfdError):
     """A batch ran to the end but some of its items failed."""
 
     exit_code = ExitCode.PARTIAL_FAILURE
+
+
+class RunStoppedError(RlfdError):
+    """Runs were made and stored, but one ended with a protective stop or without a valid
+    final position (the robot's state is not what a clean run leaves)."""
+
+    exit_code = ExitCode.RUN_STOPPED

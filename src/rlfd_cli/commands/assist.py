@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from rlfd_cli import console
+from rlfd_cli.errors import RunStoppedError
 
 
 def assist(
@@ -81,7 +83,8 @@ def assist(
     safety events.
 
     The controller runs while t is within the demonstrated time, then holds the final target
-    for 1 s. Prints one line per run.
+    for 1 s. Prints one line per run, then the tally. Exit code 7 when a run ended with a
+    protective stop or without a valid final position (the runs are stored all the same).
     """
     from rlfd_cli.workflow.assisting import AssistOptions, assist_session
 
@@ -107,13 +110,58 @@ def assist(
         progress=lambda items, n: console.progress(items, n, "storing runs"),
     )
     if json_output:
-        console.emit_json({"session": str(session), "runs": [vars(s) for s in summaries]})
-        return
-    for s in summaries:
-        verdict = "SUCCESS" if s.success else "FAILED "
-        detail = (
-            f"collisions {s.collisions}, goal {'reached' if s.goal_reached else 'missed'}"
-            f" ({s.final_distance * 1000:.1f} mm from B)"
-        )
-        stop = "" if s.stop_reason == "none" else f", protective stop: {s.stop_reason}"
-        console.out(f"{session}: {s.name} {verdict} {s.label}: {detail}{stop}")
+        console.emit_json({"session": str(session), "runs": [vars(s) for s in summaries],
+                           "tally": tally(summaries)})
+    else:
+        for s in summaries:
+            console.out(f"{session}: {run_line(s)}")
+            console.detail(f"  {s.name}: {s.n_events} safety event(s) stored with the run")
+        console.out(f"{session}: {format_tally(tally(summaries))}")
+    check_runs_ended_cleanly(summaries, session)
+
+
+def run_line(s) -> str:
+    """One run: verdict, collisions, goal and distance ("unknown" when not finite), stop."""
+    verdict = "SUCCESS" if s.success else "FAILED "
+    if math.isfinite(s.final_distance):
+        where = f" ({s.final_distance * 1000:.1f} mm from B)"
+    else:
+        where = " (final position unknown)"
+    stop = "" if s.stop_reason == "none" else f", protective stop: {s.stop_reason}"
+    return (f"{s.name} {verdict} {s.label}: collisions {s.collisions}, goal "
+            f"{'reached' if s.goal_reached else 'missed'}{where}{stop}")
+
+
+def tally(summaries) -> dict:
+    """How many runs reached B, the wall collisions and protective stops, in numbers."""
+    return {"runs": len(summaries),
+            "reached_b": sum(bool(s.goal_reached) for s in summaries),
+            "without_collision": sum(s.collisions == 0 for s in summaries),
+            "collisions": sum(int(s.collisions) for s in summaries),
+            "protective_stops": sum(s.stop_reason != "none" for s in summaries),
+            "unknown_final_position": sum(not math.isfinite(s.final_distance)
+                                          for s in summaries)}
+
+
+def format_tally(t: dict) -> str:
+    """E.g. "3/3 reached B, 0 collisions"; stops and unknown positions when there are any."""
+    text = (f"{t['reached_b']}/{t['runs']} reached B, {t['collisions']} "
+            f"collision{'s' if t['collisions'] != 1 else ''}")
+    if t["protective_stops"]:
+        text += f", {t['protective_stops']} protective stop(s)"
+    if t["unknown_final_position"]:
+        text += f", {t['unknown_final_position']} with no valid final position"
+    return text
+
+
+def check_runs_ended_cleanly(summaries, session: Path) -> None:
+    stopped = [s.name for s in summaries if s.stop_reason != "none"]
+    unknown = [s.name for s in summaries if not math.isfinite(s.final_distance)]
+    if stopped or unknown:
+        parts = []
+        if stopped:
+            parts.append(f"protective stop in {', '.join(stopped)}")
+        if unknown:
+            parts.append(f"no valid final position in {', '.join(unknown)}")
+        raise RunStoppedError("; ".join(parts) + " (the runs are stored; see rlfd inspect)",
+                              path=session)

@@ -38,9 +38,14 @@ def demo(
     assisted runs and the worst-case test, then the report. Everything goes into --out; an
     existing session there is never touched.
     """
+    import time
+
     from rlfd_cli.workflow.demo import ASSISTED, run_demo
 
-    result = run_demo(out, seed, console.COMMAND_LINE)
+    started = time.perf_counter()
+    console.note(f"rlfd demo: simulated data in {out}/ (takes about 10 s)")
+    result = run_demo(out, seed, console.COMMAND_LINE, say=console.note)
+    total = time.perf_counter() - started
     s = result.summary
     if json_output:
         console.emit_json(
@@ -50,7 +55,7 @@ def demo(
                 "report_pdf": str(result.report_pdf),
                 "report_json": str(result.report_json),
                 "summary": s,
-                "seconds": result.seconds,
+                "seconds": {**result.seconds, "total": round(total, 3)},
             }
         )
         return
@@ -73,7 +78,9 @@ def demo(
         f"  session          {result.session}",
         f"  report           {result.report_pdf}",
         f"  metrics          {result.report_json}",
-        "  time             " + ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items()),
-        f"Next: rlfd inspect {result.session}   (or open the report)",
+        f"  time             {total:.1f} s in all ("
+        + ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items()) + ")",
+        f"Open first: {result.report_pdf} (page 1 is the verdict; all data are simulated)",
+        f"Next: rlfd inspect {result.session}",
     ]
     console.out("\n".join(lines))

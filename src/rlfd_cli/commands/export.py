@@ -32,29 +32,55 @@ def export(
             "--unassisted", help="Export the patient-alone trials instead of the demonstrations."
         ),
     ] = False,
+    assisted: Annotated[
+        bool,
+        typer.Option(
+            "--assisted",
+            help="Export the assisted and worst-case runs (rlfd assist) instead of the "
+            "demonstrations: t, the handle position and the patient's measured force.",
+        ),
+    ] = False,
+    json_output: Annotated[
+        bool, typer.Option("--json", help="Print the files written as JSON.")
+    ] = False,
 ) -> None:
-    """Write SESSION's trials as CSV files.
+    """Write SESSION's trials (or runs) as CSV files.
 
     Each demonstration becomes <trial>.csv with columns t,x1,x2[,f1,f2] in s, m, N (10
-    significant digits). Existing files are never overwritten.
+    significant digits), the format rlfd record --from-csv reads. With --assisted each run
+    becomes <run>.csv the same way. Existing files are never overwritten.
     """
     from rlfd_cli.files.atomic import write_atomic
     from rlfd_cli.files.csv_trials import trial_csv_text
     from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, read_session
 
-    kind = UNASSISTED if unassisted else DEMONSTRATIONS
+    if unassisted and assisted:
+        raise InputError("give at most one of --unassisted and --assisted")
+    kind = "assisted" if assisted else UNASSISTED if unassisted else DEMONSTRATIONS
     with read_session(session) as reader:
-        trials = reader.trials(kind)
-    if not trials:
-        raise InputError(f"no {kind} trials to export", path=session)
+        if assisted:
+            items = [(run.name, run.arrays["t"], run.arrays["position"], run.arrays["force"],
+                      run.attrs.get("mode")) for run in (reader.run(n)
+                                                          for n in reader.run_names())]
+        else:
+            items = [(t.name, t.t, t.position, t.force, None) for t in reader.trials(kind)]
+    if not items:
+        what = "assisted runs" if assisted else f"{kind} trials"
+        raise InputError(f"no {what} to export", path=session)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StorageError(f"cannot create the folder: {exc.strerror}", path=out) from None
-    targets = [out / f"{trial.name}.csv" for trial in trials]
+    targets = [out / f"{name}.csv" for name, *_ in items]
     existing = [str(p) for p in targets if p.exists()]
     if existing:
         raise InputError(f"would overwrite {existing[0]}; choose an empty folder", path=out)
-    for trial, target in zip(trials, targets, strict=True):
-        write_atomic(target, trial_csv_text(trial.t, trial.position, trial.force).encode())
-        console.out(f"{target}: {trial.t.shape[0]} samples ({trial.name})")
+    written = []
+    for (name, t, position, force, mode), target in zip(items, targets, strict=True):
+        write_atomic(target, trial_csv_text(t, position, force).encode())
+        written.append({"file": str(target), "name": name, "kind": kind, "mode": mode,
+                        "n_samples": int(t.shape[0]), "has_force": force is not None})
+        if not json_output:
+            console.out(f"{target}: {t.shape[0]} samples ({name})")
+    if json_output:
+        console.emit_json({"session": str(session), "kind": kind, "files": written})

@@ -46,7 +46,8 @@ def report(
     Per session: a PDF (summary page, then Figs 7-10 of the paper) and a JSON of every metric
     (SI units). With several sessions, also cohort.csv and cohort.pdf
     (one row per session). Sessions are opened read-only and never modified. A session that
-    cannot be read is listed with its error; the exit code is then 6.
+    cannot be read is listed with its error; the exit code is then 6. A file that does not
+    exist stops the command before anything is written (exit 2).
     """
     from rlfd_cli.files.atomic import write_atomic
     from rlfd_cli.report.cohort import cohort_csv, expand_inputs, run_batch, write_cohort_pdf
@@ -55,10 +56,15 @@ def report(
     if not paths:
         where = ", ".join(str(p) for p in sessions[:3])
         raise InputError(f"no session files found in {where} (folders are searched for *.h5)")
+    missing = [p for p in paths if not p.exists()]
+    if missing:  # a mistyped name is a usage error (exit 2), not a session that failed
+        more = f" (and {len(missing) - 1} more)" if len(missing) > 1 else ""
+        raise InputError(f"session file not found{more}; nothing reported", path=missing[0])
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StorageError(f"cannot create the output folder: {exc.strerror}", path=out) from None
+    console.detail(f"reporting {len(paths)} session(s) into {out}/")
     rows = run_batch(
         paths,
         out,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -51,8 +52,18 @@ def _copy_default(folder: Path, name: str) -> Path:
     return target
 
 
-def run_demo(folder: Path, seed: int, argv: list[str]) -> DemoResult:
-    """Record, fit, assist (with the worst-case test) and report, all under ``folder``."""
+STEPS = 6
+
+
+def _quiet(text: str) -> None:
+    """The default ``say``: nothing."""
+
+
+def run_demo(folder: Path, seed: int, argv: list[str],
+             say: Callable[[str], None] = _quiet) -> DemoResult:
+    """Record, fit, assist (with the worst-case test) and report, all under ``folder``.
+    ``say`` receives one line as each step starts and one as it ends (the CLI prints them
+    to stderr as they come)."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -64,26 +75,39 @@ def run_demo(folder: Path, seed: int, argv: list[str]) -> DemoResult:
     profile = load_profile(_copy_default(folder, "profile.yaml"))
     task = load_task(_copy_default(folder, "task.yaml"))
     clock: dict[str, float] = {}
+    count = iter(range(1, STEPS + 1))
 
-    def step(name: str, start: float) -> None:
-        clock[name] = round(time.perf_counter() - start, 3)
+    def begin(text: str) -> float:
+        say(f"[{next(count)}/{STEPS}] {text} ...")
+        return time.perf_counter()
 
-    t0 = time.perf_counter()
+    def done(name: str, start: float, result: str) -> None:
+        seconds = time.perf_counter() - start
+        clock[name] = round(clock.get(name, 0.0) + seconds, 3)
+        say(f"      {result} ({seconds:.1f} s)")
+
+    t0 = begin(f"recording {DEMONSTRATIONS} simulated demonstrations (therapist with patient)")
     demos = record_simulated(session, profile, task, trials=DEMONSTRATIONS, seed=seed,
                              unassisted=False, argv=argv)
+    done("record", t0, f"{sum(d.success for d in demos)} of {len(demos)} reached B")
+    t0 = begin(f"recording {UNASSISTED} simulated trials of the patient alone")
     alone = record_simulated(session, None, task, trials=UNASSISTED, seed=seed,
                              unassisted=True, argv=argv)
-    step("record", t0)
-    t0 = time.perf_counter()
+    done("record", t0, f"{sum(a.success for a in alone)} of {len(alone)} reached B, "
+         f"{sum(a.collisions for a in alone)} wall collisions")
+    t0 = begin("fitting the model (GMM, GMR) and the stiffness schedule")
     fitted = fit_session(session, None, FitOptions(seed=seed), argv)
-    step("fit", t0)
-    t0 = time.perf_counter()
+    done("fit", t0, f"K = {fitted.result.gmm.n_components}")
+    t0 = begin(f"assisting the simulated patient, {ASSISTED} runs")
     assisted = assist_session(session, AssistOptions(trials=ASSISTED, seed=seed), argv)
+    done("assist", t0, f"{sum(r.success for r in assisted)} of {len(assisted)} reached B "
+         "without a collision")
+    t0 = begin("worst case: a constant push of f_max in 4 directions")
     worst = assist_session(session, AssistOptions(seed=seed, worst_case=True), argv)
-    step("assist", t0)
-    t0 = time.perf_counter()
+    done("assist", t0, f"{sum(r.collisions for r in worst)} wall collisions")
+    t0 = begin("writing the report (PDF and JSON)")
     (row,) = run_batch([session], folder, json_only=False, workers=1)
-    step("report", t0)
+    done("report", t0, "written" if row["status"] == "ok" else "failed")
     if row["status"] != "ok":
         raise InputError(f"the report failed: {row['error']}", path=session)
     schedule = fitted.result.schedule
