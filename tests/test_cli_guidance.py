@@ -130,9 +130,8 @@ def test_install_completion_writes_into_the_users_shell_start_up(tmp_path, shell
     assert done.returncode == 0, done.stderr
     assert f"{shell} completion installed" in done.stdout
     assert (tmp_path / rc_file).is_file()
-    installed = [p for p in tmp_path.rglob("*") if p.is_file() and p.name != rc_file]
-    assert any("_RLFD_COMPLETE" in p.read_text("utf-8") for p in installed + [tmp_path /
-                                                                            rc_file])
+    written = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert any("_RLFD_COMPLETE" in p.read_text("utf-8") for p in written)
 
 
 # -- assist: the tally and the exit code ---------------------------------------------------------
@@ -142,7 +141,7 @@ def test_assist_ends_with_a_tally(tmp_path):
     done = run_cli("assist", session, "--trials", "2", "--seed", "4")
     assert done.returncode == 0, done.stderr
     lines = done.stdout.strip().splitlines()
-    runs = [ln for ln in lines[:-1]]
+    runs = lines[:-1]
     reached = sum("goal reached" in ln for ln in runs)
     collisions = sum(int(ln.split("collisions ")[1].split(",")[0]) for ln in runs)
     assert lines[-1] == (f"{session}: {reached}/2 reached B, {collisions} collision"

@@ -149,3 +149,22 @@ def test_demo_refuses_a_folder_whose_profile_differs_from_the_default(tmp_path):
     assert done.returncode == 2, done.stderr
     assert "differs from the bundled default" in done.stderr
     assert snapshot(tmp_path, ignore_locks=False) == before
+
+
+def test_demo_prints_each_step_to_stderr_and_says_what_to_open_first(demo):
+    steps = re.findall(r"^\[(\d)/6\] (.+) \.\.\.$", demo.stderr, re.MULTILINE)
+    assert [int(n) for n, _ in steps] == [1, 2, 3, 4, 5, 6], demo.stderr
+    assert "writing the report" in steps[-1][1]
+    assert len(re.findall(r"^      .+ \(\d+\.\d s\)$", demo.stderr, re.MULTILINE)) == 6
+    assert f"Open first: {demo.folder / 'session.pdf'} (page 1 is the verdict" in demo.stdout
+    total = float(re.match(r"(\d+\.\d) s in all", line(demo.stdout, "time"))[1])
+    parts = [float(x) for x in re.findall(r"(?:record|fit|assist|report) (\d+\.\d) s",
+                                          line(demo.stdout, "time"))]
+    assert total >= sum(parts) - 0.5  # the total is the whole command, steps included
+
+
+def test_quiet_demo_prints_no_steps(tmp_path):
+    done = run_cli("demo", "--out", tmp_path / "q", "--seed", SEED, "-q", timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert done.stderr == ""
+    assert "Open first:" in done.stdout

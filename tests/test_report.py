@@ -704,3 +704,140 @@ def test_interrupted_batch_starts_no_new_session(interrupted):
     reported = {Path(f).stem for f in visible_files(interrupted.out) if f.startswith("s")}
     started_later = sorted(reported - in_flight)
     assert started_later == [], (sorted(interrupted.at_signal), round(interrupted.seconds, 1))
+
+
+# -- 5. what the report says: data origin, verdict, conditions, no contradictions ----------------
+@needs_poppler
+def test_every_page_says_the_data_are_simulated_and_rlfd_is_not_a_medical_device(report):
+    texts = pdf_page_texts(report.pdf)
+    assert report.doc["data_origin"]["simulated"] is True
+    for i, text in enumerate(texts, start=1):
+        assert "SIMULATED DATA" in text, i
+        assert "not a medical device" in text, i
+        assert f"page {i} of {len(texts)}" in text, i
+        assert not re.search(r"\bnan\b", text, re.IGNORECASE), i
+
+
+@needs_poppler
+def test_page_one_verdict_counts_reaching_b_and_collisions_separately(report, stored):
+    first = " ".join(pdf_page_texts(report.pdf)[0].split())
+    runs = [r["attrs"] for r in stored["runs"].values()]
+    patient = [a for a in runs if text_attr(a["mode"]) == "patient"]
+    worst = [a for a in runs if text_attr(a["mode"]) == "worst_case"]
+    m = re.search(r"Assisted: (\d+) of (\d+) runs reached B", first)
+    assert m and (int(m[1]), int(m[2])) == (sum(bool(a["goal_reached"]) for a in patient),
+                                            len(patient))
+    collisions = sum(int(a["collisions"]) for a in worst)
+    m = re.search(r"Worst case: a constant 10 N push in 4 directions: (no wall collision|"
+                  r"(\d+) wall collisions?).*?; (\d+) of 4 ended within 10 mm of B", first)
+    assert m, first[:1500]
+    assert (collisions == 0) == (m[1] == "no wall collision")
+    assert int(m[3]) == sum(bool(a["goal_reached"]) for a in worst)
+    alone = [t["attrs"] for t in stored["unassisted"].values()]
+    m = re.search(r"Patient alone: (\d+) of (\d+) trials reached B", first)
+    assert m and (int(m[1]), int(m[2])) == (sum(bool(a["goal_reached"]) for a in alone),
+                                            len(alone))
+    assert "What the measures mean" in first and "3σ band" in first and "SPARC" in first
+
+
+def test_json_groups_runs_by_condition(report, stored):
+    doc = report.doc
+    (condition,) = doc["conditions"]  # one fit, default safety settings
+    assert condition["settings"]["fit_id"] == "fit_001"
+    assert condition["settings"]["stiffness_rise_limit"] is None
+    assert condition["runs"] == sorted(stored["runs"])
+    assert all(e["condition"] == "A" for e in doc["assisted"] + doc["worst_case"])
+    (by,) = doc["comparison_by_condition"]
+    assert by["assisted"]["n"] == len(doc["assisted"])
+    worst = by["worst_case"]
+    assert worst["goal_reached_rate"] == pytest.approx(
+        np.mean([e["goal_reached"] for e in doc["worst_case"]]))
+    assert worst["collision_free_rate"] == pytest.approx(
+        np.mean([e["collisions"] == 0 for e in doc["worst_case"]]))
+
+
+def _run(name: str, fit: str, rise: float = 0.0) -> SimpleNamespace:
+    return SimpleNamespace(name=name, attrs={"fit_id": fit, "limits": {
+        "stiffness_rise_limit": rise, "max_speed": 0.5, "force_trip": 25.0, "k_max": 1800.0}})
+
+
+def test_runs_of_other_fits_or_safety_settings_are_other_conditions():
+    from rlfd_cli.report.verdict import distinguishing_labels
+    from rlfd_cli.workflow.conditions import run_conditions
+    from rlfd_cli.workflow.reporting import CONDITION_EXTRAS, CONDITION_LIMITS
+
+    runs = [_run("run_001", "fit_002"), _run("run_002", "fit_003"),
+            _run("run_003", "fit_003", 500.0), _run("run_004", "fit_002")]
+    c = run_conditions(runs, CONDITION_LIMITS, CONDITION_EXTRAS)
+    assert c.of_run == {"run_001": "A", "run_002": "B", "run_003": "C", "run_004": "A"}
+    assert [x["runs"] for x in c.table] == [["run_001", "run_004"], ["run_002"], ["run_003"]]
+    short = distinguishing_labels(c.table)
+    assert short["C"] == "model fit_003; stiffness-rise limit 500 N/m/s"
+    assert short["A"] == "model fit_002; no stiffness-rise limit"
+
+
+def test_verdict_never_calls_a_run_that_missed_b_a_success():
+    from rlfd_cli.report.verdict import count_phrase, worst_case_phrase
+
+    missed = {"success": False, "goal_reached": False, "collisions": 0,
+              "final_distance_m": 0.021, "stop_reason": "none"}
+    hit = {**missed, "goal_reached": True, "collisions": 2}
+    assert count_phrase([missed, hit], "runs") == (
+        "1 of 2 runs reached B; 1 of 2 without touching a wall (2 wall collisions in total)")
+    text = worst_case_phrase([missed, missed], 0.01, 10.0)
+    assert text == ("a constant 10 N push in 2 directions: no wall collision; 0 of 2 ended "
+                    "within 10 mm of B (final distance 21 mm)")
+
+
+def test_run_table_drops_columns_that_are_the_same_on_every_row():
+    from rlfd_cli.report.tables import run_table
+
+    def entry(name: str, sparc: float) -> dict:
+        return {"name": name, "success": True, "goal_reached": True, "collisions": 0,
+                "final_distance_m": 0.005, "stop_reason": "none",
+                "metrics": {"sparc": sparc, "peak_force_n": 10.0}}
+
+    doc = {"demonstrations": [], "unassisted": [], "worst_case": [], "conditions": [{}],
+           "assisted": [entry("run_001", -3.0), entry("run_002", -3.5)]}
+    columns, rows = run_table(doc)
+    assert columns == ["Trial / run", "Kind", "SPARC\n[-]"]
+    assert rows == [["run_001", "assisted", "-3.00"], ["run_002", "assisted", "-3.50"]]
+
+
+def test_cohort_names_tell_apart_files_of_the_same_name():
+    from rlfd_cli.report.cohort import display_names
+
+    paths = [Path("/x/a/session.h5"), Path("/x/b/session.h5"), Path("/y/other.h5")]
+    assert display_names(paths) == ["a/session.h5", "b/session.h5", "other.h5"]
+
+
+def test_collisions_are_marked_where_the_path_met_the_wall():
+    from rlfd_cli.files.task import load_task
+    from rlfd_cli.report.figures import collision_points
+
+    task = load_task(ROOT / "sample_data" / "task_two_gaps.yaml").task
+    gap = task.gaps[0]
+    centre = np.asarray(gap.centre)
+    across = np.array([-np.sin(np.radians(gap.wall_angle_deg)),
+                       np.cos(np.radians(gap.wall_angle_deg))])
+    along = np.array([np.cos(np.radians(gap.wall_angle_deg)),
+                      np.sin(np.radians(gap.wall_angle_deg))])
+    hit_at = centre + along * (gap.width / 2 + 0.02)  # on the solid wall, beside the opening
+    path = hit_at + np.linspace(-0.01, 0.01, 201)[:, None] * across
+    points = collision_points(path, task)
+    assert points.shape == (1, 2)
+    assert np.hypot(*(points[0] - hit_at)) <= task.handle_radius + 1e-4
+
+
+@needs_poppler
+def test_a_session_of_imported_trials_is_not_called_simulated(tmp_path):
+    session = make_small_session(tmp_path / "imported.h5", seed=4)
+    done = run_cli("report", session, "--out", tmp_path / "out", "--json")
+    assert done.returncode == 0, done.stderr
+    (row,) = json.loads(done.stdout)["sessions"]
+    doc = json.loads(Path(row["report_json"]).read_text("utf-8"))
+    assert doc["data_origin"]["simulated"] is False
+    assert doc["data_origin"]["measured_trials"] == 3
+    for text in pdf_page_texts(Path(row["report_pdf"])):
+        assert "SIMULATED" not in text
+        assert "Measured data" in text and "not a medical device" in text
