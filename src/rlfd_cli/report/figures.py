@@ -119,7 +119,7 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
                     bbox=box, zorder=7)
         ax.annotate("B", b, xytext=(-14, 6), textcoords="offset points", weight="bold",
                     color="darkgreen", bbox=box, zorder=7)
-        ax.annotate("B′", decoy, xytext=(6, -12), textcoords="offset points",
+        ax.annotate("B′", decoy, xytext=(-7, 5), textcoords="offset points", ha="right",
                     color="tab:purple", weight="bold", bbox=box, zorder=7)
     ax.set_xlim(x_lo * MM, x_hi * MM)
     ax.set_ylim(y_lo * MM, y_hi * MM)

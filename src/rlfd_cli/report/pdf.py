@@ -31,7 +31,7 @@ from rlfd_cli.report.tables import (
     draw_table,
     run_table,
 )
-from rlfd_cli.report.verdict import measure_notes, verdict_lines
+from rlfd_cli.report.verdict import distinguishing_labels, measure_notes, verdict_lines
 from rlfd_cli.workflow.reporting import ReportData
 
 DISCLAIMER = "rlfd is research software, not a medical device; not for clinical decisions."
@@ -161,21 +161,41 @@ def run_table_pages(doc: dict[str, Any]) -> list[plt.Figure]:
 
 
 def figure_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
+    """Fig. 7, Fig. 8, then Fig. 9 and Fig. 10 for each condition (a Fig. 10 page per 4
+    worst-case runs), each page naming its condition when there are several."""
     pages = [demonstration_page(data)]
     if data.model is None:
         return pages
     pages.append(schedule_page(data))
     entries = {e["name"]: e for e in doc["assisted"] + doc["worst_case"]}
-    patient = [r for r in data.runs if r.attrs.get("mode") == "patient"]
-    worst = [r for r in data.runs if r.attrs.get("mode") == "worst_case"]
-    if patient:
-        rms = {r.name: (entries.get(r.name, {}).get("metrics") or {}).get("rms_deviation_m")
-               for r in patient}
-        pages.append(assisted_page(data, patient, rms))
+    conditions = doc.get("conditions") or []
+    labels = distinguishing_labels(conditions)
     tolerance = data.task.goal.tolerance if data.task else None
-    for start in range(0, len(worst), 4):
-        pages.append(worst_case_page(data, worst[start:start + 4], entries, tolerance))
+    for mode in ("patient", "worst_case"):
+        for c in conditions or [{"id": None}]:
+            runs = [r for r in data.runs if r.attrs.get("mode") == mode
+                    and entries.get(r.name, {}).get("condition") == c["id"]]
+            if not runs:
+                continue
+            note = (f"Condition {c['id']}: {labels[c['id']]}" if len(conditions) > 1
+                    else None)
+            if mode == "patient":
+                rms = {r.name: (entries[r.name].get("metrics") or {}).get("rms_deviation_m")
+                       for r in runs}
+                page = assisted_page(data, runs, rms)
+                _subtitle(page, note)
+                pages.append(page)
+                continue
+            for start in range(0, len(runs), 4):
+                page = worst_case_page(data, runs[start:start + 4], entries, tolerance)
+                _subtitle(page, note)
+                pages.append(page)
     return pages
+
+
+def _subtitle(fig: plt.Figure, text: str | None) -> None:
+    if text:
+        fig.text(0.5, 0.925, text, ha="center", fontsize=10, color="0.15", style="italic")
 
 
 def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
