@@ -14,7 +14,6 @@ from rlfd_cli.files.session import RunRecord
 from rlfd_cli.report.figures import (
     MM,
     PathStyle,
-    arrival_time,
     corners,
     gap_times,
     mark_gap_times,
@@ -25,6 +24,7 @@ from rlfd_cli.report.figures import (
     plot_paths,
     plot_sigma_and_stiffness,
     run_styles,
+    slow_peak,
     task_legend_handles,
     thin,
 )
@@ -79,15 +79,15 @@ def schedule_page(data: ReportData) -> plt.Figure:
     fig = plt.figure(figsize=PAGE)
     fig.suptitle("Fig. 8 - What was learnt: the mean path, its variability, the stiffness",
                  fontsize=13, weight="bold")
-    ax = fig.add_axes((0.06, 0.30, 0.39, 0.58))
+    ax = fig.add_axes((0.06, 0.34, 0.39, 0.54))
     handles = plot_gmr_band(ax, schedule, data.demonstrations, task=data.task)
     _legend_below(ax, handles + task_legend_handles(data.task)[:1])
     times = gap_times(schedule, data.task) if data.task else {}
     for col, (axis, title) in enumerate((("t", "(b) Tangential (along the path)"),
                                          ("n", "(c) Normal (across the path)"))):
         x = 0.52 + col * 0.25
-        top = fig.add_axes((x, 0.60, 0.21, 0.28))
-        bottom = fig.add_axes((x, 0.25, 0.21, 0.32), sharex=top)
+        top = fig.add_axes((x, 0.63, 0.21, 0.25))
+        bottom = fig.add_axes((x, 0.31, 0.21, 0.29), sharex=top)
         plot_sigma_and_stiffness(top, bottom, schedule, axis, title)
         top.tick_params(labelbottom=False)
         mark_gap_times(top, times)
@@ -105,19 +105,18 @@ def schedule_page(data: ReportData) -> plt.Figure:
             f"Grey: the mean path turns a corner ({where}). There the tangent and normal "
             "directions turn with the path, so spread that was across the path becomes "
             "along it and σ_t, σ_n change within a fraction of a second; short peaks of "
-            "k_t there come from this turn of the frame, not from a narrower passage.")
-    arrival = arrival_time(schedule)
-    if arrival is not None:
-        after = schedule.t >= arrival
-        peak = float(schedule.k_t[after].max())
-        if peak > 1.5 * float(np.median(schedule.k_t)):
-            notes.append(
-                f"From t ≈ {arrival:.1f} s the mean path comes to rest at B: every "
-                "demonstration ends there, so σ_t shrinks and k_t rises (to "
-                f"{peak:.0f} N/m) to hold the patient at the goal.")
-    y = 0.15
+            "k_t there come from this turn of the frame"
+            + ("." if any(c.start_s <= t <= c.end_s for c in spans for t in times.values())
+               else ", not from a gap (no gap is passed during a corner)."))
+    peak = slow_peak(schedule)
+    if peak is not None:
+        notes.append(
+            f"At t ≈ {peak.t_s:.1f} s the mean path nearly stands still (speed "
+            f"{peak.speed_m_per_s * MM:.0f} mm/s); the demonstrations are all at nearly the "
+            f"same place then, so σ_t is small and k_t peaks ({peak.k_n_per_m:.0f} N/m).")
+    y = 0.205
     for note in notes:
-        for line in textwrap.wrap(note, 160):
+        for line in textwrap.wrap(note, 165):
             fig.text(0.05, y, line, fontsize=8)
             y -= 0.022
     return fig

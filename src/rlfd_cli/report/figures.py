@@ -25,7 +25,7 @@ from rlfd_cli.errors import StorageError
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.files.session import SessionReader, TrialRecord
 from rlfd_cli.files.task import Task
-from rlfd_cli.geometry import passage_normal, wall_contact, wall_pieces
+from rlfd_cli.geometry import passage_normal, wall_contact, wall_direction, wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
 
@@ -96,9 +96,9 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
         for piece in wall_pieces(gap):
             ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color=WALL_COLOUR, lw=4,
                     solid_capstyle="butt", zorder=3)
-        if labels:  # beside the middle of a solid piece, where no path goes
-            piece = wall_pieces(gap)[1]
-            middle = piece.mean(axis=0) * MM
+        if labels:  # beside a solid piece, 30 mm from the opening (inside any zoomed view)
+            offset = min(gap.width / 2 + 0.03, gap.wall_length / 2)
+            middle = (np.asarray(gap.centre) + offset * wall_direction(gap)) * MM
             normal = passage_normal(gap)
             side = normal if normal @ np.array([1.0, 1.0]) > 0 else -normal
             ax.annotate(f"gap {gap.name}", middle, fontsize=8, xytext=tuple(7 * side),
@@ -384,17 +384,30 @@ def corners(schedule: Schedule) -> list[Corner]:
     return found
 
 
-def arrival_time(schedule: Schedule, slow: float = 0.15) -> float | None:
-    """When the GMR mean comes to rest for good (speed below ``slow`` of its peak until the
-    end), or None if it is still moving at the end."""
+@dataclass(frozen=True)
+class SlowPeak:
+    """The highest tangential stiffness while the GMR mean (nearly) stands still."""
+
+    t_s: float
+    k_n_per_m: float
+    speed_m_per_s: float
+
+
+def slow_peak(schedule: Schedule, slow: float = 0.15, high: float = 1.5) -> SlowPeak | None:
+    """Where k_t peaks while the mean moves at under ``slow`` of its peak speed, if that
+    peak is above ``high`` times the median k_t (e.g. arriving at B, where every
+    demonstration ends and the spread along the path vanishes); else None."""
     t = schedule.t
     if t.shape[0] < 3:
         return None
     speed = np.linalg.norm(np.gradient(schedule.mu, t, axis=0), axis=1)
-    moving = np.flatnonzero(speed >= slow * speed.max())
-    if moving.size == 0 or moving[-1] >= t.shape[0] - 1:
+    still = np.flatnonzero(speed < slow * speed.max())
+    if still.size == 0:
         return None
-    return float(t[moving[-1] + 1])
+    i = int(still[np.argmax(schedule.k_t[still])])
+    if schedule.k_t[i] <= high * float(np.median(schedule.k_t)):
+        return None
+    return SlowPeak(float(t[i]), float(schedule.k_t[i]), float(speed[i]))
 
 
 def mark_corners(ax: Axes, spans: Sequence[Corner], label: bool) -> None:
