@@ -27,9 +27,11 @@ from rlfd_cli.geometry import (
     crossings,
     evaluate_path,
     inside_workspace,
+    min_clearance_batch,
     opening_segment,
     passage_normal,
     segment_distance,
+    swept_distance,
     to_gap_frame,
     unit_vector,
     wall_contact,
@@ -186,7 +188,8 @@ def test_sliding_along_a_wall_piece_is_one_collision() -> None:
     path = [(0.25, 0.3), (0.5, 0.26), (0.5, 0.3), (0.5, 0.37), (0.25, 0.37)]
     samples, steps = wall_contact(path, G)
     np.testing.assert_array_equal(samples, [False, True, True, True, False])
-    np.testing.assert_array_equal(steps, [False, True, True, False])
+    # The swept segments to and from the wall reach it at their ends: in contact too.
+    np.testing.assert_array_equal(steps, [True, True, True, True])
     assert run(path).collisions == 1
     assert collision_episodes(path, G) == 1
 
@@ -303,6 +306,65 @@ def test_handle_radius_passage_needs_clearance() -> None:
     around_end = np.column_stack([x1, np.full_like(x1, 0.76)])  # 1 cm from the end 0.75
     outcome = evaluate_path(around_end, task)
     assert outcome.passed == {"G": False} and outcome.collisions == 1
+
+
+# --- swept steps, clearance, wall thickness ---------------------------------------------
+
+
+def test_a_step_past_the_edge_of_the_opening_collides_although_its_samples_are_clear() -> None:
+    # One step from (0.45, 0.35) to (0.55, 0.40): both ends are 0.05 m / 0.0559 m from the
+    # wall, but the swept segment passes the opening's edge (0.5, 0.375) at 0 m: it crosses
+    # the line x1 = 0.5 at x2 = 0.375 exactly, on the solid piece (the edge is solid).
+    path = [(0.45, 0.35), (0.55, 0.40)]
+    assert wall_distance(path, G).min() > 2 * RADIUS
+    assert swept_distance(path, G)[0] == 0.0
+    task = make_task(radius=RADIUS)
+    assert evaluate_path(np.array(path), task).collisions == 1
+    # Shifted up by 1 cm the step crosses in the opening, and passes the edge at the distance
+    # of the point (0.5, 0.375) from the line: |dx2 * 0.05 - 0.1 * 0.035| / sqrt(0.0125).
+    shifted = [(0.45, 0.36), (0.55, 0.41)]
+    expected = abs(0.1 * (0.375 - 0.36) - 0.05 * (0.5 - 0.45)) / math.hypot(0.1, 0.05)
+    assert swept_distance(shifted, G)[0] == pytest.approx(expected, rel=1e-12)
+    assert evaluate_path(np.array(shifted), task).min_clearance["G"] == pytest.approx(
+        expected - RADIUS, rel=1e-12)
+
+
+def test_swept_distance_is_the_minimum_over_the_step() -> None:
+    rng = np.random.default_rng(9)
+    path = rng.uniform(0.2, 0.8, (400, 2))
+    swept = swept_distance(path, G)
+    u = np.linspace(0.0, 1.0, 2001)[:, None, None]
+    dense = path[:-1] + u * (path[1:] - path[:-1])  # (2001, 399, 2)
+    brute = wall_distance(dense.reshape(-1, 2), G).reshape(2001, -1).min(axis=0)
+    assert np.all(swept <= brute + 1e-15)  # exact minimum is never above a sampled one
+    assert np.allclose(swept, brute, atol=2e-4)  # sampling at 1/2000 of a <1 m step
+
+
+def test_wall_thickness_adds_half_its_thickness_to_the_reach() -> None:
+    data = make_task(radius=RADIUS).model_dump()
+    thick = Task.model_validate({**data, "wall_thickness": RADIUS})
+    assert thick.reach == 1.5 * RADIUS
+    path = [(0.25, 0.3), *((0.45, y) for y in np.linspace(0.28, 0.36, 9)), (0.25, 0.36)]
+    thin_out, thick_out = (evaluate_path(np.array(path), t) for t in (make_task(radius=RADIUS),
+                                                                      thick))
+    assert thin_out.min_clearance["G"] == pytest.approx(0.05 - RADIUS, abs=1e-15)
+    assert thick_out.min_clearance["G"] == pytest.approx(0.05 - 1.5 * RADIUS, abs=1e-15)
+    assert thin_out.collisions == 0 and thick_out.collisions == 0
+    closer = [(0.25, 0.3), *((0.48, y) for y in np.linspace(0.28, 0.36, 9)), (0.25, 0.36)]
+    assert evaluate_path(np.array(closer), thick).collisions == 1  # 0.02 < 0.0234375
+    assert evaluate_path(np.array(closer), make_task(radius=RADIUS)).collisions == 0
+
+
+def test_batch_clearance_equals_one_path_at_a_time() -> None:
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 1.0, 300)[:, None]
+    x1 = 0.2 + 0.6 * t + rng.normal(0, 0.002, (300, 5)).cumsum(axis=0)
+    x2 = 0.5 + rng.normal(0, 0.01, (1, 5)) + rng.normal(0, 0.002, (300, 5)).cumsum(axis=0)
+    task = make_task(radius=RADIUS)
+    batch = min_clearance_batch(x1, x2, task.gaps[0], task.reach)
+    one = [evaluate_path(np.column_stack([x1[:, b], x2[:, b]]), task).min_clearance["G"]
+           for b in range(5)]
+    np.testing.assert_allclose(batch, one, rtol=0, atol=1e-15)
 
 
 def test_wall_distance_by_hand() -> None:

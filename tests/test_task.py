@@ -78,7 +78,8 @@ def test_sample_task_loads_with_the_documented_geometry() -> None:
     assert task.start == (0.05, 0.05)
     assert task.goal.position == (0.30, 0.26) and task.goal.tolerance == 0.01
     assert task.decoy == (0.36, 0.24)
-    assert task.movement_time == 10.0 and task.handle_radius == 0.0
+    assert task.movement_time == 10.0 and task.handle_radius == 0.005
+    assert task.wall_thickness == 0.001 and task.reach == 0.0055
     assert task.gap_names == ("C", "D")
     c, d = task.gaps
     assert (c.centre, c.width, c.wall_angle_deg, c.wall_length) == ((0.13, 0.12), 0.04, 90.0, 0.24)
@@ -118,7 +119,7 @@ def test_optional_fields_have_defaults(tmp_path: Path) -> None:
     lines = [line for i, line in enumerate(BASE_LINES, 1) if i not in (2, 12)]
     task = load_task(write(tmp_path, lines)).task
     assert task.description is None
-    assert task.handle_radius == 0.0
+    assert task.handle_radius == 0.0 and task.wall_thickness == 0.0 and task.reach == 0.0
 
 
 def test_integers_are_accepted_for_lengths(tmp_path: Path) -> None:
@@ -186,6 +187,11 @@ BAD_FIELDS = [
     ("radius-negative", 12, "handle_radius: -0.01", 12, "handle_radius", "greater than"),
     ("radius-large", 12, "handle_radius: 0.06", 12, "handle_radius", "less than or equal"),
     ("radius-vs-gap", 12, "handle_radius: 0.0125", 19, "gaps.1", "handle_radius 0.0125"),
+    ("thickness-negative", 2, "wall_thickness: -0.001", 2, "wall_thickness", "greater than"),
+    ("thickness-large", 2, "wall_thickness: 0.03", 2, "wall_thickness", "less than or equal"),
+    # 2 x 5 mm + 16 mm > 25 mm: the disc does not fit between D's walls (one line more).
+    ("thickness-vs-gap", 12, "handle_radius: 0.005\nwall_thickness: 0.016", 20, "gaps.1",
+     "wall_thickness 0.016"),
     ("unknown-key", 12, "handel_radius: 0.0", 12, "handel_radius", "unknown field"),
     ("gap-name", 14, "  - name: C D", 14, "gaps.0.name", "letters, digits"),
     ("gap-centre-type", 15, "    centre: here", 15, "gaps.0.centre", "list of 2 numbers"),

@@ -27,17 +27,22 @@ never crosses it. A *passage* is a crossing through the opening, in either direc
 result is symmetric in the direction of the normal (and so the same
 whichever way a wall's angle is given, ``a`` or ``a + 180``).
 
-Collisions with a gap's wall. A sample *touches* the wall when it is on a solid piece
-(distance 0) or closer than ``handle_radius`` to one; a step is *in contact* when it crosses a
-solid piece (the handle went through the wall) or joins two touching samples. A collision
-*episode* is a maximal run of contact in the time line ``sample 0, step 0, sample 1, step 1,
-...``: consecutive touching samples and contact steps count once. So grazing a wall for many
-samples is one collision; going through a wall and back is two, since the sample in between is
-clear of the wall (for a disc handle with short steps it usually touches, and the two merge).
-The count does not change when the path is run backwards or when samples are repeated (a
-robot at rest logs the same position many times). Contact is judged at the samples, which is
-exact for a point handle (``handle_radius`` 0) and, for a disc, assumes steps much shorter
-than the radius (at 1 kHz a movement at 1 m/s moves 1 mm per step).
+Collisions with a gap's wall. The handle is a disc of radius ``r`` (``handle_radius``) and a
+wall may have a thickness ``h`` (``wall_thickness``): each solid piece is then the set of points
+within ``h/2`` of its centre line (a capsule, rounded at the ends), so the clear opening is
+``w - h`` and the handle's centre must keep a distance of at least ``rho = r + h/2`` (the
+*reach*) from the centre line of each piece. Exact geometry for the whole movement, not only
+at the samples: a step is the straight segment the centre swept between two samples, and its
+distance to a piece is the segment-to-segment distance (:func:`swept_distance`). A sample
+*touches* the wall when its distance to a solid piece is below ``rho`` (or 0 for a point on a
+piece of a point handle, ``rho = 0``); a step is *in contact* when its swept distance is below
+``rho`` or 0 (for ``rho = 0``: the step crosses or touches a piece). The *clearance* to a wall
+is the smallest swept distance minus ``rho`` (m; negative: the disc overlapped the wall by that
+much). A collision *episode* is a maximal run of contact in the time line ``sample 0, step 0,
+sample 1, step 1, ...``: consecutive touching samples and contact steps count once. So grazing
+a wall for many samples is one collision; going through a wall and back is two when the sample
+in between is clear of the wall. The count does not change when the path is run backwards or
+when samples are repeated (a robot at rest logs the same position many times).
 """
 
 from __future__ import annotations
@@ -210,6 +215,60 @@ def _piece_distance(s: FloatArray, n: FloatArray, gap: Gap) -> FloatArray:
     return np.hypot(outside, n)
 
 
+def _point_to_step(ps: float, s0: FloatArray, n0: FloatArray, s1: FloatArray,
+                   n1: FloatArray) -> FloatArray:
+    """Distance (m) of the point ``(ps, 0)`` (frame coordinates) to the steps (s0, n0)-(s1, n1)."""
+    ds, dn = s1 - s0, n1 - n0
+    length2 = ds * ds + dn * dn
+    with np.errstate(invalid="ignore", divide="ignore"):
+        u = np.where(length2 > 0, ((ps - s0) * ds - n0 * dn) / length2, 0.0)
+    u = np.clip(u, 0.0, 1.0)
+    return np.hypot(s0 + u * ds - ps, n0 + u * dn)
+
+
+def _swept_frame(s: FloatArray, n: FloatArray, gap: Gap) -> FloatArray:
+    """Distance (m) from each step ``i -> i + 1`` of frame coordinates ``s``, ``n`` (shape
+    (m, ...), steps along axis 0) to the nearer solid piece: shape (m - 1, ...)."""
+    s0, s1, n0, n1 = s[:-1], s[1:], n[:-1], n[1:]
+    ends = np.minimum(_piece_distance(s0, n0, gap), _piece_distance(s1, n1, gap))
+    half_w, half_l = gap.width / 2, gap.wall_length / 2
+    for edge in (-half_l, -half_w, half_w, half_l):  # the pieces' end points, to the step
+        ends = np.minimum(ends, _point_to_step(edge, s0, n0, s1, n1))
+    # A step that goes from one side of the wall line to the other (or touches it) at a point
+    # of a solid piece meets the piece: distance 0. (Steps along the line are covered above.)
+    # Signs, not the product n0 * n1 (which underflows to 0 for tiny coordinates).
+    straddle = (np.sign(n0) * np.sign(n1) <= 0) & ((n0 != 0) | (n1 != 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fraction = np.where(straddle, n0 / np.where(straddle, n0 - n1, 1.0), 0.0)
+    along = np.abs(s0 + fraction * (s1 - s0))
+    meets = straddle & (along >= half_w) & (along <= half_l)
+    return np.where(meets, 0.0, ends)
+
+
+def swept_distance(path: ArrayLike, gap: Gap) -> FloatArray:
+    """Exact distance (m) from each step of ``path`` (n, 2), the segment ``path[i] ->
+    path[i + 1]``, to the nearer solid piece of the gap's wall (centre lines): shape (n - 1,).
+
+    The segment-to-segment distance: 0 when the step meets a piece, else the smallest of the
+    distances of the step's ends to the pieces and of the pieces' ends to the step.
+    """
+    s, n = _frame(_as_points(path, "path"), np.array(gap.centre, dtype=float),
+                  wall_direction(gap))
+    return _swept_frame(s, n, gap)
+
+
+def min_clearance_batch(x1: FloatArray, x2: FloatArray, gap: Gap, reach: float) -> FloatArray:
+    """Smallest clearance (m) of B paths to the gap's wall: ``x1``, ``x2`` (n, B) m, the paths
+    side by side (n >= 2); returns (B,): min over steps of the swept distance minus ``reach``
+    (handle radius + half the wall thickness). Negative: the disc overlapped the wall."""
+    u = wall_direction(gap)
+    c1, c2 = gap.centre
+    r1, r2 = x1 - c1, x2 - c2
+    s = r1 * u[0] + r2 * u[1]
+    n = r2 * u[0] - r1 * u[1]
+    return _swept_frame(s, n, gap).min(axis=0) - reach
+
+
 def wall_distance(points: ArrayLike, gap: Gap) -> FloatArray:
     """Distance (m) of each of ``points`` (n, 2) to the nearer solid piece of the gap's wall."""
     frame = to_gap_frame(points, gap)
@@ -236,10 +295,11 @@ def count_episodes(contact: ArrayLike) -> int:
 
 @dataclass(frozen=True)
 class _GapResult:
-    touching: BoolArray  # (n,) samples on, or closer than the handle radius to, a solid piece
-    contact: BoolArray  # (n - 1,) steps through a solid piece or joining two touching samples
+    touching: BoolArray  # (n,) samples on, or closer than the reach to, a solid piece
+    contact: BoolArray  # (n - 1,) steps that come closer than the reach to a piece, or meet it
     passage_step: int | None  # first step through the opening
     passage_time: float  # passage_step + fraction along it; inf if never passed
+    clearance: float  # m, smallest swept distance minus the reach (negative: overlap)
 
     @property
     def collisions(self) -> int:
@@ -249,21 +309,21 @@ class _GapResult:
         return count_episodes(timeline)
 
 
-def _gap_result(points: FloatArray, gap: Gap, handle_radius: float) -> _GapResult:
+def _gap_result(points: FloatArray, gap: Gap, reach: float) -> _GapResult:
     s, n = _frame(points, np.array(gap.centre, dtype=float), wall_direction(gap))
     steps, s_cross, fraction = _line_crossings(s, n)
     along = np.abs(s_cross)
     through = along < gap.width / 2
-    hit = ~through & (along <= gap.wall_length / 2)
     distance = _piece_distance(s, n, gap)
-    touching = (distance == 0) | (distance < handle_radius)
-    contact = touching[:-1] & touching[1:]
-    contact[steps[hit]] = True
+    touching = (distance == 0) | (distance < reach)
+    swept = _swept_frame(s, n, gap)
+    contact = (swept == 0) | (swept < reach)
+    clearance = float((swept.min() if swept.size else distance.min()) - reach)
     if through.any():
         first = int(np.argmax(through))
         step = int(steps[first])
-        return _GapResult(touching, contact, step, step + float(fraction[first]))
-    return _GapResult(touching, contact, None, np.inf)
+        return _GapResult(touching, contact, step, step + float(fraction[first]), clearance)
+    return _GapResult(touching, contact, None, np.inf, clearance)
 
 
 def wall_contact(
@@ -271,8 +331,9 @@ def wall_contact(
 ) -> tuple[BoolArray, BoolArray]:
     """Where ``path`` (n, 2), m, is in contact with the gap's wall: ``(samples, steps)``.
 
-    ``samples`` (n,): on a solid piece or closer than ``handle_radius`` (m) to one;
-    ``steps`` (n - 1,): crossing a solid piece, or joining two touching samples.
+    ``handle_radius`` (m) is the reach: the handle's radius plus half the wall thickness.
+    ``samples`` (n,): on a solid piece or closer than the reach to one; ``steps`` (n - 1,):
+    the swept segment meets a solid piece or comes closer than the reach to one.
     """
     result = _gap_result(_as_points(path, "path"), gap, handle_radius)
     return result.touching, result.contact
@@ -295,7 +356,9 @@ class PathOutcome:
     ``goal_reached`` that the final sample is within the goal tolerance (``final_distance``
     <= tolerance, m); ``left_workspace`` that some sample is outside the workspace.
     ``success`` is goal_reached and no collision and passed_in_order (leaving the workspace is
-    reported, not counted against success).
+    reported, not counted against success). ``min_clearance`` per gap name (m): the smallest
+    distance of the swept path to the wall minus the reach (handle radius + half the wall
+    thickness); negative where the handle overlapped the wall.
     """
 
     collisions: int
@@ -307,6 +370,7 @@ class PathOutcome:
     final_distance: float
     left_workspace: bool
     success: bool
+    min_clearance: dict[str, float]
 
 
 def evaluate_path(path: ArrayLike, task: Task) -> PathOutcome:
@@ -316,7 +380,7 @@ def evaluate_path(path: ArrayLike, task: Task) -> PathOutcome:
     is not a finite (n, 2) array with n >= 1.
     """
     points = _as_points(path, "path")
-    results = {gap.name: _gap_result(points, gap, task.handle_radius) for gap in task.gaps}
+    results = {gap.name: _gap_result(points, gap, task.reach) for gap in task.gaps}
     by_gap = {name: r.collisions for name, r in results.items()}
     times = [r.passage_time for r in results.values()]
     in_order = bool(np.isfinite(times).all() and np.all(np.diff(times) > 0))
@@ -334,4 +398,5 @@ def evaluate_path(path: ArrayLike, task: Task) -> PathOutcome:
         final_distance=final_distance,
         left_workspace=not bool(inside_workspace(points, task.workspace).all()),
         success=goal_reached and collisions == 0 and in_order,
+        min_clearance={name: r.clearance for name, r in results.items()},
     )

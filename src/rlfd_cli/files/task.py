@@ -11,7 +11,8 @@ Example (``sample_data/task_two_gaps.yaml``)::
     goal: {position: [0.30, 0.26], tolerance: 0.01}  # m, B and how close counts as reached
     decoy: [0.36, 0.24]               # m, B': where the poorly coordinated patient aims
     movement_time: 10.0               # s, nominal duration of one A -> B trial
-    handle_radius: 0.0                # m, optional (default 0: the handle is a point)
+    handle_radius: 0.005              # m, optional (default 0: the handle is a point)
+    wall_thickness: 0.001             # m, optional (default 0: walls are lines)
     gaps:                             # 1 to 10, to be passed in this order
       - name: C
         centre: [0.13, 0.12]          # m, centre of the opening
@@ -180,11 +181,13 @@ def _goal_inside(value: Goal, info: ValidationInfo) -> Goal:
 def _gap_fits(value: Gap, info: ValidationInfo) -> Gap:
     _check_inside(value.centre, info, "centre", f" of gap {value.name!r}")
     radius = info.data.get("handle_radius")
-    if radius is not None and value.width <= 2 * radius:
+    thickness = info.data.get("wall_thickness", 0.0) or 0.0
+    if radius is not None and value.width <= 2 * radius + thickness:
         raise PydanticCustomError(
             "opening_too_narrow",
             f"width {value.width:g} m of gap {value.name!r} leaves no room for a handle of "
-            f"handle_radius {radius:g} m (the width must exceed twice the radius)",
+            f"handle_radius {radius:g} m between walls of wall_thickness {thickness:g} m "
+            "(the width must exceed twice the radius plus the thickness)",
         )
     return value
 
@@ -219,6 +222,10 @@ class Task(BaseModel):
     movement_time: Annotated[float, Field(ge=1, le=120, description="s, nominal A->B time")]
     # A handle cap larger than 5 cm radius would not fit the paper's 2.5-4 cm gaps.
     handle_radius: Annotated[float, Field(ge=0, le=0.05, description="m, handle radius")] = 0.0
+    # Walls drawn on the paper's LCD are lines; a physical wall thicker than 2 cm would not
+    # leave the paper's 2.5-4 cm gaps.
+    wall_thickness: Annotated[float, Field(ge=0, le=0.02,
+                                           description="m, thickness of the walls")] = 0.0
     gaps: Annotated[
         list[Annotated[Gap, AfterValidator(_gap_fits)]],
         Field(min_length=1, max_length=MAX_GAPS),
@@ -243,7 +250,8 @@ class Task(BaseModel):
     def _ends_clear_of_walls(cls, value: list[Gap], info: ValidationInfo) -> list[Gap]:
         from rlfd_cli.geometry import wall_distance
 
-        radius = info.data.get("handle_radius", 0.0) or 0.0
+        radius = (info.data.get("handle_radius", 0.0) or 0.0) + 0.5 * (
+            info.data.get("wall_thickness", 0.0) or 0.0)
         ends = [("start", info.data.get("start"))]
         goal = info.data.get("goal")
         ends.append(("goal", None if goal is None else goal.position))
@@ -257,6 +265,12 @@ class Task(BaseModel):
                         f"the {what} {_fmt(point)} m touches the wall of gap {gap.name!r}: "
                         "move the wall or the point")
         return value
+
+    @property
+    def reach(self) -> float:
+        """m: how far the handle's centre must stay from a wall's centre line,
+        ``handle_radius + wall_thickness / 2`` (see :mod:`rlfd_cli.geometry`)."""
+        return self.handle_radius + 0.5 * self.wall_thickness
 
     @property
     def start_array(self) -> NDArray[np.float64]:

@@ -8,7 +8,8 @@ from rlfd_cli.geometry import PathOutcome
 
 
 def outcome_attrs(outcome: PathOutcome) -> dict[str, Any]:
-    """success, collisions, goal_reached, final_distance_m, left_workspace, passed (JSON)."""
+    """success, collisions, goal_reached, final_distance_m, left_workspace, passed (JSON) and
+    min_clearance_m: per gap, the smallest clearance of the handle (disc) to its wall, m."""
     return {
         "success": bool(outcome.success),
         "collisions": int(outcome.collisions),
@@ -18,4 +19,5 @@ def outcome_attrs(outcome: PathOutcome) -> dict[str, Any]:
         "goal_reached": bool(outcome.goal_reached),
         "final_distance_m": float(outcome.final_distance),
         "left_workspace": bool(outcome.left_workspace),
+        "min_clearance_m": {k: float(v) for k, v in outcome.min_clearance.items()},
     }
