@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import __version__, console
-from rlfd_cli.commands import assist, demo, export, fit, inspect, profile, record, report
+from rlfd_cli.commands import assist, check, demo, export, fit, inspect, profile, record, report
 from rlfd_cli.errors import ExitCode, RlfdError
 
 HELP = """Robot learning from demonstration for rehabilitation.
@@ -64,6 +64,7 @@ app.command("record")(record.record)
 app.command("fit")(fit.fit)
 app.command("inspect")(inspect.inspect)
 app.command("assist")(assist.assist)
+app.command("check")(check.check)
 app.command("report")(report.report)
 app.command("demo")(demo.demo)
 app.command("export")(export.export)

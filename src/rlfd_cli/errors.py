@@ -20,6 +20,7 @@ class ExitCode(IntEnum):
     INTEGRITY = 4  # a checksum or the audit chain does not verify; file corrupt
     IO_FAILURE = 5  # cannot write: permission denied, disk full, read-only file system
     PARTIAL_FAILURE = 6  # a batch finished but some items failed (listed in the output)
+    CHECK_FAILED = 7  # rlfd check: the model collided more often than allowed (not safe)
     INTERRUPTED = 130  # Ctrl-C (SIGINT): stopped cleanly, nothing half-written
 
 
@@ -64,3 +65,9 @@ class PartialFailureError(RlfdError):
     """A batch ran to the end but some of its items failed."""
 
     exit_code = ExitCode.PARTIAL_FAILURE
+
+
+class CheckFailedError(RlfdError):
+    """``rlfd check`` ran to the end and the model failed it (collisions above the limit)."""
+
+    exit_code = ExitCode.CHECK_FAILED

@@ -260,13 +260,34 @@ def swept_distance(path: ArrayLike, gap: Gap) -> FloatArray:
 def min_clearance_batch(x1: FloatArray, x2: FloatArray, gap: Gap, reach: float) -> FloatArray:
     """Smallest clearance (m) of B paths to the gap's wall: ``x1``, ``x2`` (n, B) m, the paths
     side by side (n >= 2); returns (B,): min over steps of the swept distance minus ``reach``
-    (handle radius + half the wall thickness). Negative: the disc overlapped the wall."""
+    (handle radius + half the wall thickness). Negative: the disc overlapped the wall.
+
+    Same result as the minimum of :func:`swept_distance`, faster: a step's distance is at
+    least the nearer of its ends' distances less its length, so the exact segment distance is
+    computed only for the steps that could beat the best end distance of their run.
+    """
     u = wall_direction(gap)
     c1, c2 = gap.centre
     r1, r2 = x1 - c1, x2 - c2
     s = r1 * u[0] + r2 * u[1]
     n = r2 * u[0] - r1 * u[1]
-    return _swept_frame(s, n, gap).min(axis=0) - reach
+    at = _piece_distance(s, n, gap)
+    ends = np.minimum(at[:-1], at[1:])
+    s0, s1, n0, n1 = s[:-1], s[1:], n[:-1], n[1:]
+    straddle = (np.sign(n0) * np.sign(n1) <= 0) & ((n0 != 0) | (n1 != 0))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        fraction = np.where(straddle, n0 / np.where(straddle, n0 - n1, 1.0), 0.0)
+    along = np.abs(s0 + fraction * (s1 - s0))
+    meets = straddle & (along >= gap.width / 2) & (along <= gap.wall_length / 2)
+    best = np.where(meets, 0.0, ends).min(axis=0)
+    length = np.hypot(s1 - s0, n1 - n0)
+    candidate = ~meets & (ends - length < best)
+    if candidate.any():
+        rows, cols = np.nonzero(candidate)
+        pick = _swept_frame(np.stack([s0[rows, cols], s1[rows, cols]]),
+                            np.stack([n0[rows, cols], n1[rows, cols]]), gap)[0]
+        np.minimum.at(best, cols, pick)
+    return best - reach
 
 
 def wall_distance(points: ArrayLike, gap: Gap) -> FloatArray:

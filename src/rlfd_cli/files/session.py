@@ -12,6 +12,8 @@ Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session
     /model                 the current model: gmm/ and schedule/ (see write_model)
     /model_history/fit_<n> earlier models, moved here when re-fitted
     /assistance/<run>      closed-loop TNVIC runs (rlfd assist)
+    /checks/<check>        Monte Carlo safety checks of a model (rlfd check): per-run
+                           arrays, the summary (attrs) and the fit_id it checked
     /audit                 append-only JSON log, one entry per commit
 
 This module only reads and writes that layout; locking and atomic commits are in
@@ -67,6 +69,9 @@ RUN_UNITS = {
 }
 RUN_TAILS = {"position": (2,), "command": (2,), "target": (2,), "force": (2,),
              "deviation": (2,)}
+#: Run datasets stored only when the run has them (the energy tank's level per tick).
+OPTIONAL_RUN_UNITS = {"tank_energy": "J"}
+CHECKS = "checks"
 _NUMBERED = re.compile(r"^(?P<stem>[a-z]+)_(?P<n>\d+)$")
 
 
@@ -224,6 +229,24 @@ def add_run(h5: h5py.File, arrays: dict[str, NDArray], attrs: dict[str, Any]) ->
     group = parent.create_group(name)
     for key, units in RUN_UNITS.items():
         write_array(group, key, arrays[key], units)
+    for key, units in OPTIONAL_RUN_UNITS.items():
+        if key in arrays:
+            write_array(group, key, arrays[key], units)
+    group.attrs["recorded_utc"] = utc_now()
+    for key, value in attrs.items():
+        _set_attr(group, key, value)
+    return name
+
+
+def add_check(h5: h5py.File, arrays: dict[str, tuple[NDArray, str]],
+              attrs: dict[str, Any]) -> str:
+    """Append a safety check under /checks/check_<n>: ``arrays`` name -> (data, units);
+    returns its name."""
+    parent = h5.require_group(CHECKS)
+    name = next_name(parent, "check")
+    group = parent.create_group(name)
+    for key, (data, units) in arrays.items():
+        write_array(group, key, data, units)
     group.attrs["recorded_utc"] = utc_now()
     for key, value in attrs.items():
         _set_attr(group, key, value)
@@ -386,12 +409,28 @@ class SessionReader:
     def run(self, name: str) -> RunRecord:
         group = self._group(f"{ASSISTANCE}/{name}")
         arrays = {key: read_array(group, key, self.path, shape_tail=RUN_TAILS.get(key, ()))
-                  for key in RUN_UNITS}
+                  for key in [*RUN_UNITS, *(k for k in OPTIONAL_RUN_UNITS if k in group)]}
         n = arrays["t"].shape[0]
         if any(a.shape[0] != n for a in arrays.values()):
             raise IntegrityError(f"{group.name}: datasets have different lengths",
                                  path=self.path)
         return RunRecord(name, arrays, attrs_dict(group, self.path))
+
+    @_guarded
+    def check_names(self) -> list[str]:
+        return numbered_names(self._group(CHECKS), "check") if CHECKS in self.h5 else []
+
+    @_guarded
+    def check_attrs(self, name: str) -> dict[str, Any]:
+        return attrs_dict(self._group(f"{CHECKS}/{name}"), self.path)
+
+    @_guarded
+    def check_arrays(self, name: str, keys: list[str] | None = None) -> dict[str, NDArray]:
+        """Datasets of /checks/<name> (all, or those in ``keys``), checksum-verified."""
+        group = self._group(f"{CHECKS}/{name}")
+        wanted = [k for k in group if isinstance(group[k], h5py.Dataset)] if keys is None \
+            else keys
+        return {key: read_array(group, key, self.path) for key in wanted}
 
     @_guarded
     def audit(self) -> list[dict[str, Any]]:

@@ -134,3 +134,64 @@ def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
             _columns(cols["e1"], cols["e2"]), reasons[b],
             None if reasons[b] == STOP_NONE else n * robot.dt, stop_force[b]))
     return out
+
+
+@dataclass
+class BatchPaths:
+    """B closed-loop runs side by side, lean: x1, x2 (n, B) m the measured handle position
+    (held at the last logged value after a run's protective stop); ``state`` the controller
+    attributes asked for, each (n, B) (e.g. e1, e2 m; k_t, k_n N/m; tank J); stop_tick (B,)
+    the number of ticks each run logged; reasons the stop reason per run."""
+
+    x1: NDArray[np.float64]
+    x2: NDArray[np.float64]
+    state: dict[str, NDArray[np.float64]]
+    stop_tick: NDArray[np.intp]
+    reasons: list[str]
+
+
+def run_paths_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int, batch: int,
+                    state: tuple[str, ...] = ("e1", "e2")) -> BatchPaths:
+    """Algorithm I on B runs side by side, logging only positions and ``state`` (the Monte
+    Carlo check): the same tick sequence as :func:`run_assisted_batch`. The position read at
+    a run's stopping tick is logged too (it is a measurement); after it the log holds."""
+    x1s = np.empty((n_ticks, batch))
+    x2s = np.empty((n_ticks, batch))
+    logs = {name: np.empty((n_ticks, batch)) for name in state}
+    active = np.ones(batch, dtype=bool)
+    all_active = True
+    held1, held2 = controller.cmd1 + 0.0, controller.cmd2 + 0.0
+    stop_tick = np.full(batch, n_ticks)
+    reasons = [STOP_NONE] * batch
+    n_logged = n_ticks
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for i in range(n_ticks):
+            x1, x2, f1, f2 = robot.read()
+            x1s[i] = x1
+            x2s[i] = x2
+            d1, d2, force_ok, command_ok = controller.step(f1, f2)
+            for name, log in logs.items():
+                log[i] = getattr(controller, name)
+            failed = active & ~(force_ok & command_ok)
+            if failed.any():
+                for b in np.flatnonzero(failed):
+                    reasons[b] = stop_reason(f1[b], f2[b], bool(force_ok[b]))
+                stop_tick[failed] = i + 1
+                active &= ~failed
+                all_active = False
+                if not active.any():
+                    n_logged = i + 1
+                    break
+            if not all_active:  # a stopped run's robot holds its last command
+                d1 = np.where(active, d1, held1)
+                d2 = np.where(active, d2, held2)
+            held1, held2 = d1, d2
+            robot.command(d1, d2)
+            robot.tick()
+    ticks = np.arange(n_ticks)[:, None]
+    last = (np.minimum(stop_tick, n_logged) - 1)[None, :]
+    after = ticks > last
+    if after.any():
+        for array in (x1s, x2s, *logs.values()):
+            array[:] = np.where(after, np.take_along_axis(array, last, axis=0), array)
+    return BatchPaths(x1s, x2s, logs, stop_tick, reasons)

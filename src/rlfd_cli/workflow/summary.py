@@ -83,6 +83,12 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
     unassisted = [_trial_entry(reader, UNASSISTED, n) for n in reader.trial_names(UNASSISTED)]
     model = reader.model() if reader.has_model() else None
     runs = [{"name": n, **_run_outcome(reader.run_attrs(n))} for n in reader.run_names()]
+    checks = reader.check_names()
+    latest_check = None
+    if checks:
+        check_attrs = reader.check_attrs(checks[-1])
+        latest_check = {"name": checks[-1], "recorded_utc": check_attrs.get("recorded_utc"),
+                        **(check_attrs.get("summary") or {})}
     audit = reader.audit()
     doc: dict[str, Any] = {
         "file": reader.path,
@@ -98,6 +104,7 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
         "model": model_summary(model) if model else None,
         "model_history": [h.rsplit("/", 1)[-1] for h in reader.model_history()],
         "assistance": runs,
+        "latest_check": latest_check,
         "audit": [{k: e.get(k) for k in ("seq", "utc", "action", "summary", "argv",
                                           "rlfd_version", "user")} for e in audit],
     }
@@ -107,7 +114,7 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
 
 def _run_outcome(attrs: dict[str, Any]) -> dict[str, Any]:
     keys = ("mode", "success", "collisions", "stop_reason", "goal_reached", "seed",
-            "fit_id", "worst_case_force_tn")
+            "fit_id", "worst_case_force_tn", "min_clearance_m", "energy")
     return {k: attrs[k] for k in keys if k in attrs}
 
 
@@ -180,7 +187,64 @@ def format_run(run: dict[str, Any]) -> str:
     return (f"{run['name']}  {mode:<34} {verdict:<8} collisions {run.get('collisions', 0)}, "
             f"goal {'reached' if run.get('goal_reached') else 'missed'}"
             + ("" if stop == "none" else f", protective stop: {stop}")
+            + format_clearance(run.get("min_clearance_m"))
             + f"  (seed {run.get('seed')}, {run.get('fit_id')})")
+
+
+def format_clearance(clearance: dict[str, float] | None) -> str:
+    """``, clearance C 7.8 mm, D -4.6 mm``: the handle's smallest clearance to each wall."""
+    if not clearance:
+        return ""
+    return ", clearance " + ", ".join(f"{gap} {value * 1000:.1f} mm"
+                                      for gap, value in clearance.items())
+
+
+def format_check(doc: dict[str, Any]) -> str:
+    """The text form of a check's result (``rlfd check``, ``rlfd inspect``)."""
+    lo, hi = doc["collision_ci95"]
+    clear = doc["min_clearance_m"]
+    lines = [
+        f"  {doc['runs']} runs (seed {doc['seed']}): {doc['collisions']} collided, "
+        f"probability {doc['collision_probability']:.4f} (95% CI {lo:.4f} .. {hi:.4f})"
+        f" -> {'PASSED' if doc['passed'] else 'FAILED'} (limit "
+        f"{doc['max_collision_probability']:g})",
+        "  per gap        " + ", ".join(f"{g} {p:.4f}" for g, p in doc["per_gap"].items()),
+        f"  goal reached   {doc['goal_rate']:.1%} of runs; success {doc['success_rate']:.1%}",
+        f"  clearance      p0 {clear['p0'] * 1000:.2f} mm, p1 {clear['p1'] * 1000:.2f} mm, "
+        f"p50 {clear['p50'] * 1000:.2f} mm",
+        f"  deviation      max {doc['max_deviation_sigma']:.2f} sigma (measured on the robot);"
+        f" {doc['max_deviation_sigma_below_k_max']:.2f} sigma where k < k_max",
+        f"  freedom        mean k {doc['freedom']['mean_k_n_per_m']:.0f} N/m, RMS deviation "
+        f"{doc['freedom']['rms_deviation_m'] * 1000:.2f} mm",
+    ]
+    e = doc["energy"]
+    lines.append(f"  energy         max net generated {e['max_net_generated_j']:.4f} J "
+                 f"({e['runs_generating_net_energy']} runs > 0), injected by k' mean "
+                 f"{e['mean_injected_j']:.3f} J (max {e['max_injected_j']:.3f})")
+    st = doc["stability"]
+    share = st.get("violation_share", {})
+    lines.append(f"  stability      Kronander-Billard k'/k < {st['bound_per_s']:.2f} 1/s: "
+                 f"violated {share.get('t', 0):.1%} (T), {share.get('n', 0):.1%} (N) of "
+                 "the time")
+    settings = doc.get("settings", {})
+    tuning = settings.get("tuning") or {}
+    tank = settings.get("tank") or {}
+    lines.append(f"  settings       rise limit {tuning.get('stiffness_rise_limit_n_per_m_s')} "
+                 f"N/m/s, floor factor {tuning.get('floor_factor')}, tank "
+                 f"{'on (' + str(tank.get('t_max_j')) + ' J)' if tank.get('enabled') else 'off'}")
+    for w in doc.get("worst", [])[:5]:
+        clear_w = ", ".join(f"{g} {v * 1000:.2f} mm" for g, v in w["min_clearance_m"].items())
+        lines.append(f"  worst run {w['run_index']:<5d} {w['description']}: {clear_w}"
+                     f"{' COLLIDED' if w['collided'] else ''}")
+    if "tune" in doc:
+        lines.append("  tune           " + ("found" if doc["tune"]["found"] else "NOT found"))
+        for t in doc["tune"]["tried"]:
+            lo, hi = t["collision_ci95"]
+            lines.append(f"    {t['description']}: {t['collision_probability']:.4f} "
+                         f"({lo:.4f} .. {hi:.4f}), mean k "
+                         f"{t['freedom']['mean_k_n_per_m']:.0f} N/m, RMS deviation "
+                         f"{t['freedom']['rms_deviation_m'] * 1000:.2f} mm")
+    return "\n".join(lines)
 
 
 def format_summary(doc: dict[str, Any]) -> str:
@@ -215,6 +279,12 @@ def format_summary(doc: dict[str, Any]) -> str:
         lines.append(f"assistance ({len(doc['assistance'])} runs)")
         for run in doc["assistance"]:
             lines.append("  " + format_run(run))
+    if doc.get("latest_check"):
+        check = doc["latest_check"]
+        lines.append(f"latest check {check['name']} ({check.get('fit_id')}, "
+                     f"{check.get('recorded_utc')})")
+        if "collision_ci95" in check:
+            lines.append(format_check(check))
     lines.append(f"audit log ({len(doc['audit'])} entries)")
     for entry in doc["audit"]:
         lines.append(f"  {entry['seq']:3d} {entry['utc']}  {entry['user']}  {entry['action']}: "

@@ -1,0 +1,126 @@
+"""``rlfd check``: a Monte Carlo safety check of the session's model, stored with it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from rlfd_cli import console
+
+
+def check(
+    session: Annotated[
+        Path,
+        typer.Argument(help="Session file (.h5) with a fitted model.", show_default=False,
+                       metavar="SESSION"),
+    ],
+    runs: Annotated[
+        int, typer.Option("--runs", metavar="N", min=1, max=100_000,
+                          help="Number of simulated runs.")
+    ] = 1000,
+    seed: Annotated[
+        int, typer.Option("--seed", metavar="S", min=0,
+                          help="Random seed: run k draws from default_rng([S, k]).")
+    ] = 0,
+    max_collision_probability: Annotated[
+        float, typer.Option("--max-collision-probability", metavar="P", min=0.0, max=1.0,
+                            help="Pass when the share of runs that collide is at most P "
+                            "(default 0: no collision in N runs).")
+    ] = 0.0,
+    tune: Annotated[
+        bool, typer.Option("--tune", help="Search the safety settings that make the model "
+                           "pass, smallest change first (stiffness-rise limit, then a "
+                           "stiffness floor where clearance is short); store what passed.")
+    ] = False,
+    stiffness_rise_limit: Annotated[
+        float | None, typer.Option("--stiffness-rise-limit", metavar="N_PER_M_S", min=1.0,
+                                   help="Check with this stiffness-rise limit [N/m/s].")
+    ] = None,
+    floor_factor: Annotated[
+        float | None, typer.Option("--floor-factor", metavar="GAMMA", min=0.1, max=10.0,
+                                   help="Check with the stiffness floor k >= GAMMA f_max / "
+                                   "clearance of the mean path [1].")
+    ] = None,
+    tank: Annotated[
+        bool, typer.Option("--tank", help="Use the energy tank (Ferraguti et al. 2013): "
+                           "stiffness rises only as far as the energy the dampers stored.")
+    ] = False,
+    tank_max: Annotated[
+        float, typer.Option("--tank-max", metavar="J", min=0.002, max=100.0,
+                            help="Energy tank capacity [J].")
+    ] = 0.5,
+    replay: Annotated[
+        int | None, typer.Option("--replay", metavar="K", min=0,
+                                 help="Simulate run K of the latest check again, alone, and "
+                                 "store it as an assisted run (mode check_replay).")
+    ] = None,
+    task: Annotated[
+        Path | None, typer.Option("--task", metavar="TASK.yaml",
+                                  help="Task YAML, for sessions imported from CSV.")
+    ] = None,
+    workers: Annotated[
+        int | None, typer.Option("--workers", metavar="W", min=1, max=64,
+                                 help="Processes (default: both cores).")
+    ] = None,
+    json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
+) -> None:
+    """Check the session's model in N simulated runs: pushes up to f_max [N] in any
+    direction (tangent-normal or world frame; constant, square or sine 0.2-5 Hz, random
+    onsets) with tremor and sensor noise, the paper's 4 diagonals and the simulated patient.
+
+    Reports the collision probability with a 95% Wilson interval (overall and per gap), the
+    goal rate, clearance percentiles [m], the largest deviation [sigma], an energy audit and
+    where dk/dt breaks the Kronander-Billard stability condition. Stored under /checks.
+    Exit 0 when it passes, 7 when the model fails.
+    """
+    from rlfd_cli.control.energy import TankSettings
+    from rlfd_cli.control.tuning import Tuning
+    from rlfd_cli.errors import CheckFailedError
+    from rlfd_cli.workflow.checking import (
+        CheckOptions,
+        check_session,
+        default_workers,
+    )
+    from rlfd_cli.workflow.checking import replay as replay_run
+
+    loaded_task = None
+    if task is not None:
+        from rlfd_cli.files.task import load_task
+
+        loaded_task = load_task(task)
+    if replay is not None:
+        doc = replay_run(session, replay, console.COMMAND_LINE, task_override=loaded_task)
+        if json_output:
+            console.emit_json(doc)
+            return
+        before = doc["check_min_clearance_m"]
+        clear = ", ".join(f"{g} {v * 1000:.2f} mm (check: {before[g] * 1000:.2f})"
+                          for g, v in doc["min_clearance_m"].items())
+        console.out(f"{session}: {doc['run']} replays run {replay} of {doc['check']}: "
+                    f"{doc['description']}: collisions {doc['collisions']}, goal "
+                    f"{'reached' if doc['goal_reached'] else 'missed'}; clearance {clear}")
+        return
+    options = CheckOptions(
+        runs=runs, seed=seed, max_collision_probability=max_collision_probability,
+        tank=TankSettings(enabled=tank, t_max=tank_max),
+        tuning=Tuning(stiffness_rise_limit, floor_factor),
+        workers=workers or default_workers())
+    outcome = check_session(session, options, console.COMMAND_LINE, tune=tune,
+                            task_override=loaded_task,
+                            progress=lambda items, n: console.progress(items, n, "simulating"),
+                            report=console.info if tune else (lambda line: None))
+    doc = outcome.doc
+    if json_output:
+        console.emit_json(doc)
+    else:
+        from rlfd_cli.workflow.summary import format_check
+
+        console.out(f"{session}: {doc['check']}")
+        console.out(format_check(doc))
+    if not doc["passed"]:
+        raise CheckFailedError(
+            f"{doc['collisions']} of {doc['runs']} runs collided (probability "
+            f"{doc['collision_probability']:.4f} > {max_collision_probability:g})",
+            path=session)

@@ -1,0 +1,93 @@
+"""Safety settings that ``rlfd check --tune`` searches and ``rlfd assist`` applies.
+
+Two changes to the learnt schedule, smallest first:
+
+* the stiffness-rise limit r (N/m/s, :func:`rlfd_cli.control.safety.limit_stiffness_rise`):
+  the stiffness starts rising early, before a gap, never below the learnt one;
+* a stiffness floor where the clearance is short: with c(t) the clearance of the mean path
+  mu(t) to the nearest wall (distance to the wall's centre line less the reach, m), the static
+  deviation under a full push f_max / k must stay below c(t) / gamma, so
+  k(t) >= gamma f_max / c(t) (capped at k_max; ``floor_factor`` gamma >= 1). Where the mean
+  path is far from every wall the floor is below the learnt stiffness and changes nothing.
+
+Both only ever raise the stiffness (less freedom, never less assistance) and keep c = tau k.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rlfd_cli.geometry import wall_distance
+from rlfd_cli.model.schedule import Schedule
+
+
+@dataclass(frozen=True)
+class Tuning:
+    """stiffness_rise_limit N/m/s (None: off); floor_factor gamma (None: no floor)."""
+
+    stiffness_rise_limit: float | None = None
+    floor_factor: float | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("stiffness_rise_limit", "floor_factor"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be positive and finite, got {value!r}")
+
+    @property
+    def is_default(self) -> bool:
+        return self.stiffness_rise_limit is None and self.floor_factor is None
+
+    def as_attrs(self) -> dict[str, Any]:
+        return {"stiffness_rise_limit_n_per_m_s": self.stiffness_rise_limit,
+                "floor_factor": self.floor_factor}
+
+    @classmethod
+    def from_attrs(cls, attrs: dict[str, Any] | None) -> Tuning:
+        attrs = attrs or {}
+        return cls(attrs.get("stiffness_rise_limit_n_per_m_s"), attrs.get("floor_factor"))
+
+    def describe(self) -> str:
+        parts = []
+        if self.stiffness_rise_limit:
+            parts.append(f"stiffness-rise limit {self.stiffness_rise_limit:g} N/m/s")
+        if self.floor_factor:
+            parts.append(f"stiffness floor {self.floor_factor:g} f_max / clearance")
+        return ", ".join(parts) or "none (the learnt schedule)"
+
+
+#: The search order of ``rlfd check --tune``: smallest change first.
+TUNE_LADDER = (
+    Tuning(2000.0), Tuning(1000.0), Tuning(500.0), Tuning(250.0),
+    Tuning(500.0, 1.0), Tuning(500.0, 1.25), Tuning(500.0, 1.5), Tuning(500.0, 2.0),
+)
+
+
+def path_clearance(schedule: Schedule, task: Any) -> NDArray[np.float64]:
+    """Clearance (m) of the mean path mu(t) (n,) to the nearest wall, less the reach."""
+    distance = np.min([wall_distance(schedule.mu, gap) for gap in task.gaps], axis=0)
+    return distance - task.reach
+
+
+def apply_floor(schedule: Schedule, task: Any, floor_factor: float) -> Schedule:
+    """The schedule with k >= gamma f_max / c(t) on both axes, capped at k_max, c = tau k."""
+    clearance = np.maximum(path_clearance(schedule, task), 1e-6)
+    floor = np.minimum(floor_factor * schedule.f_max / clearance, schedule.k_max)
+    k_t = np.maximum(schedule.k_t, floor)
+    k_n = np.maximum(schedule.k_n, floor)
+    return dataclasses.replace(schedule, k_t=k_t, k_n=k_n, c_t=schedule.tau * k_t,
+                               c_n=schedule.tau * k_n)
+
+
+def apply_tuning(schedule: Schedule, task: Any, tuning: Tuning | None) -> Schedule:
+    """The schedule the controller should use under ``tuning`` (the rise limit is applied by
+    the safety layer, :func:`rlfd_cli.control.tnvic.control_table`)."""
+    if tuning is None or tuning.floor_factor is None:
+        return schedule
+    return apply_floor(schedule, task, tuning.floor_factor)

@@ -1,0 +1,239 @@
+"""The Monte Carlo check's simulation: many runs side by side, each scored on the task.
+
+:func:`simulate_chunk` runs the closed loop for a list of run indices on the batch (array)
+path, pushes and patients in separate batches, and returns per-run numbers only (clearance
+to each wall, passages, goal, largest deviation in sigma units measured on the robot, the
+energy audit) plus every run's path subsampled for the envelope figure. Pure computation,
+no I/O: the workflow (:mod:`rlfd_cli.workflow.checking`) spreads chunks over processes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rlfd_cli.control.energy import TankSettings, energy_audit, make_controller
+from rlfd_cli.control.safety import SafetyLimits
+from rlfd_cli.control.tnvic import ControlTable
+from rlfd_cli.geometry import min_clearance_batch, wall_direction
+from rlfd_cli.sim.closed_loop import BatchPaths, run_paths_batch
+from rlfd_cli.sim.people import ConstantForce, ImpedanceHand, PatientStyle, patient_intention
+from rlfd_cli.sim.pushes import Push, draw_push, push_force, push_tremor
+from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot, sensor_noise
+from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng
+from rlfd_cli.tickmath import ArrayOps
+
+FloatArray = NDArray[np.float64]
+
+#: Every this many ticks a path is kept for the envelope figure (10 ms at 1 kHz).
+PATH_EVERY = 10
+#: Time block (ticks) of the scoring, to bound its memory and stay in cache.
+BLOCK = 1024
+
+
+@dataclass
+class ChunkResult:
+    """Per-run results of some runs, in the order of ``indices``. Lengths m, energies J.
+
+    clearance (B, G) smallest clearance to each gap's wall; passage (B, G) first passage
+    through each opening (step index + fraction, inf if never); final_distance (B,) to B;
+    dev_sigma (B,) largest |xi| / sigma over both TN axes, measured on the robot position;
+    dev_sigma_free (B,) the same where k < k_max; audit energies (B,) each; stop reasons;
+    paths (n / PATH_EVERY, B, 2) float32.
+    """
+
+    indices: list[int]
+    pushes: list[Push]
+    clearance: FloatArray
+    passage: FloatArray
+    final_distance: FloatArray
+    dev_sigma: FloatArray
+    dev_sigma_free: FloatArray
+    audit: dict[str, FloatArray]
+    reasons: list[str]
+    paths: NDArray[np.float32]
+    mean_k: FloatArray  # (B,) N/m, applied stiffness averaged over ticks and axes
+    rms_dev: FloatArray  # (B,) m, RMS of the robot's deviation from mu over the run
+
+
+def n_ticks(table: ControlTable, params: RobotParameters) -> int:
+    """Ticks of one run: the schedule, then the final target held for HOLD_TIME."""
+    return table.t.shape[0] + round(HOLD_TIME / params.dt)
+
+
+def run_start(table: ControlTable) -> tuple[float, float]:
+    """Where a run starts (m): the first target, as :func:`simulate_assisted`."""
+    return float(table.mu[0, 0]), float(table.mu[0, 1])
+
+
+def _per_tick(array: FloatArray, n: int) -> FloatArray:
+    return array[np.minimum(np.arange(n), array.shape[0] - 1)]
+
+
+def scenario_inputs(table: ControlTable, task: Any, f_max: float, seed: int, index: int,
+                    style: PatientStyle, params: RobotParameters):
+    """The draws of run ``index``: (push, person arrays, noise (n1, n2)). Person arrays are
+    the world-frame force (n, 2) N for a push, or (pos, vel, shake) for the patient."""
+    n = n_ticks(table, params)
+    t = np.arange(n) * params.dt
+    rng = run_rng(seed, index)
+    push = draw_push(rng, index, f_max, task.movement_time)
+    if push.kind == "patient":
+        pos, vel = patient_intention(task, style, rng, t)
+        shake = push_tremor(rng, t, style)
+        person: Any = (pos, vel, shake)
+    else:
+        shake = None if push.kind == "diagonal" else push_tremor(rng, t, style)
+        person = push_force(push, _per_tick(table.theta, n), t, shake, f_max)
+    noise = sensor_noise(rng, n, params.sensor_noise)
+    return push, person, noise
+
+
+def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
+              persons: list, noises: list, patient: bool, style: PatientStyle, f_max: float,
+              params: RobotParameters) -> BatchPaths:
+    batch = len(persons)
+    n = n_ticks(table, params)
+    noise = tuple(np.stack([nz[a] for nz in noises], axis=1) for a in (0, 1))
+    if patient:
+        pos, vel, shake = (np.stack([p[j] for p in persons], axis=1) for j in range(3))
+        hand: Any = ImpedanceHand((pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1]),
+                                  (shake[..., 0], shake[..., 1]), style.arm_stiffness,
+                                  style.arm_damping, f_max, ArrayOps)
+    else:
+        f1 = np.empty((n, batch))
+        f2 = np.empty((n, batch))
+        for b, force in enumerate(persons):
+            f1[:, b] = force[:, 0]
+            f2[:, b] = force[:, 1]
+        hand = ConstantForce(f1, f2)
+    x0, y0 = run_start(table)
+    robot = SimulatedRobot(params, hand, (np.full(batch, x0), np.full(batch, y0)), noise,
+                           ops=ArrayOps)
+    controller = make_controller(table, limits, tank, ops=ArrayOps, batch=batch)
+    state = ("e1", "e2", "k_t", "k_n") if tank is not None and tank.enabled else ("e1", "e2")
+    return run_paths_batch(robot, controller, n, batch, state)
+
+
+def first_passages(x1: FloatArray, x2: FloatArray, gap: Any) -> FloatArray:
+    """First passage (step index + fraction, inf if none) through the gap's opening of B
+    paths (n, B) m. Side of the wall line: n > 0 or not (exact zeros, which simulated paths
+    do not hit, count as the negative side; :func:`rlfd_cli.geometry.evaluate_path` has the
+    exact convention)."""
+    u = wall_direction(gap)
+    r1, r2 = x1 - gap.centre[0], x2 - gap.centre[1]
+    s = r1 * u[0] + r2 * u[1]
+    nn = r2 * u[0] - r1 * u[1]
+    side = nn > 0
+    change = side[1:] != side[:-1]
+    n0, n1 = nn[:-1], nn[1:]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(change, n0 / np.where(change, n0 - n1, 1.0), 0.0)
+    s_cross = s[:-1] + frac * (s[1:] - s[:-1])
+    through = change & (np.abs(s_cross) < gap.width / 2)
+    any_through = through.any(axis=0)
+    first = np.argmax(through, axis=0)
+    cols = np.arange(x1.shape[1])
+    return np.where(any_through, first + frac[first, cols], np.inf)
+
+
+def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, FloatArray],
+          task: Any, k_max: float, tank: bool) -> dict[str, Any]:
+    """Per-run numbers of a batch (see :class:`ChunkResult`); ``sigma`` the schedule's
+    (sigma_t, sigma_n) (n,) m, ``k_max`` N/m the cap, ``tank`` whether the applied stiffness
+    was logged per run (the energy tank). Computed in time blocks (memory and cache)."""
+    x1, x2 = paths.x1, paths.x2
+    n, batch = x1.shape
+    gaps = list(task.gaps)
+    theta = _per_tick(table.theta, n)
+    mu = _per_tick(table.mu, n)
+    sig_t, sig_n = (_per_tick(a, n)[:, None] for a in sigma)
+    kt_all = paths.state["k_t"] if tank else _per_tick(table.k_t, n)[:, None]
+    kn_all = paths.state["k_n"] if tank else _per_tick(table.k_n, n)[:, None]
+    cos_all, sin_all = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    clearance = np.full((batch, len(gaps)), np.inf)
+    passage = np.full((batch, len(gaps)), np.inf)
+    dev = np.zeros(batch)
+    free = np.zeros(batch)
+    sum_k = np.zeros(batch)
+    sum_d2 = np.zeros(batch)
+    limit = k_max * (1 - 1e-9)
+    for a in range(0, n, BLOCK):
+        b = min(a + BLOCK, n)
+        end = min(b + 1, n)  # one sample more: the step to the next block
+        if end - a >= 2:
+            for j, gap in enumerate(gaps):
+                part = min_clearance_batch(x1[a:end], x2[a:end], gap, task.reach)
+                np.minimum(clearance[:, j], part, out=clearance[:, j])
+                todo = ~np.isfinite(passage[:, j])
+                if todo.any():
+                    found = first_passages(x1[a:end], x2[a:end], gap) + a
+                    passage[:, j] = np.where(todo, found, passage[:, j])
+        c, s = cos_all[a:b], sin_all[a:b]
+        d1, d2 = x1[a:b] - mu[a:b, :1], x2[a:b] - mu[a:b, 1:]
+        rt = np.abs(c * d1 + s * d2) / sig_t[a:b]
+        rn = np.abs(c * d2 - s * d1) / sig_n[a:b]
+        kt, kn = kt_all[a:b], kn_all[a:b]
+        dev = np.maximum(dev, np.maximum(rt.max(axis=0), rn.max(axis=0)))
+        free = np.maximum(free, np.where(kt < limit, rt, 0.0).max(axis=0))
+        free = np.maximum(free, np.where(kn < limit, rn, 0.0).max(axis=0))
+        sum_k += np.broadcast_to(kt + kn, d1.shape).sum(axis=0)
+        sum_d2 += (d1 * d1 + d2 * d2).sum(axis=0)
+    goal = task.goal.position
+    final = np.hypot(x1[-1] - goal[0], x2[-1] - goal[1])
+    e = np.stack([paths.state["e1"], paths.state["e2"]], axis=-1)
+    audit = energy_audit(e, theta, kt_all, kn_all, table.tau, table.dt)
+    path = np.stack([x1[::PATH_EVERY], x2[::PATH_EVERY]], axis=-1).astype(np.float32)
+    return {"clearance": clearance, "passage": passage, "final_distance": final,
+            "dev_sigma": dev, "dev_sigma_free": free,
+            "audit": {"injected_j": audit.injected, "released_j": audit.released,
+                      "dissipated_j": audit.dissipated, "rotation_j": audit.rotation,
+                      "net_generated_j": audit.net_generated,
+                      "max_net_generated_j": audit.max_net_generated},
+            "paths": path, "mean_k": sum_k / (2 * n), "rms_dev": np.sqrt(sum_d2 / n)}
+
+
+def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: float,
+                   seed: int, indices: list[int], sigma: tuple[FloatArray, FloatArray],
+                   tank: TankSettings | None = None,
+                   style: PatientStyle | None = None,
+                   params: RobotParameters | None = None) -> ChunkResult:
+    """Simulate and score runs ``indices`` of seed ``seed`` side by side (pushes in one
+    batch, patients in another); results in the order of ``indices``. ``sigma``: the
+    schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
+    style = style or PatientStyle()
+    params = params or RobotParameters()
+    drawn = [scenario_inputs(table, task, f_max, seed, k, style, params) for k in indices]
+    groups = {True: [j for j, d in enumerate(drawn) if d[0].kind == "patient"],
+              False: [j for j, d in enumerate(drawn) if d[0].kind != "patient"]}
+    reasons: list[str] = [""] * len(indices)
+    order: list[int] = []
+    scored = []
+    for patient, members in groups.items():
+        if not members:
+            continue
+        paths = _simulate(table, limits, tank, [drawn[j][1] for j in members],
+                          [drawn[j][2] for j in members], patient, style, f_max, params)
+        scored.append(score(paths, table, sigma, task, limits.k_max,
+                            tank is not None and tank.enabled))
+        for j, reason in zip(members, paths.reasons, strict=True):
+            reasons[j] = reason
+        order += members
+    inverse = np.argsort(order)
+
+    def gather(key: str, sub: str | None = None, axis: int = 0) -> Any:
+        arrays = [(r[key][sub] if sub else r[key]) for r in scored]
+        return np.concatenate(arrays, axis=axis).take(inverse, axis=axis)
+
+    parts = {key: gather(key) for key in ("clearance", "passage", "final_distance",
+                                           "dev_sigma", "dev_sigma_free", "mean_k",
+                                           "rms_dev")}
+    audit = {sub: gather("audit", sub) for sub in scored[0]["audit"]}
+    paths_all = gather("paths", axis=1)
+    return ChunkResult(list(indices), [d[0] for d in drawn], parts["clearance"],
+                       parts["passage"], parts["final_distance"], parts["dev_sigma"],
+                       parts["dev_sigma_free"], audit, reasons, paths_all, parts["mean_k"],
+                       parts["rms_dev"])

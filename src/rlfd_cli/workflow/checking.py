@@ -1,0 +1,493 @@
+"""``rlfd check``: a Monte Carlo safety case for the session's current model.
+
+N runs (run k draws from ``default_rng([seed, k])``, see :mod:`rlfd_cli.sim.pushes`) on the
+batch simulator, spread over processes; each is scored on the task with the real handle
+(:func:`rlfd_cli.geometry.min_clearance_batch`). The result (collision probability with a
+95% Wilson interval, overall and per gap, goal rate, clearance percentiles, the largest
+deviation in sigma units measured on the robot, the energy audit, the Kronander-Billard
+stability report of the schedule, the worst runs) is stored under /checks/check_<n> with
+the fit_id and a digest of the schedule it checked. ``--tune`` walks
+:data:`rlfd_cli.control.tuning.TUNE_LADDER` until a setting passes.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import multiprocessing
+import os
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from rlfd_cli.control.energy import TankSettings, kronander_billard, make_controller
+from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits
+from rlfd_cli.control.tnvic import ControlTable, control_table
+from rlfd_cli.control.tuning import TUNE_LADDER, Tuning, apply_tuning
+from rlfd_cli.errors import InputError
+from rlfd_cli.files.session import SessionReader, add_check, add_run, read_session
+from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.task import LoadedTask, Task, task_from_text
+from rlfd_cli.geometry import evaluate_path
+from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.sim.closed_loop import run_assisted
+from rlfd_cli.sim.montecarlo import (
+    ChunkResult,
+    n_ticks,
+    run_start,
+    scenario_inputs,
+    simulate_chunk,
+)
+from rlfd_cli.sim.people import ConstantForce, ImpedanceHand, PatientStyle
+from rlfd_cli.sim.pushes import KINDS, Push, draw_push
+from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
+from rlfd_cli.sim.scenarios import run_rng
+from rlfd_cli.workflow.outcomes import outcome_attrs
+
+#: Runs per side-by-side batch: large enough that numpy's per-call cost is shared by many
+#: runs, small enough that a batch's logs (~12000 ticks x 4 channels) stay ~100 MB.
+CHUNK = 256
+#: The worst runs kept (paths for the figure, push for --replay).
+N_WORST = 5
+#: Apparent mass of the handle (kg) for the Kronander-Billard condition: the simulated
+#: robot's per-axis mass (:class:`rlfd_cli.sim.robot.RobotParameters`).
+Z95 = 1.959963984540054
+FRAMES = ("tn", "world")
+PUSH_KINDS = ("diagonal", *KINDS, "patient")
+
+
+@dataclass(frozen=True)
+class CheckOptions:
+    """What ``rlfd check`` runs. SI units; probabilities in [0, 1]."""
+
+    runs: int = 1000
+    seed: int = 0
+    max_collision_probability: float = 0.0
+    tank: TankSettings = field(default_factory=TankSettings)
+    tuning: Tuning = field(default_factory=Tuning)
+    max_speed: float = MAX_SPEED_DEFAULT
+    force_trip: float | None = None
+    workers: int = 2
+
+
+def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
+    """Wilson score interval for k successes in n trials (95% for the default z)."""
+    if n == 0:
+        return 0.0, 1.0
+    p = k / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / denom
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def schedule_digest(schedule: Schedule) -> str:
+    """sha256 of the arrays that define the controller's behaviour (mu, theta, k_t, k_n)."""
+    h = hashlib.sha256()
+    for array in (schedule.mu, schedule.theta, schedule.k_t, schedule.k_n):
+        h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    h.update(repr((schedule.f_max, schedule.k_max, schedule.tau)).encode())
+    return h.hexdigest()
+
+
+@dataclass
+class Setup:
+    """Everything a run needs, built once per check (picklable, for worker processes)."""
+
+    schedule: Schedule
+    table: ControlTable
+    limits: SafetyLimits
+    task: Task
+    tank: TankSettings
+    tuning: Tuning
+
+
+def make_setup(schedule: Schedule, task: Task, options: CheckOptions) -> Setup:
+    """Apply the tuning (floor) to the schedule, then the safety layer (cap, rise limit)."""
+    tuned = apply_tuning(schedule, task, options.tuning)
+    trip = options.force_trip if options.force_trip is not None else (
+        FORCE_TRIP_FACTOR * schedule.f_max)
+    limits = SafetyLimits(k_max=schedule.k_max, max_speed=options.max_speed,
+                          stiffness_rise_limit=options.tuning.stiffness_rise_limit,
+                          force_trip=trip,
+                          workspace=(tuple(task.workspace.x1), tuple(task.workspace.x2)))
+    return Setup(tuned, control_table(tuned, limits), limits, task, options.tank,
+                 options.tuning)
+
+
+def _chunk_job(args: tuple[Setup, int, list[int]]) -> ChunkResult:
+    setup, seed, indices = args
+    s = setup.schedule
+    return simulate_chunk(setup.table, setup.limits, setup.task, s.f_max, seed, indices,
+                          (s.sigma_t, s.sigma_n), setup.tank)
+
+
+def plan_chunks(setup: Setup, seed: int, runs: int, workers: int) -> list[list[int]]:
+    """Run indices grouped into batches of one kind (patients apart from pushes: they use
+    another person model), about equal in size, a multiple of ``workers`` in number."""
+    kinds = [draw_push(run_rng(seed, k), k, setup.schedule.f_max,
+                       setup.task.movement_time).kind == "patient" for k in range(runs)]
+    patients = [k for k in range(runs) if kinds[k]]
+    pushes = [k for k in range(runs) if not kinds[k]]
+    chunks: list[list[int]] = []
+    for members in (pushes, patients):
+        if not members:
+            continue
+        count = max(1, math.ceil(len(members) / CHUNK))
+        if workers > 1 and len(members) >= 2 * workers:
+            count = workers * math.ceil(count / workers)
+        chunks += [list(part) for part in np.array_split(np.array(members), count)
+                   if len(part)]
+    return [[int(k) for k in c] for c in chunks]
+
+
+def run_monte_carlo(setup: Setup, seed: int, runs: int, workers: int = 2,
+                    progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
+                    ) -> ChunkResult:
+    """All runs, merged in run-index order. ``workers`` > 1 forks worker processes (where
+    the platform forks; else runs in this process)."""
+    chunks = plan_chunks(setup, seed, runs, workers)
+    jobs = [(setup, seed, c) for c in chunks]
+    can_fork = "fork" in multiprocessing.get_all_start_methods()
+    if workers > 1 and len(jobs) > 1 and can_fork:
+        context = multiprocessing.get_context("fork")
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)),
+                                 mp_context=context) as pool:
+            results = list(progress(pool.map(_chunk_job, jobs), len(jobs)))
+    else:
+        results = list(progress(map(_chunk_job, jobs), len(jobs)))
+    return merge(results)
+
+
+def merge(results: list[ChunkResult]) -> ChunkResult:
+    """Chunk results merged and sorted by run index."""
+    indices = [k for r in results for k in r.indices]
+    order = np.argsort(indices)
+
+    def cat(get: Callable[[ChunkResult], Any], axis: int = 0) -> Any:
+        return np.concatenate([get(r) for r in results], axis=axis).take(order, axis=axis)
+
+    pushes = [p for r in results for p in r.pushes]
+    reasons = [x for r in results for x in r.reasons]
+    return ChunkResult(
+        [indices[i] for i in order], [pushes[i] for i in order], cat(lambda r: r.clearance),
+        cat(lambda r: r.passage), cat(lambda r: r.final_distance), cat(lambda r: r.dev_sigma),
+        cat(lambda r: r.dev_sigma_free),
+        {key: cat(lambda r, key=key: r.audit[key]) for key in results[0].audit},
+        [reasons[i] for i in order], cat(lambda r: r.paths, axis=1), cat(lambda r: r.mean_k),
+        cat(lambda r: r.rms_dev))
+
+
+def run_outcomes(res: ChunkResult, task: Task) -> dict[str, np.ndarray]:
+    """Per run: collided (per gap and any), passed in order, goal reached, success."""
+    clear = res.clearance
+    hit = clear < 0 if task.reach > 0 else clear <= 0
+    order = np.all(np.isfinite(res.passage), axis=1)
+    if res.passage.shape[1] > 1:
+        order &= np.all(np.diff(res.passage, axis=1) > 0, axis=1)
+    goal = res.final_distance <= task.goal.tolerance
+    stopped = np.array([r != "none" for r in res.reasons])
+    return {"hit": hit, "collided": hit.any(axis=1), "in_order": order, "goal": goal,
+            "stopped": stopped,
+            "success": ~hit.any(axis=1) & order & goal & ~stopped}
+
+
+def summarise(res: ChunkResult, setup: Setup, options: CheckOptions) -> dict[str, Any]:
+    """The check's result document (the ``--json`` keys; docs/json-output.md)."""
+    task = setup.task
+    out = run_outcomes(res, task)
+    n = len(res.indices)
+    k = int(out["collided"].sum())
+    per_gap = {}
+    for j, gap in enumerate(task.gaps):
+        kj = int(out["hit"][:, j].sum())
+        per_gap[gap.name] = {"probability": kj / n, "ci95": list(wilson(kj, n)),
+                             "collisions": kj}
+    worst_clear = res.clearance.min(axis=1)
+    worst = [int(i) for i in np.argsort(worst_clear, kind="stable")[:N_WORST]]
+    audit = res.audit
+    net = audit["max_net_generated_j"]
+    schedule = setup.schedule
+    stability = kronander_billard(setup.table.t, setup.table.k_t, setup.table.k_n,
+                                  schedule.tau, RobotParameters().mass)
+    by_kind = {}
+    for kind in PUSH_KINDS:
+        mask = np.array([p.kind == kind for p in res.pushes])
+        if mask.any():
+            by_kind[kind] = {"runs": int(mask.sum()),
+                             "collisions": int(out["collided"][mask].sum())}
+    probability = k / n
+    passed = probability <= options.max_collision_probability
+    return {
+        "runs": n, "seed": options.seed, "passed": bool(passed),
+        "max_collision_probability": options.max_collision_probability,
+        "collisions": k, "collision_probability": probability,
+        "collision_ci95": list(wilson(k, n)),
+        "goal_rate": float(out["goal"].mean()), "success_rate": float(out["success"].mean()),
+        "min_clearance_m": {f"p{q}": float(np.percentile(worst_clear, q)) for q in (0, 1, 50)},
+        "per_gap": {name: v["probability"] for name, v in per_gap.items()},
+        "per_gap_detail": per_gap,
+        "by_kind": by_kind,
+        "max_deviation_sigma": float(res.dev_sigma.max()),
+        "max_deviation_sigma_below_k_max": float(res.dev_sigma_free.max()),
+        "protective_stops": int(out["stopped"].sum()),
+        "freedom": {"mean_k_n_per_m": float(res.mean_k.mean()),
+                    "rms_deviation_m": float(np.sqrt(np.mean(res.rms_dev ** 2)))},
+        "energy": {"max_net_generated_j": float(net.max()),
+                   "runs_generating_net_energy": int((net > 1e-9).sum()),
+                   "mean_injected_j": float(audit["injected_j"].mean()),
+                   "max_injected_j": float(audit["injected_j"].max()),
+                   "mean_dissipated_j": float(audit["dissipated_j"].mean()),
+                   "max_abs_rotation_j": float(np.abs(audit["rotation_j"]).max())},
+        "stability": stability.as_dict(),
+        "settings": {"tuning": setup.tuning.as_attrs(), "tank": setup.tank.as_attrs(),
+                     "limits": setup.limits.as_attrs()},
+        "worst": [{"run_index": res.indices[i], "push": res.pushes[i].as_dict(),
+                   "description": res.pushes[i].describe(),
+                   "min_clearance_m": {g.name: float(res.clearance[i, j])
+                                       for j, g in enumerate(task.gaps)},
+                   "collided": bool(out["collided"][i]), "goal_reached": bool(out["goal"][i]),
+                   "deviation_sigma": float(res.dev_sigma[i]),
+                   "replay": f"rlfd check SESSION --replay {res.indices[i]}"}
+                  for i in worst],
+    }
+
+
+def envelope(res: ChunkResult, task: Task, bin_m: float = 1e-3) -> tuple[np.ndarray, list]:
+    """Counts (nx1, nx2) of path samples per 1 mm cell over the workspace; extent [m]."""
+    (a1, b1), (a2, b2) = task.workspace.x1, task.workspace.x2
+    pts = res.paths.reshape(-1, 2).astype(np.float64)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    bins = (max(1, round((b1 - a1) / bin_m)), max(1, round((b2 - a2) / bin_m)))
+    counts, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=bins, range=[[a1, b1], [a2, b2]])
+    return counts.astype(np.int32), [a1, b1, a2, b2]
+
+
+def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str, tuple]:
+    """The datasets of /checks/<check> (name -> (data, units))."""
+    out = run_outcomes(res, task)
+    counts, _ = envelope(res, task)
+    worst = [int(np.searchsorted(res.indices, w["run_index"])) for w in doc["worst"]]
+    p = res.pushes
+    arrays: dict[str, tuple] = {
+        "run_index": (np.array(res.indices), "1"),
+        "clearance": (res.clearance, "m"),
+        "passage_step": (res.passage, "1"),
+        "final_distance": (res.final_distance, "m"),
+        "collided": (out["collided"], "1"),
+        "success": (out["success"], "1"),
+        "deviation_sigma": (res.dev_sigma, "1"),
+        "deviation_sigma_below_k_max": (res.dev_sigma_free, "1"),
+        "mean_k": (res.mean_k, "N/m"),
+        "rms_deviation": (res.rms_dev, "m"),
+        "push_kind": (np.array([PUSH_KINDS.index(x.kind) for x in p]), "1"),
+        "push_frame": (np.array([FRAMES.index(x.frame) for x in p]), "1"),
+        "push_magnitude": (np.array([x.magnitude for x in p]), "N"),
+        "push_direction": (np.array([x.direction for x in p]), "rad"),
+        "push_freq": (np.array([x.freq_hz for x in p]), "Hz"),
+        "push_onset": (np.array([x.onset_s for x in p]), "s"),
+        "envelope_counts": (counts, "1"),
+        "worst_paths": (res.paths[:, worst, :].transpose(1, 0, 2).astype(np.float64), "m"),
+    }
+    for key, values in res.audit.items():
+        arrays[f"energy_{key[:-2]}"] = (values, "J")
+    return arrays
+
+
+def _load(reader: SessionReader, session: Path, task_override: LoadedTask | None):
+    if not reader.has_model():
+        raise InputError("no model in the session yet: run rlfd fit first", path=session)
+    model = reader.model()
+    if task_override is not None:
+        return model, task_override.task, task_override.source, task_override.text
+    text = reader.task_text()
+    if text is None:
+        raise InputError("the session has no task (its trials were imported from CSV): give "
+                         "--task TASK.yaml", path=session)
+    return model, task_from_text(text, f"{session}:/task/yaml"), "session:/task", text
+
+
+@dataclass
+class CheckOutcome:
+    """What ``rlfd check`` prints and stores."""
+
+    doc: dict[str, Any]
+    name: str
+    result: ChunkResult
+    setup: Setup
+
+
+def check_session(session: Path, options: CheckOptions, argv: list[str], *, tune: bool = False,
+                  task_override: LoadedTask | None = None,
+                  progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
+                  report: Callable[[str], None] = lambda line: None) -> CheckOutcome:
+    """Run the check (and with ``tune`` the search), store it under /checks, return it."""
+    with SessionWriter(session, argv, must_exist=True) as writer:
+        with read_session(session) as reader:
+            model, task, task_source, task_text = _load(reader, session, task_override)
+        schedule = model.schedule
+        tried: list[dict[str, Any]] = []
+        ladder = [options.tuning, *(t for t in TUNE_LADDER if t != options.tuning)] if tune \
+            else [options.tuning]
+        for tuning in ladder:
+            opts = replace(options, tuning=tuning)
+            setup = make_setup(schedule, task, opts)
+            res = run_monte_carlo(setup, opts.seed, opts.runs, opts.workers, progress)
+            doc = summarise(res, setup, opts)
+            tried.append({"tuning": tuning.as_attrs(), "description": tuning.describe(),
+                          "collision_probability": doc["collision_probability"],
+                          "collision_ci95": doc["collision_ci95"], "passed": doc["passed"],
+                          "freedom": doc["freedom"]})
+            report(f"{tuning.describe()}: collision probability "
+                   f"{doc['collision_probability']:.4f} "
+                   f"[{doc['collision_ci95'][0]:.4f}, {doc['collision_ci95'][1]:.4f}]")
+            if doc["passed"]:
+                break
+        doc.update({"fit_id": model.attrs.get("fit_id"), "task_id": task.task_id,
+                    "task_source": task_source, "handle_radius_m": task.handle_radius,
+                    "wall_thickness_m": task.wall_thickness,
+                    "schedule_sha256": schedule_digest(schedule)})
+        if tune:
+            doc["tune"] = {"tried": tried, "found": doc["passed"],
+                           "before": tried[0], "after": tried[-1]}
+        attrs = {"fit_id": doc["fit_id"], "schedule_sha256": doc["schedule_sha256"],
+                 "seed": options.seed, "runs": options.runs, "passed": doc["passed"],
+                 "tuning": setup.tuning.as_attrs(), "tank": setup.tank.as_attrs(),
+                 "tuned": bool(tune), "summary": _small(doc),
+                 "push_kinds": list(PUSH_KINDS), "push_frames": list(FRAMES),
+                 "gap_names": list(task.gap_names), "task_source": task_source,
+                 "task_yaml": task_text,
+                 "envelope_extent_m": envelope(res, task)[1]}
+        verdict = "passed" if doc["passed"] else "FAILED"
+        with writer.change("check", f"{options.runs} Monte Carlo runs (seed {options.seed}), "
+                           f"{doc['collisions']} collision(s): {verdict}",
+                           details={"fit_id": doc["fit_id"], "tuning": setup.tuning.as_attrs(),
+                                    "tank": setup.tank.as_attrs()}) as h5:
+            name = add_check(h5, check_arrays(res, task, doc), attrs)
+        doc["check"] = name
+    return CheckOutcome(doc, name, res, setup)
+
+
+def _small(doc: dict[str, Any]) -> dict[str, Any]:
+    """The summary kept as an attribute (HDF5 attributes are limited to 64 kB)."""
+    keep = dict(doc)
+    keep["stability"] = {k: v for k, v in doc["stability"].items()
+                         if k != "violation_spans_s"}
+    keep["stability"]["n_violation_spans"] = {
+        axis: len(spans) for axis, spans in doc["stability"]["violation_spans_s"].items()}
+    return keep
+
+
+def latest_check(reader: SessionReader) -> tuple[str, dict[str, Any]] | None:
+    """(name, attrs) of the session's most recent check, or None."""
+    names = reader.check_names()
+    return (names[-1], reader.check_attrs(names[-1])) if names else None
+
+
+def check_status(reader: SessionReader, schedule: Schedule,
+                 fit_id: str | None) -> tuple[bool, str, Tuning | None]:
+    """Whether the current model has a passing check: (passed, why, tuning it passed with).
+    A check counts only for the same fit and schedule (a re-fit needs a new check)."""
+    digest = schedule_digest(schedule)
+    for name in reversed(reader.check_names()):
+        attrs = reader.check_attrs(name)
+        if attrs.get("fit_id") != fit_id or attrs.get("schedule_sha256") != digest:
+            continue
+        if attrs.get("passed"):
+            return True, f"{name} passed", Tuning.from_attrs(attrs.get("tuning"))
+        return False, f"its latest check {name} failed", None
+    return False, f"model {fit_id} has no check (run rlfd check)", None
+
+
+# -- replay ---------------------------------------------------------------------------------
+
+
+def replay(session: Path, run_index: int, argv: list[str], *,
+           task_override: LoadedTask | None = None) -> dict[str, Any]:
+    """Simulate run ``run_index`` of the latest check again, alone (the one-run path), with
+    the check's seed and settings; store it as an assisted run (mode ``check_replay``) and
+    return its outcome next to what the check recorded."""
+    with SessionWriter(session, argv, must_exist=True) as writer:
+        with read_session(session) as reader:
+            model, task, task_source, _ = _load(reader, session, task_override)
+            found = latest_check(reader)
+            if found is None:
+                raise InputError("the session has no check to replay: run rlfd check first",
+                                 path=session)
+            name, attrs = found
+            if task_override is None and attrs.get("task_yaml"):
+                task = task_from_text(attrs["task_yaml"], f"{session}:/checks/{name}")
+                task_source = str(attrs.get("task_source", task_source))
+            recorded = reader.check_arrays(name, ["run_index", "clearance"])
+        runs = int(attrs.get("runs", 0))
+        if not 0 <= run_index < runs:
+            raise InputError(f"--replay: run {run_index} is not in {name} (runs 0 to "
+                             f"{runs - 1})", path=session)
+        if attrs.get("fit_id") != model.attrs.get("fit_id"):
+            raise InputError(f"--replay: {name} checked {attrs.get('fit_id')}, but the current "
+                             f"model is {model.attrs.get('fit_id')}", path=session)
+        tank = attrs.get("tank") or {}
+        options = CheckOptions(runs=runs, seed=int(attrs["seed"]),
+                               tuning=Tuning.from_attrs(attrs.get("tuning")),
+                               tank=TankSettings(bool(tank.get("enabled")),
+                                                 tank.get("t_max_j", 0.5),
+                                                 tank.get("t_min_j", 1e-3)))
+        setup = make_setup(model.schedule, task, options)
+        push, log, outcome = replay_one(setup, options.seed, run_index)
+        arrays = _replay_arrays(log, setup.table)
+        row = int(np.searchsorted(recorded["run_index"], run_index))
+        checked = {g: float(recorded["clearance"][row, j]) for j, g in enumerate(task.gap_names)}
+        run_attrs: dict[str, Any] = {
+            "mode": "check_replay", "seed": options.seed, "run_index": run_index,
+            "fit_id": model.attrs.get("fit_id"), "task_source": task_source,
+            "task_id": task.task_id, "check": name, "push": push.as_dict(),
+            "stop_reason": log.stop_reason, "limits": setup.limits.as_attrs(),
+            "tuning": setup.tuning.as_attrs(), "tank": setup.tank.as_attrs(),
+            **outcome_attrs(outcome)}
+        with writer.change("assist", f"replay of run {run_index} of {name}: "
+                           f"{push.describe()}") as h5:
+            run_name = add_run(h5, arrays, run_attrs)
+    return {"run": run_name, "check": name, "run_index": run_index, "push": push.as_dict(),
+            "description": push.describe(), "collisions": outcome.collisions,
+            "goal_reached": outcome.goal_reached, "min_clearance_m": outcome.min_clearance,
+            "check_min_clearance_m": checked}
+
+
+def replay_one(setup: Setup, seed: int, index: int):
+    """Run ``index`` of a check alone on the one-run (float) path: (push, log, outcome)."""
+    s = setup.schedule
+    style, params = PatientStyle(), RobotParameters()
+    push, person, noise = scenario_inputs(setup.table, setup.task, s.f_max, seed, index,
+                                          style, params)
+    if push.kind == "patient":
+        pos, vel, shake = person
+        hand: Any = ImpedanceHand((pos[:, 0].tolist(), pos[:, 1].tolist(), vel[:, 0].tolist(),
+                                   vel[:, 1].tolist()),
+                                  (shake[:, 0].tolist(), shake[:, 1].tolist()),
+                                  style.arm_stiffness, style.arm_damping, s.f_max)
+    else:
+        hand = ConstantForce(person[:, 0].tolist(), person[:, 1].tolist())
+    robot = SimulatedRobot(params, hand, run_start(setup.table),
+                           (noise[0].tolist(), noise[1].tolist()))
+    controller = make_controller(setup.table, setup.limits, setup.tank)
+    log = run_assisted(robot, controller, n_ticks(setup.table, params))
+    return push, log, evaluate_path(log.position, setup.task)
+
+
+def _replay_arrays(log: Any, table: ControlTable) -> dict[str, np.ndarray]:
+    from rlfd_cli.workflow.assisting import run_arrays
+
+    return run_arrays(log, table)
+
+
+def default_workers() -> int:
+    """Both cores (or as many as there are, up to 2: the batch path is memory-bound)."""
+    return max(1, min(2, os.cpu_count() or 1))
+
+
+__all__ = ["CheckOptions", "CheckOutcome", "Push", "check_session", "check_status", "replay",
+           "wilson"]
