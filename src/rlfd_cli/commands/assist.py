@@ -73,6 +73,20 @@ def assist(
             "arrays (same results, slower).",
         ),
     ] = False,
+    tank: Annotated[
+        bool,
+        typer.Option("--tank", help="Energy tank (Ferraguti et al. 2013): stiffness rises only "
+                     "as far as the energy stored by the dampers allows."),
+    ] = False,
+    tank_max: Annotated[
+        float, typer.Option("--tank-max", metavar="J", min=0.002, max=100.0,
+                            help="Energy tank capacity [J].")
+    ] = 0.5,
+    require_check: Annotated[
+        bool,
+        typer.Option("--require-check", help="Refuse (exit 7) unless the model has a passing "
+                     "rlfd check; by default assist only warns."),
+    ] = False,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Assist a simulated patient with the TNVIC.
@@ -81,9 +95,14 @@ def assist(
     safety events.
 
     The controller runs while t is within the demonstrated time, then holds the final target
-    for 1 s. Prints one line per run.
+    for 1 s. Prints one line per run, with the handle's smallest clearance to each wall [mm].
+
+    A model without a passing `rlfd check` gets a warning (--require-check: refusal); a
+    passing check's tuned settings (stiffness-rise limit, floor, tank) are used.
     """
+    from rlfd_cli.control.energy import TankSettings
     from rlfd_cli.workflow.assisting import AssistOptions, assist_session
+    from rlfd_cli.workflow.summary import format_clearance
 
     loaded_task = None
     if task is not None:
@@ -98,6 +117,8 @@ def assist(
         stiffness_rise_limit=stiffness_rise_limit,
         force_trip=force_trip,
         side_by_side=not one_by_one,
+        tank=TankSettings(enabled=True, t_max=tank_max) if tank else None,
+        require_check=require_check,
     )
     summaries = assist_session(
         session,
@@ -116,4 +137,5 @@ def assist(
             f" ({s.final_distance * 1000:.1f} mm from B)"
         )
         stop = "" if s.stop_reason == "none" else f", protective stop: {s.stop_reason}"
-        console.out(f"{session}: {s.name} {verdict} {s.label}: {detail}{stop}")
+        console.out(f"{session}: {s.name} {verdict} {s.label}: {detail}{stop}"
+                    f"{format_clearance(s.min_clearance)}")

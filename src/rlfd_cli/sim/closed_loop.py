@@ -65,9 +65,13 @@ def record_transparent(robot: RobotBackend, n_ticks: int) -> TrialLog:
     return TrialLog(t, _columns(x1s, x2s), _columns(f1s, f2s))
 
 
-def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int) -> AssistLog:
-    """Algorithm I on one run: read, step the TNVIC, command, tick; stop on a failed check."""
+def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int,
+                 state: tuple[str, ...] = ()) -> AssistLog:
+    """Algorithm I on one run: read, step the TNVIC, command, tick; stop on a failed check.
+    Controller attributes named in ``state`` (e.g. the tank's k_t, k_n, tank) are logged per
+    tick into ``extra``."""
     x1s, x2s, c1s, c2s, f1s, f2s, e1s, e2s = ([] for _ in range(8))
+    extra: dict[str, list] = {name: [] for name in state}
     reason, stop_time, stop_force = STOP_NONE, None, None
     for i in range(n_ticks):
         x1, x2, f1, f2 = robot.read()
@@ -87,16 +91,21 @@ def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int) -> Assist
         f2s.append(f2)
         e1s.append(controller.e1)
         e2s.append(controller.e2)
+        for name, values in extra.items():
+            values.append(getattr(controller, name))
     t = np.arange(len(x1s)) * robot.dt
     return AssistLog(t, _columns(x1s, x2s), _columns(c1s, c2s), _columns(f1s, f2s),
-                     _columns(e1s, e2s), reason, stop_time, stop_force)
+                     _columns(e1s, e2s), reason, stop_time, stop_force,
+                     {name: np.asarray(values, dtype=float) for name, values in extra.items()})
 
 
 def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
-                       batch: int) -> list[AssistLog]:
-    """Algorithm I on B runs side by side; each run's log ends at its own protective stop."""
+                       batch: int, state: tuple[str, ...] = ()) -> list[AssistLog]:
+    """Algorithm I on B runs side by side; each run's log ends at its own protective stop.
+    ``state``: controller attributes logged per tick into each run's ``extra``."""
     shape = (n_ticks, batch)
     logs = {k: np.empty(shape) for k in ("x1", "x2", "c1", "c2", "f1", "f2", "e1", "e2")}
+    extra = {name: np.empty(shape) for name in state}
     active = np.ones(batch, dtype=bool)
     held1, held2 = controller.cmd1 + 0.0, controller.cmd2 + 0.0  # last command sent per run
     stop_tick = np.full(batch, n_ticks)
@@ -124,6 +133,8 @@ def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
             for key, value in (("x1", x1), ("x2", x2), ("c1", d1), ("c2", d2), ("f1", f1),
                                ("f2", f2), ("e1", controller.e1), ("e2", controller.e2)):
                 logs[key][i] = value
+            for name, log in extra.items():
+                log[i] = getattr(controller, name)
     out = []
     for b in range(batch):
         n = int(stop_tick[b])
@@ -132,7 +143,8 @@ def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
             np.arange(n) * robot.dt, _columns(cols["x1"], cols["x2"]),
             _columns(cols["c1"], cols["c2"]), _columns(cols["f1"], cols["f2"]),
             _columns(cols["e1"], cols["e2"]), reasons[b],
-            None if reasons[b] == STOP_NONE else n * robot.dt, stop_force[b]))
+            None if reasons[b] == STOP_NONE else n * robot.dt, stop_force[b],
+            {name: log[:n, b].copy() for name, log in extra.items()}))
     return out
 
 

@@ -11,8 +11,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.control.energy import TankSettings, make_controller
 from rlfd_cli.control.safety import SafetyLimits
-from rlfd_cli.control.tnvic import TNVIC, ControlTable
+from rlfd_cli.control.tnvic import ControlTable
 from rlfd_cli.sim.closed_loop import (
     AssistLog,
     TrialLog,
@@ -110,9 +111,13 @@ def simulate_assisted(table: ControlTable, limits: SafetyLimits, task: Any, f_ma
                       worst_case: list[tuple[float, float]] | None = None,
                       style: PatientStyle = PATIENT,
                       params: RobotParameters = ROBOT,
-                      side_by_side: bool = True) -> list[AssistLog]:
+                      side_by_side: bool = True,
+                      tank: TankSettings | None = None) -> list[AssistLog]:
     """Assisted runs (one per index): the simulated patient, or with ``worst_case`` a
-    constant (F_T, F_N) force per run instead of the patient (Fig. 10)."""
+    constant (F_T, F_N) force per run instead of the patient (Fig. 10). With an enabled
+    ``tank`` the controller is :class:`rlfd_cli.control.energy.TankTNVIC` and each log's
+    ``extra`` holds the applied k_t, k_n (N/m) and the tank level (J) per tick."""
+    state = ("k_t", "k_n", "tank") if tank is not None and tank.enabled else ()
     n = table.t.shape[0] + round(HOLD_TIME / params.dt)
     t = np.arange(n) * params.dt
     rngs = [run_rng(seed, i) for i in indices]
@@ -127,8 +132,8 @@ def simulate_assisted(table: ControlTable, limits: SafetyLimits, task: Any, f_ma
     start = (float(table.mu[0, 0]), float(table.mu[0, 1]))
     if not side_by_side or len(indices) == 1:
         return [run_assisted(_robot(p, nz, start, style, f_max, params, ScalarOps, None),
-                             TNVIC(table, limits), n) for p, nz in zip(people, noises,
-                                                                      strict=True)]
+                             make_controller(table, limits, tank), n, state)
+                for p, nz in zip(people, noises, strict=True)]
     batch = len(indices)
     stacked = tuple(np.stack([nz[a] for nz in noises], axis=1) for a in (0, 1))
     if worst_case is None:
@@ -137,7 +142,8 @@ def simulate_assisted(table: ControlTable, limits: SafetyLimits, task: Any, f_ma
         person = ("force", *(np.stack([p[j] for p in people], axis=1) for j in (1, 2)))
     begin = (np.full(batch, start[0]), np.full(batch, start[1]))
     robot = _robot(person, stacked, begin, style, f_max, params, ArrayOps, batch)
-    return run_assisted_batch(robot, TNVIC(table, limits, ops=ArrayOps, batch=batch), n, batch)
+    return run_assisted_batch(robot, make_controller(table, limits, tank, ops=ArrayOps,
+                                                     batch=batch), n, batch, state)
 
 
 def _robot(person: tuple, noise: Any, start: Any, style: PatientStyle, f_max: float,

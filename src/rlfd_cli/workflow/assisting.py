@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from rlfd_cli.console import info, warn
+from rlfd_cli.control.energy import TankSettings, energy_audit
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
-from rlfd_cli.errors import InputError
+from rlfd_cli.control.tuning import apply_tuning
+from rlfd_cli.errors import CheckFailedError, InputError
 from rlfd_cli.files.session import add_run, read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, Task, task_from_text
@@ -22,6 +25,7 @@ from rlfd_cli.sim.closed_loop import AssistLog
 from rlfd_cli.sim.people import PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.sim.scenarios import HOLD_TIME, WORST_CASE_SIGNS, simulate_assisted
+from rlfd_cli.workflow.checking import check_status
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
 
@@ -36,6 +40,11 @@ class AssistOptions:
     stiffness_rise_limit: float | None = None
     force_trip: float | None = None  # default FORCE_TRIP_FACTOR * f_max
     side_by_side: bool = True
+    tank: TankSettings | None = None  # the energy tank (off: the paper's controller)
+    # No passing `rlfd check` for the model: warn (default) or refuse (exit 7).
+    require_check: bool = False
+    # Apply the settings a passing `rlfd check --tune` found (when not given explicitly).
+    use_check_tuning: bool = True
 
 
 @dataclass(frozen=True)
@@ -49,6 +58,7 @@ class RunSummary:
     final_distance: float
     stop_reason: str
     n_events: int
+    min_clearance: dict[str, float] | None = None
 
 
 def safety_limits(options: AssistOptions, k_max: float, f_max: float, task: Task) -> SafetyLimits:
@@ -59,13 +69,29 @@ def safety_limits(options: AssistOptions, k_max: float, f_max: float, task: Task
 
 
 def run_arrays(log: AssistLog, table: ControlTable) -> dict[str, np.ndarray]:
-    """The datasets of /assistance/<run> from a closed-loop log (see files.session)."""
+    """The datasets of /assistance/<run> from a closed-loop log (see files.session); with the
+    energy tank the applied k_t, k_n and the tank level (tank_energy, J) per tick."""
     n = log.t.shape[0]
     idx = np.minimum(np.arange(n), table.t.shape[0] - 1)
     deviation = np.einsum("nij,nj->ni", rotation(table.theta[idx]), log.e) if n else log.e
-    return {"t": log.t, "position": log.position, "command": log.command,
-            "target": table.mu[idx], "force": log.force, "deviation": deviation,
-            "k_t": table.k_t[idx], "k_n": table.k_n[idx]}
+    arrays = {"t": log.t, "position": log.position, "command": log.command,
+              "target": table.mu[idx], "force": log.force, "deviation": deviation,
+              "k_t": log.extra.get("k_t", table.k_t[idx]),
+              "k_n": log.extra.get("k_n", table.k_n[idx])}
+    if "tank" in log.extra:
+        arrays["tank_energy"] = log.extra["tank"]
+    return arrays
+
+
+def run_energy(log: AssistLog, table: ControlTable) -> dict[str, float]:
+    """The run's energy audit (J, :func:`rlfd_cli.control.energy.energy_audit`)."""
+    n = log.t.shape[0]
+    if n == 0:
+        return {}
+    idx = np.minimum(np.arange(n), table.t.shape[0] - 1)
+    audit = energy_audit(log.e, table.theta[idx], log.extra.get("k_t", table.k_t[idx]),
+                         log.extra.get("k_n", table.k_n[idx]), table.tau, table.dt)
+    return audit.as_attrs()
 
 
 def run_events(log: AssistLog, table: ControlTable, limits: SafetyLimits) -> list[dict]:
@@ -109,7 +135,23 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
             model = reader.model()
             task, task_source = _load_task(session, reader.task_text(), task_override)
             first = len(reader.run_names())
+            passed, why, tuning, checked_tank = check_status(reader, model.schedule,
+                                                             model.attrs.get("fit_id"))
+        if not passed:
+            if options.require_check:
+                raise CheckFailedError(f"refusing to assist: {why} (--require-check)",
+                                       path=session)
+            warn(f"{why}: this model has no passing safety check; run rlfd check")
         schedule = model.schedule
+        if passed and tuning is not None and options.use_check_tuning and not tuning.is_default:
+            schedule = apply_tuning(schedule, task, tuning)
+            if options.stiffness_rise_limit is None and tuning.stiffness_rise_limit:
+                options = replace(options, stiffness_rise_limit=tuning.stiffness_rise_limit)
+            info(f"using the settings of the passing check: {tuning.describe()}")
+        if passed and options.use_check_tuning and options.tank is None and checked_tank \
+                and checked_tank.enabled:
+            options = replace(options, tank=checked_tank)
+            info(f"using the energy tank of the passing check ({checked_tank.t_max:g} J)")
         limits = safety_limits(options, schedule.k_max, schedule.f_max, task)
         table = control_table(schedule, limits)
         if options.worst_case:
@@ -123,7 +165,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         params = RobotParameters()
         logs = simulate_assisted(table, limits, task, schedule.f_max, options.seed, indices,
                                  worst_case=forces, style=style, params=params,
-                                 side_by_side=options.side_by_side)
+                                 side_by_side=options.side_by_side, tank=options.tank)
         mode = "worst_case" if forces else "patient"
         prepared = []
         for k, log in progress(list(enumerate(logs)), len(logs)):
@@ -139,6 +181,8 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                 "safety_events": events, "robot": params.as_attrs(),
                 "person": style.as_attrs() if not forces else {"constant_force_tn": forces[k]},
                 "side_by_side": bool(options.side_by_side and len(logs) > 1),
+                "energy": run_energy(log, table),
+                "tank": (options.tank or TankSettings()).as_attrs(),
             }
             if forces:
                 attrs["worst_case_force_tn"] = list(forces[k])
@@ -162,5 +206,5 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                 summaries.append(RunSummary(
                     name, mode, label, bool(attrs["success"]), int(attrs["collisions"]),
                     bool(attrs["goal_reached"]), float(attrs["final_distance_m"]),
-                    log.stop_reason, n_events))
+                    log.stop_reason, n_events, attrs.get("min_clearance_m")))
     return summaries

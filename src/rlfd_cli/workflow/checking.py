@@ -388,19 +388,26 @@ def latest_check(reader: SessionReader) -> tuple[str, dict[str, Any]] | None:
     return (names[-1], reader.check_attrs(names[-1])) if names else None
 
 
-def check_status(reader: SessionReader, schedule: Schedule,
-                 fit_id: str | None) -> tuple[bool, str, Tuning | None]:
-    """Whether the current model has a passing check: (passed, why, tuning it passed with).
-    A check counts only for the same fit and schedule (a re-fit needs a new check)."""
+def tank_from_attrs(attrs: dict[str, Any] | None) -> TankSettings:
+    attrs = attrs or {}
+    return TankSettings(bool(attrs.get("enabled")), float(attrs.get("t_max_j", 0.5)),
+                        float(attrs.get("t_min_j", 1e-3)))
+
+
+def check_status(reader: SessionReader, schedule: Schedule, fit_id: str | None,
+                 ) -> tuple[bool, str, Tuning | None, TankSettings | None]:
+    """Whether the current model has a passing check: (passed, why, the tuning and the tank
+    it passed with). A check counts only for the same fit and schedule (re-fit: re-check)."""
     digest = schedule_digest(schedule)
     for name in reversed(reader.check_names()):
         attrs = reader.check_attrs(name)
         if attrs.get("fit_id") != fit_id or attrs.get("schedule_sha256") != digest:
             continue
         if attrs.get("passed"):
-            return True, f"{name} passed", Tuning.from_attrs(attrs.get("tuning"))
-        return False, f"its latest check {name} failed", None
-    return False, f"model {fit_id} has no check (run rlfd check)", None
+            return (True, f"{name} passed", Tuning.from_attrs(attrs.get("tuning")),
+                    tank_from_attrs(attrs.get("tank")))
+        return False, f"its latest check {name} failed", None, None
+    return False, f"model {fit_id} has no check", None, None
 
 
 # -- replay ---------------------------------------------------------------------------------
@@ -430,12 +437,9 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         if attrs.get("fit_id") != model.attrs.get("fit_id"):
             raise InputError(f"--replay: {name} checked {attrs.get('fit_id')}, but the current "
                              f"model is {model.attrs.get('fit_id')}", path=session)
-        tank = attrs.get("tank") or {}
         options = CheckOptions(runs=runs, seed=int(attrs["seed"]),
                                tuning=Tuning.from_attrs(attrs.get("tuning")),
-                               tank=TankSettings(bool(tank.get("enabled")),
-                                                 tank.get("t_max_j", 0.5),
-                                                 tank.get("t_min_j", 1e-3)))
+                               tank=tank_from_attrs(attrs.get("tank")))
         setup = make_setup(model.schedule, task, options)
         push, log, outcome = replay_one(setup, options.seed, run_index)
         arrays = _replay_arrays(log, setup.table)
