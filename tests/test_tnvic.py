@@ -314,3 +314,128 @@ def test_one_tick_from_rest_is_exact_fraction_of_steady_deviation(theta, k_t, k_
     g = r.T @ np.diag([1 / k_t, 1 / k_n]) @ r @ np.array([f1, f2])
     frac = -math.expm1(-DT / TAU)
     np.testing.assert_allclose([ctrl.e1, ctrl.e2], frac * g, rtol=0, atol=1e-15)
+
+
+# -- energy: the audit, the tank (Ferraguti et al. 2013), the Kronander-Billard condition ----
+def _tank_controller(schedule, tank, batch=None):
+    from rlfd_cli.control.energy import TankTNVIC
+    from rlfd_cli.control.tnvic import control_table
+    from rlfd_cli.tickmath import ArrayOps
+
+    lim = limits(schedule.k_max)
+    table = control_table(schedule, lim)
+    if batch is None:
+        return TankTNVIC(table, lim, tank), table
+    return TankTNVIC(table, lim, tank, ops=ArrayOps, batch=batch), table
+
+
+def _step_rise(n: int = 3000, rise_at: int = 1500, k0: float = 200.0, k1: float = 1800.0):
+    k = np.where(np.arange(n) < rise_at, k0, k1)
+    return make_schedule(np.tile([0.2, 0.1], (n, 1)), THETA, k, k)
+
+
+def test_audit_of_a_sudden_rise_under_a_held_push_matches_the_closed_form():
+    # Held push F along T, k jumps 200 -> 1800 N/m once the deviation has settled at F/200:
+    # the rise injects 1/2 (k1 - k0) (F / k0)^2; the later shrink dissipates through the damper.
+    from rlfd_cli.control.energy import energy_audit
+
+    f = 4.0
+    schedule = _step_rise()
+    ctrl = controller(schedule)
+    tangent = np.array([math.cos(THETA), math.sin(THETA)])
+    _, es = drive(ctrl, np.tile(f * tangent, (3000, 1)))
+    audit = energy_audit(es, schedule.theta, schedule.k_t, schedule.k_n, TAU, DT)
+    xi = f / 200.0 * -math.expm1(-1500 * DT / TAU)  # deviation when the stiffness jumps
+    assert audit.injected[0] == pytest.approx(0.5 * 1600.0 * xi**2, rel=1e-9)
+    assert audit.released[0] == pytest.approx(0.0, abs=1e-15)
+    # Dissipation by hand: the two first-order approaches, c xi'^2 integrated in closed form:
+    # from 0 to F/k0 at k0: k0 (F/k0)^2 / 2 (1 - e^-2t/tau); from xi to F/k1 at k1 likewise.
+    d1 = 0.5 * 200.0 * (f / 200.0) ** 2 * -math.expm1(-2 * 1500 * DT / TAU)
+    d2 = 0.5 * 1800.0 * (xi - f / 1800.0) ** 2 * -math.expm1(-2 * 1500 * DT / TAU)
+    assert audit.dissipated[0] == pytest.approx(d1 + d2, rel=0.02)  # O(T / tau) discretisation
+    assert audit.rotation[0] == 0.0  # a constant frame
+    assert audit.max_net_generated[0] > 0.05  # the rise generated energy nobody supplied
+
+
+def test_audit_closes_the_power_balance_against_the_patients_work():
+    # F xi' = c xi'^2 + dV/dt - 1/2 k' xi^2: the patient's work = dissipated + stored - injected.
+    from rlfd_cli.control.energy import energy_audit
+
+    n = 4000
+    t = np.arange(n) * DT
+    k = 300.0 + 600.0 * (1 - np.cos(2 * np.pi * 0.5 * t))
+    schedule = make_schedule(np.tile([0.2, 0.1], (n, 1)), THETA, k, 0.5 * k)
+    rng = np.random.default_rng(4)
+    forces = np.column_stack([3 * np.sin(2 * np.pi * 1.3 * t), 2 * np.cos(2 * np.pi * 0.7 * t)])
+    forces += rng.normal(0, 0.2, (n, 2))
+    _, es = drive(controller(schedule), forces)
+    audit = energy_audit(es, schedule.theta, schedule.k_t, schedule.k_n, TAU, DT)
+    xi = es @ rot(THETA).T
+    f_tn = forces @ rot(THETA).T
+    dxi = np.diff(np.vstack([[0.0, 0.0], xi]), axis=0)
+    work = float(np.sum(f_tn * dxi))
+    stored = 0.5 * (k[-1] * xi[-1, 0] ** 2 + 0.5 * k[-1] * xi[-1, 1] ** 2)
+    balance = audit.dissipated[0] + stored - (audit.injected[0] - audit.released[0])
+    assert work == pytest.approx(balance, rel=0.02)
+
+
+@pytest.mark.parametrize("t_max", [0.05, 0.5])
+def test_the_tank_never_lets_the_controller_generate_net_energy(t_max):
+    from rlfd_cli.control.energy import TankSettings, energy_audit
+
+    f = 4.0
+    schedule = _step_rise()
+    tank = TankSettings(enabled=True, t_max=t_max)
+    ctrl, _ = _tank_controller(schedule, tank)
+    tangent = np.array([math.cos(THETA), math.sin(THETA)])
+    k_applied, level, es = [], [], []
+    for _ in range(3000):
+        ctrl.step(*(f * tangent))
+        k_applied.append(ctrl.k_t)
+        level.append(ctrl.tank)
+        es.append((ctrl.e1, ctrl.e2))
+    k_applied, level = np.array(k_applied), np.array(level)
+    audit = energy_audit(np.array(es), schedule.theta, k_applied, np.array(k_applied), TAU, DT)
+    assert audit.max_net_generated[0] <= 1e-12  # up to rounding
+    assert np.all(level >= tank.t_min - 1e-12) and np.all(level <= t_max + 1e-12)
+    assert np.all(k_applied <= schedule.k_t + 1e-9)  # never above the request
+    assert np.all(np.diff(k_applied) >= -1e-9)  # the request only rises here
+    # The tank made it rise gradually, as far as the stored damping energy paid for.
+    assert k_applied[1500] < 1800.0 and k_applied[-1] > 200.0
+    # Without the tank the same run generates energy (test above): the tank is what stops it.
+
+
+def test_the_tank_is_free_when_there_is_no_deviation_and_the_batch_matches():
+    from rlfd_cli.control.energy import TankSettings
+
+    schedule = _step_rise()
+    tank = TankSettings(enabled=True)
+    one, _ = _tank_controller(schedule, tank)
+    for _ in range(3000):
+        one.step(0.0, 0.0)
+    assert one.k_t == 1800.0 and one.tank == tank.t_min  # a rise at xi = 0 costs nothing
+    batch, _ = _tank_controller(schedule, tank, batch=3)
+    scalar = [_tank_controller(schedule, tank)[0] for _ in range(3)]
+    pushes = np.array([[3.0, 0.0], [0.0, -5.0], [2.0, 2.0]])
+    for _ in range(3000):
+        batch.step(pushes[:, 0], pushes[:, 1])
+        for b, ctrl in enumerate(scalar):
+            ctrl.step(*pushes[b])
+    np.testing.assert_array_equal(batch.k_t, [c.k_t for c in scalar])
+    np.testing.assert_array_equal(batch.e1, [c.e1 for c in scalar])
+
+
+@pytest.mark.parametrize(("rate", "violated"), [(5.6, False), (5.8, True)])
+def test_kronander_billard_bound_by_hand(rate, violated):
+    # k(t) = k0 exp(r t): k'/k = r. With M = 3 kg, tau 0.15 s, k_min = 100 N/m:
+    # alpha = tau k_min / M = 5 1/s, bound 2 alpha / (1 + alpha tau) = 10 / 1.75 = 5.714 1/s.
+    from rlfd_cli.control.energy import kronander_billard
+
+    t = np.arange(0, 0.5, DT)
+    k = 100.0 * np.exp(rate * t)
+    report = kronander_billard(t, k, np.full_like(t, 500.0), TAU, 3.0)
+    assert report.alpha == pytest.approx(5.0)
+    assert report.bound == pytest.approx(10.0 / 1.75)
+    assert bool(report.spans_s["t"]) is violated
+    assert report.max_rate["t"] == pytest.approx(rate, rel=5e-3)  # one-sided at the ends
+    assert report.spans_s["n"] == []  # constant stiffness never violates it

@@ -15,6 +15,7 @@ import numpy as np
 from matplotlib.backends.backend_pdf import PdfPages
 
 from rlfd_cli.files.atomic import atomic_path
+from rlfd_cli.report.check_figure import check_page
 from rlfd_cli.report.figures import (
     MM,
     gap_times,
@@ -308,6 +309,9 @@ def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
             pages.append(_assisted_page(data, patient))
         for start in range(0, len(worst), 4):
             pages.append(_worst_case_page(data, worst[start:start + 4]))
+    if data.check is not None:
+        pages.append(check_page(data.check, data.task,
+                                data.model.schedule.mu if data.model else None, PAGE))
     return pages
 
 

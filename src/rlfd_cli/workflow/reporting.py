@@ -27,6 +27,7 @@ from rlfd_cli.files.session_store import utc_now
 from rlfd_cli.files.task import Task, task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.metrics import trajectory_metrics
+from rlfd_cli.report.check_figure import load_check
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.summary import model_summary
 
@@ -47,6 +48,7 @@ class ReportData:
     model: StoredModel | None
     models: dict[str, StoredModel] = field(default_factory=dict)
     task: Task | None = None
+    check: dict[str, Any] | None = None  # the latest rlfd check (report.check_figure)
 
 
 def _metrics(t: np.ndarray, position: np.ndarray, force: np.ndarray | None,
@@ -122,7 +124,8 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         models = _models(reader)
         model = reader.model() if reader.has_model() else None
         data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED),
-                          [reader.run(n) for n in reader.run_names()], model, models, task)
+                          [reader.run(n) for n in reader.run_names()], model, models, task,
+                          load_check(reader))
         audit = reader.audit()
     demos = [_trial_entry(tr, task, model) for tr in data.demonstrations]
     alone = [_trial_entry(tr, task, model) for tr in data.unassisted]
@@ -153,5 +156,7 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
                        "unassisted": _group_summary(alone),
                        "assisted": _group_summary(patient_runs),
                        "worst_case": _group_summary(worst)},
+        "latest_check": ({"name": data.check["name"], **data.check["summary"]}
+                         if data.check else None),
     }
     return doc, data
