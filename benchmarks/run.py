@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import bench_batch
+import bench_check
 import bench_cli
 import bench_fit
 import bench_gmr
@@ -36,7 +37,7 @@ import common
 from common import Context, Row
 
 GROUPS = {m.NAME: m for m in (bench_fit, bench_gmr, bench_cli, bench_tick, bench_trial,
-                              bench_batch, bench_report)}
+                              bench_batch, bench_check, bench_report)}
 RESULTS = Path(__file__).resolve().parent / "results" / "latest.json"
 NOTES_WIDTH = 100
 

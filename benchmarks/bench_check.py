@@ -1,0 +1,88 @@
+"""Group ``check``: ``rlfd check``'s Monte Carlo, 1000 runs of the ~12 s sample task (the
+fitted schedule plus the 1 s hold), side by side as arrays on both cores, against the same
+runs one by one on the float path (a sample of them, extrapolated per run).
+
+Run alone: ``python benchmarks/bench_check.py`` prints the table; ``benchmarks/run.py -g
+check`` includes it in the suite. The target (issue 9): 1000 runs <= 15 s.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import sys
+import time
+
+import common
+from common import Context, Row
+
+NAME = "check"
+DESCRIPTION = "rlfd check Monte Carlo: 1000 runs side by side on 2 cores vs one by one"
+
+N_RUNS = 1000
+N_ONE_BY_ONE = 12
+TARGET_S = 15.0
+SEED = 0
+
+
+def _setup():
+    from rlfd_cli.workflow.checking import CheckOptions, make_setup
+
+    return make_setup(common.fitted().schedule, common.task(), CheckOptions(runs=N_RUNS))
+
+
+def run(ctx: Context) -> list[Row]:
+    from rlfd_cli.workflow.checking import replay_one, run_monte_carlo
+
+    setup = _setup()
+    runs = ctx.repeats(N_RUNS, 200)
+    ticks = setup.table.t.shape[0] + 1000
+    sim_s = runs * ticks * setup.table.dt
+
+    def batch(workers: int) -> None:
+        run_monte_carlo(setup, SEED, runs, workers)
+
+    two = common.time_calls(lambda: batch(2), ctx.repeats(3, 1), warmup=0)
+    one = common.time_calls(lambda: batch(1), ctx.repeats(1, 1), warmup=0)
+    gc.collect()
+    start = time.perf_counter()
+    for k in range(N_ONE_BY_ONE):
+        replay_one(setup, SEED, 4 + k)  # runs 4.. (0-3 are the diagonals), the float path
+    per_run = (time.perf_counter() - start) / N_ONE_BY_ONE
+    seq_s = per_run * runs
+    t2, t1 = common.median(two), common.median(one)
+    load = common.load_average()
+    status = common.verdict(t2 * N_RUNS / runs, TARGET_S)
+    return [
+        Row(name=f"check.side_by_side_{runs}_2_workers", measured=common.fmt_median_min(two),
+            target=f"<= {TARGET_S:g} s for {N_RUNS} runs" if runs == N_RUNS else
+            f"<= {TARGET_S * runs / N_RUNS:g} s ({runs} of {N_RUNS} runs, quick)",
+            status=status,
+            notes=common.join_notes(
+                f"{runs} runs x {ticks * setup.table.dt:.2f} s = {sim_s:.0f} s simulated: "
+                f"{sim_s / t2:.0f}x real time",
+                f"load average {load[0]:.1f} on {os.cpu_count()} cpus (shared machine)",
+                common.min_disagrees(two, TARGET_S * runs / N_RUNS)),
+            value=t2, unit="s", samples=two, extra={"runs": runs, "simulated_s": sim_s}),
+        Row(name=f"check.side_by_side_{runs}_1_worker", measured=common.fmt_median_min(one),
+            target="comparison", status="INFO",
+            notes=f"one process: 2 workers are {t1 / t2:.2f}x faster", value=t1, unit="s",
+            samples=one),
+        Row(name=f"check.one_by_one_{runs}", measured=common.fmt_time(seq_s),
+            target="comparison", status="INFO",
+            notes=f"{N_ONE_BY_ONE} runs on the float path, {per_run:.3f} s per run, "
+            f"extrapolated to {runs}: side by side on 2 cores is {seq_s / t2:.0f}x faster",
+            value=seq_s, unit="s", extra={"per_run_s": per_run}),
+    ]
+
+
+def main() -> int:
+    rows = run(Context(quick="--quick" in sys.argv))
+    import run as runner
+
+    print(runner.format_table(rows))
+    return 0 if all(r.status != "MISS" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
