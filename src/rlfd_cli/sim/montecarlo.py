@@ -1,10 +1,11 @@
 """The Monte Carlo check's simulation: many runs side by side, each scored on the task.
 
 :func:`simulate_chunk` runs the closed loop for a list of run indices on the batch (array)
-path, pushes and patients in separate batches, and returns per-run numbers only (clearance
-to each wall, passages, goal, largest deviation in sigma units measured on the robot, the
-energy audit) plus every run's path subsampled for the envelope figure. Pure computation,
-no I/O: the workflow (:mod:`rlfd_cli.workflow.checking`) spreads chunks over processes.
+path, pushes and patients in one batch (one hand model, see :func:`hand_inputs`), and
+returns per-run numbers only (clearance to each wall, passages, goal, largest deviation
+in sigma units measured on the robot, the energy audit) plus every run's path subsampled
+for the envelope figure. Pure computation, no I/O: the workflow
+(:mod:`rlfd_cli.workflow.checking`) spreads chunks over processes.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from rlfd_cli.control.safety import SafetyLimits
 from rlfd_cli.control.tnvic import ControlTable
 from rlfd_cli.geometry import min_clearance_batch, wall_direction
 from rlfd_cli.sim.closed_loop import BatchPaths, run_paths_batch
-from rlfd_cli.sim.people import ConstantForce, ImpedanceHand, PatientStyle, patient_intention
+from rlfd_cli.sim.people import ImpedanceHand, PatientStyle, patient_intention
 from rlfd_cli.sim.pushes import Push, draw_push, push_force, push_tremor
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot, sensor_noise
 from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng
@@ -92,24 +93,35 @@ def scenario_inputs(table: ControlTable, task: Any, f_max: float, seed: int, ind
     return push, person, noise
 
 
+def hand_inputs(person: Any, push: Push, n: int) -> tuple[FloatArray, ...]:
+    """The six per-tick series (x1, x2, v1, v2, w1, w2) of the one hand model every run uses:
+    :class:`ImpedanceHand` pulls toward a plan (x, v) with the arm's impedance, plus a force
+    w. The patient: its plan and tremor. A push: no plan and no impedance (stiffness and
+    damping 0 for that run), w the push force (tremor included, limited to f_max)."""
+    if push.kind == "patient":
+        pos, vel, shake = person
+        return pos[:, 0], pos[:, 1], vel[:, 0], vel[:, 1], shake[:, 0], shake[:, 1]
+    zero = np.zeros(n)
+    return zero, zero, zero, zero, person[:, 0], person[:, 1]
+
+
 def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
-              persons: list, noises: list, patient: bool, style: PatientStyle, f_max: float,
+              drawn: list, style: PatientStyle, f_max: float,
               params: RobotParameters) -> BatchPaths:
-    batch = len(persons)
+    batch = len(drawn)
     n = n_ticks(table, params)
-    noise = tuple(np.stack([nz[a] for nz in noises], axis=1) for a in (0, 1))
-    if patient:
-        pos, vel, shake = (np.stack([p[j] for p in persons], axis=1) for j in range(3))
-        hand: Any = ImpedanceHand((pos[..., 0], pos[..., 1], vel[..., 0], vel[..., 1]),
-                                  (shake[..., 0], shake[..., 1]), style.arm_stiffness,
-                                  style.arm_damping, f_max, ArrayOps)
-    else:
-        f1 = np.empty((n, batch))
-        f2 = np.empty((n, batch))
-        for b, force in enumerate(persons):
-            f1[:, b] = force[:, 0]
-            f2[:, b] = force[:, 1]
-        hand = ConstantForce(f1, f2)
+    # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row), written
+    # column by column; a push's plan columns stay zero (no plan, no arm impedance).
+    series = [np.zeros((n, batch)) for _ in range(4)] + [np.empty((n, batch)) for _ in range(4)]
+    for b, (push, person, noise) in enumerate(drawn):
+        values = (*hand_inputs(person, push, n), *noise)
+        for c in range(0 if push.kind == "patient" else 4, 8):
+            series[c][:, b] = values[c]
+    patient = np.array([d[0].kind == "patient" for d in drawn])
+    hand = ImpedanceHand(tuple(series[:4]), tuple(series[4:6]),
+                         np.where(patient, style.arm_stiffness, 0.0),
+                         np.where(patient, style.arm_damping, 0.0), f_max, ArrayOps)
+    noise = (series[6], series[7])
     x0, y0 = run_start(table)
     robot = SimulatedRobot(params, hand, (np.full(batch, x0), np.full(batch, y0)), noise,
                            ops=ArrayOps)
@@ -201,39 +213,17 @@ def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: 
                    tank: TankSettings | None = None,
                    style: PatientStyle | None = None,
                    params: RobotParameters | None = None) -> ChunkResult:
-    """Simulate and score runs ``indices`` of seed ``seed`` side by side (pushes in one
-    batch, patients in another); results in the order of ``indices``. ``sigma``: the
-    schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
+    """Simulate and score runs ``indices`` of seed ``seed`` side by side in one batch
+    (patients and pushes together, one hand model); results in the order of ``indices``.
+    ``sigma``: the schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
     style = style or PatientStyle()
     params = params or RobotParameters()
     drawn = [scenario_inputs(table, task, f_max, seed, k, style, params) for k in indices]
-    groups = {True: [j for j, d in enumerate(drawn) if d[0].kind == "patient"],
-              False: [j for j, d in enumerate(drawn) if d[0].kind != "patient"]}
-    reasons: list[str] = [""] * len(indices)
-    order: list[int] = []
-    scored = []
-    for patient, members in groups.items():
-        if not members:
-            continue
-        paths = _simulate(table, limits, tank, [drawn[j][1] for j in members],
-                          [drawn[j][2] for j in members], patient, style, f_max, params)
-        scored.append(score(paths, table, sigma, task, limits.k_max,
-                            tank is not None and tank.enabled))
-        for j, reason in zip(members, paths.reasons, strict=True):
-            reasons[j] = reason
-        order += members
-    inverse = np.argsort(order)
-
-    def gather(key: str, sub: str | None = None, axis: int = 0) -> Any:
-        arrays = [(r[key][sub] if sub else r[key]) for r in scored]
-        return np.concatenate(arrays, axis=axis).take(inverse, axis=axis)
-
-    parts = {key: gather(key) for key in ("clearance", "passage", "final_distance",
-                                           "dev_sigma", "dev_sigma_free", "mean_k",
-                                           "rms_dev")}
-    audit = {sub: gather("audit", sub) for sub in scored[0]["audit"]}
-    paths_all = gather("paths", axis=1)
-    return ChunkResult(list(indices), [d[0] for d in drawn], parts["clearance"],
-                       parts["passage"], parts["final_distance"], parts["dev_sigma"],
-                       parts["dev_sigma_free"], audit, reasons, paths_all, parts["mean_k"],
-                       parts["rms_dev"])
+    paths = _simulate(table, limits, tank, drawn, style, f_max, params)
+    pushes = [d[0] for d in drawn]
+    del drawn
+    scored = score(paths, table, sigma, task, limits.k_max, tank is not None and tank.enabled)
+    return ChunkResult(list(indices), pushes,
+                       scored["clearance"], scored["passage"], scored["final_distance"],
+                       scored["dev_sigma"], scored["dev_sigma_free"], scored["audit"],
+                       paths.reasons, scored["paths"], scored["mean_k"], scored["rms_dev"])

@@ -37,20 +37,20 @@ from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.sim.closed_loop import run_assisted
 from rlfd_cli.sim.montecarlo import (
     ChunkResult,
+    hand_inputs,
     n_ticks,
     run_start,
     scenario_inputs,
     simulate_chunk,
 )
-from rlfd_cli.sim.people import ConstantForce, ImpedanceHand, PatientStyle
-from rlfd_cli.sim.pushes import KINDS, Push, draw_push
+from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
+from rlfd_cli.sim.pushes import KINDS, Push
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
-from rlfd_cli.sim.scenarios import run_rng
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
-#: Runs per side-by-side batch: large enough that numpy's per-call cost is shared by many
-#: runs, small enough that a batch's logs (~12000 ticks x 4 channels) stay ~100 MB.
-CHUNK = 256
+#: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
+#: hundred runs, so one batch per worker; 600 runs x 12000 ticks x ~14 series ~ 0.8 GB.
+CHUNK = 600
 #: The worst runs kept (paths for the figure, push for --replay).
 N_WORST = 5
 #: Apparent mass of the handle (kg) for the Kronander-Billard condition: the simulated
@@ -128,23 +128,13 @@ def _chunk_job(args: tuple[Setup, int, list[int]]) -> ChunkResult:
                           (s.sigma_t, s.sigma_n), setup.tank)
 
 
-def plan_chunks(setup: Setup, seed: int, runs: int, workers: int) -> list[list[int]]:
-    """Run indices grouped into batches of one kind (patients apart from pushes: they use
-    another person model), about equal in size, a multiple of ``workers`` in number."""
-    kinds = [draw_push(run_rng(seed, k), k, setup.schedule.f_max,
-                       setup.task.movement_time).kind == "patient" for k in range(runs)]
-    patients = [k for k in range(runs) if kinds[k]]
-    pushes = [k for k in range(runs) if not kinds[k]]
-    chunks: list[list[int]] = []
-    for members in (pushes, patients):
-        if not members:
-            continue
-        count = max(1, math.ceil(len(members) / CHUNK))
-        if workers > 1 and len(members) >= 2 * workers:
-            count = workers * math.ceil(count / workers)
-        chunks += [list(part) for part in np.array_split(np.array(members), count)
-                   if len(part)]
-    return [[int(k) for k in c] for c in chunks]
+def plan_chunks(runs: int, workers: int) -> list[list[int]]:
+    """Run indices in batches of at most CHUNK, a multiple of ``workers`` in number, about
+    equal in size; run k goes to batch k mod count (so each mixes every kind of run)."""
+    count = max(1, math.ceil(runs / CHUNK))
+    if workers > 1 and runs >= 2 * workers:
+        count = workers * math.ceil(count / workers)
+    return [list(range(b, runs, count)) for b in range(count)]
 
 
 def run_monte_carlo(setup: Setup, seed: int, runs: int, workers: int = 2,
@@ -152,7 +142,7 @@ def run_monte_carlo(setup: Setup, seed: int, runs: int, workers: int = 2,
                     ) -> ChunkResult:
     """All runs, merged in run-index order. ``workers`` > 1 forks worker processes (where
     the platform forks; else runs in this process)."""
-    chunks = plan_chunks(setup, seed, runs, workers)
+    chunks = plan_chunks(runs, workers)
     jobs = [(setup, seed, c) for c in chunks]
     can_fork = "fork" in multiprocessing.get_all_start_methods()
     if workers > 1 and len(jobs) > 1 and can_fork:
@@ -469,14 +459,12 @@ def replay_one(setup: Setup, seed: int, index: int):
     style, params = PatientStyle(), RobotParameters()
     push, person, noise = scenario_inputs(setup.table, setup.task, s.f_max, seed, index,
                                           style, params)
-    if push.kind == "patient":
-        pos, vel, shake = person
-        hand: Any = ImpedanceHand((pos[:, 0].tolist(), pos[:, 1].tolist(), vel[:, 0].tolist(),
-                                   vel[:, 1].tolist()),
-                                  (shake[:, 0].tolist(), shake[:, 1].tolist()),
-                                  style.arm_stiffness, style.arm_damping, s.f_max)
-    else:
-        hand = ConstantForce(person[:, 0].tolist(), person[:, 1].tolist())
+    n = n_ticks(setup.table, params)
+    series = [np.asarray(c).tolist() for c in hand_inputs(person, push, n)]
+    patient = push.kind == "patient"
+    hand = ImpedanceHand(tuple(series[:4]), tuple(series[4:]),
+                         style.arm_stiffness if patient else 0.0,
+                         style.arm_damping if patient else 0.0, s.f_max)
     robot = SimulatedRobot(params, hand, run_start(setup.table),
                            (noise[0].tolist(), noise[1].tolist()))
     controller = make_controller(setup.table, setup.limits, setup.tank)
