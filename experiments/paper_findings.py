@@ -6,6 +6,10 @@ alone, fit (default rule), run N assisted patients (one seed each), and the wors
 the totals. Usage (from the repository root):
 
     python experiments/paper_findings.py [--demo-seeds 5] [--patients 20] [--rise-limit 2000]
+        [--task sample_data/task_two_gaps.yaml]
+
+The task decides the handle: the sample task's is a 5 mm-radius disc between 1 mm walls;
+collisions and the smallest clearance to each wall (mm) are computed for the disc.
 """
 
 from __future__ import annotations
@@ -45,9 +49,18 @@ def wide_stiffness(schedule, task, margin: float = 0.04) -> tuple[float, float]:
     return float(schedule.k_t[far].mean()), float(schedule.k_n[far].mean())
 
 
-def one_seed(seed: int, patients: int, rise_limit: float, folder: Path) -> dict:
+def min_clearance(summaries) -> dict[str, float]:
+    """Smallest clearance (m) to each wall over runs (negative: the handle overlapped it)."""
+    out: dict[str, float] = {}
+    for s in summaries:
+        for gap, value in (s.min_clearance or {}).items():
+            out[gap] = min(out.get(gap, np.inf), value)
+    return out
+
+
+def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_file: Path) -> dict:
     profile = load_profile(ROOT / "profiles" / "paper.yaml")
-    task = load_task(ROOT / "sample_data" / "task_two_gaps.yaml")
+    task = load_task(task_file)
     session = folder / f"seed{seed}.h5"
     argv = ["experiments/paper_findings.py"]
     alone = record_simulated(session, profile, task, trials=3, seed=seed, unassisted=True,
@@ -73,6 +86,8 @@ def one_seed(seed: int, patients: int, rise_limit: float, folder: Path) -> dict:
         "worst_goal": [r.goal_reached for r in worst],
         "limited_collisions": [r.collisions for r in limited],
         "limited_goal": [r.goal_reached for r in limited],
+        "assisted_clearance": min_clearance(assisted), "worst_clearance": min_clearance(worst),
+        "assisted_colliding": sum(r.collisions > 0 for r in assisted),
     }
 
 
@@ -81,11 +96,12 @@ def main() -> None:
     parser.add_argument("--demo-seeds", type=int, default=5)
     parser.add_argument("--patients", type=int, default=20)
     parser.add_argument("--rise-limit", type=float, default=2000.0, help="N/m/s")
+    parser.add_argument("--task", type=Path, default=ROOT / "sample_data" / "task_two_gaps.yaml")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.demo_seeds):
-            rows.append(one_seed(seed, args.patients, args.rise_limit, Path(tmp)))
+            rows.append(one_seed(seed, args.patients, args.rise_limit, Path(tmp), args.task))
     print(f"{'seed':>4} {'K':>2} | alone: ok coll missB | assisted ok/n coll | "
           f"k_t C/D/wide [N/m]  | k_n C/D/wide [N/m]  | worst coll (goal) | "
           f"rise-limited {args.rise_limit:g} N/m/s")
@@ -114,6 +130,13 @@ def main() -> None:
     print(f"worst case collisions: {sum(sum(r['worst_collisions']) for r in rows)}/"
           f"{4 * len(rows)} runs without the rise limit, "
           f"{sum(sum(r['limited_collisions']) for r in rows)}/{4 * len(rows)} with it")
+    task = load_task(args.task).task
+    print(f"handle radius {task.handle_radius * 1000:g} mm, wall thickness "
+          f"{task.wall_thickness * 1000:g} mm; assisted runs with a collision: "
+          f"{sum(r['assisted_colliding'] for r in rows)}/{n_assisted}")
+    for key, title in (("assisted_clearance", "assisted"), ("worst_clearance", "worst case")):
+        per_seed = [" ".join(f"{g} {v * 1000:+.1f}" for g, v in r[key].items()) for r in rows]
+        print(f"smallest clearance [mm], {title}, per model: {' | '.join(per_seed)}")
 
 
 if __name__ == "__main__":
