@@ -330,6 +330,27 @@ def test_batch_runs_stop_at_their_own_ticks_for_their_own_reasons():
                                        atol=1e-15, err_msg=f"run {run} {key}")
 
 
+def test_lean_batch_loop_logs_the_same_positions_and_holds_after_a_stop():
+    # run_paths_batch (rlfd check) against run_assisted_batch on the same runs: the same
+    # positions and states up to each stop, the stopping tick's reading too, then held.
+    from rlfd_cli.sim.closed_loop import run_paths_batch
+
+    forces = batch_forces()
+    sched = still_schedule(N, TARGET, theta=0.4, k_t=K, k_n=K)
+    full = run_assisted_batch(FakeRobot(forces, TARGET),
+                              controller(sched, stop_limits(), batch=4), N, 4)
+    lean = run_paths_batch(FakeRobot(forces, TARGET), controller(sched, stop_limits(), batch=4),
+                           N, 4)
+    assert lean.reasons == [log.stop_reason for log in full]
+    for run, log in enumerate(full):
+        n = log.t.shape[0]
+        logged = lean.stop_tick[run]
+        assert logged == (n if log.stop_reason == STOP_NONE else n + 1)
+        np.testing.assert_array_equal(lean.x1[:n, run], log.position[:, 0])
+        np.testing.assert_array_equal(lean.state["e2"][:n, run], log.e[:, 1])
+        assert np.all(lean.x1[logged - 1:, run] == lean.x1[logged - 1, run])  # held
+
+
 def test_batch_loop_ends_early_when_every_run_has_stopped():
     forces = np.zeros((N, 2, 2))
     forces[5:, 0] = (40.0, 0.0)
