@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import __version__, console
-from rlfd_cli.commands import assist, demo, export, fit, inspect, profile, record, report
+from rlfd_cli.commands import assist, check, demo, export, fit, inspect, profile, record, report
 from rlfd_cli.errors import ExitCode, RlfdError
 
 HELP = """Robot learning from demonstration for rehabilitation.
@@ -66,6 +66,8 @@ EXAMPLES: dict[str, list[str]] = {
     "fit": ["rlfd fit S.h5"],
     "assist": ["rlfd assist S.h5 --trials 3 --seed 2",
                "rlfd assist S.h5 --worst-case --stiffness-rise-limit 500"],
+    "check": ["rlfd check S.h5 --runs 200 --seed 1",
+              "rlfd check S.h5 --runs 200 --tune --json"],
     "inspect": ["rlfd inspect S.h5", "rlfd inspect sample_data/session.h5 --json"],
     "report": ["rlfd report S.h5 --out reports/",
                "rlfd report S.h5 sample_data/session.h5 --out cohort/"],
@@ -86,6 +88,7 @@ profile_app.command("validate", epilog=epilog("profile validate"))(profile.valid
 app.add_typer(profile_app, name="profile")
 for _name, _function in (("record", record.record), ("fit", fit.fit),
                          ("inspect", inspect.inspect), ("assist", assist.assist),
+                         ("check", check.check),
                          ("report", report.report), ("demo", demo.demo),
                          ("export", export.export)):
     app.command(_name, epilog=epilog(_name))(_function)

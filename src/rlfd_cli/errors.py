@@ -21,6 +21,7 @@ class ExitCode(IntEnum):
     IO_FAILURE = 5  # cannot write: permission denied, disk full, read-only file system
     PARTIAL_FAILURE = 6  # a batch finished but some items failed (listed in the output)
     RUN_STOPPED = 7  # a run ended with a protective stop or without a valid final position
+    CHECK_FAILED = 8  # rlfd check: the model collided more often than allowed (not safe)
     INTERRUPTED = 130  # Ctrl-C (SIGINT): stopped cleanly, nothing half-written
 
 
@@ -72,3 +73,9 @@ class RunStoppedError(RlfdError):
     final position (the robot's state is not what a clean run leaves)."""
 
     exit_code = ExitCode.RUN_STOPPED
+
+
+class CheckFailedError(RlfdError):
+    """``rlfd check`` ran to the end and the model failed it (collisions above the limit)."""
+
+    exit_code = ExitCode.CHECK_FAILED

@@ -82,6 +82,20 @@ def assist(
             "arrays (same results, slower).",
         ),
     ] = False,
+    tank: Annotated[
+        bool,
+        typer.Option("--tank", help="Energy tank (Ferraguti et al. 2013): stiffness rises only "
+                     "as far as the energy stored by the dampers allows."),
+    ] = False,
+    tank_max: Annotated[
+        float, typer.Option("--tank-max", metavar="J", min=0.002, max=100.0,
+                            help="Energy tank capacity [J].")
+    ] = 0.5,
+    require_check: Annotated[
+        bool,
+        typer.Option("--require-check", help="Refuse (exit 8) unless the model has a passing "
+                     "rlfd check; by default assist only warns."),
+    ] = False,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Assist a simulated patient with the TNVIC.
@@ -90,9 +104,14 @@ def assist(
     safety events.
 
     The controller runs while t is within the demonstrated time, then holds the final target
-    for 1 s. Prints one line per run, then the tally. Exit code 7 when a run ended with a
-    protective stop or without a valid final position (the runs are stored all the same).
+    for 1 s. Prints one line per run, with the handle's smallest clearance to each wall [mm],
+    then the tally. Exit code 7 when a run ended with a protective stop or without a valid
+    final position (the runs are stored all the same).
+
+    A model without a passing `rlfd check` gets a warning (--require-check: refusal, exit 8);
+    a passing check's tuned settings (stiffness-rise limit, floor, tank) are used.
     """
+    from rlfd_cli.control.energy import TankSettings
     from rlfd_cli.workflow.assisting import AssistOptions, assist_session
 
     loaded_task = None
@@ -108,6 +127,8 @@ def assist(
         stiffness_rise_limit=stiffness_rise_limit,
         force_trip=force_trip,
         side_by_side=not one_by_one,
+        tank=TankSettings(enabled=True, t_max=tank_max) if tank else None,
+        require_check=require_check,
     )
     summaries = assist_session(
         session,
@@ -129,6 +150,8 @@ def assist(
 
 def run_line(s) -> str:
     """One run: verdict, collisions, goal and distance ("unknown" when not finite), stop."""
+    from rlfd_cli.workflow.summary import format_clearance
+
     verdict = "SUCCESS" if s.success else "FAILED "
     if math.isfinite(s.final_distance):
         where = f" ({s.final_distance * 1000:.1f} mm from B)"
@@ -136,7 +159,8 @@ def run_line(s) -> str:
         where = " (final position unknown)"
     stop = "" if s.stop_reason == "none" else f", protective stop: {s.stop_reason}"
     return (f"{s.name} {verdict} {s.label}: collisions {s.collisions}, goal "
-            f"{'reached' if s.goal_reached else 'missed'}{where}{stop}")
+            f"{'reached' if s.goal_reached else 'missed'}{where}{stop}"
+            f"{format_clearance(s.min_clearance)}")
 
 
 def tally(summaries) -> dict:

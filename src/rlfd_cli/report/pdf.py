@@ -17,6 +17,7 @@ import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
 
 from rlfd_cli.files.atomic import atomic_path
+from rlfd_cli.report.check_figure import check_page
 from rlfd_cli.report.figure_pages import (
     PAGE,
     assisted_page,
@@ -201,10 +202,13 @@ def _subtitle(fig: plt.Figure, text: str | None) -> None:
 def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
     """All pages, in order (each a matplotlib figure), footers included.
 
-    Order: page 1 (verdict, comparison, notes), the trial and run table, then the figures.
-    A page of ``rlfd check`` results belongs after the table and before the figures.
+    Order: page 1 (verdict, comparison, notes), the trial and run table, the latest
+    ``rlfd check`` when there is one, then the figures.
     """
-    pages = [first_page(doc), *run_table_pages(doc), *figure_pages(doc, data)]
+    check = ([check_page(data.check, data.task,
+                         data.model.schedule.mu if data.model else None, PAGE)]
+             if data.check is not None else [])
+    pages = [first_page(doc), *run_table_pages(doc), *check, *figure_pages(doc, data)]
     add_footers(pages, short_origin(doc.get("data_origin")),
                 f"session {str(doc['session']['session_id'] or '?')[:8]}")
     return pages

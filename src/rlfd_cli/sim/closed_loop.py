@@ -65,9 +65,13 @@ def record_transparent(robot: RobotBackend, n_ticks: int) -> TrialLog:
     return TrialLog(t, _columns(x1s, x2s), _columns(f1s, f2s))
 
 
-def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int) -> AssistLog:
-    """Algorithm I on one run: read, step the TNVIC, command, tick; stop on a failed check."""
+def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int,
+                 state: tuple[str, ...] = ()) -> AssistLog:
+    """Algorithm I on one run: read, step the TNVIC, command, tick; stop on a failed check.
+    Controller attributes named in ``state`` (e.g. the tank's k_t, k_n, tank) are logged per
+    tick into ``extra``."""
     x1s, x2s, c1s, c2s, f1s, f2s, e1s, e2s = ([] for _ in range(8))
+    extra: dict[str, list] = {name: [] for name in state}
     reason, stop_time, stop_force = STOP_NONE, None, None
     for i in range(n_ticks):
         x1, x2, f1, f2 = robot.read()
@@ -87,16 +91,21 @@ def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int) -> Assist
         f2s.append(f2)
         e1s.append(controller.e1)
         e2s.append(controller.e2)
+        for name, values in extra.items():
+            values.append(getattr(controller, name))
     t = np.arange(len(x1s)) * robot.dt
     return AssistLog(t, _columns(x1s, x2s), _columns(c1s, c2s), _columns(f1s, f2s),
-                     _columns(e1s, e2s), reason, stop_time, stop_force)
+                     _columns(e1s, e2s), reason, stop_time, stop_force,
+                     {name: np.asarray(values, dtype=float) for name, values in extra.items()})
 
 
 def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
-                       batch: int) -> list[AssistLog]:
-    """Algorithm I on B runs side by side; each run's log ends at its own protective stop."""
+                       batch: int, state: tuple[str, ...] = ()) -> list[AssistLog]:
+    """Algorithm I on B runs side by side; each run's log ends at its own protective stop.
+    ``state``: controller attributes logged per tick into each run's ``extra``."""
     shape = (n_ticks, batch)
     logs = {k: np.empty(shape) for k in ("x1", "x2", "c1", "c2", "f1", "f2", "e1", "e2")}
+    extra = {name: np.empty(shape) for name in state}
     active = np.ones(batch, dtype=bool)
     held1, held2 = controller.cmd1 + 0.0, controller.cmd2 + 0.0  # last command sent per run
     stop_tick = np.full(batch, n_ticks)
@@ -124,6 +133,8 @@ def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
             for key, value in (("x1", x1), ("x2", x2), ("c1", d1), ("c2", d2), ("f1", f1),
                                ("f2", f2), ("e1", controller.e1), ("e2", controller.e2)):
                 logs[key][i] = value
+            for name, log in extra.items():
+                log[i] = getattr(controller, name)
     out = []
     for b in range(batch):
         n = int(stop_tick[b])
@@ -132,5 +143,67 @@ def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
             np.arange(n) * robot.dt, _columns(cols["x1"], cols["x2"]),
             _columns(cols["c1"], cols["c2"]), _columns(cols["f1"], cols["f2"]),
             _columns(cols["e1"], cols["e2"]), reasons[b],
-            None if reasons[b] == STOP_NONE else n * robot.dt, stop_force[b]))
+            None if reasons[b] == STOP_NONE else n * robot.dt, stop_force[b],
+            {name: log[:n, b].copy() for name, log in extra.items()}))
     return out
+
+
+@dataclass
+class BatchPaths:
+    """B closed-loop runs side by side, lean: x1, x2 (n, B) m the measured handle position
+    (held at the last logged value after a run's protective stop); ``state`` the controller
+    attributes asked for, each (n, B) (e.g. e1, e2 m; k_t, k_n N/m; tank J); stop_tick (B,)
+    the number of ticks each run logged; reasons the stop reason per run."""
+
+    x1: NDArray[np.float64]
+    x2: NDArray[np.float64]
+    state: dict[str, NDArray[np.float64]]
+    stop_tick: NDArray[np.intp]
+    reasons: list[str]
+
+
+def run_paths_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int, batch: int,
+                    state: tuple[str, ...] = ("e1", "e2")) -> BatchPaths:
+    """Algorithm I on B runs side by side, logging only positions and ``state`` (the Monte
+    Carlo check): the same tick sequence as :func:`run_assisted_batch`. The position read at
+    a run's stopping tick is logged too (it is a measurement); after it the log holds."""
+    x1s = np.empty((n_ticks, batch))
+    x2s = np.empty((n_ticks, batch))
+    logs = {name: np.empty((n_ticks, batch)) for name in state}
+    active = np.ones(batch, dtype=bool)
+    all_active = True
+    held1, held2 = controller.cmd1 + 0.0, controller.cmd2 + 0.0
+    stop_tick = np.full(batch, n_ticks)
+    reasons = [STOP_NONE] * batch
+    n_logged = n_ticks
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        for i in range(n_ticks):
+            x1, x2, f1, f2 = robot.read()
+            x1s[i] = x1
+            x2s[i] = x2
+            d1, d2, force_ok, command_ok = controller.step(f1, f2)
+            for name, log in logs.items():
+                log[i] = getattr(controller, name)
+            failed = active & ~(force_ok & command_ok)
+            if failed.any():
+                for b in np.flatnonzero(failed):
+                    reasons[b] = stop_reason(f1[b], f2[b], bool(force_ok[b]))
+                stop_tick[failed] = i + 1
+                active &= ~failed
+                all_active = False
+                if not active.any():
+                    n_logged = i + 1
+                    break
+            if not all_active:  # a stopped run's robot holds its last command
+                d1 = np.where(active, d1, held1)
+                d2 = np.where(active, d2, held2)
+            held1, held2 = d1, d2
+            robot.command(d1, d2)
+            robot.tick()
+    ticks = np.arange(n_ticks)[:, None]
+    last = (np.minimum(stop_tick, n_logged) - 1)[None, :]
+    after = ticks > last
+    if after.any():
+        for array in (x1s, x2s, *logs.values()):
+            array[:] = np.where(after, np.take_along_axis(array, last, axis=0), array)
+    return BatchPaths(x1s, x2s, logs, stop_tick, reasons)
