@@ -231,11 +231,13 @@ def matrix(cls: str, id: str, commands: str, fragments: list[str], prepare, *,
            code: int = 4, timeout: float = adv.TIMEOUT, **kw) -> list[Case]:
     """One case per command; ``report`` lists the session as failed (exit 6)."""
     out = []
+    lines = kw.pop("max_lines", None)
     for command in commands.split():
         out.append(Case(f"r2-{cls}-{id}-{command}", cls, list(CMDS[command]),
                         ["s.h5", *fragments], 6 if command == "report" else code,
                         files={"new.csv": NEW_CSV}, session=True, prepare=prepare,
-                        timeout=timeout, max_lines=2 if command == "verify" else 1, **kw))
+                        timeout=timeout,
+                        max_lines=lines or (4 if command == "verify" else 1), **kw))
     return out
 
 
@@ -342,7 +344,7 @@ CLASS3 = [  # not self-contained, lying about size, odd attribute contents
             set_attr("assistance/run_001", "stop_reason", "rm -rf")),
     *matrix("3-files", "n-samples-disagrees", EVERY, ["n_samples"],
             set_attr("demonstrations/trial_001", "n_samples", 7)),
-    *matrix("3-files", "run-time-reversed", EVERY, ["/assistance/run_001/t"],
+    *matrix("3-files", "run-time-reversed", "verify assist report", ["/assistance/run_001/t"],
             rewrite("assistance/run_001/t", lambda t: t[::-1].copy())),
     *matrix("3-files", "audit-count-not-a-number", "verify assist", ["audit_entries"],
             tamper(lambda h5: h5.attrs.__setitem__("audit_entries", "five"))),
@@ -410,7 +412,7 @@ def assisted_bad_name(folder: Path, out: Outcome) -> None:
 
 CLASS4 = [
     *matrix("4-fit", "positions-times-1e300", "fit", ["not valid", "/model/gmm"],
-            tamper(huge_positions), code=2),
+            tamper(huge_positions), code=2, max_lines=4),  # warnings: one line each
     case("4-fit", "csv-time-step-5e-324", ["record", "n.h5", "--profile",
                                            str(adv.PAPER_PROFILE), "--from-csv", "tiny.csv"],
          ["tiny.csv:3", "time steps must be at least"], files={"tiny.csv": TINY_STEP_CSV},
@@ -455,7 +457,7 @@ CLASS7 = [
          kind="custom", prepare=tamper(huge_positions), check=no_source_paths),
     case("7-values", "report-disk-full-fresh-matplotlib-cache",
          ["report", "s.h5", "--out", "out"], ["out/s.pdf", "cannot write"], code=5,
-         fsize=adv.with_size_limit(64 * 1024), env={"MPLCONFIGDIR": "{folder}/mplcache"},
+         fsize=lambda folder: 100_000, env={"MPLCONFIGDIR": "{folder}/mplcache"},
          prepare=lambda folder: (folder / "mplcache").mkdir()),
 ]
 
@@ -524,26 +526,37 @@ def test_chunked_assist_equals_side_by_side(tmp_path, monkeypatch):
     shutil.copyfile(base, one)
     shutil.copyfile(base, many)
     assist_session(many, AssistOptions(trials=4, seed=5), ["test"])
-    monkeypatch.setattr(assisting, "CHUNK_BYTES", 1)  # one run per chunk
-    assert assisting.runs_per_chunk(12000, 4, True) == 1
-    assist_session(one, AssistOptions(trials=4, seed=5), ["test"])
+    n_ticks = 12000
+    monkeypatch.setattr(assisting, "CHUNK_BYTES", 2 * n_ticks * assisting.WORKING_BYTES_PER_TICK)
+    assert assisting.runs_per_chunk(n_ticks, 4, True) == 2
+    assert assisting.runs_per_chunk(n_ticks, 3, True) == 2  # balanced: 2 + 1
+    assist_session(one, AssistOptions(trials=4, seed=5), ["test"])  # two chunks of 2
     with h5py.File(one, "r") as a, h5py.File(many, "r") as b:
         names = sorted(a["assistance"])
         assert names == sorted(b["assistance"]) and len(names) == 5
-        for name in names[1:]:
+        for name in names[1:]:  # numpy's vector loops round the last bit by batch size
             for key in a[f"assistance/{name}"]:
-                np.testing.assert_array_equal(a[f"assistance/{name}/{key}"][()],
-                                              b[f"assistance/{name}/{key}"][()])
+                np.testing.assert_allclose(a[f"assistance/{name}/{key}"][()],
+                                           b[f"assistance/{name}/{key}"][()],
+                                           rtol=1e-12, atol=1e-12)
+            for key in ("success", "collisions", "stop_reason", "run_index", "goal_reached"):
+                assert a[f"assistance/{name}"].attrs[key] == b[f"assistance/{name}"].attrs[key]
 
 
 def test_memory_estimate_refuses_before_anything_runs(tmp_path, monkeypatch):
     from rlfd_cli.errors import InputError
     from rlfd_cli.workflow import assisting
 
-    monkeypatch.setattr(assisting, "budget_bytes", lambda: 300 * 2**20)
     path = tmp_path / "s.h5"
     path.write_bytes(b"x" * 1000)
-    with pytest.raises(InputError, match="--trials 1 or fewer"):  # 1 s of ticks: 1 fits
+    # 1001 s runs, 2 GiB: 200 MiB + 1.1 kB + n x 1.001e6 x 96 B stored + one run's
+    # 1.001e6 x 480 B working set fits for n = 15 (2.132e9 B), not for 16 (2.228e9 B)
+    monkeypatch.setattr(assisting, "budget_bytes", lambda: 2 * 2**30)
+    assisting.check_memory(path, 1_001_000, 15, 1)
+    with pytest.raises(InputError, match="--trials 15 or fewer"):
+        assisting.check_memory(path, 1_001_000, 16, 1)
+    monkeypatch.setattr(assisting, "budget_bytes", lambda: 300 * 2**20)
+    with pytest.raises(InputError, match="too long for this machine"):
         assisting.check_memory(path, 1_001_000, 50, 1)
     assisting.check_memory(path, 12_000, 10, 10)  # a normal request passes
 

@@ -123,10 +123,13 @@ BASELINE_BYTES = 200 * 2**20  # Python, numpy, h5py, the model
 
 
 def runs_per_chunk(n_ticks: int, n_runs: int, side_by_side: bool) -> int:
-    """How many runs to simulate side by side at once (all of them when they fit)."""
-    if not side_by_side:
+    """How many runs to simulate side by side at once: all of them when they fit, else
+    chunks of balanced size (24 runs in chunks of at most 23 go as 12 + 12, not 23 + 1)."""
+    if not side_by_side or n_runs <= 1:
         return 1
-    return max(1, min(n_runs, CHUNK_BYTES // max(1, n_ticks * WORKING_BYTES_PER_TICK)))
+    cap = max(1, min(n_runs, CHUNK_BYTES // max(1, n_ticks * WORKING_BYTES_PER_TICK)))
+    chunks = -(-n_runs // cap)
+    return -(-n_runs // chunks)
 
 
 def check_memory(session: Path, n_ticks: int, n_runs: int, chunk: int) -> None:
