@@ -660,6 +660,10 @@ def test_stale_temporary_report_is_removed(tmp_path):
     assert done.returncode == 0, done.stderr
     assert not stale.exists() and other.exists()
     assert (out / "s.pdf").stat().st_size > 1000
+    stale.write_bytes(b"%PDF-1.4 half a report")  # a --json-only run removes it too
+    done = adv.run_limited(["report", str(base), "--out", "out", "--json-only"], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert not stale.exists()
 
 
 @pytest.mark.parametrize("command", ["assist", "record", "fit"])

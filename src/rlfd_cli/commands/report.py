@@ -48,7 +48,7 @@ def report(
     (one row per session). Sessions are opened read-only and never modified. A session that
     cannot be read is listed with its error; the exit code is then 6.
     """
-    from rlfd_cli.files.atomic import write_atomic
+    from rlfd_cli.files.atomic import remove_stale_temps, write_atomic
     from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.report.cohort import (
         cohort_csv,
@@ -67,6 +67,8 @@ def report(
     if len(paths) > 1:
         planned += [out / "cohort.csv", out / "cohort.pdf"]
     check_outputs(planned, paths)  # no output may replace a session (exit 2, nothing written)
+    for output in planned + [out / f"{stem}.pdf" for stem in output_stems(paths)]:
+        remove_stale_temps(output)  # left by a killed earlier run (its process is gone)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
