@@ -49,7 +49,7 @@ def report(
     cannot be read is listed with its error; the exit code is then 6. A file that does not
     exist stops the command before anything is written (exit 2).
     """
-    from rlfd_cli.files.atomic import write_atomic
+    from rlfd_cli.files.atomic import remove_stale_temps, write_atomic
     from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.report.cohort import (
         cohort_csv,
@@ -72,6 +72,8 @@ def report(
     if len(paths) > 1:
         planned += [out / "cohort.csv", out / "cohort.pdf"]
     check_outputs(planned, paths)  # no output may replace a session (exit 2, nothing written)
+    for output in planned + [out / f"{stem}.pdf" for stem in output_stems(paths)]:
+        remove_stale_temps(output)  # left by a killed earlier run (its process is gone)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
