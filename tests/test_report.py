@@ -626,6 +626,17 @@ def test_a_session_named_cohort_keeps_its_report(name_clash_batch):
         "rlfd cohort summary")
 
 
+@needs_poppler
+def test_cohort_pdf_has_a_chart_and_tells_same_named_files_apart(name_clash_batch, tmp_path):
+    pdf = name_clash_batch.out / "cohort.pdf"
+    texts = pdf_page_texts(pdf)
+    assert "session created (UTC)" in texts[0]  # the chart's time axis
+    table = "\n".join(texts[1:])
+    for name in ("a/session.h5", "b/session.h5", "session-2.h5", "cohort.h5"):
+        assert name in table, name
+    assert all("not a medical device" in t for t in texts)
+
+
 # -- 4. interrupting a batch ------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def interrupted(full_session, tmp_path_factory) -> SimpleNamespace:

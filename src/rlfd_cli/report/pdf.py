@@ -46,8 +46,8 @@ def short_origin(origin: dict[str, Any] | None) -> str:
     if origin["measured_trials"] and not (origin["simulated_trials"] or
                                           origin["simulated_runs"]):
         return "Measured data (imported recordings)"
-    return ("Mixed data: measured trials, SIMULATED assisted runs"
-            if origin["simulated_runs"] else "Mixed data: measured and SIMULATED trials")
+    return ("Measured trials, SIMULATED runs" if origin["simulated_runs"]
+            else "Measured and SIMULATED trials")
 
 
 def add_footers(pages: list[plt.Figure], origin_text: str, where: str) -> None:
