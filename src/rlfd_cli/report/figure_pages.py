@@ -42,10 +42,13 @@ def _legend_below(ax, handles: list, ncol: int = 2) -> None:
 
 def demonstration_page(data: ReportData) -> plt.Figure:
     fig = plt.figure(figsize=PAGE)
-    fig.suptitle("Fig. 7 - The task, the patient alone, the demonstrations and the GMM",
-                 fontsize=13, weight="bold")
+    parts = (["the task"] if data.task else []) + (["the patient alone"] if data.unassisted
+                                                   else []) + ["the demonstrations"]
+    parts += ["the GMM"] if data.model else []
+    shown = ", ".join(parts[:-1]) + " and " + parts[-1] if len(parts) > 1 else parts[0]
+    fig.suptitle(f"Fig. 7 - {shown[0].upper()}{shown[1:]}", fontsize=13, weight="bold")
     left_w = 0.27
-    rows = [(0.55, 0.33), (0.10, 0.33)] if data.unassisted else [(0.10, 0.78)]
+    rows = [(0.55, 0.33), (0.10, 0.33)] if data.unassisted else [(0.30, 0.58)]
     if data.unassisted:
         ax = fig.add_axes((0.05, rows[0][0], left_w, rows[0][1]))
         paths = [tr.position for tr in data.unassisted]

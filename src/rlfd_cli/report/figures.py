@@ -513,10 +513,10 @@ def write_session_figures(reader: SessionReader, folder: Path) -> list[Path]:
     fig.subplots_adjust(left=0.1, right=0.75, bottom=0.09, top=0.93)
     written.append(save_figure(fig, folder / "fig7c_demonstrations_gmm.png"))
     if model is not None:
-        fig, ax = plt.subplots(figsize=(8, 6))
+        fig, ax = plt.subplots(figsize=(9, 5.5))
         handles = plot_gmr_band(ax, model.schedule, trials)
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=7)
-        fig.subplots_adjust(left=0.1, right=0.75, bottom=0.09, top=0.93)
+        fig.subplots_adjust(left=0.08, right=0.76, bottom=0.1, top=0.93)
         written.append(save_figure(fig, folder / "fig8a_gmr_band.png"))
         fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
         for col, axis in enumerate(("t", "n")):
