@@ -204,6 +204,12 @@ def test_tune_walks_the_ladder_and_records_what_passed(session: Path) -> None:
     assert attrs["tuned"] and attrs["tuning"] == tried[-1]["tuning"]
 
 
+def test_help_states_the_units() -> None:
+    flat = " ".join(run_cli("check", "--help").stdout.split())
+    for fragment in ("[N]", "[m]", "[J]", "[N/m/s]", "Exit 0 when it passes, 7"):
+        assert fragment in flat
+
+
 @pytest.mark.parametrize(("args", "words"), [
     (["--runs", "0"], "--runs"),
     (["--replay", "3"], "no check to replay"),

@@ -53,8 +53,7 @@ from rlfd_cli.workflow.outcomes import outcome_attrs
 CHUNK = 600
 #: The worst runs kept (paths for the figure, push for --replay).
 N_WORST = 5
-#: Apparent mass of the handle (kg) for the Kronander-Billard condition: the simulated
-#: robot's per-axis mass (:class:`rlfd_cli.sim.robot.RobotParameters`).
+#: The standard normal quantile of a two-sided 95% interval.
 Z95 = 1.959963984540054
 FRAMES = ("tn", "world")
 PUSH_KINDS = ("diagonal", *KINDS, "patient")
