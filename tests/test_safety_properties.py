@@ -678,7 +678,9 @@ def test_simulated_robot_closed_loop_is_safe_scalar_and_side_by_side(data):
         for log in (one, many):
             tick = log.t.shape[0]
             assert tick <= n
-            assert_logged_commands_safe(log, case.start, lim, DT)
+            # The speed limit is measured from the handle, where the run starts.
+            handle = tuple(log.position[0]) if tick else case.start
+            assert_logged_commands_safe(log, handle, lim, DT)
             assert_stop_recorded(log, table, lim, tick, log.stop_reason,
                                  None if log.stop_reason == STOP_NONE else
                                  np.asarray(log.stop_force))

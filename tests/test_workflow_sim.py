@@ -196,7 +196,8 @@ def test_assisted_patient_runs_succeed(workflow):
 
 def test_stored_runs_are_consistent_with_eq_12(workflow):
     """|command - target| = |deviation| (R is a rotation) wherever the speed limit is idle;
-    and the deviation never exceeds |F| / min(k) (e is a running average of such g)."""
+    and the deviation never exceeds max(|x(0) - mu(0)| / exp(-T/tau), |F| / min(k)) (e is a
+    running average of such g, started at the handle's offset from mu(0))."""
     path, _ = workflow
     with h5py.File(path, "r") as h5:
         for name in sorted(h5["assistance"])[:6]:
@@ -208,7 +209,9 @@ def test_stored_runs_are_consistent_with_eq_12(workflow):
                 np.testing.assert_allclose(np.linalg.norm(cmd - target, axis=1),
                                            np.linalg.norm(dev, axis=1), rtol=0, atol=1e-9)
             k_min = min(g["k_t"][()].min(), g["k_n"][()].min())
-            bound = np.linalg.norm(force, axis=1).max() / k_min
+            alpha = np.exp(-1e-3 / float(h5["model"]["schedule"].attrs["tau"]))
+            offset = float(np.linalg.norm(g["position"][0] - target[0])) / alpha
+            bound = max(np.linalg.norm(force, axis=1).max() / k_min, offset)
             assert np.linalg.norm(dev, axis=1).max() <= bound * (1 + 1e-9)
 
 

@@ -107,6 +107,19 @@ class TNVIC:
         self.cmd1 = self._mu1[0] + zero
         self.cmd2 = self._mu2[0] + zero
 
+    def start_at(self, x1: Any, x2: Any) -> None:
+        """Begin where the handle is (x, m, measured), before the first step: the deviation
+        state starts at the handle's offset from the mean path, which eqs 4-5 then relax
+        with tau, and the speed limit is measured from the handle. The state is set one tick
+        before t = 0, e = (x - mu(0)) / exp(-T/tau), so that with no push the first command
+        is exactly x (a push adds its own (1 - exp(-T/tau)) g, as on every tick). A handle
+        at mu(0) leaves the controller exactly as constructed."""
+        alpha = self._alpha
+        self.e1 = (x1 - self._mu1[0]) / alpha
+        self.e2 = (x2 - self._mu2[0]) / alpha
+        self.cmd1 = x1 + 0.0
+        self.cmd2 = x2 + 0.0
+
     def step(self, f1: Any, f2: Any) -> tuple[Any, Any, Any, Any]:
         """One tick with the measured force (N, world frame).
 

@@ -66,11 +66,18 @@ def record_transparent(robot: RobotBackend, n_ticks: int) -> TrialLog:
 
 
 def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int) -> AssistLog:
-    """Algorithm I on one run: read, step the TNVIC, command, tick; stop on a failed check."""
+    """Algorithm I on one run: read, step the TNVIC, command, tick; stop on a failed check.
+
+    The run starts where the handle is: the controller's deviation state starts at the
+    handle's offset from mu(0) (``TNVIC.start_at``), so the first command is the measured
+    handle position (plus one tick of the patient's push) and nothing jumps when the robot
+    takes over."""
     x1s, x2s, c1s, c2s, f1s, f2s, e1s, e2s = ([] for _ in range(8))
     reason, stop_time, stop_force = STOP_NONE, None, None
     for i in range(n_ticks):
         x1, x2, f1, f2 = robot.read()
+        if i == 0:
+            controller.start_at(x1, x2)
         d1, d2, force_ok, command_ok = controller.step(f1, f2)
         if not (force_ok and command_ok):
             robot.stop()
@@ -94,17 +101,21 @@ def run_assisted(robot: RobotBackend, controller: TNVIC, n_ticks: int) -> Assist
 
 def run_assisted_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int,
                        batch: int) -> list[AssistLog]:
-    """Algorithm I on B runs side by side; each run's log ends at its own protective stop."""
+    """Algorithm I on B runs side by side; each run's log ends at its own protective stop.
+    Each run starts where its handle is, as in :func:`run_assisted`."""
     shape = (n_ticks, batch)
     logs = {k: np.empty(shape) for k in ("x1", "x2", "c1", "c2", "f1", "f2", "e1", "e2")}
     active = np.ones(batch, dtype=bool)
-    held1, held2 = controller.cmd1 + 0.0, controller.cmd2 + 0.0  # last command sent per run
+    held1 = held2 = np.zeros(batch)  # last command sent per run (set at the first tick)
     stop_tick = np.full(batch, n_ticks)
     reasons = [STOP_NONE] * batch
     stop_force: list[tuple[float, float] | None] = [None] * batch
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for i in range(n_ticks):
             x1, x2, f1, f2 = robot.read()
+            if i == 0:
+                controller.start_at(x1, x2)
+                held1, held2 = x1 + 0.0, x2 + 0.0
             d1, d2, force_ok, command_ok = controller.step(f1, f2)
             failed = active & ~(force_ok & command_ok)
             if failed.any():

@@ -98,6 +98,16 @@ def simulate_unassisted(task: Any, f_max: float, seed: int, index: int,
     return record_transparent(robot, n)
 
 
+def start_position(task: Any, rng: np.random.Generator,
+                   style: DemonstrationStyle = DEMONSTRATION) -> tuple[float, float]:
+    """Where the patient's hand holds the handle when an assisted run begins (m): the task's
+    start A with the start spread of the simulated demonstrations (never the model's mu(0);
+    a real robot would use its measured position)."""
+    offset = rng.normal(0.0, style.start_spread, 2)
+    start = np.asarray(task.start, dtype=float) + offset
+    return float(start[0]), float(start[1])
+
+
 def worst_case_force(table: ControlTable, n_ticks: int, f_t: float, f_n: float):
     """A force constant in the tangent-normal frame (N), in world coordinates per tick."""
     theta = table.theta[np.minimum(np.arange(n_ticks), table.theta.shape[0] - 1)]
@@ -124,18 +134,18 @@ def simulate_assisted(table: ControlTable, limits: SafetyLimits, task: Any, f_ma
         else:
             people.append(("force", *worst_case_force(table, n, *worst_case[k])))
     noises = [sensor_noise(rng, n, params.sensor_noise) for rng in rngs]
-    start = (float(table.mu[0, 0]), float(table.mu[0, 1]))
+    starts = [start_position(task, rng) for rng in rngs]  # drawn last: other draws unchanged
     if not side_by_side or len(indices) == 1:
-        return [run_assisted(_robot(p, nz, start, style, f_max, params, ScalarOps, None),
-                             TNVIC(table, limits), n) for p, nz in zip(people, noises,
-                                                                      strict=True)]
+        return [run_assisted(_robot(p, nz, st, style, f_max, params, ScalarOps, None),
+                             TNVIC(table, limits), n)
+                for p, nz, st in zip(people, noises, starts, strict=True)]
     batch = len(indices)
     stacked = tuple(np.stack([nz[a] for nz in noises], axis=1) for a in (0, 1))
     if worst_case is None:
         person = ("hand", *(np.stack([p[j] for p in people], axis=1) for j in (1, 2, 3)))
     else:
         person = ("force", *(np.stack([p[j] for p in people], axis=1) for j in (1, 2)))
-    begin = (np.full(batch, start[0]), np.full(batch, start[1]))
+    begin = (np.array([st[0] for st in starts]), np.array([st[1] for st in starts]))
     robot = _robot(person, stacked, begin, style, f_max, params, ArrayOps, batch)
     return run_assisted_batch(robot, TNVIC(table, limits, ops=ArrayOps, batch=batch), n, batch)
 
