@@ -6,26 +6,40 @@ by BIC (eq. 2), GMR on the 1 kHz control grid (eq. 3) and the TNVIC schedule (eq
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli.model.gmm import (
-    K_GAIN_FRACTION_DEFAULT,
     K_RANGE_DEFAULT,
+    K_RULE_DEFAULT,
     GaussianMixture,
     KSelection,
     select_k,
 )
-from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule, build_schedule
+from rlfd_cli.model.schedule import CONTROL_PERIOD, EndAnchor, Schedule, build_schedule
 
 #: Samples per second used to fit the GMM. Demonstrated movements have no content above a few
 #: Hz, so 25 Hz keeps their shape while the fit stays fast (50 000 samples -> 1 250).
 FIT_RATE_HZ = 25.0
 
 TimeAlignment = Literal["raw", "normalised"]
+
+#: How the mean path is made to start and end where the demonstrations do (docs/method.md):
+#: "pad" fits the demonstrated rest before the start and after the end as well; "blend"
+#: bends the GMR mean into the demonstrations' mean start and end; "none" is the plain GMR.
+EndsMethod = Literal["pad", "blend", "none"]
+ENDS_DEFAULT: EndsMethod = "blend"
+
+#: Rest (s) added before each trial's start and after the last trial's end by "pad".
+PAD_S = 0.5
+#: A trial is at rest at an end when it moves at most REST_SPEED over REST_WINDOW there.
+REST_SPEED = 0.005  # m/s
+REST_WINDOW = 0.05  # s
+#: "blend": the mean path is bent into the demonstrated ends over this time at each end (s).
+BLEND_S = 0.5
 
 #: Fewer fit samples per component than this cannot support a full 3-D Gaussian (10 numbers).
 SAMPLES_PER_COMPONENT = 10
@@ -37,14 +51,16 @@ class TooFewSamplesError(ValueError):
 
 @dataclass(frozen=True)
 class FitOptions:
-    """How ``rlfd fit`` fits: K fixed (``k``) or chosen by BIC over ``k_range``."""
+    """How ``rlfd fit`` fits: K fixed (``k``) or chosen over ``k_range`` by ``k_rule``
+    (``cv``: held-out demonstrations; ``bic``: the paper's BIC argmin)."""
 
     k: int | None = None
     k_range: tuple[int, int] = K_RANGE_DEFAULT
-    k_gain_fraction: float = K_GAIN_FRACTION_DEFAULT
+    k_rule: str = K_RULE_DEFAULT
     seed: int = 0
     fit_rate_hz: float = FIT_RATE_HZ
     time_alignment: TimeAlignment = "raw"
+    ends: EndsMethod = ENDS_DEFAULT
 
     def as_attrs(self) -> dict[str, object]:
         out = asdict(self)
@@ -63,6 +79,7 @@ class FitResult:
     t_end: float
     n_samples: int
     n_fit_samples: int
+    ends: dict[str, object]
 
 
 def aligned_times(times: list[NDArray[np.float64]], alignment: TimeAlignment):
@@ -77,12 +94,63 @@ def aligned_times(times: list[NDArray[np.float64]], alignment: TimeAlignment):
 
 def fit_samples(times: list[NDArray], positions: list[NDArray], rate_hz: float) -> NDArray:
     """Stack (t, x1, x2) rows of all trials, each decimated to about ``rate_hz``."""
-    rows = []
-    for t, x in zip(times, positions, strict=True):
+    return fit_samples_grouped(times, positions, rate_hz)[0]
+
+
+def fit_samples_grouped(times: list[NDArray], positions: list[NDArray],
+                        rate_hz: float) -> tuple[NDArray, NDArray[np.int64]]:
+    """:func:`fit_samples` and the index of the trial of each row (N,)."""
+    rows, groups = [], []
+    for j, (t, x) in enumerate(zip(times, positions, strict=True)):
         native = 1.0 / float(np.median(np.diff(t)))
         step = max(1, round(native / rate_hz))
         rows.append(np.column_stack([t[::step], x[::step]]))
-    return np.vstack(rows)
+        groups.append(np.full(rows[-1].shape[0], j, dtype=np.int64))
+    return np.vstack(rows), np.concatenate(groups)
+
+
+def at_rest(t: NDArray, x: NDArray, at_end: bool = False) -> bool:
+    """Whether a trial (t (n,) s, x (n, 2) m) moves at most REST_SPEED over its first (or
+    last) REST_WINDOW s: the largest distance from the end sample within the window, over the
+    window, in m/s."""
+    window = (t <= t[0] + REST_WINDOW) if not at_end else (t >= t[-1] - REST_WINDOW)
+    ref = x[-1] if at_end else x[0]
+    return bool(np.linalg.norm(x[window] - ref, axis=1).max() <= REST_SPEED * REST_WINDOW)
+
+
+def end_statistics(times: list[NDArray], positions: list[NDArray]) -> dict[str, object]:
+    """The demonstrations' mean start and end (m) and whether they all rest there."""
+    return {
+        "start_mean_m": np.mean([x[0] for x in positions], axis=0),
+        "end_mean_m": np.mean([x[-1] for x in positions], axis=0),
+        "start_at_rest": all(at_rest(t, x) for t, x in zip(times, positions, strict=True)),
+        "end_at_rest": all(at_rest(t, x, True) for t, x in zip(times, positions, strict=True)),
+    }
+
+
+def rest_padding(times: list[NDArray], positions: list[NDArray], t_end: float,
+                 rate_hz: float, pad_s: float = PAD_S, *, start: bool = True,
+                 end: bool = True) -> tuple[NDArray, NDArray[np.int64]]:
+    """Rows (t, x1, x2) continuing each trial's rest at ``rate_hz``: its first position over
+    [-pad_s, 0) and its last position from its end to t_end + pad_s. With the demonstrated rest
+    on both sides of t = 0 and t_end, GMR is interpolating there, not extrapolating a
+    component's slope. Returns rows (M, 3) and the trial index of each (M,)."""
+    rows, groups = [], []
+    step = 1.0 / rate_hz
+    for j, (t, x) in enumerate(zip(times, positions, strict=True)):
+        parts = []
+        if start:
+            before = -step * np.arange(1, round(pad_s * rate_hz) + 1)[::-1]
+            parts.append(np.column_stack([before, np.tile(x[0], (before.size, 1))]))
+        if end:
+            after = np.arange(t[-1] + step, t_end + pad_s + step / 2, step)
+            parts.append(np.column_stack([after, np.tile(x[-1], (after.size, 1))]))
+        for part in parts:
+            rows.append(part)
+            groups.append(np.full(part.shape[0], j, dtype=np.int64))
+    if not rows:
+        return np.empty((0, 3)), np.empty(0, dtype=np.int64)
+    return np.vstack(rows), np.concatenate(groups)
 
 
 def fit_demonstrations(
@@ -95,10 +163,19 @@ def fit_demonstrations(
     options: FitOptions,
     dt: float = CONTROL_PERIOD,
 ) -> FitResult:
-    """Fit the GMM (K by BIC unless fixed) and build the 1 kHz schedule up to the last
+    """Fit the GMM (K by the rule unless fixed) and build the 1 kHz schedule up to the last
     demonstrated time. times: list of (N_j,) s; positions: list of (N_j, 2) m."""
     aligned, t_end = aligned_times(times, options.time_alignment)
-    samples = fit_samples(aligned, positions, options.fit_rate_hz)
+    samples, groups = fit_samples_grouped(aligned, positions, options.fit_rate_hz)
+    ends = end_statistics(aligned, positions)
+    scored = np.ones(samples.shape[0], dtype=bool)
+    if options.ends == "pad" and (ends["start_at_rest"] or ends["end_at_rest"]):
+        pad, pad_groups = rest_padding(aligned, positions, t_end, options.fit_rate_hz,
+                                       start=bool(ends["start_at_rest"]),
+                                       end=bool(ends["end_at_rest"]))
+        samples = np.vstack([samples, pad])
+        groups = np.concatenate([groups, pad_groups])
+        scored = np.concatenate([scored, np.zeros(pad.shape[0], dtype=bool)])
     lo, hi = options.k_range
     candidates = [options.k] if options.k is not None else list(range(lo, hi + 1))
     supported = samples.shape[0] // SAMPLES_PER_COMPONENT
@@ -108,11 +185,14 @@ def fit_demonstrations(
             f"({SAMPLES_PER_COMPONENT} per component); record longer or more trials, "
             "raise --fit-rate, or lower --k / --k-range")
     candidates = [k for k in candidates if k <= supported]
-    gmm, selection = select_k(samples, candidates, seed=options.seed,
-                              fraction=options.k_gain_fraction,
-                              rate_hz=options.fit_rate_hz)
-    if options.k is not None:
-        selection = replace(selection, rule=f"fixed by --k {options.k}")
-    schedule = build_schedule(gmm, t_end=t_end, f_max=f_max, k_max=k_max, tau=tau, dt=dt)
+    gmm, selection = select_k(samples, candidates, groups=groups, scored=scored,
+                              rule=options.k_rule, seed=options.seed,
+                              rate_hz=options.fit_rate_hz, fixed=options.k)
+    anchor = None
+    if options.ends == "blend":
+        anchor = EndAnchor(np.asarray(ends["start_mean_m"]), np.asarray(ends["end_mean_m"]),
+                           BLEND_S, bool(ends["start_at_rest"]), bool(ends["end_at_rest"]))
+    schedule = build_schedule(gmm, t_end=t_end, f_max=f_max, k_max=k_max, tau=tau, dt=dt,
+                              anchor=anchor)
     return FitResult(gmm, selection, schedule, t_end, int(sum(len(t) for t in times)),
-                     int(samples.shape[0]))
+                     int(scored.sum()), ends)

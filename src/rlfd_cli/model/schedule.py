@@ -120,6 +120,39 @@ def damping(k: NDArray[np.float64], tau: float) -> NDArray[np.float64]:
     return tau * np.asarray(k, dtype=float)
 
 
+@dataclass(frozen=True)
+class EndAnchor:
+    """Where the mean path must start and end: start, end (2,) m, the blend time (s), and
+    whether the demonstrations rest there."""
+
+    start: NDArray[np.float64]
+    end: NDArray[np.float64]
+    blend_s: float
+    start_at_rest: bool
+    end_at_rest: bool
+
+
+def smoothstep(s: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Quintic 0 -> 1 on [0, 1] with zero first and second derivatives at both ends."""
+    s = np.clip(s, 0.0, 1.0)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def anchor_ends(t: NDArray[np.float64], mu: NDArray[np.float64],
+                anchor: EndAnchor) -> NDArray[np.float64]:
+    """mu (n, 2) bent into anchor.start at t[0] and anchor.end at t[-1]: within blend_s of
+    an end, mu' = (1 - q) p + q mu with q the quintic smoothstep of the distance to that end
+    over blend_s and p the end point (held, when the demonstrations rest there) or the mean
+    path shifted onto it. Elsewhere mu' = mu."""
+    out = mu.copy()
+    q0 = smoothstep((t - t[0]) / anchor.blend_s)[:, None]
+    p0 = anchor.start[None] if anchor.start_at_rest else mu + (anchor.start - mu[0])[None]
+    out = (1 - q0) * p0 + q0 * out
+    q1 = smoothstep((t[-1] - t) / anchor.blend_s)[:, None]
+    p1 = anchor.end[None] if anchor.end_at_rest else out + (anchor.end - out[-1])[None]
+    return (1 - q1) * p1 + q1 * out
+
+
 def build_schedule(
     gmm: GaussianMixture,
     *,
@@ -128,10 +161,13 @@ def build_schedule(
     k_max: float,
     tau: float,
     dt: float = CONTROL_PERIOD,
+    anchor: EndAnchor | None = None,
 ) -> Schedule:
     """GMR on the control grid, then eqs 6-11: the whole schedule the controller reads."""
     t = time_grid(t_end, dt)
     mu, sigma = gmr(gmm.weights, gmm.means, gmm.covariances, t)
+    if anchor is not None:
+        mu = anchor_ends(t, mu, anchor)
     theta = heading(mu, dt)
     sigma_t, sigma_n = tangent_normal_std(sigma, theta)
     k_t = stiffness(sigma_t, f_max, k_max)
