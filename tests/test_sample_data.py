@@ -27,7 +27,7 @@ PAPER = ROOT / "profiles" / "paper.yaml"
 BUNDLED = ROOT / "src" / "rlfd_cli" / "bundled"
 DIGITS = 10  # rlfd export writes 10 significant digits
 #: The fit's attributes (docs/session-format.md: on /model/gmm).
-FIT_ATTRS = ("seed", "fit_rate_hz", "time_alignment", "k", "k_range_json", "k_gain_fraction",
+FIT_ATTRS = ("seed", "fit_rate_hz", "time_alignment", "k", "k_range_json", "k_rule_requested",
              "t_end", "n_samples", "n_fit_samples", "trials_json")
 
 

@@ -21,6 +21,15 @@ def _parse_k_range(text: str) -> tuple[int, int]:
     return lo, hi
 
 
+def _names(option: str, text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    names = [part.strip() for part in text.split(",") if part.strip()]
+    if not names:
+        raise InputError(f"{option}: {text!r} names no demonstration (e.g. trial_001,trial_003)")
+    return names
+
+
 def fit(
     session: Annotated[
         Path, typer.Argument(help="Session file (.h5).", show_default=False, metavar="SESSION")
@@ -42,13 +51,41 @@ def fit(
             metavar="K",
             min=1,
             max=40,
-            help="Use exactly K components (skips BIC selection).",
+            help="Use exactly K components (skips the K rule; held-out scores are still "
+            "computed).",
         ),
     ] = None,
     k_range: Annotated[
         str,
-        typer.Option("--k-range", metavar="LO:HI", help="Candidate K for BIC selection, LO:HI."),
+        typer.Option("--k-range", metavar="LO:HI", help="Candidate K for the K rule, LO:HI."),
     ] = "1:12",
+    k_rule: Annotated[
+        str,
+        typer.Option(
+            "--k-rule",
+            metavar="cv|bic",
+            help="cv: K by held-out demonstrations (leave one out; default); "
+            "bic: the paper's BIC argmin.",
+        ),
+    ] = "cv",
+    trials: Annotated[
+        str | None,
+        typer.Option("--trials", metavar="A,B,...",
+                     help="Fit only these demonstrations (names as rlfd inspect lists them)."),
+    ] = None,
+    exclude: Annotated[
+        str | None,
+        typer.Option("--exclude", metavar="A,B,...", help="Leave these demonstrations out."),
+    ] = None,
+    ends: Annotated[
+        str,
+        typer.Option(
+            "--ends",
+            metavar="blend|pad|none",
+            help="How the mean path meets the demonstrations' mean start and end: blend "
+            "(default), pad (fit their rest too), none (plain GMR).",
+        ),
+    ] = "blend",
     seed: Annotated[
         int, typer.Option("--seed", metavar="S", help="Random seed of the EM fit.")
     ] = 0,
@@ -75,7 +112,8 @@ def fit(
 ) -> None:
     """Learn the model and the TNVIC schedule from the demonstrations.
 
-    From SESSION's demonstrations: GMM over (t, x1, x2) with K by BIC, GMR on the 1 kHz
+    From SESSION's demonstrations: GMM over (t, x1, x2) with K chosen by how well it
+    predicts a left-out demonstration (or BIC), GMR on the 1 kHz
     grid, and the TNVIC stiffness k = f_max/(3 sigma) [N/m] capped at k_max, damping
     c = tau k [N*s/m].
 
@@ -84,19 +122,32 @@ def fit(
     from rlfd_cli.files.profile import load_profile
     from rlfd_cli.model.pipeline import FitOptions
     from rlfd_cli.workflow.fitting import fit_session
-    from rlfd_cli.workflow.summary import format_bic, format_schedule, schedule_summary
+    from rlfd_cli.workflow.summary import (
+        format_bic,
+        format_schedule,
+        heldout_coverage,
+        schedule_summary,
+        selection_table,
+    )
 
     if time_alignment not in ("raw", "normalised"):
         raise InputError(f"--time-alignment: {time_alignment!r} is not raw or normalised")
+    if k_rule not in ("cv", "bic"):
+        raise InputError(f"--k-rule: {k_rule!r} is not cv or bic")
+    if ends not in ("blend", "pad", "none"):
+        raise InputError(f"--ends: {ends!r} is not blend, pad or none")
     options = FitOptions(
         k=k,
         k_range=_parse_k_range(k_range),
+        k_rule=k_rule,
         seed=seed,
         fit_rate_hz=fit_rate,
         time_alignment=time_alignment,
+        ends=ends,
     )  # type: ignore[arg-type]
     loaded = load_profile(profile) if profile is not None else None
-    report = fit_session(session, loaded, options, console.COMMAND_LINE)
+    report = fit_session(session, loaded, options, console.COMMAND_LINE,
+                         include=_names("--trials", trials), exclude=_names("--exclude", exclude))
     result = report.result
     sel = result.selection
     doc = {
@@ -104,9 +155,12 @@ def fit(
         "fit_id": report.fit_id,
         "K": result.gmm.n_components,
         "k_rule": sel.rule,
-        "bic": [
-            {"K": int(kk), "bic": float(b)} for kk, b in zip(sel.k_values, sel.bic, strict=True)
-        ],
+        "k_rule_name": sel.rule_name,
+        "bic": selection_table(sel),
+        "heldout_coverage": heldout_coverage(sel, report.trials),
+        "flagged": report.flagged,
+        "warnings": report.warnings,
+        "replaced": report.replaced,
         "trials": report.trials,
         "n_samples": result.n_samples,
         "n_fit_samples": result.n_fit_samples,

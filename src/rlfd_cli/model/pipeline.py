@@ -66,6 +66,8 @@ class FitOptions:
         out = asdict(self)
         out["k"] = -1 if self.k is None else self.k  # HDF5 attrs cannot hold None
         out["k_range"] = list(self.k_range)
+        # /model/gmm's k_rule is the rule in words; the option asked for is stored beside it.
+        out["k_rule_requested"] = out.pop("k_rule")
         return out
 
 

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
@@ -19,6 +21,11 @@ from rlfd_cli.model.pipeline import (
 
 MIN_TRIALS = 2  # variability needs at least two demonstrations
 
+#: A demonstration is flagged when its held-out score (mean log density per sample, at the
+#: chosen K) is this many nats below the median of the others: its samples are on average
+#: e^2 = 7.4 times less likely under the model of the other demonstrations than theirs.
+FLAG_NATS = 2.0
+
 
 @dataclass(frozen=True)
 class FitReport:
@@ -26,20 +33,60 @@ class FitReport:
     result: FitResult
     trials: list[str]
     profile_source: str
+    replaced: str | None = None
+    flagged: list[dict[str, object]] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+
+def choose_trials(names: list[str], include: list[str] | None,
+                  exclude: list[str] | None, session: Path) -> list[str]:
+    """The demonstrations to fit: ``include`` (in session order) or all, minus ``exclude``;
+    a name the session does not hold is an error naming the option."""
+    for option, wanted in (("--trials", include), ("--exclude", exclude)):
+        unknown = [n for n in wanted or [] if n not in names]
+        if unknown:
+            raise InputError(f"{option}: no demonstration {', '.join(unknown)} in the session "
+                             f"(it holds {', '.join(names) or 'none'})", path=session)
+    chosen = [n for n in names if include is None or n in include]
+    return [n for n in chosen if n not in (exclude or [])]
+
+
+def flag_demonstrations(names: list[str], selection) -> list[dict[str, object]]:
+    """Demonstrations whose held-out score at the chosen K is FLAG_NATS below the median of
+    the others (None without held-out scores)."""
+    if selection.cv_score is None:
+        return []
+    j = int(np.flatnonzero(selection.k_values == selection.chosen)[0])
+    scores = selection.cv_score[j]
+    out = []
+    for g, name in enumerate(names):
+        others = float(np.median(np.delete(scores, g)))
+        if others - scores[g] > FLAG_NATS:
+            out.append({"trial": name, "heldout_score": float(scores[g]),
+                        "median_of_others": others})
+    return out
 
 
 def fit_session(session: Path, profile: LoadedProfile | None, options: FitOptions,
-                argv: list[str]) -> FitReport:
-    """Fit the session's demonstrations (all of them) and store the model, keeping history."""
+                argv: list[str], *, include: list[str] | None = None,
+                exclude: list[str] | None = None) -> FitReport:
+    """Fit the session's demonstrations (all, or ``include`` minus ``exclude``) and store the
+    model, keeping the earlier one in /model_history. Warnings go to stderr and the report."""
+    notes: list[str] = []
     with SessionWriter(session, argv, must_exist=True) as writer:
         with read_session(session) as reader:
-            trials = reader.trials(DEMONSTRATIONS)
+            all_names = reader.trial_names(DEMONSTRATIONS)
+            keep = choose_trials(all_names, include, exclude, session)
+            trials = [tr for tr in reader.trials(DEMONSTRATIONS) if tr.name in keep]
             stored, stored_text, stored_attrs = reader.profile()
+            replaced = (str(reader.h5["model"].attrs.get("fit_id", "model"))
+                        if reader.has_model() else None)
         if len(trials) < MIN_TRIALS:
-            raise InputError(f"{len(trials)} demonstration(s) in the session; fitting needs at "
+            raise InputError(f"{len(trials)} demonstration(s) selected; fitting needs at "
                              f"least {MIN_TRIALS} (rlfd record adds them)", path=session)
         if len(trials) < 3:
-            console.warn("variability learnt from fewer than 3 demonstrations is unreliable")
+            notes.append(f"only {len(trials)} demonstrations: variability learnt from fewer "
+                         "than 3 demonstrations is unreliable")
         if profile is not None and profile.profile.patient_id != stored.patient_id:
             raise InputError(
                 f"patient_id: profile is for {profile.profile.patient_id!r} but the session "
@@ -54,11 +101,39 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
         except TooFewSamplesError as exc:
             raise InputError(str(exc), path=session) from None
         names = [tr.name for tr in trials]
+        sel = result.selection
+        notes += sel.warnings
+        flagged = flag_demonstrations(names, sel)
+        notes += [f"{f['trial']}: held-out score {f['heldout_score']:.2f} is far below the "
+                  f"others (median {f['median_of_others']:.2f}); check it, or leave it out "
+                  "with --exclude" for f in flagged]
+        if replaced:
+            notes.append(f"this fit replaces the current model {replaced} (kept in "
+                         f"/model_history/{replaced})")
         attrs = {"trials": names, "t_end": result.t_end, "n_samples": result.n_samples,
-                 "n_fit_samples": result.n_fit_samples, **options.as_attrs()}
+                 "n_fit_samples": result.n_fit_samples, **options.as_attrs(),
+                 **selection_attrs(sel), "flagged": [f["trial"] for f in flagged],
+                 "ends": {key: (value.tolist() if isinstance(value, np.ndarray) else value)
+                          for key, value in result.ends.items()}}
         summary = (f"fitted K={result.gmm.n_components} on {len(names)} trial(s); "
                    f"profile {source}")
         with writer.change("fit", summary, details={"trials": names}) as h5:
             fit_id = write_model(h5, result.gmm, result.selection, result.schedule, attrs,
                                  chosen, text, source)
-    return FitReport(fit_id, result, names, source)
+    for note in notes:
+        console.warn(note)
+    return FitReport(fit_id, result, names, source, replaced, flagged, notes)
+
+
+def selection_attrs(sel) -> dict[str, object]:
+    """The K rule, the per-K held-out scores, their spread and the held-out coverage, as
+    /model/gmm attributes (docs/session-format.md)."""
+    out: dict[str, object] = {"k_rule_name": sel.rule_name,
+                              "train_loglik": np.asarray(sel.train_loglik, dtype=float)}
+    if sel.cv_score is not None:
+        out.update({"cv_k": np.asarray(sel.k_values, dtype=np.int64),
+                    "cv_mean": np.asarray(sel.cv_mean, dtype=float),
+                    "cv_se": np.asarray(sel.cv_se, dtype=float),
+                    "cv_score": np.asarray(sel.cv_score, dtype=float),
+                    "heldout_coverage": np.asarray(sel.coverage, dtype=float)})
+    return out

@@ -42,16 +42,63 @@ def schedule_summary(schedule: Schedule) -> dict[str, Any]:
     }
 
 
+def selection_table(sel: Any, cv: dict[str, list] | None = None) -> list[dict[str, Any]]:
+    """One row per candidate K: BIC, and with held-out scores their mean and standard error
+    over the left-out demonstrations (nats per sample) and the mean held-out coverage."""
+    if cv is None and getattr(sel, "cv_mean", None) is not None:
+        cv = {"cv_k": sel.k_values.tolist(), "cv_mean": sel.cv_mean.tolist(),
+              "cv_se": sel.cv_se.tolist(), "heldout_coverage": sel.coverage.tolist()}
+    rows = []
+    for k, b in zip(sel.k_values, sel.bic, strict=True):
+        row: dict[str, Any] = {"K": int(k), "bic": float(b)}
+        if cv and int(k) in cv["cv_k"]:
+            j = cv["cv_k"].index(int(k))
+            row.update({"heldout_score": float(cv["cv_mean"][j]),
+                        "heldout_score_se": float(cv["cv_se"][j]),
+                        "heldout_coverage": float(np.mean(cv["heldout_coverage"][j]))})
+        rows.append(row)
+    return rows
+
+
+def heldout_coverage(sel: Any, trials: list[str] | None = None,
+                     cv: dict[str, list] | None = None) -> dict[str, Any] | None:
+    """At the chosen K: per left-out demonstration, the share of its samples inside the
+    3-sigma ellipse of the model fitted without it; their mean and minimum. None without
+    held-out scores (one demonstration)."""
+    if cv is None:
+        if getattr(sel, "coverage", None) is None:
+            return None
+        cv = {"cv_k": sel.k_values.tolist(), "heldout_coverage": sel.coverage.tolist()}
+    if int(sel.chosen) not in cv["cv_k"]:
+        return None
+    shares = [float(v) for v in cv["heldout_coverage"][cv["cv_k"].index(int(sel.chosen))]]
+    names = trials if trials and len(trials) == len(shares) else [
+        f"#{i + 1}" for i in range(len(shares))]
+    return {"K": int(sel.chosen), "band": "3 sigma (Mahalanobis distance <= 3)",
+            "per_trial": dict(zip(names, shares, strict=True)),
+            "mean": float(np.mean(shares)), "min": float(np.min(shares))}
+
+
 def model_summary(model: StoredModel) -> dict[str, Any]:
-    """K, the BIC table and the rule, the fit's inputs, and the schedule summary."""
+    """K, the K-selection table and the rule, the held-out coverage, the fit's inputs, and
+    the schedule summary."""
     sel = model.selection
     attrs = model.attrs
+    cv = None
+    if "cv_k" in attrs:
+        cv = {key: list(attrs[key]) for key in ("cv_k", "cv_mean", "cv_se",
+                                                 "heldout_coverage")}
+        cv["cv_k"] = [int(k) for k in cv["cv_k"]]
     return {
         "fit_id": attrs.get("fit_id"),
         "created_utc": attrs.get("created_utc"),
         "K": model.gmm.n_components,
         "k_rule": sel.rule,
-        "bic": [{"K": int(k), "bic": float(b)} for k, b in zip(sel.k_values, sel.bic, strict=True)],
+        "k_rule_name": attrs.get("k_rule_name"),
+        "bic": selection_table(sel, cv),
+        "heldout_coverage": heldout_coverage(sel, list(attrs.get("trials", [])), cv)
+        if cv else None,
+        "flagged": attrs.get("flagged", []),
         "trials": attrs.get("trials", []),
         "seed": attrs.get("seed"),
         "fit_rate_hz": attrs.get("fit_rate_hz"),
@@ -161,11 +208,25 @@ def format_schedule(s: dict[str, Any]) -> list[str]:
 
 
 def format_bic(model: dict[str, Any]) -> list[str]:
-    lines = ["  K     BIC"]
+    """The K table (BIC, held-out score +- SE, held-out coverage), the rule, the coverage."""
+    held = any("heldout_score" in row for row in model["bic"])
+    lines = ["  K     BIC" + ("          held-out score (nats/sample)  coverage" if held else "")]
     for row in model["bic"]:
         mark = "  <- chosen" if row["K"] == model["K"] else ""
-        lines.append(f"  {row['K']:<4d}  {row['bic']:.1f}{mark}")
+        cv = ""
+        if "heldout_score" in row:
+            cv = (f"  {row['heldout_score']:9.3f} +- {row['heldout_score_se']:.3f}"
+                  f"          {row['heldout_coverage']:6.1%}")
+        lines.append(f"  {row['K']:<4d}  {row['bic']:12.1f}{cv}{mark}")
     lines.append(f"  rule: {model['k_rule']}")
+    cov = model.get("heldout_coverage")
+    if cov:
+        per = ", ".join(f"{name} {share:.0%}" for name, share in cov["per_trial"].items())
+        lines.append(f"  held-out coverage (K = {cov['K']}, 3-sigma band): mean "
+                     f"{cov['mean']:.1%}, min {cov['min']:.1%} ({per})")
+    for flagged in model.get("flagged") or []:
+        name = flagged["trial"] if isinstance(flagged, dict) else flagged
+        lines.append(f"  flagged: {name} (held-out score far below the others)")
     return lines
 
 
