@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 import time
@@ -14,9 +15,12 @@ import common
 from common import Context, Row
 
 NAME = "fit"
-DESCRIPTION = "fit_demonstrations (K by BIC) vs a plain sklearn BIC sweep; rlfd fit CLI"
+DESCRIPTION = ("fit_demonstrations (EM with several starts, K by held-out demonstrations) vs "
+               "a plain sklearn BIC sweep; rlfd fit CLI")
 
-TARGET_FIT_S = 1.5
+TARGET_FIT_S = 0.6  # fitting and K selection, 5 demonstrations x 10 s at 1 kHz (issue 8)
+TARGET_CLI_S = 2.5  # the whole `rlfd fit` process
+TARGET_RATIO = 5.0  # the plain sklearn sweep / the pipeline, in the same run
 SWEEP_K = range(1, 11)
 
 
@@ -53,7 +57,12 @@ def run(ctx: Context) -> list[Row]:
     start = time.perf_counter()
     result = common.fit()
     first_call = time.perf_counter() - start
+    cpu0 = os.times()
     samples = common.time_calls(common.fit, ctx.repeats(7, 2), warmup=0)
+    cpu1 = os.times()
+    cpu_per_fit = ((cpu1.user + cpu1.system + cpu1.children_user + cpu1.children_system)
+                   - (cpu0.user + cpu0.system + cpu0.children_user + cpu0.children_system)
+                   ) / len(samples)
     med = common.median(samples)
     sel = result.selection
     rows.append(Row(
@@ -64,11 +73,14 @@ def run(ctx: Context) -> list[Row]:
         notes=common.join_notes(
             f"{result.n_samples} samples -> {result.n_fit_samples} at "
             f"{common.fit_options().fit_rate_hz:g} Hz, K={sel.k_values[0]}..{sel.k_values[-1]},"
-            f" chose K={sel.chosen}",
+            f" chose K={sel.chosen} ({sel.rule_name})",
+            f"CPU {common.fmt_time(cpu_per_fit)} per fit (both processes)",
             f"first call {common.fmt_time(first_call)}",
             common.min_disagrees(samples, TARGET_FIT_S)),
         value=med, unit="s", samples=samples,
-        extra={"k_values": sel.k_values.tolist(), "bic": sel.bic.tolist(), "chosen": sel.chosen},
+        extra={"k_values": sel.k_values.tolist(), "bic": sel.bic.tolist(), "chosen": sel.chosen,
+               "cpu_s_per_fit": cpu_per_fit,
+               "cv_mean": None if sel.cv_mean is None else sel.cv_mean.tolist()},
     ))
     if ctx.explain(common.verdict(med, TARGET_FIT_S)):
         ctx.detail("fit.pipeline profile (cProfile, by tottime)", common.profile_call(common.fit))
@@ -92,8 +104,8 @@ def run(ctx: Context) -> list[Row]:
     rows.append(Row(
         name="fit.sklearn_sweep_1kHz",
         measured=common.fmt_median_min(sweep_samples),
-        target="reference (~6.7 s unloaded)",
-        status="INFO",
+        target=f">= {TARGET_RATIO:g}x the pipeline (same run)",
+        status="PASS" if sweep_med >= TARGET_RATIO * med else "FAIL",
         notes=common.join_notes(
             f"GaussianMixture K=1..10 fit+bic on all {X.shape[0]} samples; "
             f"{sweep_med / med:.1f}x the pipeline's median (same run)",
@@ -148,8 +160,8 @@ def run(ctx: Context) -> list[Row]:
     rows.append(Row(
         name="fit.cli",
         measured=common.fmt_median_min(cli_samples),
-        target="info (no target)",
-        status="INFO",
+        target=f"<= {TARGET_CLI_S} s",
+        status=common.verdict(cli_med, TARGET_CLI_S),
         notes=common.join_notes(
             "subprocess `rlfd fit S` on a 5-trial `rlfd record` session (fresh copy each run)",
             f"{cli_med - med:+.2f} s over the in-process fit; imports "

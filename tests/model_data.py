@@ -78,7 +78,7 @@ SETS = {
     "s_curve_8_200hz": DemoSet("s_curve", 8, 200.0, 6.0, spread=0.006, seed=2),
     "zigzag_5_50hz": DemoSet("zigzag", 5, 50.0, 8.0, spread=0.003, peak=0.7, seed=3),
     "s_curve_2_1khz": DemoSet("s_curve", 2, 1000.0, 5.0, spread=0.005, seed=4),
-    "arc_20_20hz": DemoSet("arc", 20, 20.0, 6.0, spread=0.010, timing=0.05, seed=5),
+    "arc_20_20hz": DemoSet("arc", 20, 20.0, 3.0, spread=0.010, timing=0.05, seed=5),
 }
 
 
