@@ -183,13 +183,16 @@ def run_paths_batch(robot: RobotBackend, controller: TNVIC, n_ticks: int, batch:
     logs = {name: np.empty((n_ticks, batch)) for name in state}
     active = np.ones(batch, dtype=bool)
     all_active = True
-    held1, held2 = controller.cmd1 + 0.0, controller.cmd2 + 0.0
+    held1 = held2 = np.zeros(batch)  # last command sent per run (set at the first tick)
     stop_tick = np.full(batch, n_ticks)
     reasons = [STOP_NONE] * batch
     n_logged = n_ticks
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         for i in range(n_ticks):
             x1, x2, f1, f2 = robot.read()
+            if i == 0:  # start where the handle is, as run_assisted_batch
+                controller.start_at(x1, x2)
+                held1, held2 = x1 + 0.0, x2 + 0.0
             x1s[i] = x1
             x2s[i] = x2
             d1, d2, force_ok, command_ok = controller.step(f1, f2)

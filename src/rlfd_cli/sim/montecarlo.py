@@ -24,7 +24,7 @@ from rlfd_cli.sim.closed_loop import BatchPaths, run_paths_batch
 from rlfd_cli.sim.people import ImpedanceHand, PatientStyle, patient_intention
 from rlfd_cli.sim.pushes import Push, draw_push, push_force, push_tremor
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot, sensor_noise
-from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng
+from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng, start_position
 from rlfd_cli.tickmath import ArrayOps
 
 FloatArray = NDArray[np.float64]
@@ -65,19 +65,16 @@ def n_ticks(table: ControlTable, params: RobotParameters) -> int:
     return table.t.shape[0] + round(HOLD_TIME / params.dt)
 
 
-def run_start(table: ControlTable) -> tuple[float, float]:
-    """Where a run starts (m): the first target, as :func:`simulate_assisted`."""
-    return float(table.mu[0, 0]), float(table.mu[0, 1])
-
-
 def _per_tick(array: FloatArray, n: int) -> FloatArray:
     return array[np.minimum(np.arange(n), array.shape[0] - 1)]
 
 
 def scenario_inputs(table: ControlTable, task: Any, f_max: float, seed: int, index: int,
                     style: PatientStyle, params: RobotParameters):
-    """The draws of run ``index``: (push, person arrays, noise (n1, n2)). Person arrays are
-    the world-frame force (n, 2) N for a push, or (pos, vel, shake) for the patient."""
+    """The draws of run ``index``: (push, person arrays, noise (n1, n2), start (x1, x2) m).
+    Person arrays are the world-frame force (n, 2) N for a push, or (pos, vel, shake) for
+    the patient; the start is where the hand holds the handle (task start A with the
+    demonstrations' start spread, drawn last as in :func:`simulate_assisted`)."""
     n = n_ticks(table, params)
     t = np.arange(n) * params.dt
     rng = run_rng(seed, index)
@@ -90,7 +87,7 @@ def scenario_inputs(table: ControlTable, task: Any, f_max: float, seed: int, ind
         shake = None if push.kind == "diagonal" else push_tremor(rng, t, style)
         person = push_force(push, _per_tick(table.theta, n), t, shake, f_max)
     noise = sensor_noise(rng, n, params.sensor_noise)
-    return push, person, noise
+    return push, person, noise, start_position(task, rng)
 
 
 def hand_inputs(person: Any, push: Push, n: int) -> tuple[FloatArray, ...]:
@@ -113,7 +110,7 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
     # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row), written
     # column by column; a push's plan columns stay zero (no plan, no arm impedance).
     series = [np.zeros((n, batch)) for _ in range(4)] + [np.empty((n, batch)) for _ in range(4)]
-    for b, (push, person, noise) in enumerate(drawn):
+    for b, (push, person, noise, _) in enumerate(drawn):
         values = (*hand_inputs(person, push, n), *noise)
         for c in range(0 if push.kind == "patient" else 4, 8):
             series[c][:, b] = values[c]
@@ -122,9 +119,8 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
                          np.where(patient, style.arm_stiffness, 0.0),
                          np.where(patient, style.arm_damping, 0.0), f_max, ArrayOps)
     noise = (series[6], series[7])
-    x0, y0 = run_start(table)
-    robot = SimulatedRobot(params, hand, (np.full(batch, x0), np.full(batch, y0)), noise,
-                           ops=ArrayOps)
+    start = (np.array([d[3][0] for d in drawn]), np.array([d[3][1] for d in drawn]))
+    robot = SimulatedRobot(params, hand, start, noise, ops=ArrayOps)
     controller = make_controller(table, limits, tank, ops=ArrayOps, batch=batch)
     state = ("e1", "e2", "k_t", "k_n") if tank is not None and tank.enabled else ("e1", "e2")
     return run_paths_batch(robot, controller, n, batch, state)

@@ -39,7 +39,6 @@ from rlfd_cli.sim.montecarlo import (
     ChunkResult,
     hand_inputs,
     n_ticks,
-    run_start,
     scenario_inputs,
     simulate_chunk,
 )
@@ -456,15 +455,15 @@ def replay_one(setup: Setup, seed: int, index: int):
     """Run ``index`` of a check alone on the one-run (float) path: (push, log, outcome)."""
     s = setup.schedule
     style, params = PatientStyle(), RobotParameters()
-    push, person, noise = scenario_inputs(setup.table, setup.task, s.f_max, seed, index,
-                                          style, params)
+    push, person, noise, start = scenario_inputs(setup.table, setup.task, s.f_max, seed,
+                                                 index, style, params)
     n = n_ticks(setup.table, params)
     series = [np.asarray(c).tolist() for c in hand_inputs(person, push, n)]
     patient = push.kind == "patient"
     hand = ImpedanceHand(tuple(series[:4]), tuple(series[4:]),
                          style.arm_stiffness if patient else 0.0,
                          style.arm_damping if patient else 0.0, s.f_max)
-    robot = SimulatedRobot(params, hand, run_start(setup.table),
+    robot = SimulatedRobot(params, hand, start,
                            (noise[0].tolist(), noise[1].tolist()))
     controller = make_controller(setup.table, setup.limits, setup.tank)
     log = run_assisted(robot, controller, n_ticks(setup.table, params))
