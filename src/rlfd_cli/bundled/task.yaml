@@ -10,12 +10,8 @@ goal:
   tolerance: 0.01         # m, the final position must be this close to B
 decoy: [0.36, 0.24]     # m, point B': where the poorly coordinated patient aims
 movement_time: 10.0     # s, nominal duration of one A -> B trial
-# The handle is a disc, not a point: the end effector's footprint over the LCD game is a
-# 10 mm-diameter cap (the smallest that a child's hand can hold and see; grips for planar
-# rehabilitation robots are 25-40 mm, but their cap over the screen is narrower). 5 mm is the
-# smallest radius this software accepts as realistic (issue 9); the walls are drawn 1 mm wide.
-handle_radius: 0.005    # m
-wall_thickness: 0.001   # m, the handle's centre keeps 5.5 mm from a wall's centre line
+handle_radius: 0.005    # m, a 10 mm cap over the LCD (docs/method.md, section 11)
+wall_thickness: 0.001   # m, walls drawn 1 mm wide
 gaps:                   # passed in this order
   - name: C
     centre: [0.13, 0.12]  # m, centre of the opening
