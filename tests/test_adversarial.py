@@ -416,6 +416,21 @@ def flip_at(offset: Callable[[Path], int], mask: int) -> Callable[[Path], None]:
     return prepare
 
 
+def clear_lowest_set_bit_at(offset: Callable[[Path], int]) -> Callable[[Path], None]:
+    """Clear the lowest set bit of the byte at ``offset(path)`` of s.h5: a stored EOF that
+    comes out *smaller* than the file whatever the file's size (flipping bit 0 would make
+    it larger for an even-sized file, a truncation HDF5 itself refuses)."""
+
+    def prepare(folder: Path) -> None:
+        path = _s(folder)
+        at = offset(path)
+        data = bytearray(path.read_bytes())
+        data[at] &= data[at] - 1
+        path.write_bytes(bytes(data))
+
+    return prepare
+
+
 def flip_dataset(dataset: str, at: int = 11, mask: int = 0x04) -> Callable[[Path], None]:
     def prepare(folder: Path) -> None:
         flip_byte(_s(folder), dataset, at=at, mask=mask)
@@ -933,7 +948,7 @@ CASES: list[Case] = [
         "session-flip-superblock-eof-low-bit",
         "verify",
         ["integrity problem"],
-        prepare=flip_at(lambda p: SB_EOF, 0x01),
+        prepare=clear_lowest_set_bit_at(lambda p: SB_EOF),
         max_lines=2,
     ),
     session_case(
