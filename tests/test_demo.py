@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
-import subprocess
 from importlib import resources
 from pathlib import Path
 from types import SimpleNamespace
@@ -16,6 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import run_cli, snapshot
+from pdf_tools import pdf_page_texts
 
 SEED = 3
 
@@ -120,13 +119,8 @@ def test_demo_report_matches_the_session(demo):
         [bool(a["success"]) for a in demo.stored["runs"] if text_attr(a["mode"]) == "patient"]
     np.testing.assert_equal(doc["model"]["schedule"]["k_n_n_per_m"]["max"],
                             float(demo.stored["k_n"].max()))
-    if not shutil.which("pdftotext"):
-        pytest.skip("pdftotext not installed")
-    done = subprocess.run(["pdftotext", "-layout", str(demo.folder / "session.pdf"), "-"],
-                          capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
-    firsts = [page.strip().splitlines()[0] for page in done.stdout.split("\f")
-              if page.strip()]
+    firsts = [page.strip().splitlines()[0]
+              for page in pdf_page_texts(demo.folder / "session.pdf") if page.strip()]
     assert firsts[0].startswith("rlfd session report - patient P-0001")
     figures = [re.match(r"Fig\. (\d+) - ", f)[1] for f in firsts if f.startswith("Fig.")]
     assert figures == ["7", "8", "9", "10"]

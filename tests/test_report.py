@@ -30,6 +30,7 @@ import pytest
 import yaml
 
 from conftest import make_demos, run_cli, snapshot, write_demo_csvs, write_profile
+from pdf_tools import pdf_page_texts, pdf_pages, render_pages
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
@@ -37,30 +38,7 @@ PAPER_PROFILE = ROOT / "profiles" / "paper.yaml"
 RUN_TABLE_TITLE = "Trials and runs"
 FIGURE_TITLES = ("Fig. 7 -", "Fig. 8 -", "Fig. 9 -", "Fig. 10 -")
 
-needs_poppler = pytest.mark.skipif(
-    not all(shutil.which(tool) for tool in ("pdfinfo", "pdftoppm", "pdftotext")),
-    reason="poppler-utils (pdfinfo, pdftoppm, pdftotext) not installed")
-
-
 # -- helpers ----------------------------------------------------------------------------------
-def pdf_pages(path: Path) -> int:
-    """Page count from ``pdfinfo`` (fails the test if the PDF does not parse)."""
-    done = subprocess.run(["pdfinfo", str(path)], capture_output=True, text=True, timeout=60)
-    assert done.returncode == 0, f"pdfinfo cannot read {path}: {done.stderr}"
-    match = re.search(r"^Pages:\s+(\d+)$", done.stdout, re.MULTILINE)
-    assert match, done.stdout
-    return int(match[1])
-
-
-def pdf_page_texts(path: Path) -> list[str]:
-    """The text of each page (pdftotext separates pages by form feeds)."""
-    done = subprocess.run(["pdftotext", "-layout", str(path), "-"], capture_output=True, text=True,
-                          timeout=60)
-    assert done.returncode == 0, done.stderr
-    pages = done.stdout.split("\f")
-    return pages[:-1] if pages and not pages[-1].strip() else pages
-
-
 def figure_numbers(path: Path) -> list[str]:
     """The figure number of each figure page, in page order ("7", "8", ...)."""
     return [m[1] for m in (re.match(r"Fig\. (\d+) - ", t.lstrip()) for t in pdf_page_texts(path))
@@ -169,9 +147,8 @@ def test_report_writes_one_pdf_and_one_json_and_nothing_else(report):
     assert report.row["report_pdf"] == str(report.out / "full.pdf")
 
 
-@needs_poppler
 def test_pdf_page_count_matches_the_code_and_the_layout(report, stored):
-    """pdfinfo's count = the count rlfd reports = the layout: the summary page, the table of
+    """The PDF's page count = the count rlfd reports = the layout: the summary page, the table of
     trials and runs (more pages when the rows do not fit), Fig. 7, Fig. 8, Fig. 9, and one
     Fig. 10 page per 4 worst-case runs."""
     pages = pdf_pages(report.pdf)
@@ -196,7 +173,6 @@ def test_pdf_page_count_matches_the_code_and_the_layout(report, stored):
     assert pages == 1 + continued + 3 + math.ceil(len(worst) / 4)
 
 
-@needs_poppler
 def test_pdf_table_has_one_row_per_trial_and_run(report, stored):
     texts = pdf_page_texts(report.pdf)
     table = "\n".join(t for t in texts if not t.lstrip().startswith(FIGURE_TITLES))
@@ -215,25 +191,18 @@ def test_pdf_table_has_one_row_per_trial_and_run(report, stored):
     assert f"Session {stored['root']['session_id']}" in first
 
 
-@needs_poppler
 def test_pdf_pages_render_and_are_not_blank(report, tmp_path):
     """Cheap guard that something is drawn: every page at 50 dpi has ink, and every figure
     page has coloured pixels (lines, ellipses, bands)."""
-    import matplotlib.image as mpimg
-
-    done = subprocess.run(["pdftoppm", "-r", "50", "-png", str(report.pdf),
-                           str(tmp_path / "page")], capture_output=True, timeout=120)
-    assert done.returncode == 0, done.stderr
-    pngs = sorted(tmp_path.glob("page-*.png"), key=lambda p: int(p.stem.split("-")[-1]))
-    assert len(pngs) == report.row["pages"]
+    images = render_pages(report.pdf, dpi=50)
+    assert len(images) == report.row["pages"]
     texts = pdf_page_texts(report.pdf)
-    for png, text in zip(pngs, texts, strict=True):
-        rgb = mpimg.imread(png)[..., :3]
+    for number, (rgb, text) in enumerate(zip(images, texts, strict=True), start=1):
         ink = float((rgb.min(axis=2) < 0.9).mean())
-        assert ink > 0.01, f"{png.name} is (nearly) blank: {ink:.4f} of pixels not white"
+        assert ink > 0.01, f"page {number} is (nearly) blank: {ink:.4f} of pixels not white"
         if text.lstrip().startswith(FIGURE_TITLES):
             colour = float(((rgb.max(axis=2) - rgb.min(axis=2)) > 0.25).mean())
-            assert colour > 0.002, f"{png.name}: no coloured curves ({colour:.4f})"
+            assert colour > 0.002, f"page {number}: no coloured curves ({colour:.4f})"
 
 
 # -- 1. one session: the JSON -----------------------------------------------------------------
@@ -501,12 +470,11 @@ def test_batch_writes_one_complete_report_per_good_session_only(batch):
         assert tuple(len(doc[k]) for k in ("demonstrations", "unassisted", "assisted",
                                            "worst_case")) == counts
         assert doc["session"]["file"] == rows[stem]["session_file"]
-    if shutil.which("pdftotext"):
-        for stem in expected:
-            assert pdf_pages(batch.out / f"{stem}.pdf") == rows[stem]["pages"]
-        # the sample has no worst-case runs, hence no Fig. 10 page
-        assert figure_numbers(batch.out / "sample.pdf") == ["7", "8", "9"]
-        assert figure_numbers(batch.out / "full.pdf") == ["7", "8", "9", "10"]
+    for stem in expected:
+        assert pdf_pages(batch.out / f"{stem}.pdf") == rows[stem]["pages"]
+    # the sample has no worst-case runs, hence no Fig. 10 page
+    assert figure_numbers(batch.out / "sample.pdf") == ["7", "8", "9"]
+    assert figure_numbers(batch.out / "full.pdf") == ["7", "8", "9", "10"]
 
 
 def test_batch_cohort_csv_has_one_row_per_session(batch):
@@ -535,7 +503,6 @@ def test_batch_cohort_csv_has_one_row_per_session(batch):
     assert by_name["sample.h5"]["worst_case_collisions"] == ""
 
 
-@needs_poppler
 def test_batch_cohort_pdf_lists_the_sessions_and_the_failures(batch):
     assert pdf_pages(batch.out / "cohort.pdf") >= 1
     text = "\n".join(pdf_page_texts(batch.out / "cohort.pdf"))
@@ -615,7 +582,6 @@ def test_numbered_output_names_do_not_collide_with_real_names(name_clash_batch):
     assert len(set(jsons)) == 3, jsons
 
 
-@needs_poppler
 def test_a_session_named_cohort_keeps_its_report(name_clash_batch):
     row = name_clash_batch.rows[3]
     assert Path(row["session_file"]).name == "cohort.h5"
@@ -626,7 +592,6 @@ def test_a_session_named_cohort_keeps_its_report(name_clash_batch):
         "rlfd cohort summary")
 
 
-@needs_poppler
 def test_cohort_pdf_has_a_chart_and_tells_same_named_files_apart(name_clash_batch, tmp_path):
     pdf = name_clash_batch.out / "cohort.pdf"
     texts = pdf_page_texts(pdf)
@@ -674,7 +639,6 @@ def interrupted(full_session, tmp_path_factory) -> SimpleNamespace:
                            code=proc.returncode, stdout=stdout, stderr=stderr, seconds=seconds)
 
 
-@needs_poppler
 def test_interrupted_batch_leaves_only_complete_files(interrupted, report):
     out = interrupted.out
     assert interrupted.code == 130, interrupted.stderr
@@ -718,7 +682,6 @@ def test_interrupted_batch_starts_no_new_session(interrupted):
 
 
 # -- 5. what the report says: data origin, verdict, conditions, no contradictions ----------------
-@needs_poppler
 def test_every_page_says_the_data_are_simulated_and_rlfd_is_not_a_medical_device(report):
     texts = pdf_page_texts(report.pdf)
     assert report.doc["data_origin"]["simulated"] is True
@@ -729,7 +692,6 @@ def test_every_page_says_the_data_are_simulated_and_rlfd_is_not_a_medical_device
         assert not re.search(r"\bnan\b", text, re.IGNORECASE), i
 
 
-@needs_poppler
 def test_page_one_verdict_counts_reaching_b_and_collisions_separately(report, stored):
     first = " ".join(pdf_page_texts(report.pdf)[0].split())
     runs = [r["attrs"] for r in stored["runs"].values()]
@@ -840,7 +802,6 @@ def test_collisions_are_marked_where_the_path_met_the_wall():
     assert np.hypot(*(points[0] - hit_at)) <= task.handle_radius + 1e-4
 
 
-@needs_poppler
 def test_a_session_of_imported_trials_is_not_called_simulated(tmp_path):
     session = make_small_session(tmp_path / "imported.h5", seed=4)
     done = run_cli("report", session, "--out", tmp_path / "out", "--json")

@@ -231,8 +231,10 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                                        path=session)
             warn(f"{why}: this model has no passing safety check; run rlfd check")
         schedule = model.schedule
+        floor_factor = None  # the check's stiffness floor, when applied (stored with each run)
         if passed and tuning is not None and options.use_check_tuning and not tuning.is_default:
             schedule = apply_tuning(schedule, task, tuning)
+            floor_factor = tuning.floor_factor
             if options.stiffness_rise_limit is None and tuning.stiffness_rise_limit:
                 options = replace(options, stiffness_rise_limit=tuning.stiffness_rise_limit)
             info(f"using the settings of the passing check: {tuning.describe()}")
@@ -286,6 +288,8 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                         log, table, limits, task, task_source, model.attrs.get("fit_id"),
                         options, profile, mode, part[k], force, style, params,
                         bool(options.side_by_side and len(logs) > 1))
+                    if floor_factor:
+                        attrs["stiffness_floor_factor"] = floor_factor
                     name = add_run(h5, run_arrays(log, table), attrs)
                     labels.append(label)
                     summaries.append(RunSummary(

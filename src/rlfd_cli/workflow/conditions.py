@@ -7,9 +7,10 @@ hardware back end, so every run is the simulated robot with a simulated patient 
 constant force). A run that names another ``backend`` attribute is counted as measured.
 
 *Conditions.* Runs are comparable only when they used the same model (``fit_id``) and the
-same safety settings (stiffness-rise limit, speed limit, force trip, and a tank or handle
-setting when a run has one). Each distinct combination is one condition, named A, B, C, ...
-in the order its first run was made.
+same safety settings (stiffness-rise limit, speed limit, force trip, and a tank, handle or
+``rlfd check --tune`` stiffness floor when a run has one; a disabled tank is no tank). Each
+distinct combination is one condition, named A, B, C, ... in the order its first run was
+made.
 """
 
 from __future__ import annotations
@@ -61,7 +62,10 @@ def data_origin(trials: Sequence[TrialRecord], runs: Sequence[RunRecord]) -> dic
 
 
 def _setting(value: Any) -> Any:
-    """A condition value in a comparable, JSON-able form (0 or None: off)."""
+    """A condition value in a comparable, JSON-able form (0, None or a disabled setting such
+    as ``{"enabled": false, ...}``: off)."""
+    if isinstance(value, dict) and value.get("enabled") is False:
+        return None
     if isinstance(value, dict | list):
         return json.dumps(value, sort_keys=True)
     if isinstance(value, float) and value == 0.0:
@@ -83,9 +87,10 @@ def condition_key(run: RunRecord, limit_keys: Sequence[str],
     key: dict[str, Any] = {"fit_id": run.attrs.get("fit_id")}
     for name in limit_keys:
         key[name] = _setting(limits.get(name))
-    for name in extra_keys:
-        if name in run.attrs or name in limits:
-            key[name] = _setting(run.attrs.get(name, limits.get(name)))
+    for name in extra_keys:  # present only when on: a run without it is the same condition
+        value = _setting(run.attrs.get(name, limits.get(name)))
+        if value is not None:
+            key[name] = value
     return key
 
 
@@ -122,7 +127,21 @@ def condition_label(settings: dict[str, Any]) -> str:
         parts.append(f"speed limit {settings['max_speed']:g} m/s")
     if settings.get("force_trip") is not None:
         parts.append(f"force trip {settings['force_trip']:g} N")
-    for name in ("tank", "energy_tank", "handle"):
+    for name in ("tank", "energy_tank", "handle", "stiffness_floor_factor"):
         if name in settings:
-            parts.append(f"{name.replace('_', ' ')} {settings[name]}")
+            parts.append(_extra_label(name, settings[name]))
     return "; ".join(parts)
+
+
+def _extra_label(name: str, value: Any) -> str:
+    """E.g. "energy tank 0.5 J" for a tank setting stored as JSON text."""
+    if name in ("tank", "energy_tank") and isinstance(value, str):
+        try:
+            tank = json.loads(value)
+        except ValueError:
+            tank = None
+        if isinstance(tank, dict) and isinstance(tank.get("t_max_j"), int | float):
+            return f"energy tank {tank['t_max_j']:g} J"
+    if name == "stiffness_floor_factor":
+        return f"stiffness floor {value:g} f_max / clearance (rlfd check --tune)"
+    return f"{name.replace('_', ' ')} {value}"

@@ -43,7 +43,7 @@ RUN_OUTCOME_KEYS = ("mode", "seed", "run_index", "fit_id", "success", "collision
 CONDITION_LIMITS = ("stiffness_rise_limit", "max_speed", "force_trip")
 #: Run attributes that, when a run has them, are part of its condition too (an energy tank,
 #: a handle other than the default).
-CONDITION_EXTRAS = ("tank", "energy_tank", "handle")
+CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor")
 
 
 @dataclass
