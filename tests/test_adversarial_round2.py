@@ -52,17 +52,22 @@ HANG = 8.0  # s: inputs that used to hang (FIFO sources) must be refused well wi
 def reseal(path: Path) -> None:
     """Reseal every object, as a writer that follows the format would."""
     with h5py.File(path, "r+") as h5:
-        seal(h5)
-        h5.visititems(lambda _, item: seal(item))
+        reseal_open(h5)
+
+
+def reseal_open(h5: h5py.File) -> None:
+    seal(h5)
+    h5.visititems(lambda _, item: seal(item))
 
 
 def tamper(edit) -> callable:
-    """Apply ``edit(h5)`` to s.h5, then reseal everything."""
+    """Apply ``edit(h5)`` to s.h5, then reseal everything (in the same open file: reopening
+    it at once can fail on HDF5's file lock while the edit's objects are still alive)."""
 
     def prepare(folder: Path) -> None:
         with h5py.File(_s(folder), "r+") as h5:
             edit(h5)
-        reseal(_s(folder))
+            reseal_open(h5)
 
     return prepare
 
@@ -169,7 +174,7 @@ def add_external_link(target: str, *, fifo: bool = False):
             shutil.copyfile(_s(folder), folder / target)
         with h5py.File(_s(folder), "r+") as h5:
             h5["demonstrations/trial_001/extra"] = h5py.ExternalLink(target, "/profile/yaml")
-        reseal(_s(folder))
+            reseal_open(h5)
 
     return prepare
 
@@ -191,7 +196,7 @@ def add_virtual(source: str, *, fifo: bool):
             ds = h5["demonstrations/trial_001"].create_virtual_dataset("virtual", layout)
             ds.attrs["units"] = "s"
             ds.attrs["sha256"] = array_digest(np.zeros(10))
-        reseal(_s(folder))
+            reseal_open(h5)
 
     return prepare
 
@@ -203,7 +208,7 @@ def add_external_storage(folder: Path) -> None:
             "raw", shape=(10,), dtype="<f8", external=[("raw.bin", 0, 80)])
         ds.attrs["units"] = "s"
         ds.attrs["sha256"] = array_digest(np.zeros(10))
-    reseal(_s(folder))
+        reseal_open(h5)
 
 
 def add_unallocated(shape: tuple[int, ...], **kw):
@@ -411,8 +416,8 @@ def assisted_bad_name(folder: Path, out: Outcome) -> None:
 
 
 CLASS4 = [
-    *matrix("4-fit", "positions-times-1e300", "fit", ["not valid", "/model/gmm"],
-            tamper(huge_positions), code=2, max_lines=4),  # warnings: one line each
+    *matrix("4-fit", "positions-times-1e300", "fit", ["/demonstrations/", "beyond 5 m"],
+            tamper(huge_positions), code=2, max_lines=1),  # refused before EM runs
     case("4-fit", "csv-time-step-5e-324", ["record", "n.h5", "--profile",
                                            str(adv.PAPER_PROFILE), "--from-csv", "tiny.csv"],
          ["tiny.csv:3", "time steps must be at least"], files={"tiny.csv": TINY_STEP_CSV},

@@ -217,7 +217,7 @@ class SessionWriter:
     def exists(self) -> bool:
         return self.path.exists()
 
-    def _verify_once(self) -> None:
+    def verify_once(self) -> None:
         """Check the whole existing file (checksums, seals, audit) before the first change;
         later changes build on commits this writer made itself under the lock."""
         if self._verified:
@@ -259,7 +259,7 @@ class SessionWriter:
                 # a full disk is a clean OSError (HDF5 itself misbehaves after a failed write).
                 buffer = MemoryFile()
                 if self.path.exists():
-                    self._verify_once()  # never build on a file that does not verify
+                    self.verify_once()  # never build on a file that does not verify
                     buffer.load(self.path)
                     h5 = h5py.File(buffer, "r+", locking=False)
                 else:

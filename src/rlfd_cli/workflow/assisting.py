@@ -216,6 +216,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                    ) -> list[RunSummary]:
     """Simulate assisted runs with the session's current model and append each to it."""
     with SessionWriter(session, argv, must_exist=True) as writer:
+        writer.verify_once()  # a damaged file is refused before anything else is said
         with read_session(session) as reader:
             if not reader.has_model():
                 raise InputError("no model in the session yet: run rlfd fit first",
@@ -225,11 +226,9 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
             first = len(reader.run_names())
             passed, why, tuning, checked_tank = check_status(reader, model.schedule,
                                                              model.attrs.get("fit_id"))
-        if not passed:
-            if options.require_check:
-                raise CheckFailedError(f"refusing to assist: {why} (--require-check)",
-                                       path=session)
-            warn(f"{why}: this model has no passing safety check; run rlfd check")
+        if not passed and options.require_check:
+            raise CheckFailedError(f"refusing to assist: {why} (--require-check)",
+                                   path=session)
         schedule = model.schedule
         floor_factor = None  # the check's stiffness floor, when applied (stored with each run)
         if passed and tuning is not None and options.use_check_tuning and not tuning.is_default:
@@ -263,6 +262,8 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         n_ticks = table.t.shape[0] + round(HOLD_TIME / params.dt)
         chunk = runs_per_chunk(n_ticks, len(indices), options.side_by_side)
         check_memory(session, n_ticks, len(indices), chunk)
+        if not passed:  # said once nothing else can refuse the command
+            warn(f"{why}: this model has no passing safety check; run rlfd check")
         summaries: list[RunSummary] = []
         labels: list[str] = []
 

@@ -9,6 +9,7 @@ import numpy as np
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError, IntegrityError
+from rlfd_cli.files.csv_trials import MAX_ABS_POSITION
 from rlfd_cli.files.profile import LoadedProfile
 from rlfd_cli.files.session import DEMONSTRATIONS, read_back_model, read_session, write_model
 from rlfd_cli.files.session_store import SessionWriter
@@ -87,6 +88,11 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
         if len(trials) < 3:
             notes.append(f"only {len(trials)} demonstrations: variability learnt from fewer "
                          "than 3 demonstrations is unreliable")
+        for tr in trials:  # the import's bound, for trials a third-party writer stored
+            if not np.all(np.abs(tr.position) <= MAX_ABS_POSITION):
+                raise InputError(f"/demonstrations/{tr.name}/position: values beyond "
+                                 f"{MAX_ABS_POSITION:g} m, not a planar reach in metres; "
+                                 "nothing was fitted", path=session)
         if profile is not None and profile.profile.patient_id != stored.patient_id:
             raise InputError(
                 f"patient_id: profile is for {profile.profile.patient_id!r} but the session "
