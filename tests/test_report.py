@@ -62,9 +62,11 @@ def pdf_page_texts(path: Path) -> list[str]:
 
 
 def figure_numbers(path: Path) -> list[str]:
-    """The figure number of each figure page, in page order ("7", "8", ...)."""
-    return [m[1] for m in (re.match(r"Fig\. (\d+) - ", t.lstrip()) for t in pdf_page_texts(path))
-            if m]
+    """The figure number of each figure page, in page order ("7", "8", ...). The title is
+    looked for on any line of the page: pdftotext's reading order puts axis labels of a
+    figure before its title for some data."""
+    found = (re.search(r"^Fig\. (\d+) - ", t, re.MULTILINE) for t in pdf_page_texts(path))
+    return [m[1] for m in found if m]
 
 
 def temp_files(folder: Path) -> list[str]:
@@ -192,7 +194,8 @@ def test_pdf_page_count_matches_the_code_and_the_layout(report, stored):
     figure_pages = texts[1 + continued:]
     assert len(figure_pages) == len(expected_titles)
     for text, title in zip(figure_pages, expected_titles, strict=True):
-        assert text.lstrip().startswith(title), text[:200]
+        # (on any line: pdftotext may order axis labels before the title)
+        assert any(line.startswith(title) for line in text.splitlines()), text[:200]
     assert pages == 1 + continued + 3 + math.ceil(len(worst) / 4)
 
 
