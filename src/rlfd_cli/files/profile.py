@@ -7,6 +7,7 @@ Example (``profiles/paper.yaml``)::
     k_max: 1800.0           # N/m, the maximum stiffness the robot may render
     tau: 0.15               # s, damping time constant: c = tau * k (eq. 11)
     notes: free text, optional (no identifying information)
+    k_floor: 100.0          # N/m, optional: adaptive assistance (rlfd adapt) never goes lower
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from rlfd_cli.files.yaml_input import ID_PATTERN, PLAIN_TEXT, load_mapping, validate
 
@@ -38,6 +39,18 @@ class Profile(BaseModel):
     # slower than which the assistance could not follow a reaching movement of ~10 s.
     tau: Annotated[float, Field(ge=0.005, le=2.0, description="s, damping time constant")]
     notes: Annotated[str | None, Field(max_length=2000, pattern=PLAIN_TEXT)] = None
+    # Optional floor of adapted assistance (rlfd adapt; default 100 N/m, or k_max if lower):
+    # at least 1 N/m like k_max, and never above k_max (adaptation only lowers stiffness).
+    k_floor: Annotated[float | None, Field(ge=1, le=10_000,
+                                           description="N/m, floor of adapted stiffness")] = None
+
+    @field_validator("k_floor")
+    @classmethod
+    def _floor_below_cap(cls, value: float | None, info: ValidationInfo) -> float | None:
+        k_max = info.data.get("k_max")
+        if value is not None and k_max is not None and value > k_max:
+            raise ValueError(f"must not be above k_max ({k_max:g} N/m)")
+        return value
 
 
 @dataclass(frozen=True)
