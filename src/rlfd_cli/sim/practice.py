@@ -1,0 +1,87 @@
+"""Many simulated patients practising side by side, each with its own plan, effort and
+stiffness: the batch simulator of :mod:`rlfd_cli.sim.scenarios` with per-run tables.
+
+The controller is the TNVIC itself (:class:`PerRunTNVIC` only swaps its per-tick 1/k lists
+for (n, B) arrays, so row i holds every run's stiffness at tick i); robot and hand are the
+same classes as everywhere else. Arrays: plans (n, B, 2) m, tremor (n, B, 2) N, noise (n, B)
+N, k (n, B) N/m.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from rlfd_cli.control.safety import SafetyLimits
+from rlfd_cli.control.tnvic import TNVIC, ControlTable
+from rlfd_cli.sim.closed_loop import AssistLog, TrialLog, record_transparent, run_assisted_batch
+from rlfd_cli.sim.people import ImpedanceHand
+from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
+from rlfd_cli.tickmath import ArrayOps
+
+FloatArray = NDArray[np.float64]
+
+
+class PerRunTNVIC(TNVIC):
+    """The TNVIC on B runs that share the mean path but not the stiffness: k_t, k_n (n, B)
+    N/m, each column capped at the limits' k_max (the safety layer's cap, per run)."""
+
+    def __init__(self, table: ControlTable, limits: SafetyLimits, k_t: FloatArray,
+                 k_n: FloatArray) -> None:
+        batch = k_t.shape[1]
+        super().__init__(table, limits, ops=ArrayOps, batch=batch)
+        if k_t.shape != (self.n, batch) or k_n.shape != (self.n, batch):
+            raise ValueError(f"per-run stiffness must have shape ({self.n}, {batch})")
+        if not (np.all(k_t > 0) and np.all(k_n > 0)):
+            raise ValueError("stiffness must be positive")
+        self._inv_kt = 1.0 / np.minimum(k_t, limits.k_max)
+        self._inv_kn = 1.0 / np.minimum(k_n, limits.k_max)
+
+
+def _hand(plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
+          stiffness: FloatArray, damping: FloatArray, f_max: float) -> ImpedanceHand:
+    return ImpedanceHand((plan_pos[..., 0], plan_pos[..., 1], plan_vel[..., 0],
+                          plan_vel[..., 1]), (shake[..., 0], shake[..., 1]),
+                         stiffness, damping, f_max, ArrayOps)
+
+
+def practise_assisted(table: ControlTable, limits: SafetyLimits, k_t: FloatArray,
+                      k_n: FloatArray, plan_pos: FloatArray, plan_vel: FloatArray,
+                      shake: FloatArray, noise: tuple[FloatArray, FloatArray],
+                      arm_stiffness: FloatArray, arm_damping: FloatArray, f_max: float,
+                      params: RobotParameters) -> list[AssistLog]:
+    """B assisted runs side by side; arm_stiffness, arm_damping (B,) N/m, N*s/m."""
+    n, batch = plan_pos.shape[0], plan_pos.shape[1]
+    hand = _hand(plan_pos, plan_vel, shake, arm_stiffness, arm_damping, f_max)
+    start = (np.full(batch, table.mu[0, 0]), np.full(batch, table.mu[0, 1]))
+    robot = SimulatedRobot(params, hand, start, noise, ops=ArrayOps)
+    return run_assisted_batch(robot, PerRunTNVIC(table, limits, k_t, k_n), n, batch)
+
+
+def practise_alone(start: Any, plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
+                   noise: tuple[FloatArray, FloatArray], arm_stiffness: FloatArray,
+                   arm_damping: FloatArray, f_max: float,
+                   params: RobotParameters) -> list[TrialLog]:
+    """B trials of the patient alone (robot transparent), side by side."""
+    n, batch = plan_pos.shape[0], plan_pos.shape[1]
+    hand = _hand(plan_pos, plan_vel, shake, arm_stiffness, arm_damping, f_max)
+    begin = (np.full(batch, float(start[0])), np.full(batch, float(start[1])))
+    robot = SimulatedRobot(params, hand, begin, noise, ops=ArrayOps)
+    log = record_transparent(robot, n)
+    return [TrialLog(log.t, log.position[:, b], log.force[:, b]) for b in range(batch)]
+
+
+def tunnel_force(position: FloatArray, table: ControlTable, k_t: FloatArray,
+                 k_n: FloatArray) -> FloatArray:
+    """The assistance the tunnel exerts, F = -R^T diag(k_t, k_n) R (x - mu) (r, 2) N, for a
+    run's positions (r, 2) m with its own k_t, k_n (n,) N/m (held after the schedule's end)."""
+    r = position.shape[0]
+    idx = np.minimum(np.arange(r), table.t.shape[0] - 1)
+    c, s = np.cos(table.theta[idx]), np.sin(table.theta[idx])
+    d = position - table.mu[idx]
+    e_t = c * d[:, 0] + s * d[:, 1]
+    e_n = -s * d[:, 0] + c * d[:, 1]
+    f_t, f_n = -k_t[idx] * e_t, -k_n[idx] * e_n
+    return np.column_stack([c * f_t - s * f_n, s * f_t + c * f_n])
