@@ -61,6 +61,16 @@ def record(
             "Repeat for several trials.",
         ),
     ] = None,
+    continue_from: Annotated[
+        Path | None,
+        typer.Option(
+            "--continue-from",
+            metavar="PREVIOUS.h5",
+            help="Start SESSION (new) as the next session of PREVIOUS's patient: copy its "
+            "profile, task, demonstrations and current (adapted) model. With --task, "
+            "trials are then recorded too.",
+        ),
+    ] = None,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Record demonstration trials into SESSION.
@@ -73,6 +83,21 @@ def record(
     """
     from rlfd_cli.files.profile import load_profile
 
+    if continue_from is not None:
+        from rlfd_cli.workflow.adapting import continue_session
+
+        if from_csv or profile is not None:
+            raise InputError("--continue-from takes the profile from PREVIOUS.h5 and goes "
+                             "with --task only (not --profile or --from-csv)")
+        made = continue_session(session, continue_from, console.COMMAND_LINE)
+        if task is None:
+            if json_output:
+                console.emit_json(made)
+            else:
+                console.out(f"{session}: next session of patient {made['patient_id']}, from "
+                            f"{continue_from} (model {made['fit_id']}"
+                            f"{', adapted' if made['adapted'] else ''})")
+            return
     if (task is None) == (not from_csv):
         raise InputError("give either --task TASK.yaml (simulate) or --from-csv FILE (import)")
     loaded = load_profile(profile) if profile is not None else None

@@ -101,6 +101,9 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
         "audit": [{k: e.get(k) for k in ("seq", "utc", "action", "summary", "argv",
                                           "rlfd_version", "user")} for e in audit],
     }
+    from rlfd_cli.workflow.adapting import adaptation_summary
+
+    doc["adaptation"] = adaptation_summary(reader)
     doc["warnings"] = _warnings(doc, model)
     return doc
 
@@ -211,6 +214,10 @@ def format_summary(doc: dict[str, Any]) -> str:
         lines += format_schedule(model["schedule"])
         if doc["model_history"]:
             lines.append(f"  earlier models: {', '.join(doc['model_history'])}")
+        if doc.get("adaptation"):
+            from rlfd_cli.workflow.adapting import format_adaptation
+
+            lines.append(format_adaptation(doc["adaptation"]))
     if doc["assistance"]:
         lines.append(f"assistance ({len(doc['assistance'])} runs)")
         for run in doc["assistance"]:
