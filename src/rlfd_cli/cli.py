@@ -16,7 +16,18 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import __version__, console
-from rlfd_cli.commands import assist, demo, export, fit, inspect, profile, record, report
+from rlfd_cli.commands import (
+    adapt,
+    assist,
+    demo,
+    export,
+    fit,
+    history,
+    inspect,
+    profile,
+    record,
+    report,
+)
 from rlfd_cli.errors import ExitCode, RlfdError
 
 HELP = """Robot learning from demonstration for rehabilitation.
@@ -67,6 +78,8 @@ app.command("assist")(assist.assist)
 app.command("report")(report.report)
 app.command("demo")(demo.demo)
 app.command("export")(export.export)
+app.command("adapt")(adapt.adapt)
+app.command("history")(history.history)
 
 
 def main(argv: list[str] | None = None) -> None:
