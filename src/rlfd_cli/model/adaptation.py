@@ -49,8 +49,8 @@ class AdaptationLaw:
 
     window_s: float = 0.5  # s: length of one stretch
     forgetting: float = 0.85  # f: unused assistance decays by 15% of its level per session
-    error_gain: float = 0.6  # g: scale added per band-width of error beyond the dead-band
-    dead_band: float = 0.5  # z_db: errors within half the demonstrated 3-sigma band are free
+    error_gain: float = 0.5  # g: scale added per band-width of error beyond the dead-band
+    dead_band: float = 1.0  # z_db: errors within the demonstrated 3-sigma band are free
     target_success: float = 0.75  # p*: between Metzger et al. 2014 (~70%) and the 85% rule
     success_gain: float = 0.5  # h: scale added per unit of success below the target
     max_decrease: float = 0.15  # largest fall of a scale in one session
