@@ -146,3 +146,21 @@ def test_bad_input_exits_2_with_one_line(chain, args, fragment):
     assert fragment in proc.stderr and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     assert not (folder / "new.h5").exists()
+
+
+def test_progress_figure_one_page_per_patient_in_time_order(chain):
+    from rlfd_cli.report.progress_figure import history_rows, progress_figures
+    from rlfd_cli.workflow.history import patient_histories
+
+    folder, _, _ = chain
+    (group,) = patient_histories([folder / "s2.h5", folder / "s1.h5"])
+    rows = history_rows(group["sessions"])
+    single = progress_figures(rows[:1])
+    figures = progress_figures([*rows, {**rows[0], "patient_id": "P-0009"}])
+    assert single == [] and len(figures) == 1  # one session: no progress to show
+    assisted = figures[0].axes[0].lines[0]
+    expected = [100 * s["assisted_success_rate"] for s in group["sessions"]]
+    np.testing.assert_allclose(assisted.get_ydata(), expected)
+    k_line = figures[0].axes[2].lines[0]
+    np.testing.assert_allclose(k_line.get_ydata(),
+                               [s["assisted_mean_k_n_n_per_m"] for s in group["sessions"]])
