@@ -2,7 +2,7 @@
 
 Built on :class:`rlfd_cli.sim.people.PatientStyle` (arm impedance, tremor, the naive plan
 from A toward the decoy B'), with state that carries from trial to trial and session to
-session (docs/method.md, section 11):
+session (docs/method.md, "Assist-as-needed across sessions"):
 
 * **Coordination** (error-based learning with retention, Thoroughman & Shadmehr 2000; Smith
   et al. 2006, one state): the patient's plan is the naive minimum-jerk movement A -> B' plus
