@@ -164,3 +164,35 @@ def test_progress_figure_one_page_per_patient_in_time_order(chain):
     k_line = figures[0].axes[2].lines[0]
     np.testing.assert_allclose(k_line.get_ydata(),
                                [s["assisted_mean_k_n_n_per_m"] for s in group["sessions"]])
+
+
+def test_practise_stores_the_learning_patient_and_the_next_session_resumes_it(chain):
+    folder, _, _ = chain
+    ok("record", "s3.h5", "--continue-from", "s2.h5", cwd=folder)
+    first = json.loads(ok("practise", "s3.h5", "--trials", "2", "--probes", "1", "--seed",
+                          "4", "--json", cwd=folder).stdout)
+    assert first["resumed"] is False and first["trials_practised"] == 3
+    assert len(first["runs"]) == 2 and len(first["probes"]) == 1
+    ok("adapt", "s3.h5", cwd=folder)  # the practice runs are patient runs of the model
+    ok("record", "s4.h5", "--continue-from", "s3.h5", cwd=folder)
+    second = json.loads(ok("practise", "s4.h5", "--trials", "1", "--probes", "0", "--seed",
+                           "5", "--json", cwd=folder).stdout)
+    assert second["resumed"] is True and second["trials_practised"] == 4
+    with read_session(folder / "s3.h5") as reader:
+        s3 = json.loads(reader.h5["simulated_patient/state_001"][()].decode())
+        assert reader.run_attrs("run_001")["person"]["model"] == "learning-patient"
+        assert reader.trial("trial_001", "unassisted").attrs["source"] == \
+            "simulator:learning-patient-alone"
+    with read_session(folder / "s4.h5") as reader:
+        assert reader.verify() == []
+        names = sorted(reader.h5["simulated_patient"])
+        s4 = json.loads(reader.h5["simulated_patient/state_002"][()].decode())
+        used = reader.run("run_001").arrays["k_n"]
+        adapted = reader.model().schedule.k_n
+    assert names == ["state_001", "state_002"]  # s3's state was copied, s4's appended
+    # the new session starts from s3's final state after the between-session forgetting
+    retention = s3["parameters"]["session_retention"]
+    np.testing.assert_allclose(s4["before"]["correction_m"],
+                               np.asarray(s3["after"]["correction_m"]) * retention)
+    assert s4["before"]["effort"] == s3["after"]["effort"]
+    np.testing.assert_array_equal(used[: adapted.shape[0]], adapted)  # s3's adapted model

@@ -24,6 +24,7 @@ from rlfd_cli.commands import (
     fit,
     history,
     inspect,
+    practise,
     profile,
     record,
     report,
@@ -80,6 +81,7 @@ app.command("demo")(demo.demo)
 app.command("export")(export.export)
 app.command("adapt")(adapt.adapt)
 app.command("history")(history.history)
+app.command("practise")(practise.practise)
 
 
 def main(argv: list[str] | None = None) -> None:

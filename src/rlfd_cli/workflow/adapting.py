@@ -240,7 +240,7 @@ def format_adaptation(doc: dict[str, Any]) -> str:
 
 
 # -- the next session ---------------------------------------------------------------------
-COPIED = ("profile", "task", "demonstrations", "model")
+COPIED = ("profile", "task", "demonstrations", "model", "simulated_patient")
 
 
 def continue_session(new: Path, previous: Path, argv: list[str]) -> dict[str, Any]:

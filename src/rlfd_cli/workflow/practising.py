@@ -1,0 +1,191 @@
+"""``rlfd practise``: a session of the simulated patient who learns and slacks
+(:mod:`rlfd_cli.sim.learning_patient`), with its state stored in the session.
+
+The patient practises ``trials`` assisted runs with the session's current model (through the
+same safety layer as ``rlfd assist``; stored under /assistance with mode ``patient``, so
+``rlfd adapt`` uses them), then ``probes`` trials alone (stored under /unassisted). The state
+before and after goes into ``/simulated_patient/state_<n>`` (JSON text, one per practise), so
+the next session (``rlfd record NEXT.h5 --continue-from S.h5`` copies the group) resumes the
+same patient. A state from another session first gets the between-session forgetting.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+from rlfd_cli.control.tnvic import control_table
+from rlfd_cli.errors import InputError, IntegrityError
+from rlfd_cli.files.hdf5_data import check_seal, read_text, write_text
+from rlfd_cli.files.session import UNASSISTED, add_run, add_trial, next_name, numbered_names
+from rlfd_cli.files.session import read_session as open_session
+from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.task import task_from_text
+from rlfd_cli.geometry import evaluate_path
+from rlfd_cli.sim.learning_patient import (
+    LearningParameters,
+    LearningState,
+    after_session,
+    after_trial,
+    learning_plan,
+    style_now,
+)
+from rlfd_cli.sim.people import tremor
+from rlfd_cli.sim.practice import practise_alone, practise_assisted
+from rlfd_cli.sim.robot import RobotParameters, sensor_noise
+from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng
+from rlfd_cli.workflow.assisting import AssistOptions, run_arrays, run_events, safety_limits
+from rlfd_cli.workflow.outcomes import outcome_attrs
+
+GROUP = "simulated_patient"
+
+
+@dataclass(frozen=True)
+class PractiseResult:
+    """What a practise session did: runs and probes (name, success, collisions) and the
+    patient's state after it."""
+
+    runs: list[dict[str, Any]]
+    probes: list[dict[str, Any]]
+    state: dict[str, Any]
+    resumed: bool
+
+
+def latest_state(h5: h5py.File, path: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """(state JSON, parameters JSON) of the newest /simulated_patient/state_<n>, or None."""
+    if GROUP not in h5:
+        return None
+    group = h5[GROUP]
+    check_seal(group, path)
+    names = numbered_names(group, "state")
+    if not names:
+        return None
+    try:
+        doc = json.loads(read_text(group, names[-1], path))
+        return doc["after"], doc["parameters"]
+    except (ValueError, KeyError, TypeError):
+        raise IntegrityError(f"/{GROUP}/{names[-1]} is not a learning-patient state",
+                             path=path) from None
+
+
+def practise_session(session: Path, trials: int, probes: int, seed: int,
+                     argv: list[str]) -> PractiseResult:
+    """Simulate one session of the learning patient and commit it (one audited change)."""
+    params = RobotParameters()
+    with SessionWriter(session, argv, must_exist=True) as writer:
+        with open_session(session) as reader:
+            if not reader.has_model():
+                raise InputError("no model in the session yet: run rlfd fit first",
+                                 path=session)
+            model = reader.model()
+            task_text = reader.task_text()
+            if task_text is None:
+                raise InputError("the session has no task (imported from CSV): the "
+                                 "simulated patient needs one", path=session)
+            task = task_from_text(task_text, f"{session}:/task/yaml")
+            stored = latest_state(reader.h5, str(session))
+            session_id = str(reader.attrs.get("session_id"))
+            first_run = len(reader.run_names())
+            first_probe = len(reader.trial_names(UNASSISTED))
+        schedule = model.schedule
+        limits = safety_limits(AssistOptions(), schedule.k_max, schedule.f_max, task)
+        table = control_table(schedule, limits)
+        learning = LearningParameters(**stored[1]) if stored else LearningParameters()
+        if stored is None:
+            state = LearningState.fresh(float(schedule.t[-1]), learning)
+        else:
+            state = LearningState.from_json(stored[0])
+            if state.history and state.history[-1].get("session_id") != session_id:
+                state = after_session(state, learning)
+        before = state.to_json()
+        n = schedule.t.shape[0] + round(HOLD_TIME / params.dt)
+        t = np.arange(n) * params.dt
+        reference = schedule.mu[np.minimum(np.arange(n), schedule.t.shape[0] - 1)]
+        runs, probe_trials = [], []
+        for i in range(trials):
+            index = first_run + i
+            pos, vel, shake, noise, style = _draw(task, state, run_rng(seed, index), t, params)
+            log = practise_assisted(table, limits, table.k_t[:, None], table.k_n[:, None],
+                                    pos[:, None], vel[:, None], shake[:, None],
+                                    (noise[0][:, None], noise[1][:, None]),
+                                    np.array([style.arm_stiffness]),
+                                    np.array([style.arm_damping]), schedule.f_max, params)[0]
+            r = log.t.shape[0]
+            outcome = outcome_attrs(evaluate_path(log.position, task)) if r else {
+                "success": False, "collisions": 0, "goal_reached": False,
+                "final_distance_m": float("nan")}
+            if log.stop_reason != "none":
+                outcome["success"] = False
+            person = {"model": "learning-patient", "effort": state.effort,
+                      "tremor_amplitude": state.tremor_amplitude, "trials_before": state.trials}
+            runs.append((log, {
+                "mode": "patient", "seed": seed, "run_index": index,
+                "fit_id": model.attrs.get("fit_id"), "task_source": "session:/task",
+                "task_id": task.task_id, "stop_reason": log.stop_reason,
+                "stop_time_s": -1.0 if log.stop_time is None else log.stop_time,
+                "f_max": schedule.f_max, "k_max": schedule.k_max, "tau": schedule.tau,
+                "hold_time_s": HOLD_TIME, "limits": limits.as_attrs(),
+                "safety_events": run_events(log, table, limits), "robot": params.as_attrs(),
+                "person": person, "side_by_side": False, **outcome}))
+            state = _learn(state, learning, t, pos, log.position, reference, session_id)
+        for q in range(probes):
+            rng = np.random.default_rng([int(seed), first_probe + q, 1])
+            pos, vel, shake, noise, style = _draw(task, state, rng, t, params)
+            log = practise_alone(task.start, pos[:, None], vel[:, None], shake[:, None],
+                                 (noise[0][:, None], noise[1][:, None]),
+                                 np.array([style.arm_stiffness]),
+                                 np.array([style.arm_damping]), schedule.f_max, params)[0]
+            outcome = outcome_attrs(evaluate_path(log.position, task))
+            probe_trials.append((log, {
+                "source": "simulator:learning-patient-alone", "kind": "unassisted",
+                "seed": seed, "run_index": first_probe + q, "task_id": task.task_id,
+                "person": {"model": "learning-patient", "effort": state.effort,
+                           "tremor_amplitude": state.tremor_amplitude},
+                "robot": params.as_attrs(), **outcome}))
+            state = _learn(state, learning, t, pos, log.position, reference, session_id)
+        done = sum(bool(a["success"]) for _, a in runs)
+        summary = (f"learning patient: {len(runs)} assisted run(s), {done} successful; "
+                   f"{len(probe_trials)} probe(s) alone (seed {seed}); effort "
+                   f"{before['effort']:.2f} -> {state.effort:.2f}")
+        out_runs, out_probes = [], []
+        with writer.change("assist", summary, details={"learning": learning.as_attrs()}) as h5:
+            for log, attrs in runs:
+                name = add_run(h5, run_arrays(log, table), attrs)
+                out_runs.append({"name": name, "success": bool(attrs["success"]),
+                                 "collisions": int(attrs["collisions"]),
+                                 "stop_reason": attrs["stop_reason"]})
+            for log, attrs in probe_trials:
+                name = add_trial(h5, UNASSISTED, log.t, log.position, log.force, attrs)
+                out_probes.append({"name": name, "success": bool(attrs["success"]),
+                                   "collisions": int(attrs["collisions"])})
+            group = h5.require_group(GROUP)
+            write_text(group, next_name(group, "state"), json.dumps(
+                {"before": before, "after": state.to_json(),
+                 "parameters": learning.as_attrs(), "session_id": session_id,
+                 "runs": [r["name"] for r in out_runs],
+                 "probes": [p["name"] for p in out_probes]}))
+    return PractiseResult(out_runs, out_probes, state.to_json(), stored is not None)
+
+
+def _draw(task: Any, state: LearningState, rng: np.random.Generator, t: np.ndarray,
+          params: RobotParameters):
+    style = style_now(state)
+    pos, vel = learning_plan(task, state, style, rng, t)
+    shake = tremor(rng, t, style.tremor_amplitude, style.tremor_hz)
+    noise = sensor_noise(rng, t.shape[0], params.sensor_noise)
+    return pos, vel, shake, noise, style
+
+
+def _learn(state: LearningState, learning: LearningParameters, t: np.ndarray,
+           plan: np.ndarray, position: np.ndarray, reference: np.ndarray,
+           session_id: str) -> LearningState:
+    r = position.shape[0]
+    new = after_trial(state, learning, t[:r], plan[:r], position, reference[:r])
+    if new.history:
+        new.history[-1]["session_id"] = session_id
+    return new
