@@ -6,8 +6,8 @@ session.
   (``write_model``: the old one moves to /model_history) with a ``/model/adaptation`` group
   saying what changed and why, in one audited commit.
 * :func:`continue_session` starts the next session of the same patient: profile, task,
-  demonstrations and the current (possibly adapted) model are copied, so ``rlfd assist`` on
-  the new session applies the adapted assistance.
+  demonstrations, the current (possibly adapted) model and the simulated patient's state are
+  copied, so ``rlfd assist`` on the new session applies the adapted assistance.
 * :func:`adaptation_summary` is what ``inspect`` and the report show.
 
 ``/model/adaptation`` (only in adapted models): datasets window_centre_s (m,) s; z_t, z_n,
@@ -245,7 +245,8 @@ COPIED = ("profile", "task", "demonstrations", "model", "simulated_patient")
 
 def continue_session(new: Path, previous: Path, argv: list[str]) -> dict[str, Any]:
     """Create session ``new`` for the same patient from ``previous``: its profile, task,
-    demonstrations and current model (adapted or not) are copied in one audited commit."""
+    demonstrations, current model (adapted or not) and simulated patient's state (when
+    there is one) are copied in one audited commit."""
     if new.exists():
         raise InputError("already exists: --continue-from starts a new session file",
                          path=new)
