@@ -205,3 +205,25 @@ def test_adapt_needs_matching_previous_scales_and_a_positive_floor():
         adapt(grid, ones, ones, ones, ones, (np.ones(3), np.ones(3)), [], 1.0, 1.0, LAW)
     with pytest.raises(ValueError, match="k_floor"):
         adapt(grid, ones, ones, ones, ones, None, [], 1.0, 0.0, LAW)
+
+
+def test_profile_k_floor_is_optional_bounded_and_not_above_k_max(tmp_path):
+    from rlfd_cli.errors import InputError
+    from rlfd_cli.files.profile import load_profile
+    from rlfd_cli.workflow.adapting import effective_floor
+
+    base = "patient_id: P1\nf_max: 10.0\nk_max: 1800.0\ntau: 0.15\n"
+    path = tmp_path / "p.yaml"
+    path.write_text(base)
+    assert load_profile(path).profile.k_floor is None
+    assert effective_floor(load_profile(path).profile) == 100.0
+    path.write_text(base.replace("1800.0", "50.0"))
+    assert effective_floor(load_profile(path).profile) == 50.0  # default capped at k_max
+    path.write_text(base + "k_floor: 250\n")
+    assert effective_floor(load_profile(path).profile) == 250.0
+    for bad, fragment in (("k_floor: 2000.0\n", "must not be above k_max"),
+                          ("k_floor: 0.5\n", "greater than or equal to 1")):
+        path.write_text(base + bad)
+        with pytest.raises(InputError) as err:
+            load_profile(path)
+        assert f"{path}:5: k_floor" in str(err.value) and fragment in str(err.value)
