@@ -16,7 +16,20 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import __version__, console
-from rlfd_cli.commands import assist, check, demo, export, fit, inspect, profile, record, report
+from rlfd_cli.commands import (
+    adapt,
+    assist,
+    check,
+    demo,
+    export,
+    fit,
+    history,
+    inspect,
+    practise,
+    profile,
+    record,
+    report,
+)
 from rlfd_cli.errors import ExitCode, RlfdError
 
 HELP = """Robot learning from demonstration for rehabilitation.
@@ -72,6 +85,9 @@ EXAMPLES: dict[str, list[str]] = {
     "report": ["rlfd report S.h5 --out reports/",
                "rlfd report S.h5 sample_data/session.h5 --out cohort/"],
     "export": ["rlfd export S.h5 --out csv/", "rlfd export S.h5 --assisted --out runs/ --json"],
+    "practise": ["rlfd practise S.h5 --trials 4 --probes 1 --seed 3"],
+    "adapt": ["rlfd adapt S.h5"],
+    "history": ["rlfd history S.h5 sample_data/session.h5 --json"],
     "demo": ["rlfd demo --out rlfd-demo"],
 }
 
@@ -90,7 +106,8 @@ for _name, _function in (("record", record.record), ("fit", fit.fit),
                          ("inspect", inspect.inspect), ("assist", assist.assist),
                          ("check", check.check),
                          ("report", report.report), ("demo", demo.demo),
-                         ("export", export.export)):
+                         ("export", export.export), ("practise", practise.practise),
+                         ("adapt", adapt.adapt), ("history", history.history)):
     app.command(_name, epilog=epilog(_name))(_function)
 
 

@@ -49,7 +49,7 @@ from rlfd_cli.files.hdf5_data import (
     write_array,
     write_text,
 )
-from rlfd_cli.files.profile import Profile
+from rlfd_cli.files.profile import Profile, effective_floor
 from rlfd_cli.files.session_store import open_for_reading, read_audit, utc_now, verify_file
 from rlfd_cli.files.structure import structure_problems
 from rlfd_cli.files.yaml_input import validate_text
@@ -422,7 +422,8 @@ class SessionReader:
         _check_profile_attrs(profile, attrs_dict(profile_group, self.path), profile_group.name,
                              self.path)
         schedule = Schedule(**arrays, **limits)
-        check_schedule(schedule, float(schedule_attrs["dt"]), profile, s.name, self.path)
+        check_schedule(schedule, float(schedule_attrs["dt"]), profile, s.name, self.path,
+                       adapted="adaptation" in group)
         model_attrs = attrs_dict(group, self.path)
         schema.check_attrs(model_attrs, schema.MODEL, group.name, self.path, ("fit_id",))
         return StoredModel(GaussianMixture(weights, means, covariances), selection, schedule,
@@ -532,17 +533,19 @@ def _check_profile_attrs(profile: Profile, attrs: dict[str, Any], where: str,
 
 
 def check_schedule(schedule: Schedule, dt: float, profile: Profile, where: str,
-                   path: str) -> None:
+                   path: str, *, adapted: bool = False) -> None:
     """A stored schedule must agree with the profile it was fitted with and with the real
     control period: same f_max, k_max and tau; a 1 kHz grid from 0; stiffness
-    min(f_max / 3 sigma, k_max) and damping tau k. Every disagreement is named in one
-    integrity error (a stored file cannot loosen the limits the controller enforces)."""
-    problems = schedule_problems(schedule, dt, profile)
+    min(f_max / 3 sigma, k_max) (``adapted``, a model made by ``rlfd adapt``: at most that,
+    and not below the profile's k_floor) and damping tau k. Every disagreement is named in
+    one integrity error (a stored file cannot loosen the limits the controller enforces)."""
+    problems = schedule_problems(schedule, dt, profile, adapted=adapted)
     if problems:
         raise IntegrityError("; ".join(f"{where}/{p}" for p in problems), path=path)
 
 
-def schedule_problems(schedule: Schedule, dt: float, profile: Profile) -> list[str]:
+def schedule_problems(schedule: Schedule, dt: float, profile: Profile, *,
+                      adapted: bool = False) -> list[str]:
     """What in ``schedule`` disagrees with ``profile`` and the control period (see above)."""
     problems = []
     for key in ("f_max", "k_max", "tau"):
@@ -567,10 +570,18 @@ def schedule_problems(schedule: Schedule, dt: float, profile: Profile) -> list[s
         if (k <= 0).any() or (k > profile.k_max * (1 + SAME)).any():
             problems.append(f"k_{axis} leaves (0, k_max = {profile.k_max!r} N/m]: it reaches "
                             f"{float(k.max())!r} N/m")
-        elif not np.allclose(k, stiffness(sigma, profile.f_max, profile.k_max),
-                             rtol=1e-6, atol=0.0):
-            problems.append(f"k_{axis} is not min(f_max / 3 sigma, k_max) of the stored "
-                            f"sigma_{axis}")
+        else:
+            learnt = stiffness(sigma, profile.f_max, profile.k_max)
+            if not adapted and not np.allclose(k, learnt, rtol=1e-6, atol=0.0):
+                problems.append(f"k_{axis} is not min(f_max / 3 sigma, k_max) of the stored "
+                                f"sigma_{axis}")
+            elif adapted and (k > learnt * (1 + 1e-6)).any():
+                problems.append(f"k_{axis} of an adapted model rises above min(f_max / 3 "
+                                f"sigma, k_max) of the stored sigma_{axis}")
+            elif adapted and (k < np.minimum(effective_floor(profile), learnt)
+                              * (1 - 1e-6)).any():
+                problems.append(f"k_{axis} of an adapted model falls below the profile's "
+                                f"floor k_floor = {effective_floor(profile)!r} N/m")
         c = getattr(schedule, f"c_{axis}")
         if not np.allclose(c, damping(k, profile.tau), rtol=1e-6, atol=0.0):
             problems.append(f"c_{axis} is not tau k of the stored stiffness")
