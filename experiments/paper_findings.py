@@ -6,7 +6,12 @@ alone, fit (default rule), run N assisted patients (one seed each), and the wors
 the totals. Usage (from the repository root):
 
     python experiments/paper_findings.py [--demo-seeds 5] [--patients 20] [--rise-limit 2000]
-        [--task sample_data/task_two_gaps.yaml]
+        [--task sample_data/task_two_gaps.yaml] [--k-rule cv|bic] [--tune-runs N]
+
+``--k-rule`` chooses K as ``rlfd fit --k-rule`` does (cv: held-out demonstrations, the
+default; bic: the paper's). With ``--tune-runs N`` each model first goes through
+``rlfd check --tune`` with N runs (seed 0), and the assisted and worst-case runs use the
+settings it found, as ``rlfd assist`` does after a passing check: the whole rlfd workflow.
 
 The task decides the handle: the sample task's is a 5 mm-radius disc between 1 mm walls;
 collisions and the smallest clearance to each wall (mm) are computed for the disc.
@@ -25,6 +30,7 @@ from rlfd_cli.files.session import read_session
 from rlfd_cli.files.task import load_task
 from rlfd_cli.model.pipeline import FitOptions
 from rlfd_cli.workflow.assisting import AssistOptions, assist_session
+from rlfd_cli.workflow.checking import CheckOptions, check_session
 from rlfd_cli.workflow.fitting import fit_session
 from rlfd_cli.workflow.recording import record_simulated
 
@@ -58,7 +64,8 @@ def min_clearance(summaries) -> dict[str, float]:
     return out
 
 
-def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_file: Path) -> dict:
+def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_file: Path,
+             k_rule: str = "cv", tune_runs: int = 0) -> dict:
     profile = load_profile(ROOT / "profiles" / "paper.yaml")
     task = load_task(task_file)
     session = folder / f"seed{seed}.h5"
@@ -66,7 +73,13 @@ def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_fil
     alone = record_simulated(session, profile, task, trials=3, seed=seed, unassisted=True,
                              argv=argv)
     record_simulated(session, profile, task, trials=5, seed=seed, unassisted=False, argv=argv)
-    fitted = fit_session(session, None, FitOptions(), argv)
+    fitted = fit_session(session, None, FitOptions(k_rule=k_rule), argv)
+    tuned = None
+    if tune_runs:
+        outcome = check_session(session, CheckOptions(runs=tune_runs), argv, tune=True)
+        tune = outcome.doc["tune"]
+        tuned = (f"{tune['after']['description']} "
+                 f"({'passes' if tune['found'] else 'none passes'})")
     assisted = assist_session(session, AssistOptions(trials=patients, seed=seed), argv)
     worst = assist_session(session, AssistOptions(seed=seed, worst_case=True), argv)
     limited = assist_session(session, AssistOptions(seed=seed, worst_case=True,
@@ -75,7 +88,7 @@ def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_fil
         schedule = reader.model().schedule
     gaps = stiffness_at_gaps(schedule, task.task)
     return {
-        "seed": seed, "K": fitted.result.gmm.n_components,
+        "seed": seed, "K": fitted.result.gmm.n_components, "tuned": tuned,
         "alone_success": sum(a.success for a in alone), "alone_n": len(alone),
         "alone_collisions": sum(a.collisions for a in alone),
         "alone_missed_b": sum(a.final_distance > task.task.goal.tolerance for a in alone),
@@ -97,11 +110,15 @@ def main() -> None:
     parser.add_argument("--patients", type=int, default=20)
     parser.add_argument("--rise-limit", type=float, default=2000.0, help="N/m/s")
     parser.add_argument("--task", type=Path, default=ROOT / "sample_data" / "task_two_gaps.yaml")
+    parser.add_argument("--k-rule", choices=("cv", "bic"), default="cv")
+    parser.add_argument("--tune-runs", type=int, default=0,
+                        help="runs of rlfd check --tune per model before assisting (0: off)")
     args = parser.parse_args()
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.demo_seeds):
-            rows.append(one_seed(seed, args.patients, args.rise_limit, Path(tmp), args.task))
+            rows.append(one_seed(seed, args.patients, args.rise_limit, Path(tmp), args.task,
+                                 args.k_rule, args.tune_runs))
     print(f"{'seed':>4} {'K':>2} | alone: ok coll missB | assisted ok/n coll | "
           f"k_t C/D/wide [N/m]  | k_n C/D/wide [N/m]  | worst coll (goal) | "
           f"rise-limited {args.rise_limit:g} N/m/s")
@@ -130,8 +147,11 @@ def main() -> None:
     print(f"worst case collisions: {sum(sum(r['worst_collisions']) for r in rows)}/"
           f"{4 * len(rows)} runs without the rise limit, "
           f"{sum(sum(r['limited_collisions']) for r in rows)}/{4 * len(rows)} with it")
+    if args.tune_runs:
+        print("rlfd check --tune per model: " + " | ".join(
+            f"seed {r['seed']}: {r['tuned']}" for r in rows))
     task = load_task(args.task).task
-    print(f"handle radius {task.handle_radius * 1000:g} mm, wall thickness "
+    print(f"k rule {args.k_rule}; handle radius {task.handle_radius * 1000:g} mm, wall thickness "
           f"{task.wall_thickness * 1000:g} mm; assisted runs with a collision: "
           f"{sum(r['assisted_colliding'] for r in rows)}/{n_assisted}")
     for key, title in (("assisted_clearance", "assisted"), ("worst_clearance", "worst case")):

@@ -173,6 +173,11 @@ def test_check_end_to_end_json_exit_codes_inspect_and_replay(session: Path) -> N
     for gap, value in worst["min_clearance_m"].items():
         assert replayed["min_clearance_m"][gap] == pytest.approx(value, abs=1e-12)
     assert replayed["push"] == worst["push"]
+    # the stored replay is a valid run for every reader (verify, inspect, report)
+    verified = run_cli("inspect", session, "--verify", "--json")
+    assert verified.returncode == 0, verified.stderr
+    runs = json.loads(verified.stdout)["assistance"]
+    assert runs[-1]["name"] == replayed["run"] and runs[-1]["mode"] == "check_replay"
 
 
 def test_assist_warns_refuses_and_uses_the_checked_settings(session: Path) -> None:

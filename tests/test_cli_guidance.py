@@ -20,8 +20,8 @@ from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data" / "session.h5"
-COMMANDS = [["record"], ["fit"], ["inspect"], ["assist"], ["report"], ["demo"], ["export"],
-            ["profile", "validate"]]
+COMMANDS = [["record"], ["fit"], ["inspect"], ["assist"], ["check"], ["report"], ["demo"],
+            ["export"], ["practise"], ["adapt"], ["history"], ["profile", "validate"]]
 
 
 def env(**extra: str) -> dict[str, str]:
@@ -67,7 +67,9 @@ def test_quiet_and_verbose_before_or_after_the_subcommand(tmp_path):
     assert "safety event(s) stored with the run" in verbose.stderr
     quiet = run_cli("-q", "assist", session, "--trials", "1")
     assert quiet.returncode == 0, quiet.stderr
-    assert quiet.stderr == ""
+    # -q drops progress, not warnings (the sample model has no passing rlfd check)
+    assert quiet.stderr.splitlines() == ["warning: model fit_001 has no check: this model "
+                                         "has no passing safety check; run rlfd check"]
     assert "reached B" in quiet.stdout  # data still goes to stdout
 
 

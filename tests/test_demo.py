@@ -146,13 +146,14 @@ def test_demo_refuses_a_folder_whose_profile_differs_from_the_default(tmp_path):
 
 
 def test_demo_prints_each_step_to_stderr_and_says_what_to_open_first(demo):
-    steps = re.findall(r"^\[(\d)/6\] (.+) \.\.\.$", demo.stderr, re.MULTILINE)
-    assert [int(n) for n, _ in steps] == [1, 2, 3, 4, 5, 6], demo.stderr
+    steps = re.findall(r"^\[(\d)/7\] (.+) \.\.\.$", demo.stderr, re.MULTILINE)
+    assert [int(n) for n, _ in steps] == [1, 2, 3, 4, 5, 6, 7], demo.stderr
+    assert "checking the model's safety" in steps[3][1]
     assert "writing the report" in steps[-1][1]
-    assert len(re.findall(r"^      .+ \(\d+\.\d s\)$", demo.stderr, re.MULTILINE)) == 6
+    assert len(re.findall(r"^      .+ \(\d+\.\d s\)$", demo.stderr, re.MULTILINE)) == 7
     assert f"Open first: {demo.folder / 'session.pdf'} (page 1 is the verdict" in demo.stdout
     total = float(re.match(r"(\d+\.\d) s in all", line(demo.stdout, "time"))[1])
-    parts = [float(x) for x in re.findall(r"(?:record|fit|assist|report) (\d+\.\d) s",
+    parts = [float(x) for x in re.findall(r"(?:record|fit|check|assist|report) (\d+\.\d) s",
                                           line(demo.stdout, "time"))]
     assert total >= sum(parts) - 0.5  # the total is the whole command, steps included
 

@@ -39,12 +39,16 @@ RUN_TABLE_TITLE = "Trials and runs"
 FIGURE_TITLES = ("Fig. 7 -", "Fig. 8 -", "Fig. 9 -", "Fig. 10 -")
 
 # -- helpers ----------------------------------------------------------------------------------
+def figure_title(text: str) -> str | None:
+    """The figure number of a page ("7", ...) from its title line, or None (the title may
+    not be the first line of the extracted text: axis labels can stand above it)."""
+    m = re.search(r"^\s*Fig\. (\d+) - ", text, re.MULTILINE)
+    return m[1] if m else None
+
+
 def figure_numbers(path: Path) -> list[str]:
-    """The figure number of each figure page, in page order ("7", "8", ...). The title is
-    looked for on any line of the page: pdftotext's reading order puts axis labels of a
-    figure before its title for some data."""
-    found = (re.search(r"^Fig\. (\d+) - ", t, re.MULTILINE) for t in pdf_page_texts(path))
-    return [m[1] for m in found if m]
+    """The figure number of each figure page, in page order ("7", "8", ...)."""
+    return [n for n in map(figure_title, pdf_page_texts(path)) if n]
 
 
 def temp_files(folder: Path) -> list[str]:
@@ -172,13 +176,13 @@ def test_pdf_page_count_matches_the_code_and_the_layout(report, stored):
     assert len(figure_pages) == len(expected_titles)
     for text, title in zip(figure_pages, expected_titles, strict=True):
         # (on any line: pdftotext may order axis labels before the title)
-        assert any(line.startswith(title) for line in text.splitlines()), text[:200]
+        assert any(line.strip().startswith(title) for line in text.splitlines()), text[:200]
     assert pages == 1 + continued + 3 + math.ceil(len(worst) / 4)
 
 
 def test_pdf_table_has_one_row_per_trial_and_run(report, stored):
     texts = pdf_page_texts(report.pdf)
-    table = "\n".join(t for t in texts if not t.lstrip().startswith(FIGURE_TITLES))
+    table = "\n".join(t for t in texts if figure_title(t) is None)
     expected: dict[str, int] = {}
     for kind in ("demonstrations", "unassisted"):
         for name in stored[kind]:
@@ -203,7 +207,7 @@ def test_pdf_pages_render_and_are_not_blank(report, tmp_path):
     for number, (rgb, text) in enumerate(zip(images, texts, strict=True), start=1):
         ink = float((rgb.min(axis=2) < 0.9).mean())
         assert ink > 0.01, f"page {number} is (nearly) blank: {ink:.4f} of pixels not white"
-        if text.lstrip().startswith(FIGURE_TITLES):
+        if figure_title(text) is not None:
             colour = float(((rgb.max(axis=2) - rgb.min(axis=2)) > 0.25).mean())
             assert colour > 0.002, f"page {number}: no coloured curves ({colour:.4f})"
 

@@ -152,6 +152,8 @@ def workflow(tmp_path_factory):
                         "sample_data/task_two_gaps.yaml", "--trials", "5", "--seed", "1",
                         cwd=folder)
     out["fit"] = cli("fit", session, cwd=folder)
+    # the documented workflow: the model is checked (and its safety settings tuned) first
+    out["check"] = cli("check", session, "--runs", "200", "--tune", cwd=folder)
     out["assist"] = cli("assist", session, "--trials", "2", "--seed", "3", cwd=folder)
     out["worst"] = cli("assist", session, "--worst-case", cwd=folder)
     out["unassisted"] = cli("record", session, "--task", "sample_data/task_two_gaps.yaml",

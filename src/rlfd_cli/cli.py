@@ -79,8 +79,8 @@ EXAMPLES: dict[str, list[str]] = {
     "fit": ["rlfd fit S.h5"],
     "assist": ["rlfd assist S.h5 --trials 3 --seed 2",
                "rlfd assist S.h5 --worst-case --stiffness-rise-limit 500"],
-    "check": ["rlfd check S.h5 --runs 200 --seed 1",
-              "rlfd check S.h5 --runs 200 --tune --json"],
+    "check": ["rlfd check S.h5 --runs 300 --tune",
+              "rlfd check S.h5 --replay 0 --json"],
     "inspect": ["rlfd inspect S.h5", "rlfd inspect sample_data/session.h5 --json"],
     "report": ["rlfd report S.h5 --out reports/",
                "rlfd report S.h5 sample_data/session.h5 --out cohort/"],
@@ -123,7 +123,7 @@ def _set_verbose(ctx, param, value: bool) -> None:
 
 def _shared(
     quiet: Annotated[bool, typer.Option("-q", "--quiet", callback=_set_quiet, expose_value=False,
-                                        help="Print only data and errors (no progress).")
+                                        help="Print only data, warnings and errors (no progress).")
                      ] = False,
     verbose: Annotated[bool, typer.Option("-v", "--verbose", callback=_set_verbose,
                                           expose_value=False,

@@ -110,7 +110,7 @@ def check(
     outcome = check_session(session, options, console.COMMAND_LINE, tune=tune,
                             task_override=loaded_task,
                             progress=lambda items, n: console.progress(items, n, "simulating"),
-                            report=console.info if tune else (lambda line: None))
+                            report=console.note if tune else (lambda line: None))
     doc = outcome.doc
     if json_output:
         console.emit_json(doc)

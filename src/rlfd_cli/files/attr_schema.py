@@ -91,7 +91,7 @@ TRIAL = {"source": text, "recorded_utc": text, "n_samples": integer(2, 10**8),
          "sample_rate_hz": real(1e-6, 1e7), "seed": SEED, "run_index": INDEX,
          "task_id": text, "person": anything_json, "robot": anything_json,
          "source_sha256": text, "kind": text, "units": anything_json, **OUTCOME}
-RUN = {"mode": one_of("patient", "worst_case"),
+RUN = {"mode": one_of("patient", "worst_case", "check_replay"),
        "stop_reason": one_of("none", "force_trip", "force_missing",
                              "command_outside_workspace"),
        "stop_time_s": real(-1.0, 1e7), "safety_events": list_of(event),

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from rlfd_cli.console import info, warn
+from rlfd_cli.console import note, warn
 from rlfd_cli.control.energy import TankSettings, energy_audit
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
@@ -236,11 +236,11 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
             floor_factor = tuning.floor_factor
             if options.stiffness_rise_limit is None and tuning.stiffness_rise_limit:
                 options = replace(options, stiffness_rise_limit=tuning.stiffness_rise_limit)
-            info(f"using the settings of the passing check: {tuning.describe()}")
+            note(f"using the settings of the passing check: {tuning.describe()}")
         if passed and options.use_check_tuning and options.tank is None and checked_tank \
                 and checked_tank.enabled:
             options = replace(options, tank=checked_tank)
-            info(f"using the energy tank of the passing check ({checked_tank.t_max:g} J)")
+            note(f"using the energy tank of the passing check ({checked_tank.t_max:g} J)")
         # The limits come from one place: the model's profile, validated against its
         # documented bounds; the reader checked the schedule against it and the 1 ms period.
         profile = model.profile

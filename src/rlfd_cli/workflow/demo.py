@@ -16,12 +16,21 @@ from rlfd_cli.files.task import load_task
 from rlfd_cli.model.pipeline import FitOptions
 from rlfd_cli.report.cohort import run_batch
 from rlfd_cli.workflow.assisting import AssistOptions, assist_session
+from rlfd_cli.workflow.checking import CheckOptions, check_session
 from rlfd_cli.workflow.fitting import fit_session
 from rlfd_cli.workflow.recording import record_simulated
 
 DEMONSTRATIONS = 5
 UNASSISTED = 3
+#: Monte Carlo runs of the demo's safety check (rlfd check --tune): enough to find the
+#: settings that clear the walls on the bundled task in a few seconds; a clinical check
+#: uses rlfd check's default of 1000.
+CHECK_RUNS = 300
 ASSISTED = 3
+#: Monte Carlo runs of the demo's safety check (rlfd check --tune): enough to find the
+#: settings that clear the walls on the bundled task in a few seconds; a clinical check
+#: uses rlfd check's default of 1000.
+CHECK_RUNS = 300
 
 
 @dataclass
@@ -52,7 +61,7 @@ def _copy_default(folder: Path, name: str) -> Path:
     return target
 
 
-STEPS = 6
+STEPS = 7
 
 
 def _quiet(text: str) -> None:
@@ -61,7 +70,8 @@ def _quiet(text: str) -> None:
 
 def run_demo(folder: Path, seed: int, argv: list[str],
              say: Callable[[str], None] = _quiet) -> DemoResult:
-    """Record, fit, assist (with the worst-case test) and report, all under ``folder``.
+    """Record, fit, check (tuning the safety settings), assist (with the worst-case test)
+    and report, all under ``folder``.
     ``say`` receives one line as each step starts and one as it ends (the CLI prints them
     to stderr as they come)."""
     try:
@@ -98,6 +108,13 @@ def run_demo(folder: Path, seed: int, argv: list[str],
     t0 = begin("fitting the model (GMM, GMR) and the stiffness schedule")
     fitted = fit_session(session, None, FitOptions(seed=seed), argv)
     done("fit", t0, f"K = {fitted.result.gmm.n_components}")
+    t0 = begin(f"checking the model's safety: {CHECK_RUNS} simulated pushes and patients, "
+               "tuning the safety settings if needed")
+    check = check_session(session, CheckOptions(runs=CHECK_RUNS, seed=seed), argv, tune=True)
+    tune = check.doc["tune"]
+    done("check", t0, f"{'passed' if tune['found'] else 'FAILED'} with "
+         f"{tune['after']['description']}: {check.doc['collisions']} collision(s) in "
+         f"{CHECK_RUNS} runs")
     t0 = begin(f"assisting the simulated patient, {ASSISTED} runs")
     assisted = assist_session(session, AssistOptions(trials=ASSISTED, seed=seed), argv)
     done("assist", t0, f"{sum(r.success for r in assisted)} of {len(assisted)} reached B "
@@ -120,6 +137,8 @@ def run_demo(folder: Path, seed: int, argv: list[str],
         "K": fitted.result.gmm.n_components,
         "k_t_range_n_per_m": [float(schedule.k_t.min()), float(schedule.k_t.max())],
         "k_n_range_n_per_m": [float(schedule.k_n.min()), float(schedule.k_n.max())],
+        "check_passed": bool(tune["found"]),
+        "check_settings": tune["after"]["description"],
         "assisted": len(assisted),
         "assisted_successful": sum(r.success for r in assisted),
         "worst_case_collisions": [r.collisions for r in worst],
