@@ -686,7 +686,7 @@ def with_size_limit(extra: int) -> Callable[[Path], int]:
 # -- checks of accepted inputs -------------------------------------------------------------------
 def stored_trial(folder: Path, name: str = "new.h5") -> tuple[np.ndarray, np.ndarray]:
     with h5py.File(folder / name, "r") as h5:
-        group = h5["demonstrations/trial_001"]
+        group = h5["demonstrations/demo_001"]
         return group["t"][()], group["position"][()]
 
 
@@ -719,14 +719,14 @@ def expect_unchanged_and_output(folder: Path, out: Outcome) -> None:
 def expect_exported_elsewhere(folder: Path, out: Outcome) -> None:
     expect_unchanged_and_output(folder, out)
     outside = folder.parent / f"{folder.name}-out"
-    assert sorted(p.name for p in outside.iterdir()) == ["trial_001.csv", "trial_002.csv"]
+    assert sorted(p.name for p in outside.iterdir()) == ["demo_001.csv", "demo_002.csv"]
 
 
 def expect_link_kept_and_target_updated(folder: Path, out: Outcome) -> None:
     assert out.result.returncode == 0, out.result.stderr
     assert _s(folder).is_symlink(), "s.h5 was a symlink and is now a regular file"
     with h5py.File(folder / "real" / "s.h5", "r") as h5:
-        assert "trial_003" in h5["demonstrations"], "the link's target was not updated"
+        assert "demo_003" in h5["demonstrations"], "the link's target was not updated"
 
 
 def expect_victim_untouched(folder: Path, out: Outcome) -> None:
@@ -856,9 +856,9 @@ CASES: list[Case] = [
     session_case(
         "session-flip-trial-force",
         "verify",
-        ["/demonstrations/trial_001/force"],
+        ["/demonstrations/demo_001/force"],
         any_of=CORRUPT,
-        prepare=flip_dataset("demonstrations/trial_001/force"),
+        prepare=flip_dataset("demonstrations/demo_001/force"),
         max_lines=2,
     ),
     session_case(
@@ -897,9 +897,9 @@ CASES: list[Case] = [
     session_case(
         "session-flip-trial-t",
         "export",
-        ["/demonstrations/trial_002/t"],
+        ["/demonstrations/demo_002/t"],
         any_of=CORRUPT,
-        prepare=flip_dataset("demonstrations/trial_002/t"),
+        prepare=flip_dataset("demonstrations/demo_002/t"),
     ),
     session_case(
         "session-flip-audit-entry",
@@ -911,16 +911,16 @@ CASES: list[Case] = [
     session_case(
         "session-checksum-attribute-edited",
         "verify",
-        ["checksum mismatch", "/demonstrations/trial_001/position"],
-        prepare=set_attr("demonstrations/trial_001/position", "sha256", "0" * 64),
+        ["checksum mismatch", "/demonstrations/demo_001/position"],
+        prepare=set_attr("demonstrations/demo_001/position", "sha256", "0" * 64),
         max_lines=2,
     ),
     session_case(
         "session-flip-trial-record",
         "record",
-        ["/demonstrations/trial_001/t"],
+        ["/demonstrations/demo_001/t"],
         any_of=CORRUPT,
-        prepare=flip_dataset("demonstrations/trial_001/t"),
+        prepare=flip_dataset("demonstrations/demo_001/t"),
     ),
     # == sessions: bits flipped in HDF5 metadata ==================================================
     session_case(
@@ -991,26 +991,26 @@ CASES: list[Case] = [
     session_case(
         "session-flip-dataspace-dims",
         "inspect",
-        ["/demonstrations/trial_001/t"],
-        prepare=flip_at(message_offset("demonstrations/trial_001/t", MSG_DATASPACE, 8 + 4), 0x01),
+        ["/demonstrations/demo_001/t"],
+        prepare=flip_at(message_offset("demonstrations/demo_001/t", MSG_DATASPACE, 8 + 4), 0x01),
     ),
     session_case(
         "session-flip-message-type",
         "fit",
-        ["/demonstrations/trial_001/t"],
-        prepare=flip_at(message_offset("demonstrations/trial_001/t", MSG_DATASPACE, -8), 0x02),
+        ["/demonstrations/demo_001/t"],
+        prepare=flip_at(message_offset("demonstrations/demo_001/t", MSG_DATASPACE, -8), 0x02),
     ),
     session_case(
         "session-flip-filter-pipeline",
         "export",
-        ["/demonstrations/trial_001/t", "cannot read"],
-        prepare=flip_at(message_offset("demonstrations/trial_001/t", MSG_FILTERS, 8), 0x01),
+        ["/demonstrations/demo_001/t", "cannot read"],
+        prepare=flip_at(message_offset("demonstrations/demo_001/t", MSG_FILTERS, 8), 0x01),
     ),
     session_case(
         "session-flip-datatype-class",
         "verify",
-        ["/demonstrations/trial_001/t"],
-        prepare=flip_at(message_offset("demonstrations/trial_001/t", MSG_DATATYPE), 0x01),
+        ["/demonstrations/demo_001/t"],
+        prepare=flip_at(message_offset("demonstrations/demo_001/t", MSG_DATATYPE), 0x01),
         max_lines=2,
     ),
     session_case(
@@ -1048,8 +1048,8 @@ CASES: list[Case] = [
     *matrix(
         "session-no-trial-t",
         "inspect fit export",
-        ["missing dataset /demonstrations/trial_001/t"],
-        prepare=delete("demonstrations/trial_001/t"),
+        ["missing dataset /demonstrations/demo_001/t"],
+        prepare=delete("demonstrations/demo_001/t"),
     ),
     *matrix(
         "session-no-schedule-k-t",
@@ -1091,44 +1091,44 @@ CASES: list[Case] = [
     session_case(
         "session-position-three-columns",
         "fit",
-        ["/demonstrations/trial_001/position"],
+        ["/demonstrations/demo_001/position"],
         any_of=["(..., 2)", SWAPPED],
-        prepare=rewrite("demonstrations/trial_001/position", lambda a: np.hstack([a, a[:, :1]])),
+        prepare=rewrite("demonstrations/demo_001/position", lambda a: np.hstack([a, a[:, :1]])),
     ),
     session_case(
         "session-t-two-columns",
         "export",
-        ["/demonstrations/trial_001/t"],
+        ["/demonstrations/demo_001/t"],
         any_of=["expected 1 dims", SWAPPED],
-        prepare=rewrite("demonstrations/trial_001/t", lambda a: np.column_stack([a, a])),
+        prepare=rewrite("demonstrations/demo_001/t", lambda a: np.column_stack([a, a])),
     ),
     session_case(
         "session-t-is-text",
         "inspect",
-        ["/demonstrations/trial_001/t"],
+        ["/demonstrations/demo_001/t"],
         any_of=["expected", SWAPPED],
-        prepare=rewrite("demonstrations/trial_001/t", lambda a: "0.0,0.001"),
+        prepare=rewrite("demonstrations/demo_001/t", lambda a: "0.0,0.001"),
     ),
     session_case(
         "session-t-complex",
         "verify",
-        ["/demonstrations/trial_001/t", "complex128"],
-        prepare=rewrite("demonstrations/trial_001/t", lambda a: a.astype(complex)),
+        ["/demonstrations/demo_001/t", "complex128"],
+        prepare=rewrite("demonstrations/demo_001/t", lambda a: a.astype(complex)),
         max_lines=2,
     ),
     session_case(
         "session-t-scalar",
         "fit",
-        ["/demonstrations/trial_001/t"],
+        ["/demonstrations/demo_001/t"],
         any_of=["shape ()", SWAPPED],
-        prepare=rewrite("demonstrations/trial_001/t", lambda a: a[0]),
+        prepare=rewrite("demonstrations/demo_001/t", lambda a: a[0]),
     ),
     session_case(
         "session-t-one-short",
         "export",
-        ["/demonstrations/trial_001"],
+        ["/demonstrations/demo_001"],
         any_of=["different lengths", SWAPPED],
-        prepare=rewrite("demonstrations/trial_001/t", lambda a: a[:-1]),
+        prepare=rewrite("demonstrations/demo_001/t", lambda a: a[:-1]),
     ),
     session_case(
         "session-schedule-k-t-short",
@@ -1167,9 +1167,9 @@ CASES: list[Case] = [
     session_case(
         "session-t-nan",
         "fit",
-        ["/demonstrations/trial_001/t"],
+        ["/demonstrations/demo_001/t"],
         prepare=rewrite(
-            "demonstrations/trial_001/t", lambda a: np.where(np.arange(a.size) == 5, np.nan, a)
+            "demonstrations/demo_001/t", lambda a: np.where(np.arange(a.size) == 5, np.nan, a)
         ),
     ),
     session_case(
@@ -1233,8 +1233,8 @@ CASES: list[Case] = [
     session_case(
         "session-trial-units-not-json",
         "export",
-        ["/demonstrations/trial_001", "units"],
-        prepare=set_attr("demonstrations/trial_001", "units_json", "{oops"),
+        ["/demonstrations/demo_001", "units"],
+        prepare=set_attr("demonstrations/demo_001", "units_json", "{oops"),
     ),
     session_case(
         "session-trial-counter-text",
@@ -1384,7 +1384,7 @@ CASES: list[Case] = [
     session_case(
         "session-disk-full",
         "export",
-        ["out/trial_001.csv", "File too large"],
+        ["out/demo_001.csv", "File too large"],
         5,
         named=False,
         fsize=lambda folder: 100_000,

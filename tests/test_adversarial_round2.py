@@ -168,14 +168,14 @@ def add_external_link(target: str, *, fifo: bool = False):
         else:
             shutil.copyfile(_s(folder), folder / target)
         with h5py.File(_s(folder), "r+") as h5:
-            h5["demonstrations/trial_001/extra"] = h5py.ExternalLink(target, "/profile/yaml")
+            h5["demonstrations/demo_001/extra"] = h5py.ExternalLink(target, "/profile/yaml")
         reseal(_s(folder))
 
     return prepare
 
 
 def add_soft_link(h5: h5py.File) -> None:
-    h5["demonstrations/trial_001/alias"] = h5py.SoftLink("/demonstrations/trial_001/t")
+    h5["demonstrations/demo_001/alias"] = h5py.SoftLink("/demonstrations/demo_001/t")
 
 
 def add_virtual(source: str, *, fifo: bool):
@@ -188,7 +188,7 @@ def add_virtual(source: str, *, fifo: bool):
         with h5py.File(_s(folder), "r+") as h5:
             layout = h5py.VirtualLayout(shape=(10,), dtype="f8")
             layout[:] = h5py.VirtualSource(source, "data", shape=(10,))
-            ds = h5["demonstrations/trial_001"].create_virtual_dataset("virtual", layout)
+            ds = h5["demonstrations/demo_001"].create_virtual_dataset("virtual", layout)
             ds.attrs["units"] = "s"
             ds.attrs["sha256"] = array_digest(np.zeros(10))
         reseal(_s(folder))
@@ -199,7 +199,7 @@ def add_virtual(source: str, *, fifo: bool):
 def add_external_storage(folder: Path) -> None:
     (folder / "raw.bin").write_bytes(np.zeros(10).tobytes())
     with h5py.File(_s(folder), "r+") as h5:
-        ds = h5["demonstrations/trial_001"].create_dataset(
+        ds = h5["demonstrations/demo_001"].create_dataset(
             "raw", shape=(10,), dtype="<f8", external=[("raw.bin", 0, 80)])
         ds.attrs["units"] = "s"
         ds.attrs["sha256"] = array_digest(np.zeros(10))
@@ -208,7 +208,7 @@ def add_external_storage(folder: Path) -> None:
 
 def add_unallocated(shape: tuple[int, ...], **kw):
     def edit(h5: h5py.File) -> None:
-        ds = h5["demonstrations/trial_001"].create_dataset("declared", shape=shape,
+        ds = h5["demonstrations/demo_001"].create_dataset("declared", shape=shape,
                                                            dtype="f8", **kw)
         ds.attrs["units"] = "m"
         ds.attrs["sha256"] = "0" * 64
@@ -343,7 +343,7 @@ CLASS3 = [  # not self-contained, lying about size, odd attribute contents
     *matrix("3-files", "unknown-stop-reason", EVERY, ["stop_reason"],
             set_attr("assistance/run_001", "stop_reason", "rm -rf")),
     *matrix("3-files", "n-samples-disagrees", EVERY, ["n_samples"],
-            set_attr("demonstrations/trial_001", "n_samples", 7)),
+            set_attr("demonstrations/demo_001", "n_samples", 7)),
     *matrix("3-files", "run-time-reversed", "verify assist report", ["/assistance/run_001/t"],
             rewrite("assistance/run_001/t", lambda t: t[::-1].copy())),
     *matrix("3-files", "audit-count-not-a-number", "verify assist", ["audit_entries"],
@@ -374,13 +374,13 @@ def export_round_trips(folder: Path, out: Outcome) -> None:
     """Exported epoch-clock times import back bit for bit (into a new session)."""
     assert out.result.returncode == 0, out.result.stderr
     again = adv.run_limited(["record", "again.h5", "--profile", str(adv.PAPER_PROFILE),
-                             "--from-csv", "csv/trial_001.csv"], folder)
+                             "--from-csv", "csv/demo_001.csv"], folder)
     assert again.returncode == 0, again.stderr
     with h5py.File(folder / "e.h5", "r") as a, h5py.File(folder / "again.h5", "r") as b:
         for key in ("t", "position"):
-            np.testing.assert_array_equal(a[f"demonstrations/trial_001/{key}"][()],
-                                          b[f"demonstrations/trial_001/{key}"][()])
-    t = np.loadtxt(folder / "csv" / "trial_001.csv", delimiter=",", skiprows=1)[:, 0]
+            np.testing.assert_array_equal(a[f"demonstrations/demo_001/{key}"][()],
+                                          b[f"demonstrations/demo_001/{key}"][()])
+    t = np.loadtxt(folder / "csv" / "demo_001.csv", delimiter=",", skiprows=1)[:, 0]
     assert (np.diff(t) > 0).all()
 
 
@@ -394,7 +394,7 @@ def audit_escapes_name(folder: Path, out: Outcome) -> None:
     assert out.result.returncode == 0, out.result.stderr
     with h5py.File(folder / "u.h5", "r") as h5:
         entry = json.loads(h5["audit"][0])
-        source = h5["demonstrations/trial_001"].attrs["source"]
+        source = h5["demonstrations/demo_001"].attrs["source"]
     assert any("\\xff" in a for a in entry["argv"]), entry["argv"]
     assert "\\xff" in (source.decode() if isinstance(source, bytes) else source)
 

@@ -77,13 +77,13 @@ def test_record_output(workflow):
     assert rec1.returncode == 0, rec1.stderr
     lines = rec1.stdout.strip().splitlines()
     assert len(lines) == 2
-    assert lines[0].startswith(f"{workflow['session']}: trial_001 <- trial1.csv: 201 samples")
-    assert "trial_002 <- trial2.csv" in lines[1] and "100 Hz" in lines[1]
+    assert lines[0].startswith(f"{workflow['session']}: demo_001 <- trial1.csv: 201 samples")
+    assert "demo_002 <- trial2.csv" in lines[1] and "100 Hz" in lines[1]
     assert rec2.returncode == 0, rec2.stderr
     doc = json.loads(rec2.stdout)
     assert doc["session"] == str(workflow["session"])
     (trial,) = doc["trials"]
-    assert trial["name"] == "trial_003" and trial["n_samples"] == 201
+    assert trial["name"] == "demo_003" and trial["n_samples"] == 201
     assert trial["duration"] == pytest.approx(2.0)
     assert trial["sample_rate_hz"] == pytest.approx(100.0)
 
@@ -93,7 +93,7 @@ def test_fit_json(workflow):
     assert fit.returncode == 0, fit.stderr
     doc = json.loads(fit.stdout)
     assert doc["fit_id"] == "fit_001"
-    assert doc["trials"] == ["trial_001", "trial_002", "trial_003"]
+    assert doc["trials"] == ["demo_001", "demo_002", "demo_003"]
     assert [row["K"] for row in doc["bic"]] == [1, 2, 3, 4, 5]
     assert 1 <= doc["K"] <= 5
     assert doc["n_samples"] == 603 and doc["n_fit_samples"] == 3 * 51
@@ -133,10 +133,10 @@ def test_inspect_json_and_plots(workflow):
                 "rlfd_version", "profile", "trials", "unassisted", "model", "model_history",
                 "assistance", "audit", "warnings", "figures"):
         assert key in doc, key
-    assert doc["format"] == "rlfd-session" and doc["format_version"] == 1
+    assert doc["format"] == "rlfd-session" and doc["format_version"] == 2
     assert doc["patient_id"] == "P-0001" and doc["rlfd_version"] == __version__
     assert doc["profile"]["k_max"] == 1800.0
-    assert [t["name"] for t in doc["trials"]] == ["trial_001", "trial_002", "trial_003"]
+    assert [t["name"] for t in doc["trials"]] == ["demo_001", "demo_002", "demo_003"]
     for t in doc["trials"]:
         assert t["duration_s"] == pytest.approx(2.0) and t["n_samples"] == 201
         assert t["has_force"] is False and t["source"].startswith("csv:trial")

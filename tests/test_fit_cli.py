@@ -42,7 +42,7 @@ def test_fit_stores_the_rule_scores_and_coverage(session):
                for r in rows)
     cov = doc["heldout_coverage"]
     assert cov["K"] == doc["K"]
-    assert list(cov["per_trial"]) == ["trial_001", "trial_002", "trial_003", "trial_004"]
+    assert list(cov["per_trial"]) == ["demo_001", "demo_002", "demo_003", "demo_004"]
     assert cov["min"] <= cov["mean"] <= 1.0
     with h5py.File(session, "r") as h5:
         g = h5["model"]["gmm"]
@@ -74,22 +74,22 @@ def test_refit_warns_it_replaces_the_model_and_bic_rule(session):
 
 
 def test_trials_and_exclude_choose_the_demonstrations(session):
-    doc, err = fit_json(session, "--trials", "trial_001,trial_003,trial_004")
-    assert doc["trials"] == ["trial_001", "trial_003", "trial_004"]
+    doc, err = fit_json(session, "--trials", "demo_001,demo_003,demo_004")
+    assert doc["trials"] == ["demo_001", "demo_003", "demo_004"]
     assert "fewer than 3" not in err
-    doc, err = fit_json(session, "--exclude", "trial_002,trial_004")
-    assert doc["trials"] == ["trial_001", "trial_003"]
+    doc, err = fit_json(session, "--exclude", "demo_002,demo_004")
+    assert doc["trials"] == ["demo_001", "demo_003"]
     assert "only 2 demonstrations" in err
     with h5py.File(session, "r") as h5:
-        assert json.loads(h5["model"]["gmm"].attrs["trials_json"]) == ["trial_001",
-                                                                        "trial_003"]
+        assert json.loads(h5["model"]["gmm"].attrs["trials_json"]) == ["demo_001",
+                                                                        "demo_003"]
 
 
 @pytest.mark.parametrize("args,fragment", [
-    (["--trials", "trial_001,trial_009"], "--trials: no demonstration trial_009"),
+    (["--trials", "demo_001,demo_009"], "--trials: no demonstration demo_009"),
     (["--exclude", "nope"], "--exclude: no demonstration nope"),
     (["--trials", ","], "--trials: ',' names no demonstration"),
-    (["--exclude", "trial_001,trial_002,trial_003"], "1 demonstration(s) selected"),
+    (["--exclude", "demo_001,demo_002,demo_003"], "1 demonstration(s) selected"),
     (["--k-rule", "aic"], "--k-rule: 'aic' is not cv or bic"),
     (["--ends", "flat"], "--ends: 'flat' is not blend, pad or none"),
 ])

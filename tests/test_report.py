@@ -320,7 +320,7 @@ def _expected_metrics(t, position, force, task, model, k_t=None, k_n=None) -> di
 
 @pytest.mark.parametrize("group, name", [
     ("assisted", "run_001"), ("assisted", "run_002"), ("worst_case", "run_004"),
-    ("demonstrations", "trial_003"), ("unassisted", "trial_002")])
+    ("demonstrations", "demo_003"), ("unassisted", "alone_002")])
 def test_json_metrics_match_an_independent_recomputation(report, stored, group, name):
     (entry,) = [e for e in report.doc[group] if e["name"] == name]
     if group in ("assisted", "worst_case"):
@@ -593,7 +593,7 @@ def test_same_file_name_in_two_folders_gets_two_outputs(json_only_batch, small_s
         assert doc["session"]["file"] == str(source)
         with h5py.File(source, "r") as h5:
             assert doc["session"]["session_id"] == text_attr(h5.attrs["session_id"])
-            first = h5["demonstrations/trial_001/position"][()]
+            first = h5["demonstrations/demo_001/position"][()]
         length = float(np.sum(np.hypot(*np.diff(first, axis=0).T)))
         assert doc["demonstrations"][0]["metrics"]["path_length_m"] == pytest.approx(
             length, rel=0, abs=1e-12)

@@ -80,8 +80,9 @@ def test_sample_session_opens_and_verifies():
         h5.visititems(lambda n, o: datasets.append(n) if isinstance(o, h5py.Dataset)
                       and n != "audit" else None)
     assert doc["verify"]["datasets_checked"] == len(datasets)
-    assert [t["name"] for t in doc["trials"]] == [f"trial_00{i}" for i in range(1, 6)]
-    assert [t["name"] for t in doc["unassisted"]] == ["trial_001", "trial_002"]
+    demo, alone = ("trial", "trial") if doc["format_version"] == 1 else ("demo", "alone")
+    assert [t["name"] for t in doc["trials"]] == [f"{demo}_00{i}" for i in range(1, 6)]
+    assert [t["name"] for t in doc["unassisted"]] == [f"{alone}_001", f"{alone}_002"]
     assert [r["name"] for r in doc["assistance"]] == ["run_001", "run_002"]
     assert doc["model"]["fit_id"] == "fit_001" and doc["warnings"] == []
     assert snapshot(SAMPLE, ignore_locks=False) == before  # inspect wrote nothing, no lock
@@ -200,7 +201,7 @@ def test_regenerating_the_sample_gives_the_same_model(regenerated):
     assert new["K"] == old["K"]
     assert new["fit_id"] == old["fit_id"] == "fit_001"
     assert new["fit"] == old["fit"]
-    assert json.loads(new["fit"]["trials_json"]) == [f"trial_00{i}" for i in range(1, 6)]
+    assert json.loads(new["fit"]["trials_json"]) == [f"demo_00{i}" for i in range(1, 6)]
     np.testing.assert_array_equal(new["t"], old["t"])
     np.testing.assert_allclose(new["weights"], old["weights"], rtol=0, atol=1e-6)
     np.testing.assert_allclose(new["means"][:, 0], old["means"][:, 0], rtol=0, atol=1e-6)
@@ -305,9 +306,11 @@ def test_export_refuses_to_overwrite_existing_csvs(exported):
 
 def test_export_with_one_clashing_file_writes_nothing(tmp_path):
     """All targets are checked before the first is written: no partial export."""
-    (tmp_path / "trial_003.csv").write_text("mine\n", encoding="utf-8")
+    with h5py.File(SESSION, "r") as h5:
+        name = "demo-trial_003.csv" if h5.attrs["format_version"] == 1 else "demo_003.csv"
+    (tmp_path / name).write_text("mine\n", encoding="utf-8")
     before = snapshot(tmp_path, ignore_locks=False)
     done = run_cli("export", SESSION, "--out", tmp_path)
     assert done.returncode == 2, done.stderr
-    assert str(tmp_path / "trial_003.csv") in done.stderr
+    assert str(tmp_path / name) in done.stderr
     assert snapshot(tmp_path, ignore_locks=False) == before

@@ -81,7 +81,7 @@ def test_trials_round_trip_exactly(tmp_path):
                  for d in demos]
         names.append(add_trial(h5, DEMONSTRATIONS, no_force.t, no_force.position, None,
                                {"note": "ü", "tags": ["a", "b"]}))
-    assert names == ["trial_001", "trial_002", "trial_003"]
+    assert names == ["demo_001", "demo_002", "demo_003"]
     with read_session(path) as r:
         assert r.trial_names() == names
         for d, name in zip(demos, names, strict=False):
@@ -90,7 +90,7 @@ def test_trials_round_trip_exactly(tmp_path):
             np.testing.assert_array_equal(tr.position, d.position)
             np.testing.assert_array_equal(tr.force, d.force)
             assert tr.t.dtype == np.float64 and tr.attrs["source"] == "x"
-        tr = r.trial("trial_003")
+        tr = r.trial("demo_003")
         assert tr.force is None
         np.testing.assert_array_equal(tr.position, no_force.position)
         assert tr.attrs["note"] == "ü" and tr.attrs["tags"] == ["a", "b"]
@@ -98,15 +98,15 @@ def test_trials_round_trip_exactly(tmp_path):
         assert r.attrs["format"] == FORMAT and r.attrs["format_version"] == FORMAT_VERSION
         assert r.attrs["patient_id"] == "P1"
         h5 = r.h5
-        assert h5["demonstrations/trial_001/t"].attrs["units"] == "s"
-        assert h5["demonstrations/trial_001/position"].attrs["units"] == "m"
-        assert h5["demonstrations/trial_001/force"].attrs["units"] == "N"
+        assert h5["demonstrations/demo_001/t"].attrs["units"] == "s"
+        assert h5["demonstrations/demo_001/position"].attrs["units"] == "m"
+        assert h5["demonstrations/demo_001/force"].attrs["units"] == "N"
         # The stored checksum is the sha256 of "<dtype>|<shape>|" and the little-endian bytes
         # (docs/session-format.md), computed here anew.
         import hashlib
         raw = np.ascontiguousarray(demos[0].position, dtype="<f8").tobytes()
         head = f"<f8|{demos[0].position.shape}|".encode()
-        assert (h5["demonstrations/trial_001/position"].attrs["sha256"]
+        assert (h5["demonstrations/demo_001/position"].attrs["sha256"]
                 == hashlib.sha256(head + raw).hexdigest())
 
 
@@ -117,7 +117,7 @@ def test_model_and_run_round_trip_exactly(session):
                                                     else (50,)) for k in RUN_UNITS}
     run_arrays["t"] = np.arange(50) * 1e-3  # a run's ticks (the reader checks they increase)
     with SessionWriter(session, ARGV) as w, w.change("fit", "hand model") as h5:
-        fit_id = write_model(h5, gmm, sel, sched, {"trials": ["trial_001"], "seed": 7},
+        fit_id = write_model(h5, gmm, sel, sched, {"trials": ["demo_001"], "seed": 7},
                              loaded.profile, loaded.text, loaded.source)
         run = add_run(h5, run_arrays, {"mode": "patient", "success": True, "run_index": 0,
                                        "stop_reason": "none", "fit_id": "fit_001"})
@@ -134,7 +134,7 @@ def test_model_and_run_round_trip_exactly(session):
             np.testing.assert_array_equal(getattr(m.schedule, name), getattr(sched, name))
             assert r.h5[f"model/schedule/{name}"].attrs["units"] == SCHEDULE_UNITS[name]
         assert (m.schedule.f_max, m.schedule.k_max, m.schedule.tau) == (10.0, 1800.0, 0.15)
-        assert m.attrs["fit_id"] == "fit_001" and m.attrs["trials"] == ["trial_001"]
+        assert m.attrs["fit_id"] == "fit_001" and m.attrs["trials"] == ["demo_001"]
         assert m.attrs["seed"] == 7
         assert m.profile_yaml == loaded.text
         stored = r.run("run_001")
@@ -154,8 +154,8 @@ def test_profile_snapshot_is_stored(session):
 
 
 # -- checksums -------------------------------------------------------------------------------
-@pytest.mark.parametrize("dataset", ["demonstrations/trial_002/position",
-                                     "demonstrations/trial_001/t"])
+@pytest.mark.parametrize("dataset", ["demonstrations/demo_002/position",
+                                     "demonstrations/demo_001/t"])
 def test_flipped_trial_byte_is_detected(session, dataset):
     flip_byte(session, dataset)
     with read_session(session) as r:
@@ -186,11 +186,11 @@ def test_flipped_model_byte_is_detected_and_cli_verify_exits_4(session):
 
 def test_missing_checksum_attribute_is_an_integrity_error(session):
     with h5py.File(session, "r+") as h5:
-        del h5["demonstrations/trial_001/t"].attrs["sha256"]
+        del h5["demonstrations/demo_001/t"].attrs["sha256"]
     # Removing the checksum changes the attributes, which their seal catches first.
     with read_session(session) as r, pytest.raises(
             IntegrityError, match=r"no checksum|checksum mismatch in the attributes"):
-        r.trial("trial_001")
+        r.trial("demo_001")
 
 
 def test_checksum_helpers_are_sha256():
@@ -287,19 +287,19 @@ def test_record_twice_appends(tmp_path):
     path = tmp_path / "s.h5"
     first = import_csv_trials(path, [a], profile, ["rlfd"])
     second = import_csv_trials(path, [b], None, ["rlfd"])
-    assert [t.name for t in first] == ["trial_001"]
-    assert [t.name for t in second] == ["trial_002"]
+    assert [t.name for t in first] == ["demo_001"]
+    assert [t.name for t in second] == ["demo_002"]
     with read_session(path) as r:
-        assert r.trial_names() == ["trial_001", "trial_002"]
-        assert r.trial("trial_001").attrs["source"] == f"csv:{a.name}"
-        assert r.trial("trial_002").attrs["source"] == f"csv:{b.name}"
+        assert r.trial_names() == ["demo_001", "demo_002"]
+        assert r.trial("demo_001").attrs["source"] == f"csv:{a.name}"
+        assert r.trial("demo_002").attrs["source"] == f"csv:{b.name}"
         assert len(r.audit()) == 2
 
 
 def test_same_csv_twice_is_refused_and_file_unchanged(session):
     csv = session.parent / "csv" / "trial2.csv"
     before = file_bytes(session)
-    with pytest.raises(InputError, match=r"already recorded .* as trial_002"):
+    with pytest.raises(InputError, match=r"already recorded .* as demo_002"):
         import_csv_trials(session, [csv], None, ["rlfd"])
     copy = session.parent / "copy.csv"
     copy.write_bytes(csv.read_bytes())
@@ -318,11 +318,11 @@ def test_same_csv_twice_in_one_command(tmp_path):
 
 def test_trial_numbers_are_never_reused(session):
     with h5py.File(session, "r+") as h5:  # simulate a trial removed by some other tool
-        del h5["demonstrations/trial_003"]
+        del h5["demonstrations/demo_003"]
     demo = make_demos(1, duration=0.3, seed=8)[0]
     with SessionWriter(session, ARGV) as w, w.change("record", "x") as h5:
         name = add_trial(h5, DEMONSTRATIONS, demo.t, demo.position, None, {})
-    assert name == "trial_004"
+    assert name == "demo_004"
 
 
 def test_invalid_csv_among_valid_writes_nothing(session, tmp_path):
@@ -536,12 +536,12 @@ def test_summary_warnings_follow_the_session_state(tmp_path):
         doc = session_summary(r)
     warnings = doc["warnings"]
     assert not any("only" in w and "demonstration(s)" in w for w in warnings)
-    assert any("does not use trial_004" in w for w in warnings)
+    assert any("does not use demo_004" in w for w in warnings)
     # Durations 1.0, 1.0, 1.6, 1.0 s: (max - min) / mean = 0.6 / 1.15 = 52%.
     assert any("durations differ by 52%" in w for w in warnings), warnings
     assert not any("below 100 Hz" in w for w in warnings)
     assert [t["sample_rate_hz"] for t in doc["trials"]] == pytest.approx([200.0] * 4)
-    assert doc["model"]["trials"] == ["trial_001", "trial_002", "trial_003"]
+    assert doc["model"]["trials"] == ["demo_001", "demo_002", "demo_003"]
 
 
 def test_capped_share_and_json_of_non_finite():

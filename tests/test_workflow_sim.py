@@ -244,8 +244,8 @@ def test_inspect_verify_json_reports_six_runs(workflow):
 def test_unassisted_trials_recorded_and_fail(workflow):
     path, out = workflow
     with h5py.File(path, "r") as h5:
-        assert sorted(h5["unassisted"]) == ["trial_001", "trial_002"]
-        for name in ("trial_001", "trial_002"):
+        assert sorted(h5["unassisted"]) == ["alone_001", "alone_002"]
+        for name in ("alone_001", "alone_002"):
             group = h5["unassisted"][name]
             assert group.attrs["source"] == "simulator:patient-alone"
             assert not bool(group.attrs["success"])

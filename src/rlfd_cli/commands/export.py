@@ -12,6 +12,16 @@ from rlfd_cli import console
 from rlfd_cli.errors import InputError, StorageError
 
 
+def export_file_name(kind: str, name: str) -> str:
+    """``<name>.csv``; a version-1 trial name (``trial_<n>``, the same in both kinds) gets
+    its kind as a prefix, so exports of different kinds never clash."""
+    from rlfd_cli.files.session import LEGACY_TRIAL_STEM, TRIAL_STEMS
+
+    if name.startswith(f"{LEGACY_TRIAL_STEM}_") and kind in TRIAL_STEMS:
+        return f"{TRIAL_STEMS[kind]}-{name}.csv"
+    return f"{name}.csv"
+
+
 def export(
     session: Annotated[
         Path, typer.Argument(help="Session file (.h5).", show_default=False, metavar="SESSION")
@@ -46,10 +56,13 @@ def export(
 ) -> None:
     """Write SESSION's trials (or runs) as CSV files.
 
-    Each demonstration becomes <trial>.csv with columns t,x1,x2[,f1,f2] in s, m, N, every
-    value written exactly (up to 17 significant digits), so the files import back bit for
-    bit with rlfd record --from-csv. With --assisted each run becomes <run>.csv the same
-    way. Existing files are never overwritten.
+    Each demonstration becomes <name>.csv (demo_001.csv, ...; alone_001.csv with
+    --unassisted, run_001.csv with --assisted) with columns t,x1,x2[,f1,f2] in s, m, N,
+    every value written exactly (up to 17 significant digits), so the files import back
+    bit for bit with rlfd record --from-csv. The kinds never share a file name, so they
+    can go into one folder: in a version-1 session, whose trials are all trial_<n>, the
+    files are demo-trial_001.csv and alone-trial_001.csv. Existing files are never
+    overwritten.
     """
     from rlfd_cli.files.atomic import write_atomic
     from rlfd_cli.files.csv_trials import trial_csv_text
@@ -73,7 +86,7 @@ def export(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise StorageError(f"cannot create the folder: {exc.strerror}", path=out) from None
-    targets = [out / f"{name}.csv" for name, *_ in items]
+    targets = [out / export_file_name(kind, name) for name, *_ in items]
     existing = [str(p) for p in targets if p.exists()]
     if existing:
         raise InputError(f"would overwrite {existing[0]}; choose an empty folder", path=out)

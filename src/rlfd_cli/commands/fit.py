@@ -27,7 +27,8 @@ def _names(option: str, text: str | None) -> list[str] | None:
         return None
     names = [part.strip() for part in text.split(",") if part.strip()]
     if not names:
-        raise InputError(f"{option}: {text!r} names no demonstration (e.g. trial_001,trial_003)")
+        raise InputError(f"{option}: {text!r} names no demonstration (the names as stored, "
+                         "e.g. demo_001,demo_003; rlfd inspect lists them)")
     return names
 
 
@@ -72,7 +73,9 @@ def fit(
     trials: Annotated[
         str | None,
         typer.Option("--trials", metavar="A,B,...",
-                     help="Fit only these demonstrations (names as rlfd inspect lists them)."),
+                     help="Fit only these demonstrations, by their stored names as rlfd inspect "
+                     "lists them (e.g. demo_001,demo_003; trial_001,... in version-1 "
+                     "sessions)."),
     ] = None,
     exclude: Annotated[
         str | None,

@@ -1,4 +1,4 @@
-"""The session file's layout (format ``rlfd-session``, version 1): what is stored where.
+"""The session file's layout (format ``rlfd-session``, version 2): what is stored where.
 
 Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session-format.md)::
 
@@ -7,8 +7,9 @@ Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session
     /profile               yaml (text); attrs: patient_id, f_max [N], k_max [N/m], tau [s],
                                   notes, source
     /task                  yaml (text); attrs: task_id, source          (simulated sessions)
-    /demonstrations/<trial>  t (N,) s, position (N, 2) m, force (N, 2) N (when known)
-    /unassisted/<trial>      same, the patient alone (rlfd record --unassisted)
+    /demonstrations/demo_<n> t (N,) s, position (N, 2) m, force (N, 2) N (when known)
+    /unassisted/alone_<n>    same, the patient alone (rlfd record --unassisted)
+                           (version 1 named both trial_<n>; see trial_stem)
     /model                 the current model: gmm/ and schedule/ (see write_model)
     /model_history/fit_<n> earlier models, moved here when re-fitted
     /assistance/<run>      closed-loop TNVIC runs (rlfd assist)
@@ -60,6 +61,10 @@ DEMONSTRATIONS = "demonstrations"
 UNASSISTED = "unassisted"
 ASSISTANCE = "assistance"
 TRIAL_GROUPS = (DEMONSTRATIONS, UNASSISTED)
+#: Trial names per kind from format version 2 on (demo_001, alone_001; runs are run_001).
+TRIAL_STEMS = {DEMONSTRATIONS: "demo", UNASSISTED: "alone"}
+#: Version 1 named both kinds trial_001, ...: still read, and used when appending to one.
+LEGACY_TRIAL_STEM = "trial"
 
 SCHEDULE_UNITS = {
     "t": "s", "mu": "m", "sigma": "m^2", "theta": "rad", "sigma_t": "m", "sigma_n": "m",
@@ -133,6 +138,13 @@ def numbered_names(group: h5py.Group | None, stem: str) -> list[str]:
     return [name for _, name in sorted(found)]
 
 
+def trial_stem(h5: h5py.File, kind: str) -> str:
+    """The stem of the trial names this file uses for ``kind``: ``trial`` in a version-1
+    session (so it keeps one naming), ``demo`` or ``alone`` otherwise."""
+    version = h5.attrs.get("format_version", 2)
+    return LEGACY_TRIAL_STEM if version == 1 else TRIAL_STEMS[kind]
+
+
 def next_name(group: h5py.Group, stem: str) -> str:
     """The next unused ``<stem>_<nnn>``: numbers are never reused."""
     names = numbered_names(group, stem)
@@ -173,9 +185,10 @@ def write_task(h5: h5py.File, text: str, task_id: str, source: str) -> None:
 
 def add_trial(h5: h5py.File, kind: str, t: NDArray, position: NDArray,
               force: NDArray | None, attrs: dict[str, Any]) -> str:
-    """Append a new trial under /<kind>/trial_<n>; returns its name. Never overwrites."""
+    """Append a new trial under /<kind>/<stem>_<n> (:func:`trial_stem`); returns its name.
+    Never overwrites."""
     parent = h5.require_group(kind)
-    name = next_name(parent, "trial")
+    name = next_name(parent, trial_stem(h5, kind))
     group = parent.create_group(name)
     write_array(group, "t", t, "s")
     write_array(group, "position", position, "m")
@@ -342,7 +355,13 @@ class SessionReader:
 
     @_guarded
     def trial_names(self, kind: str = DEMONSTRATIONS) -> list[str]:
-        return numbered_names(self._group(kind), "trial") if kind in self.h5 else []
+        """The trials of ``kind`` as stored: ``trial_<n>`` (version 1), then ``demo_<n>`` or
+        ``alone_<n>`` (version 2), each in numeric order."""
+        if kind not in self.h5:
+            return []
+        group = self._group(kind)
+        return [*numbered_names(group, LEGACY_TRIAL_STEM),
+                *numbered_names(group, TRIAL_STEMS[kind])]
 
     @_guarded
     def trial(self, name: str, kind: str = DEMONSTRATIONS) -> TrialRecord:

@@ -53,7 +53,9 @@ from rlfd_cli.files.identity import register_input
 from rlfd_cli.files.structure import check_structure, structure_problems
 
 FORMAT = "rlfd-session"
-FORMAT_VERSION = 1
+#: 2: trials named per kind (demo_001, alone_001); 1: trial_001 in both groups (still read,
+#: and appended to in its own naming: see rlfd_cli.files.session.trial_stem).
+FORMAT_VERSION = 2
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 

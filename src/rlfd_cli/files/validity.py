@@ -29,7 +29,7 @@ def _read_pattern() -> re.Pattern[str]:
     model = r"(model|model_history/fit_\d+)"
     return re.compile("|".join([
         r"(profile|task)/yaml",
-        r"(demonstrations|unassisted)/trial_\d+/(t|position|force)",
+        r"(demonstrations/(trial|demo)|unassisted/(trial|alone))_\d+/(t|position|force)",
         model + r"/gmm/(weights|means|covariances)",
         model + r"/profile/yaml",
         model + "/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",

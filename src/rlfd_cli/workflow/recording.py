@@ -20,6 +20,7 @@ from rlfd_cli.files.session import (
     add_trial,
     numbered_names,
     read_session,
+    trial_stem,
     write_task,
 )
 from rlfd_cli.files.session_store import SessionWriter
@@ -113,7 +114,7 @@ def _count(session: Path, kind: str) -> int:
     if not session.exists():
         return 0
     with read_session(session) as reader:
-        return len(numbered_names(reader.h5.get(kind), "trial"))
+        return len(numbered_names(reader.h5.get(kind), trial_stem(reader.h5, kind)))
 
 
 def _stored_f_max(session: Path) -> float:
