@@ -1239,8 +1239,8 @@ CASES: list[Case] = [
     session_case(
         "session-trial-counter-text",
         "record",
-        ["/demonstrations", "last_trial"],
-        prepare=set_attr("demonstrations", "last_trial", "abc"),
+        ["/demonstrations", "last_demo"],
+        prepare=set_attr("demonstrations", "last_demo", "abc"),
     ),
     session_case(
         "session-format-two-values",
@@ -1737,15 +1737,11 @@ CASES: list[Case] = [
         csv_text(rows=[",".join(f'"{v}"' for v in r.split(",")) for r in GOOD_ROWS]),
         ["bad.csv:2:", "column t", "not a number"],
     ),
+    # ';' and tab delimiters are read (issue 10); see the "-accepted" cases below
     csv_case(
-        "csv-semicolons",
-        csv_text("t;x1;x2", [r.replace(",", ";") for r in GOOD_ROWS]),
-        ["bad.csv:1:", "'t;x1;x2'"],
-    ),
-    csv_case(
-        "csv-tabs",
-        csv_text("t\tx1\tx2", [r.replace(",", "\t") for r in GOOD_ROWS]),
-        ["bad.csv:1:", "unknown column"],
+        "csv-semicolon-header-tab-rows",
+        csv_text("t;x1;x2", [r.replace(",", "\t") for r in GOOD_ROWS]),
+        ["bad.csv:2:", "this row with tab"],
     ),
     csv_case("csv-cr-only-line-endings", csv_text(nl="\r"), ["bad.csv:1:", "unknown column"]),
     csv_case(
@@ -1835,7 +1831,7 @@ CASES: list[Case] = [
     csv_case(
         "csv-no-header",
         csv_text(GOOD_ROWS[0], GOOD_ROWS[1:]),
-        ["bad.csv:1:", "unknown column '0.0'"],
+        ["bad.csv:1:", "the first row must be a header"],
     ),
     csv_case(
         "csv-units-in-values",
@@ -1894,6 +1890,22 @@ CASES: list[Case] = [
     csv_case(
         "csv-crlf-accepted",
         csv_text(nl="\r\n"),
+        [],
+        kind="ok",
+        check=expect_good_rows,
+        creates=frozenset({"new.h5"}),
+    ),
+    csv_case(
+        "csv-semicolons-accepted",
+        csv_text("t;x1;x2", [r.replace(",", ";") for r in GOOD_ROWS]),
+        [],
+        kind="ok",
+        check=expect_good_rows,
+        creates=frozenset({"new.h5"}),
+    ),
+    csv_case(
+        "csv-tabs-decimal-commas-accepted",
+        csv_text("t\tx1\tx2", [r.replace(",", "\t").replace(".", ",") for r in GOOD_ROWS]),
         [],
         kind="ok",
         check=expect_good_rows,

@@ -41,6 +41,7 @@ from rlfd_cli.model.pipeline import FitOptions
 from rlfd_cli.workflow.fitting import fit_session
 from rlfd_cli.workflow.importing import import_csv_trials
 
+SAMPLE_TASK = Path(__file__).resolve().parents[1] / "sample_data" / "task_two_gaps.yaml"
 GOOD_ROWS = [f"{i / 100!r},{0.01 * i!r},{-0.002 * i!r}" for i in range(12)]  # file lines 2..13
 
 
@@ -216,8 +217,36 @@ CASES: list[Case] = [
                                  "--from-csv", "a.csv", "--from-csv", "a.csv"],
          ["a.csv", "same content"], files={"a.csv": csv_text(), "profile.yaml": VALID_PROFILE}),
     Case("csv-already-recorded", ["record", "S", "--from-csv", "trial1.csv"],
-         ["trial1.csv", "already recorded", "trial_001"], session=True),
+         ["trial1.csv", "already recorded", "demo_001"], session=True),
     csv_case("csv-digit-grouping", row_replaced(4, "0.04,0_5,0.0"), ["not a number"]),
+    csv_case("csv-numbers-first-row", "\n".join(GOOD_ROWS) + "\n",
+             ["bad.csv:1:", "the first row must be a header"]),
+    csv_case("csv-semicolon-header-comma-rows", csv_text("t;x1;x2"),
+             ["bad.csv:2:", "header separates columns with ';', this row with ','"]),
+    csv_case("csv-two-delimiters-in-header", csv_text("t;x1,x2"),
+             ["bad.csv:1:", "both ',' and ';' appear"]),
+    csv_case("csv-decimal-commas-in-comma-file",
+             csv_text(rows=[r.replace(".", ",") for r in GOOD_ROWS]),
+             ["bad.csv:2:", "decimal commas?"]),
+    csv_case("csv-mixed-decimal-marks", csv_text("t;x1;x2", [
+        r.replace(",", ";").replace(".", ",") if i < 3 else r.replace(",", ";")
+        for i, r in enumerate(GOOD_ROWS)]), ["bad.csv:5: column t:", "decimal point"]),
+    Case("csv-bad-columns-option", ["record", "new.h5", "--profile", "profile.yaml",
+                                    "--from-csv", "good.csv", "--columns", "time=z"],
+         ["--columns: 'time=z'"], files={"good.csv": csv_text(), "profile.yaml": VALID_PROFILE}),
+    Case("csv-columns-not-in-header", ["record", "new.h5", "--profile", "profile.yaml",
+                                       "--from-csv", "good.csv", "--columns", "time=t"],
+         ["good.csv:1:", "no column 'time'"],
+         files={"good.csv": csv_text(), "profile.yaml": VALID_PROFILE}),
+    Case("csv-bad-units-option", ["record", "new.h5", "--profile", "profile.yaml",
+                                  "--from-csv", "good.csv", "--units", "inches"],
+         ["--units: 'inches'"], files={"good.csv": csv_text(), "profile.yaml": VALID_PROFILE}),
+    Case("csv-strict-far-from-start", ["record", "new.h5", "--profile", "profile.yaml",
+                                       "--from-csv", "good.csv", "--task", "task.yaml",
+                                       "--strict"],
+         ["good.csv: starts at", "71 mm from the start A", "refused (--strict)"],
+         files={"good.csv": csv_text(), "profile.yaml": VALID_PROFILE,
+                "task.yaml": SAMPLE_TASK.read_text("utf-8")}),
     # -- sessions --------------------------------------------------------------------------
     Case("session-not-hdf5", ["inspect", "notes.h5"], ["notes.h5", "not an HDF5 file"],
          files={"notes.h5": "this is a text file\n"}),
@@ -225,8 +254,8 @@ CASES: list[Case] = [
          files={"empty.h5": b""}),
     Case("session-other-format", ["inspect", "other.h5"], ["other.h5", "format is 'matlab-7.3'"],
          prepare=other_hdf5),
-    Case("session-newer-version", ["inspect", "S"], ["s.h5", "format_version 2", "newer"],
-         session=True, prepare=set_root_attr("format_version", 2)),
+    Case("session-newer-version", ["inspect", "S"], ["s.h5", "format_version 3", "newer"],
+         session=True, prepare=set_root_attr("format_version", 3)),
     Case("session-no-format", ["inspect", "S"], ["s.h5", "'format' attribute"], session=True,
          prepare=lambda f: _del_root_attr(f, "format")),
     Case("session-missing", ["inspect", "none.h5"], ["none.h5", "not found"]),
@@ -235,15 +264,15 @@ CASES: list[Case] = [
     Case("session-truncated", ["inspect", "S"], ["s.h5", "damaged HDF5"], code=4,
          session=True, prepare=truncate_session),
     Case("session-corrupt-trial-verify", ["inspect", "S", "--verify"],
-         ["s.h5", "/demonstrations/trial_002/position"], code=4,
-         session=True, prepare=flip_dataset_byte("demonstrations/trial_002/position"),
+         ["s.h5", "/demonstrations/demo_002/position"], code=4,
+         session=True, prepare=flip_dataset_byte("demonstrations/demo_002/position"),
          max_lines=2),
     Case("session-corrupt-schedule-inspect", ["inspect", "S"],
          ["s.h5", "/model/schedule/sigma"], code=4, session=True,
          prepare=flip_dataset_byte("model/schedule/sigma")),
     Case("session-corrupt-trial-fit", ["fit", "S", "--k", "1"],
-         ["s.h5", "/demonstrations/trial_001/t"], code=4, session=True,
-         prepare=flip_dataset_byte("demonstrations/trial_001/t")),
+         ["s.h5", "/demonstrations/demo_001/t"], code=4, session=True,
+         prepare=flip_dataset_byte("demonstrations/demo_001/t")),
     Case("session-edited-audit", ["inspect", "S", "--verify"], ["s.h5", "hash chain"],
          code=4, session=True, prepare=edit_audit, max_lines=3),  # seal and chain
     Case("session-in-use-record", ["record", "S", "--from-csv", "new.csv"],

@@ -11,7 +11,7 @@ import pytest
 
 from conftest import Demo, make_demos, write_csv
 from rlfd_cli.errors import ExitCode, InputError
-from rlfd_cli.files.csv_trials import MIN_SAMPLES, read_trial_csv
+from rlfd_cli.files.csv_trials import MIN_SAMPLES, parse_columns, read_trial_csv, trial_csv_text
 
 GOOD_ROWS = [f"{i / 100!r},{0.01 * i!r},{-0.002 * i!r}" for i in range(12)]  # lines 2..13
 
@@ -101,7 +101,7 @@ def test_corpus_trial_loads():
     (csv_text("x1,x2"), 1, "missing column 't'"),
     (csv_text("t,x1,x2,y"), 1, "unknown column 'y'"),
     (csv_text("t,x1,x2,"), 1, "unknown column ''"),
-    (csv_text("t;x1;x2"), 1, "unknown column"),
+    (csv_text("t;x1;x2"), 2, "the header separates columns with ';', this row with ','"),
     (csv_text("t,x1,x2,x1"), 1, "'x1' appears twice"),
     (csv_text("t,x1,x2,f1"), 1, "f1 and f2 must be given together"),
     (csv_text("t,x1,x2,f2"), 1, "f1 and f2 must be given together"),
@@ -181,3 +181,161 @@ def test_millisecond_time_column_refused(tmp_path):
     demo = make_demos(1, duration=3.0)[0]
     message = refused(write_csv(tmp_path / "ms.csv", Demo(demo.t * 1000.0, demo.position)))
     assert "column t" in message
+
+
+# -- delimiters, decimal commas, units, column names ----------------------------------------
+def rows_with(delimiter: str, decimal: str = ".") -> list[str]:
+    return [delimiter.join(v.replace(".", decimal) for v in row.split(","))
+            for row in GOOD_ROWS]
+
+
+def semi_comma_with(index: int, row: str) -> list[str]:
+    rows = rows_with(";", ",")
+    rows[index] = row
+    return rows
+
+
+def good_values() -> np.ndarray:
+    return np.array([[float(v) for v in row.split(",")] for row in GOOD_ROWS])
+
+
+@pytest.mark.parametrize("delimiter,decimal", [(";", "."), (";", ","), ("\t", "."),
+                                               ("\t", ",")])
+def test_semicolon_and_tab_with_either_decimal_mark(tmp_path, delimiter, decimal):
+    header = delimiter.join(["t", "x1", "x2"])
+    trial = read_trial_csv(write(tmp_path, csv_text(header, rows_with(delimiter, decimal))))
+    expected = good_values()
+    np.testing.assert_array_equal(trial.t, expected[:, 0])  # exact: same float text
+    np.testing.assert_array_equal(trial.position, expected[:, 1:])
+    assert trial.reading["delimiter"] == ("tab" if delimiter == "\t" else delimiter)
+    assert trial.reading["decimal"] == decimal
+
+
+def test_decimal_comma_with_exponent_and_sign(tmp_path):
+    rows = [f"{i / 100!r};-{i},5e-3;+0,25".replace(".", ",") for i in range(12)]
+    trial = read_trial_csv(write(tmp_path, csv_text("t;x1;x2", rows)))
+    np.testing.assert_array_equal(trial.position[:, 0], [-float(f"{i}.5e-3") for i in range(12)])
+    np.testing.assert_array_equal(trial.position[:, 1], np.full(12, 0.25))
+
+
+@pytest.mark.parametrize("content,where,fragment", [
+    # decimal commas in a comma-separated file cannot be told from the delimiter
+    (csv_text(rows=[r.replace(".", ",") for r in GOOD_ROWS]), 2,
+     "decimal commas? with decimal commas, separate the columns with ';' or a tab"),
+    # one file, two decimal marks: ambiguous
+    (csv_text("t;x1;x2", rows_with(";", ",")[:5] + rows_with(";", ".")[5:]), 7,
+     "column t: '0.05' has a decimal point but line 2 a decimal comma"),
+    (csv_text("t;x1;x2", semi_comma_with(3, "0,03;1.234,5;0")), 5,
+     "column x1: '1.234,5' is not a number"),
+    (csv_text("t;x1;x2", semi_comma_with(3, "0,03;1,2,3;0")), 5,
+     "column x1: '1,2,3' is not a number"),
+    (csv_text("t;x1;x2", semi_comma_with(3, "0,03;0,1")), 5,
+     "2 values but the header has 3 columns"),
+    (csv_text("t,x1;x2"), 1, "both ',' and ';' appear"),
+    (csv_text("t\tx1;x2"), 1, "both ';' and tab appear"),
+    (csv_text("t,x1,x2", rows_with(";")), 2, "the header separates columns with ',', this row "
+                                              "with ';'"),
+    (csv_text("t;x1;x2", rows_with("\t")), 2, "this row with tab"),
+    # a file without its header
+    (csv_text(GOOD_ROWS[0], GOOD_ROWS[1:]), 1, "the first row must be a header"),
+    (csv_text("0,0;0,01;-0,002", rows_with(";", ",")), 1, "the first row must be a header"),
+    (csv_text("0\t1\t2", rows_with("\t")), 1, "but it holds numbers"),
+    (csv_text("time,x,y"), 1, "unknown column 'time' (allowed: t,x1,x2 and optionally f1,f2; "
+                              "map other names with --columns"),
+])
+def test_refused_formats(tmp_path, content, where, fragment):
+    path = write(tmp_path, content)
+    message = refused(path)
+    assert message.startswith(f"{path}:{where}: "), message
+    assert fragment in message, message
+
+
+@pytest.mark.parametrize("units,divisor", [("mm", 1000.0), ("cm", 100.0), ("m", 1.0)])
+def test_units_scale_positions_only(tmp_path, units, divisor):
+    rows = [f"{i / 100!r},{12.5 * i!r},{-3.0 * i!r},0.5,-0.5" for i in range(12)]
+    trial = read_trial_csv(write(tmp_path, csv_text("t,x1,x2,f1,f2", rows)) if units != "m"
+                           else write(tmp_path, csv_text("t,x1,x2,f1,f2", [
+                               f"{i / 100!r},{0.0125 * i!r},{-0.003 * i!r},0.5,-0.5"
+                               for i in range(12)])), units=units)
+    scale = 12.5 / divisor if units != "m" else 0.0125
+    np.testing.assert_allclose(trial.position[:, 0], scale * np.arange(12), rtol=1e-15)
+    np.testing.assert_array_equal(trial.t, [i / 100 for i in range(12)])
+    np.testing.assert_array_equal(trial.force, np.tile([0.5, -0.5], (12, 1)))  # N, unscaled
+    assert trial.reading["units"] == units
+
+
+def test_millimetres_hint_names_units_option(tmp_path):
+    demo = make_demos(1, duration=0.5)[0]
+    path = write_csv(tmp_path / "mm.csv", Demo(demo.t, demo.position * 1000.0))
+    assert "--units mm" in refused(path)
+    trial = read_trial_csv(path, units="mm")  # the same file, read in mm
+    np.testing.assert_allclose(trial.position, demo.position, rtol=1e-14, atol=1e-17)
+
+
+def test_too_large_even_in_the_given_units(tmp_path):
+    rows = [f"{i / 100!r},{700.0 * i!r},0" for i in range(12)]
+    with pytest.raises(InputError, match=r"column x1: 77 m is outside \+-5 m \(read in cm"):
+        read_trial_csv(write(tmp_path, csv_text(rows=rows)), units="cm")
+
+
+def test_unknown_units_refused_before_reading(tmp_path):
+    with pytest.raises(InputError, match=r"^--units: 'inch' is not one of m, cm, mm$"):
+        read_trial_csv(tmp_path / "absent.csv", units="inch")
+
+
+def test_columns_mapping_renames_and_ignores(tmp_path):
+    rows = [f"{i},{i / 100!r},{0.01 * i!r},{-0.002 * i!r},label {i}" for i in range(12)]
+    path = write(tmp_path, csv_text("Sample,Time,X,Y,Comment", rows))
+    mapping = parse_columns("time=t, X=x1,y = x2,sample=-,comment=-")
+    trial = read_trial_csv(path, columns=mapping)
+    expected = good_values()
+    np.testing.assert_array_equal(trial.t, expected[:, 0])
+    np.testing.assert_array_equal(trial.position, expected[:, 1:])
+    assert trial.force is None
+    assert trial.reading["columns"] == {"time": "t", "x": "x1", "y": "x2", "sample": "-",
+                                        "comment": "-"}
+
+
+def refused_with(path: Path, columns: str) -> str:
+    with pytest.raises(InputError) as info:
+        read_trial_csv(path, columns=parse_columns(columns))
+    return str(info.value)
+
+
+def test_columns_mapping_problems_name_the_header(tmp_path):
+    path = write(tmp_path, csv_text("time,x1,x2"))
+    message = refused_with(path, "stamp=t")
+    assert message.startswith(f"{path}:1: header: no column 'stamp' (named in --columns)")
+    assert "'time,x1,x2'" in message
+    rows = [f"{r},0.0" for r in GOOD_ROWS]
+    two = write(tmp_path, csv_text("time,t,x1,x2", rows), "two.csv")
+    assert "column 't' appears twice" in refused_with(two, "time=t")
+    assert "missing column 't'" in refused_with(path, "time=-")
+
+
+@pytest.mark.parametrize("text,fragment", [
+    ("time", "'time' is not NAME=COLUMN"),
+    ("time=", "'time=' is not NAME=COLUMN"),
+    ("=t", "'=t' is not NAME=COLUMN"),
+    ("time=z", "COLUMN one of t, x1, x2, f1, f2, -"),
+    ("time=t,", "'' is not NAME=COLUMN"),
+    ("time=t,TIME=x1", "the file column 'time' is mapped twice"),
+    ("a=x1,b=x1", "two file columns are mapped to 'x1'"),
+])
+def test_parse_columns_refuses(text, fragment):
+    with pytest.raises(InputError) as info:
+        parse_columns(text)
+    message = str(info.value)
+    assert message.startswith("--columns: ") and fragment in message, message
+    assert info.value.exit_code == ExitCode.INVALID_INPUT
+
+
+def test_export_text_round_trips_through_every_reading(tmp_path):
+    """The export format is a comma file: it reads back bit for bit, whatever --columns says
+    about names it already has."""
+    demo = make_demos(1, duration=0.4, with_force=True)[0]
+    text = trial_csv_text(demo.t + 1.7e9, demo.position, demo.force)  # an epoch clock
+    trial = read_trial_csv(write(tmp_path, text), columns=parse_columns("t=t,x1=x1"))
+    np.testing.assert_array_equal(trial.t, demo.t + 1.7e9)
+    np.testing.assert_array_equal(trial.position, demo.position)
+    np.testing.assert_array_equal(trial.force, demo.force)

@@ -35,7 +35,9 @@ def record(
         typer.Option(
             "--task",
             metavar="TASK.yaml",
-            help="Task YAML: simulate trials on it with the simulated robot (1 kHz).",
+            help="Task YAML: simulate trials on it with the simulated robot (1 kHz). With "
+            "--from-csv: check the imported trials against it (start near A, inside the "
+            "workspace) and store it in the session.",
         ),
     ] = None,
     trials: Annotated[
@@ -59,10 +61,40 @@ def record(
         typer.Option(
             "--from-csv",
             metavar="FILE.csv",
-            help="Import a trial from CSV with columns t,x1,x2[,f1,f2] in s, m, N. "
-            "Repeat for several trials.",
+            help="Import a trial from CSV with a header row and columns t,x1,x2[,f1,f2] in "
+            "s, m, N, separated by ',', ';' or tab (decimal commas with ';' or tab). Repeat "
+            "for several trials.",
         ),
     ] = None,
+    units: Annotated[
+        str | None,
+        typer.Option(
+            "--units",
+            metavar="m|cm|mm",
+            help="With --from-csv: the unit of the position columns x1,x2 (stored in m). "
+            "[default: m]",
+            show_default=False,
+        ),
+    ] = None,
+    columns: Annotated[
+        str | None,
+        typer.Option(
+            "--columns",
+            metavar="NAME=COL,...",
+            help="With --from-csv: map the file's header names to rlfd's columns, e.g. "
+            "--columns time=t,x=x1,y=x2 (COL is t, x1, x2, f1 or f2, or - to ignore a "
+            "column; names are case-insensitive).",
+        ),
+    ] = None,
+    strict: Annotated[
+        bool,
+        typer.Option(
+            "--strict",
+            help="With --from-csv: refuse (exit 2, nothing written) a trial that does not "
+            "start within 20 mm of the task's start A or leaves its workspace, instead of "
+            "warning (the task of --task or the session's).",
+        ),
+    ] = False,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Record demonstration trials into SESSION.
@@ -70,20 +102,32 @@ def record(
     With --task, simulated trials (therapist and patient together, or --unassisted the
     patient alone) are recorded at 1 kHz: t [s], position [m], force [N]. Each trial is
     committed as soon as it is done. With --from-csv, trials are imported; every CSV is
-    checked first and nothing is written if any is invalid. Trials are appended, never
-    overwritten (trial_001, trial_002, ...).
+    checked first and nothing is written if any is invalid. When the task is known (--task,
+    or the session's), a trial that does not start near A or leaves the workspace is
+    flagged with a warning (--strict: refused). Trials are appended, never
+    overwritten: demonstrations are named demo_001, demo_002, ..., patient-alone trials
+    alone_001, ... (a version-1 session keeps its trial_001, ... naming).
     """
     from rlfd_cli.files.profile import load_profile
 
-    if (task is None) == (not from_csv):
+    if task is None and not from_csv:
         raise InputError("give either --task TASK.yaml (simulate) or --from-csv FILE (import)")
+    if not from_csv:
+        for given, option in ((units, "--units"), (columns, "--columns"), (strict, "--strict")):
+            if given:
+                raise InputError(f"{option} goes with --from-csv (imported trials)")
     loaded = load_profile(profile) if profile is not None else None
     if from_csv:
+        from rlfd_cli.files.csv_trials import parse_columns
+        from rlfd_cli.files.task import load_task
         from rlfd_cli.workflow.importing import import_csv_trials
 
         if unassisted:
             raise InputError("--unassisted goes with --task (simulated trials)")
-        imported = import_csv_trials(session, list(from_csv), loaded, console.COMMAND_LINE)
+        mapping = parse_columns(columns) if columns is not None else None
+        imported = import_csv_trials(session, list(from_csv), loaded, console.COMMAND_LINE,
+                                     units=units or "m", columns=mapping,
+                                     task=load_task(task) if task else None, strict=strict)
         if json_output:
             console.emit_json({"session": str(session), "trials": [vars(t) for t in imported]})
             return

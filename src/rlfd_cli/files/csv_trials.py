@@ -5,16 +5,22 @@ Format: a header row naming the columns, then one sample per row::
     t,x1,x2,f1,f2          # s, m, m, N, N  (f1,f2 optional, together)
     0.000,0.0500,0.0500,0.12,-0.03
 
-Columns may come in any order; no other columns are allowed. Every value must be a finite
-number, time strictly increasing. The file is streamed, so memory stays bounded: a trial
-longer than :data:`MAX_SAMPLES` is refused as soon as the limit is passed.
+Columns may come in any order; no other columns are allowed unless ``columns`` maps them
+(:func:`parse_columns`). The delimiter is read from the header: ``,``, ``;`` or a tab. With
+``;`` or a tab, decimal commas (``0,05``) are accepted too, as long as the file does not mix
+them with decimal points. Positions may be given in mm or cm (``units``); they are stored in
+m. Every value must be a finite number, time strictly increasing. The file is streamed, so
+memory stays bounded: a trial longer than :data:`MAX_SAMPLES` is refused as soon as the
+limit is passed.
 """
 
 from __future__ import annotations
 
 import hashlib
 import math
-from dataclasses import dataclass
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +42,11 @@ MAX_DURATION = 1000.0  # s: as MAX_SAMPLES at 1 kHz
 MAX_ABS_FORCE = 1000.0  # N
 REQUIRED = ("t", "x1", "x2")
 OPTIONAL = ("f1", "f2")
+IGNORE = "-"  # --columns NAME=- : a file column that is not read
+#: Position units a CSV may use (--units), as the divisor that gives m.
+UNITS = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
+DELIMITERS = {",": "','", ";": "';'", "\t": "tab"}
+_DECIMAL_COMMA = re.compile(r"^[+-]?\d*,\d+(?:[eE][+-]?\d+)?$|^[+-]?\d+,(?:[eE][+-]?\d+)?$")
 
 
 @dataclass(frozen=True)
@@ -47,27 +58,104 @@ class Trial:
     force: NDArray[np.float64] | None
     source: str
     sha256: str
+    #: How the file was read: delimiter, decimal mark, units, the --columns mapping.
+    reading: dict[str, Any] = field(default_factory=dict)
 
     @property
     def sample_rate_hz(self) -> float:
         return float(1.0 / np.median(np.diff(self.t)))
 
 
+class _Decimal:
+    """The decimal mark a ``;``- or tab-separated file uses, fixed by its first number with
+    one: mixing ``0,5`` and ``0.5`` in one file is ambiguous and refused."""
+
+    def __init__(self) -> None:
+        self.mark: str | None = None
+        self.line = 0
+
+    def see(self, mark: str, name: str, text: str, path: Path, line_no: int) -> None:
+        if self.mark is None:
+            self.mark, self.line = mark, line_no
+        elif mark != self.mark:
+            words = {",": "decimal comma", ".": "decimal point"}
+            raise InputError(
+                f"column {name}: {_shown(text)} has a {words[mark]} but line {self.line} a "
+                f"{words[self.mark]}: use one decimal mark in the whole file",
+                path=path, line=line_no)
+
+
+def parse_columns(text: str) -> dict[str, str]:
+    """``--columns NAME=COLUMN,...``: the file's header NAME (case-insensitive) holds rlfd's
+    COLUMN (t, x1, x2, f1, f2), or ``-`` to ignore it. E.g. ``time=t,x=x1,y=x2``."""
+    mapping: dict[str, str] = {}
+    allowed = (*REQUIRED, *OPTIONAL, IGNORE)
+    for item in text.split(","):
+        name, sep, column = (part.strip().lower() for part in item.partition("="))
+        if not sep or not name or column not in allowed:
+            raise InputError(f"--columns: {_shown(item.strip())} is not NAME=COLUMN with COLUMN "
+                             f"one of {', '.join(allowed)} (e.g. --columns time=t,x=x1,y=x2)")
+        if name in mapping:
+            raise InputError(f"--columns: the file column {name!r} is mapped twice")
+        if column != IGNORE and column in mapping.values():
+            raise InputError(f"--columns: two file columns are mapped to {column!r}")
+        mapping[name] = column
+    return mapping
+
+
 def _shown(text: str) -> str:
     return repr(text if len(text) <= SHOW else text[: SHOW - 3] + "...")
 
 
-def _columns(header: str, path: Path) -> list[str]:
-    names = [name.strip().lower() for name in header.lstrip("\ufeff").split(",")]
-    unknown = [n for n in names if n not in REQUIRED + OPTIONAL]
+def _delimiter(header: str, path: Path) -> str:
+    """The header's delimiter: ``,``, ``;`` or a tab (only one of them may appear)."""
+    found = [d for d in DELIMITERS if d in header]
+    if len(found) > 1:
+        shown = " and ".join(DELIMITERS[d] for d in found)
+        raise InputError(f"header: both {shown} appear; separate the columns with one "
+                         "delimiter (',', ';' or tab)", path=path, line=1)
+    return found[0] if found else ","
+
+
+def _is_number(text: str) -> bool:
+    text = text.strip()
+    if _DECIMAL_COMMA.match(text):
+        text = text.replace(",", ".")
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _refuse_numbers_as_header(header: str, path: Path) -> None:
+    """A first row of numbers (with any delimiter) is a file without its header."""
+    for delimiter in (";", "\t", ","):
+        if (delimiter in header or delimiter == ",") and all(
+                _is_number(cell) for cell in header.split(delimiter)):
+            raise InputError("the first row must be a header naming the columns (t,x1,x2 "
+                             "and optionally f1,f2), but it holds numbers", path=path, line=1)
+
+
+def _columns(fields: list[str], mapping: Mapping[str, str], path: Path) -> list[str]:
+    """rlfd's column name for each file column (``-`` for one --columns ignores)."""
+    given = [f.strip().lower() for f in fields]
+    absent = [n for n in mapping if n not in given]
+    if absent:
+        raise InputError(f"header: no column {_shown(absent[0])} (named in --columns); the "
+                         f"header has {_shown(','.join(given))}", path=path, line=1)
+    names = [mapping.get(n, n) for n in given]
+    unknown = [g for g, n in zip(given, names, strict=True)
+               if n not in REQUIRED + OPTIONAL + (IGNORE,)]
     if unknown:
         raise InputError(
             f"header: unknown column {_shown(unknown[0])} (allowed: t,x1,x2 and optionally "
-            "f1,f2)", path=path, line=1,
+            "f1,f2; map other names with --columns, e.g. --columns time=t,x=x1,y=x2)",
+            path=path, line=1,
         )
     seen: set[str] = set()
     for name in names:
-        if name in seen:
+        if name in seen and name != IGNORE:
             raise InputError(f"header: column {name!r} appears twice", path=path, line=1)
         seen.add(name)
     missing = [n for n in REQUIRED if n not in names]
@@ -81,9 +169,15 @@ def _columns(header: str, path: Path) -> list[str]:
     return names
 
 
-def read_trial_csv(path: str | Path) -> Trial:
-    """Parse and check one trial CSV; any problem raises InputError naming file and line."""
+def read_trial_csv(path: str | Path, *, units: str = "m",
+                   columns: Mapping[str, str] | None = None) -> Trial:
+    """Parse and check one trial CSV; any problem raises InputError naming file and line.
+
+    ``units`` is the unit of the position columns (m, cm or mm; stored in m); ``columns``
+    maps the file's header names to rlfd's (:func:`parse_columns`)."""
     path = Path(path)
+    if units not in UNITS:
+        raise InputError(f"--units: {units!r} is not one of {', '.join(UNITS)}")
     register_input(path)
     try:
         size = path.stat().st_size
@@ -96,33 +190,9 @@ def read_trial_csv(path: str | Path) -> Trial:
     if size > MAX_BYTES:
         raise InputError(f"{size} bytes is too large for one trial (limit {MAX_BYTES})", path=path)
     digest = hashlib.sha256()
-    rows: list[list[float]] = []
     try:
         with path.open("rb") as handle:
-            header_raw = _line(handle, path, 1)
-            digest.update(header_raw)
-            header = _decode(header_raw, path, 1).strip()
-            if not header:
-                if not header_raw:
-                    raise InputError("empty file: expected a header row t,x1,x2[,f1,f2]",
-                                     path=path)
-                raise InputError("first line is blank: expected a header row t,x1,x2[,f1,f2]",
-                                 path=path, line=1)
-            names = _columns(header, path)
-            width = len(names)
-            line_no = 1
-            while raw := _line(handle, path, line_no + 1):
-                line_no += 1
-                digest.update(raw)
-                text = _decode(raw, path, line_no).strip()
-                if not text:
-                    continue
-                rows.append(_row(text, names, width, path, line_no))
-                if len(rows) > MAX_SAMPLES:
-                    raise InputError(
-                        f"more than {MAX_SAMPLES} samples: too long for one trial "
-                        "(split the recording or decimate it)", path=path, line=line_no,
-                    )
+            names, delimiter, rows, decimal = _read_rows(handle, path, digest, columns or {})
     except OSError as exc:
         raise InputError(f"cannot read CSV file: {exc.strerror}", path=path) from None
     if len(rows) < MIN_SAMPLES:
@@ -130,14 +200,66 @@ def read_trial_csv(path: str | Path) -> Trial:
             f"only {len(rows)} samples: a trial needs at least {MIN_SAMPLES}", path=path
         )
     data = np.array(rows, dtype=float)
-    columns = {name: data[:, i] for i, name in enumerate(names)}
-    t = columns["t"]
+    kept = [name for name in names if name != IGNORE]
+    cols = {name: data[:, i] for i, name in enumerate(kept)}
+    t = cols["t"]
+    _check_time(t, path)
+    position = np.column_stack([cols["x1"], cols["x2"]])
+    if units != "m":
+        position = position / UNITS[units]
+    _check_range(position, MAX_ABS_POSITION, "x", "m", path,
+                 hint="; positions must be in metres, not millimetres (or give --units mm)"
+                 if units == "m" else f" (read in {units}, --units {units})")
+    force = None
+    if "f1" in cols:
+        force = np.column_stack([cols["f1"], cols["f2"]])
+        _check_range(force, MAX_ABS_FORCE, "f", "N", path, hint="")
+    reading = {"delimiter": DELIMITERS[delimiter].strip("'"), "decimal": decimal or ".",
+               "units": units, "columns": dict(columns or {})}
+    return Trial(t=t, position=position, force=force, source=path.name,
+                 sha256=digest.hexdigest(), reading=reading)
+
+
+def _read_rows(handle: Any, path: Path, digest: Any, mapping: Mapping[str, str],
+               ) -> tuple[list[str], str, list[list[float]], str | None]:
+    """Stream the file: (column names, delimiter, rows of numbers, decimal mark)."""
+    header_raw = _line(handle, path, 1)
+    digest.update(header_raw)
+    header = _decode(header_raw, path, 1).lstrip("\ufeff").strip()
+    if not header:
+        if not header_raw:
+            raise InputError("empty file: expected a header row t,x1,x2[,f1,f2]", path=path)
+        raise InputError("first line is blank: expected a header row t,x1,x2[,f1,f2]",
+                         path=path, line=1)
+    _refuse_numbers_as_header(header, path)
+    delimiter = _delimiter(header, path)
+    names = _columns(header.split(delimiter), mapping, path)
+    decimal = None if delimiter == "," else _Decimal()
+    rows: list[list[float]] = []
+    line_no = 1
+    while raw := _line(handle, path, line_no + 1):
+        line_no += 1
+        digest.update(raw)
+        text = _decode(raw, path, line_no).strip(" \r\n" if delimiter == "\t" else None)
+        if not text:
+            continue
+        rows.append(_row(text, names, delimiter, decimal, path, line_no))
+        if len(rows) > MAX_SAMPLES:
+            raise InputError(
+                f"more than {MAX_SAMPLES} samples: too long for one trial "
+                "(split the recording or decimate it)", path=path, line=line_no,
+            )
+    return names, delimiter, rows, decimal.mark if decimal else None
+
+
+def _check_time(t: NDArray, path: Path) -> None:
+    """Strictly increasing, steps of at least MIN_TIME_STEP, in seconds (not ms)."""
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
         raise InputError(
             f"column t: time must increase strictly (t = {t[i]:g} s after {t[i - 1]:g} s)",
-            path=path, line=_data_line(path, i),
+            path=path, line=data_line(path, i),
         )
     steps = np.diff(t)
     if steps.min() < MIN_TIME_STEP:
@@ -145,7 +267,7 @@ def read_trial_csv(path: str | Path) -> Trial:
         raise InputError(
             f"column t: samples {steps[i - 1]:.3g} s apart (t = {t[i]!r} s after {t[i - 1]!r} s);"
             f" time steps must be at least {MIN_TIME_STEP:g} s (sampling at most 1 MHz)",
-            path=path, line=_data_line(path, i))
+            path=path, line=data_line(path, i))
     step = float(np.median(steps))
     if step > MAX_TIME_STEP:
         raise InputError(f"column t: samples are {step:g} s apart (below "
@@ -154,14 +276,6 @@ def read_trial_csv(path: str | Path) -> Trial:
     if t[-1] - t[0] > MAX_DURATION:
         raise InputError(f"column t: the trial lasts {t[-1] - t[0]:g} s, longer than "
                          f"{MAX_DURATION:g} s; t must be in seconds", path=path)
-    position = np.column_stack([columns["x1"], columns["x2"]])
-    _check_range(position, MAX_ABS_POSITION, "x", "m", path,
-                 hint="; positions must be in metres, not millimetres")
-    force = None
-    if "f1" in columns:
-        force = np.column_stack([columns["f1"], columns["f2"]])
-        _check_range(force, MAX_ABS_FORCE, "f", "N", path, hint="")
-    return Trial(t=t, position=position, force=force, source=path.name, sha256=digest.hexdigest())
 
 
 def _line(handle: Any, path: Path, line_no: int) -> bytes:
@@ -182,32 +296,57 @@ def _decode(raw: bytes, path: Path, line_no: int) -> str:
         raise InputError("not valid UTF-8 text", path=path, line=line_no) from None
 
 
-def _row(text: str, names: list[str], width: int, path: Path, line_no: int) -> list[float]:
-    fields = text.split(",")
-    if len(fields) != width:
-        raise InputError(
-            f"{len(fields)} values but the header has {width} columns", path=path, line=line_no
-        )
+def _row(text: str, names: list[str], delimiter: str, decimal: _Decimal | None, path: Path,
+         line_no: int) -> list[float]:
+    fields = text.split(delimiter)
+    if len(fields) != len(names):
+        raise InputError(f"{len(fields)} values but the header has {len(names)} columns"
+                         f"{_count_hint(text, delimiter, len(fields), len(names))}",
+                         path=path, line=line_no)
     values = []
-    for name, field in zip(names, fields, strict=True):
-        field = field.strip()
-        try:
-            if "_" in field:  # float() reads "0_5" as 5.0: digit grouping is not a number here
-                raise ValueError(field)
-            value = float(field)
-        except ValueError:
-            shown = _shown(field) if field else "'(empty)'"
-            raise InputError(
-                f"column {name}: {shown} is not a number", path=path, line=line_no
-            ) from None
-        if not math.isfinite(value):
-            raise InputError(f"column {name}: {_shown(field)} is not finite", path=path,
-                             line=line_no)
-        values.append(value)
+    for name, cell in zip(names, fields, strict=True):
+        if name != IGNORE:
+            values.append(_number(cell.strip(), name, decimal, path, line_no))
     return values
 
 
-def _data_line(path: Path, sample_index: int) -> int | None:
+def _count_hint(text: str, delimiter: str, got: int, want: int) -> str:
+    """Why a row may have the wrong number of values: another delimiter, decimal commas."""
+    if delimiter == "," and got > want and ";" not in text and "\t" not in text:
+        return (" (decimal commas? with decimal commas, separate the columns with ';' or "
+                "a tab)")
+    others = [DELIMITERS[d] for d in DELIMITERS if d != delimiter and d in text]
+    if others:
+        return (f" (the header separates columns with {DELIMITERS[delimiter]}, this row "
+                f"with {others[0]}: use one delimiter)")
+    return ""
+
+
+def _number(cell: str, name: str, decimal: _Decimal | None, path: Path, line_no: int) -> float:
+    """One finite number; with ``decimal`` (a ';' or tab file) a decimal comma is read too."""
+    text = cell
+    try:
+        if "_" in cell:  # float() reads "0_5" as 5.0: digit grouping is not a number here
+            raise ValueError(cell)
+        if decimal is not None and ("," in cell or "." in cell):
+            if "," in cell:
+                if not _DECIMAL_COMMA.match(cell):
+                    raise ValueError(cell)
+                text = cell.replace(",", ".")
+            decimal.see("," if "," in cell else ".", name, cell, path, line_no)
+        value = float(text)
+    except ValueError:
+        shown = _shown(cell) if cell else "'(empty)'"
+        raise InputError(
+            f"column {name}: {shown} is not a number", path=path, line=line_no
+        ) from None
+    if not math.isfinite(value):
+        raise InputError(f"column {name}: {_shown(cell)} is not finite", path=path,
+                         line=line_no)
+    return value
+
+
+def data_line(path: Path, sample_index: int) -> int | None:
     """File line of the sample at ``sample_index`` (skipping blank lines), for messages."""
     with path.open("rb") as handle:
         handle.readline()
@@ -227,7 +366,7 @@ def _check_range(values: NDArray, limit: float, prefix: str, unit: str, path: Pa
     if abs(value) > limit:
         raise InputError(
             f"column {prefix}{worst[1] + 1}: {value:g} {unit} is outside +-{limit:g} {unit}{hint}",
-            path=path, line=_data_line(path, int(worst[0])),
+            path=path, line=data_line(path, int(worst[0])),
         )
 
 

@@ -2,19 +2,29 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
+from rlfd_cli import console
 from rlfd_cli.errors import InputError
-from rlfd_cli.files.csv_trials import Trial, read_trial_csv
+from rlfd_cli.files.csv_trials import Trial, data_line, read_trial_csv
 from rlfd_cli.files.profile import LoadedProfile
 from rlfd_cli.files.session import DEMONSTRATIONS, add_trial, read_session
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.task import LoadedTask, Task, task_from_text
+from rlfd_cli.workflow.recording import check_task_matches, ensure_task
 from rlfd_cli.workflow.sessions import (
     check_profile_matches,
     ensure_profile,
     patient_for_new_session,
 )
+
+#: m: how far from the task's start A a trial may begin before it is flagged (a handle placed
+#: by hand at A; farther usually means wrong units, wrong columns or another task).
+START_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -24,16 +34,65 @@ class ImportedTrial:
     n_samples: int
     duration: float
     sample_rate_hz: float
+    warnings: list[str] = field(default_factory=list)
+
+
+def task_flags(trial: Trial, path: Path, task: Task) -> list[str]:
+    """What looks wrong about ``trial`` on ``task``: a start far from A, samples outside the
+    workspace. Each message names the file (and the line of the first sample outside)."""
+    flags = []
+    start = np.asarray(task.start, dtype=float)
+    distance = float(np.hypot(*(trial.position[0] - start)))
+    if distance > START_TOLERANCE:
+        x1, x2 = trial.position[0]
+        flags.append(f"{path}: starts at ({x1:g}, {x2:g}) m, {distance * 1000:.0f} mm from the "
+                     f"start A ({start[0]:g}, {start[1]:g}) m of task {task.task_id} (more "
+                     f"than {START_TOLERANCE * 1000:.0f} mm); check --units and --columns")
+    bounds = task.workspace.bounds
+    outside = ((trial.position < bounds[:, 0]) | (trial.position > bounds[:, 1])).any(axis=1)
+    if outside.any():
+        i = int(np.argmax(outside))
+        x1, x2 = trial.position[i]
+        flags.append(f"{path}:{data_line(path, i)}: leaves the workspace of task "
+                     f"{task.task_id} ({task.workspace.describe()}) at ({x1:g}, {x2:g}) m, "
+                     f"{int(outside.sum())} sample(s) outside")
+    return flags
+
+
+def _known_task(session: Path, task: LoadedTask | None) -> Task | None:
+    """The task to check against: --task (which must be the session's, if it has one), or
+    the one the session holds."""
+    if task is not None:
+        check_task_matches(session, task)
+        return task.task
+    if not session.exists():
+        return None
+    with read_session(session) as reader:
+        text = reader.task_text()
+    return None if text is None else task_from_text(text, f"{session}:/task/yaml")
 
 
 def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfile | None,
-                      argv: list[str]) -> list[ImportedTrial]:
+                      argv: list[str], *, units: str = "m",
+                      columns: Mapping[str, str] | None = None,
+                      task: LoadedTask | None = None,
+                      strict: bool = False) -> list[ImportedTrial]:
     """Validate every CSV first, then add them all in one atomic commit.
 
     A file already in the session (same bytes) is refused, as is the same file twice.
-    Nothing is written unless every file is valid.
+    With a task (``task``, stored in the session if it has none, or the session's), a trial
+    that starts far from A or leaves the workspace is flagged: a warning, or with
+    ``strict`` an error. Nothing is written unless every file is accepted.
     """
-    trials: list[Trial] = [read_trial_csv(path) for path in csv_files]
+    trials: list[Trial] = [read_trial_csv(path, units=units, columns=columns)
+                           for path in csv_files]
+    known = _known_task(session, task)
+    flags = {path: task_flags(trial, path, known) if known else []
+             for trial, path in zip(trials, csv_files, strict=True)}
+    if strict:
+        for found in flags.values():
+            if found:
+                raise InputError(f"{found[0]}; refused (--strict): nothing written")
     seen: dict[str, str] = {}
     for trial, path in zip(trials, csv_files, strict=True):
         if trial.sha256 in seen:
@@ -42,6 +101,8 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
         seen[trial.sha256] = str(path)
     with SessionWriter(session, argv) as writer:
         check_profile_matches(writer, profile)
+        if task is not None:
+            check_task_matches(session, task)  # again, under the lock
         if writer.exists:
             _refuse_already_recorded(session, trials, csv_files)
         patient = patient_for_new_session(writer, profile)
@@ -50,15 +111,22 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
         with writer.change("record", f"imported {len(trials)} trial(s) from CSV: {names}",
                            patient_id=patient) as h5:
             ensure_profile(h5, profile, str(session))
-            for trial in trials:
+            if task is not None:
+                ensure_task(h5, task)
+            for trial, path in zip(trials, csv_files, strict=True):
                 name = add_trial(h5, DEMONSTRATIONS, trial.t, trial.position, trial.force, {
                     "source": f"csv:{trial.source}",
                     "source_sha256": trial.sha256,
                     "kind": "demonstration",
+                    "csv_reading": trial.reading,
+                    "import_warnings": flags[path],
                 })
                 imported.append(ImportedTrial(name, trial.source, len(trial.t),
                                               float(trial.t[-1] - trial.t[0]),
-                                              trial.sample_rate_hz))
+                                              trial.sample_rate_hz, flags[path]))
+    for found in flags.values():
+        for flag in found:
+            console.warn(flag)
     return imported
 
 
