@@ -35,6 +35,7 @@ from rlfd_cli.files.session import (
     SCHEDULE_UNITS,
     TRIAL_GROUPS,
     read_session,
+    trial_stem,
 )
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -299,7 +300,7 @@ def read_state(path: Path) -> State:
         h5 = reader.h5
         trials: dict[str, list[Item]] = {}
         for kind in TRIAL_GROUPS:
-            _only_numbered(h5.get(kind), "trial")
+            _only_numbered(h5.get(kind), trial_stem(h5, kind))
             items = []
             for name in reader.trial_names(kind):
                 record = reader.trial(name, kind)

@@ -33,6 +33,14 @@ from conftest import make_demos, run_cli, snapshot, write_demo_csvs, write_profi
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
+
+
+def _sample_trial_name(kind: str, n: int) -> str:
+    """The sample session's name of trial n of ``kind`` (version 1: trial_<n> in both)."""
+    with h5py.File(SAMPLE_SESSION, "r") as h5:
+        legacy = h5.attrs["format_version"] == 1
+    return f"{'trial' if legacy else {'demonstrations': 'demo', 'unassisted': 'alone'}[kind]}" \
+        f"_{n:03d}"
 PAPER_PROFILE = ROOT / "profiles" / "paper.yaml"
 RUN_TABLE_TITLE = "Trials and runs"
 FIGURE_TITLES = ("Fig. 7 -", "Fig. 8 -", "Fig. 9 -", "Fig. 10 -")
@@ -320,7 +328,8 @@ def _expected_metrics(t, position, force, task, model, k_t=None, k_n=None) -> di
 
 @pytest.mark.parametrize("group, name", [
     ("assisted", "run_001"), ("assisted", "run_002"), ("worst_case", "run_004"),
-    ("demonstrations", "demo_003"), ("unassisted", "alone_002")])
+    ("demonstrations", _sample_trial_name("demonstrations", 3)),
+    ("unassisted", _sample_trial_name("unassisted", 2))])
 def test_json_metrics_match_an_independent_recomputation(report, stored, group, name):
     (entry,) = [e for e in report.doc[group] if e["name"] == name]
     if group in ("assisted", "worst_case"):
