@@ -34,6 +34,14 @@ from pdf_tools import pdf_page_texts, pdf_pages, render_pages
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
+
+
+def _sample_trial_name(kind: str, n: int) -> str:
+    """The sample session's name of trial n of ``kind`` (version 1: trial_<n> in both)."""
+    with h5py.File(SAMPLE_SESSION, "r") as h5:
+        legacy = h5.attrs["format_version"] == 1
+    return f"{'trial' if legacy else {'demonstrations': 'demo', 'unassisted': 'alone'}[kind]}" \
+        f"_{n:03d}"
 PAPER_PROFILE = ROOT / "profiles" / "paper.yaml"
 RUN_TABLE_TITLE = "Trials and runs"
 FIGURE_TITLES = ("Fig. 7 -", "Fig. 8 -", "Fig. 9 -", "Fig. 10 -")
@@ -296,7 +304,8 @@ def _expected_metrics(t, position, force, task, model, k_t=None, k_n=None) -> di
 
 @pytest.mark.parametrize("group, name", [
     ("assisted", "run_001"), ("assisted", "run_002"), ("worst_case", "run_004"),
-    ("demonstrations", "trial_003"), ("unassisted", "trial_002")])
+    ("demonstrations", _sample_trial_name("demonstrations", 3)),
+    ("unassisted", _sample_trial_name("unassisted", 2))])
 def test_json_metrics_match_an_independent_recomputation(report, stored, group, name):
     (entry,) = [e for e in report.doc[group] if e["name"] == name]
     if group in ("assisted", "worst_case"):
@@ -567,7 +576,7 @@ def test_same_file_name_in_two_folders_gets_two_outputs(json_only_batch, small_s
         assert doc["session"]["file"] == str(source)
         with h5py.File(source, "r") as h5:
             assert doc["session"]["session_id"] == text_attr(h5.attrs["session_id"])
-            first = h5["demonstrations/trial_001/position"][()]
+            first = h5["demonstrations/demo_001/position"][()]
         length = float(np.sum(np.hypot(*np.diff(first, axis=0).T)))
         assert doc["demonstrations"][0]["metrics"]["path_length_m"] == pytest.approx(
             length, rel=0, abs=1e-12)
