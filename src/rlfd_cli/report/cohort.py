@@ -220,12 +220,14 @@ def cohort_csv(rows: list[dict[str, Any]]) -> bytes:
 
 def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
     """The cohort summary: a chart of each patient's sessions over time (assisted success
-    and collisions), then the table, one row per session (more pages when needed)."""
+    and collisions), the table, one row per session (more pages when needed), then a
+    progress page per patient with two or more sessions (assistance level, success alone)."""
     import matplotlib.pyplot as plt
 
     from rlfd_cli.report.cohort_chart import cohort_chart_page
     from rlfd_cli.report.figure_pages import PAGE
     from rlfd_cli.report.pdf import add_footers, save_pages
+    from rlfd_cli.report.progress_figure import progress_figures
     from rlfd_cli.report.tables import ROW_HEIGHT, draw_table
 
     columns = ["Session", "Patient", "Created (UTC)", "Status", "Data", "Alone:\nsuccess [%]",
@@ -263,6 +265,7 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
                 fig.text(0.04, bottom - 0.04 - 0.03 * i, f"{name}: {r['error'][:150]}",
                          fontsize=8, color="tab:red")
         figures.append(fig)
+    figures += progress_figures(rows)  # per patient with 2+ sessions: progress over time
     origins = {r.get("data_origin") for r in rows if r.get("data_origin")}
     origin = ("SIMULATED DATA: no person was measured" if origins == {"simulated"}
               else "Includes SIMULATED data" if origins & {"simulated", "mixed"}
