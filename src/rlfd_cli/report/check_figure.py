@@ -86,7 +86,7 @@ def check_page(check: dict[str, Any], task: Task | None,
 
     summary = check["summary"]
     fig = plt.figure(figsize=size)
-    ax = fig.add_axes((0.05, 0.08, 0.58, 0.82))
+    ax = fig.add_axes((0.05, 0.08, 0.52, 0.82))  # room for the colour bar and its label
     worst = summary.get("worst", [])
     labels = [f"run {w['run_index']}: {w['description']}" for w in worst]
     if task is not None:
@@ -98,5 +98,5 @@ def check_page(check: dict[str, Any], task: Task | None,
     text = format_check(summary) if "collision_ci95" in summary else "(no summary stored)"
     lines = [part for line in text.splitlines()
              for part in textwrap.wrap(line.strip(), 66, subsequent_indent="  ")]
-    fig.text(0.655, 0.9, "\n".join(lines[:44]), fontsize=6.8, va="top", family="monospace")
+    fig.text(0.665, 0.9, "\n".join(lines[:44]), fontsize=6.8, va="top", family="monospace")
     return fig
