@@ -393,6 +393,14 @@ class SessionReader:
     def has_model(self) -> bool:
         return "model" in self.h5
 
+    def fitted_model(self) -> StoredModel:
+        """The current model, for commands that need one (assist, check, adapt, practise);
+        an input error when the session has none yet."""
+        if not self.has_model():
+            raise InputError("no model in the session yet: run rlfd fit first",
+                             path=self.path)
+        return self.model()
+
     @_guarded
     def model(self, where: str = "model") -> StoredModel:
         group = self._group(where)

@@ -120,10 +120,7 @@ def adapt_session(session: Path, law: AdaptationLaw, argv: list[str]) -> AdaptRe
     it as a new model version (one audited commit)."""
     with SessionWriter(session, argv, must_exist=True) as writer:
         with read_session(session) as reader:
-            if not reader.has_model():
-                raise InputError("no model in the session yet: run rlfd fit first",
-                                 path=session)
-            model = reader.model()
+            model = reader.fitted_model()
             fit_id = str(model.attrs["fit_id"])
             names, errors, success = _runs_of(reader, fit_id)
             if not names:

@@ -218,10 +218,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
     with SessionWriter(session, argv, must_exist=True) as writer:
         writer.verify_once()  # a damaged file is refused before anything else is said
         with read_session(session) as reader:
-            if not reader.has_model():
-                raise InputError("no model in the session yet: run rlfd fit first",
-                                 path=session)
-            model = reader.model()
+            model = reader.fitted_model()
             task, task_source = _load_task(session, reader.task_text(), task_override)
             first = len(reader.run_names())
             passed, why, tuning, checked_tank = check_status(reader, model.schedule,

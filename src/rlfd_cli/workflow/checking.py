@@ -289,9 +289,7 @@ def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str,
 
 
 def _load(reader: SessionReader, session: Path, task_override: LoadedTask | None):
-    if not reader.has_model():
-        raise InputError("no model in the session yet: run rlfd fit first", path=session)
-    model = reader.model()
+    model = reader.fitted_model()
     if task_override is not None:
         return model, task_override.task, task_override.source, task_override.text
     text = reader.task_text()

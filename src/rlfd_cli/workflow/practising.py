@@ -79,10 +79,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
     params = RobotParameters()
     with SessionWriter(session, argv, must_exist=True) as writer:
         with open_session(session) as reader:
-            if not reader.has_model():
-                raise InputError("no model in the session yet: run rlfd fit first",
-                                 path=session)
-            model = reader.model()
+            model = reader.fitted_model()
             task_text = reader.task_text()
             if task_text is None:
                 raise InputError("the session has no task (imported from CSV): the "
