@@ -45,7 +45,8 @@ def demo(
     from rlfd_cli.workflow.demo import ASSISTED, run_demo
 
     started = time.perf_counter()
-    console.note(f"rlfd demo: simulated data in {out}/ (takes about 10 s)")
+    console.note(f"rlfd demo: simulated data in {out}/ (takes about 15 s, most of it the "
+                 "safety check)")
     result = run_demo(out, seed, console.COMMAND_LINE, say=console.note)
     total = time.perf_counter() - started
     s = result.summary
