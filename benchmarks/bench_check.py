@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import gc
 import os
+import resource
 import sys
 import time
 
@@ -42,7 +43,10 @@ def run(ctx: Context) -> list[Row]:
     def batch(workers: int) -> None:
         run_monte_carlo(setup, SEED, runs, workers)
 
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     two = common.time_calls(lambda: batch(2), ctx.repeats(3, 1), warmup=0)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime) / len(two)
     one = common.time_calls(lambda: batch(1), ctx.repeats(1, 1), warmup=0)
     gc.collect()
     start = time.perf_counter()
@@ -61,9 +65,13 @@ def run(ctx: Context) -> list[Row]:
             notes=common.join_notes(
                 f"{runs} runs x {ticks * setup.table.dt:.2f} s = {sim_s:.0f} s simulated: "
                 f"{sim_s / t2:.0f}x real time",
+                f"CPU {cpu:.1f} s per call in the workers"
+                + (" (wall > 1.2 x CPU / 2: the cores were busy with other work)"
+                   if t2 > 0.6 * cpu else ""),
                 f"load average {load[0]:.1f} on {os.cpu_count()} cpus (shared machine)",
                 common.min_disagrees(two, TARGET_S * runs / N_RUNS)),
-            value=t2, unit="s", samples=two, extra={"runs": runs, "simulated_s": sim_s}),
+            value=t2, unit="s", samples=two,
+            extra={"runs": runs, "simulated_s": sim_s, "worker_cpu_s": cpu}),
         Row(name=f"check.side_by_side_{runs}_1_worker", measured=common.fmt_median_min(one),
             target="comparison", status="INFO",
             notes=f"one process: 2 workers are {t1 / t2:.2f}x faster", value=t1, unit="s",
