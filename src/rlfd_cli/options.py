@@ -7,6 +7,7 @@ check) and ``inf``. All refusals are usage errors (exit 2).
 from __future__ import annotations
 
 import math
+from typing import Annotated
 
 import typer
 
@@ -25,3 +26,11 @@ def finite(value: float | None) -> float | None:
     if value is not None and not math.isfinite(value):
         raise typer.BadParameter(f"{value} is not a finite number")
     return value
+
+
+#: ``--tank`` and ``--tank-max`` of ``rlfd assist`` and ``rlfd check`` (one definition).
+TankFlag = Annotated[bool, typer.Option(
+    "--tank", help="Energy tank (Ferraguti et al. 2013): stiffness rises only as far as the "
+    "energy stored by the dampers allows.")]
+TankMax = Annotated[float, typer.Option("--tank-max", metavar="J", min=0.002, max=100.0,
+                                        help="Energy tank capacity [J].")]

@@ -10,7 +10,14 @@ import typer
 
 from rlfd_cli import console
 from rlfd_cli.errors import RunStoppedError
-from rlfd_cli.options import FORCE_TRIP_MAX, RISE_LIMIT_MAX, SEED_MAX, finite
+from rlfd_cli.options import (
+    FORCE_TRIP_MAX,
+    RISE_LIMIT_MAX,
+    SEED_MAX,
+    TankFlag,
+    TankMax,
+    finite,
+)
 
 
 def assist(
@@ -82,15 +89,8 @@ def assist(
             "arrays (same results, slower).",
         ),
     ] = False,
-    tank: Annotated[
-        bool,
-        typer.Option("--tank", help="Energy tank (Ferraguti et al. 2013): stiffness rises only "
-                     "as far as the energy stored by the dampers allows."),
-    ] = False,
-    tank_max: Annotated[
-        float, typer.Option("--tank-max", metavar="J", min=0.002, max=100.0,
-                            help="Energy tank capacity [J].")
-    ] = 0.5,
+    tank: TankFlag = False,
+    tank_max: TankMax = 0.5,
     require_check: Annotated[
         bool,
         typer.Option("--require-check", help="Refuse (exit 8) unless the model has a passing "

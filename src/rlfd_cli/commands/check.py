@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
+from rlfd_cli.options import TankFlag, TankMax
 
 
 def check(
@@ -43,14 +44,8 @@ def check(
                                    help="Check with the stiffness floor k >= GAMMA f_max / "
                                    "clearance of the mean path [1].")
     ] = None,
-    tank: Annotated[
-        bool, typer.Option("--tank", help="Use the energy tank (Ferraguti et al. 2013): "
-                           "stiffness rises only as far as the energy the dampers stored.")
-    ] = False,
-    tank_max: Annotated[
-        float, typer.Option("--tank-max", metavar="J", min=0.002, max=100.0,
-                            help="Energy tank capacity [J].")
-    ] = 0.5,
+    tank: TankFlag = False,
+    tank_max: TankMax = 0.5,
     replay: Annotated[
         int | None, typer.Option("--replay", metavar="K", min=0,
                                  help="Simulate run K of the latest check again, alone, and "
