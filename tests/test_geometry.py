@@ -19,7 +19,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from pydantic import ValidationError
 
-from rlfd_cli.files.task import Gap, Task, load_task
+from rlfd_cli.files.task import load_task
 from rlfd_cli.geometry import (
     PathOutcome,
     collision_episodes,
@@ -40,6 +40,7 @@ from rlfd_cli.geometry import (
     wall_pieces,
     wall_segment,
 )
+from rlfd_cli.task.model import Gap, Task
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "task_two_gaps.yaml"
 UNIT_SQUARE = {"x1": [0.0, 1.0], "x2": [0.0, 1.0]}

@@ -10,7 +10,8 @@ import pytest
 from pydantic import ValidationError
 
 from rlfd_cli.errors import InputError
-from rlfd_cli.files.task import LoadedTask, Task, load_task, task_from_text
+from rlfd_cli.files.task import LoadedTask, load_task, task_from_text
+from rlfd_cli.task.model import Task
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data" / "task_two_gaps.yaml"
 

@@ -4,7 +4,7 @@ Pure numpy, no I/O. All lengths are in metres, points are rows ``(x1, x2)``; a *
 ``(n, 2)`` array of handle positions sampled in time, and *step* ``i`` is the straight move
 from ``path[i]`` to ``path[i + 1]`` (so a path of ``n`` samples has ``n - 1`` steps).
 
-A gap (:class:`rlfd_cli.files.task.Gap`) is a wall segment through ``centre`` along the unit
+A gap (:class:`rlfd_cli.task.model.Gap`) is a wall segment through ``centre`` along the unit
 vector ``u = (cos a, sin a)`` (``a = wall_angle_deg``), from ``centre - L/2 u`` to
 ``centre + L/2 u`` (``L = wall_length``). In the gap's frame a point has the coordinates
 
@@ -55,7 +55,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 if TYPE_CHECKING:
-    from rlfd_cli.files.task import Gap, Task, Workspace
+    from rlfd_cli.task.model import Gap, Task, Workspace
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]

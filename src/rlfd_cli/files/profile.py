@@ -18,7 +18,8 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
-from rlfd_cli.files.yaml_input import ID_PATTERN, PLAIN_TEXT, load_mapping, validate
+from rlfd_cli.files.yaml_input import load_mapping, validate
+from rlfd_cli.identifiers import ID_PATTERN, PLAIN_TEXT
 from rlfd_cli.model.adaptation import DEFAULT_K_FLOOR
 
 

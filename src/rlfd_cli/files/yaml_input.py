@@ -19,6 +19,7 @@ from pydantic import BaseModel, ValidationError
 
 from rlfd_cli.errors import InputError
 from rlfd_cli.files.identity import register_input
+from rlfd_cli.identifiers import ID_PATTERN, PLAIN_TEXT
 
 #: Profiles and task files are a few hundred bytes; anything this big is not one.
 MAX_YAML_BYTES = 64 * 1024
@@ -193,10 +194,6 @@ def parse_mapping(text: str, path: Path | str, *, what: str,
     return text, data, lines
 
 
-#: Identifiers (patient ids, task and gap names): no spaces, so no "First Last" names.
-ID_PATTERN = r"^[A-Za-z0-9_-]{1,64}$"
-#: Free text without control characters (NUL cannot be stored in an HDF5 attribute).
-PLAIN_TEXT = r"^[^\x00-\x08\x0b\x0c\x0e-\x1f\x7f]*$"
 
 _FRIENDLY = {
     "extra_forbidden": "unknown field",

@@ -21,9 +21,9 @@ from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
 
 from rlfd_cli.files.session import SessionReader
-from rlfd_cli.files.task import Task
 from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.report.figures import MM, plot_task
+from rlfd_cli.task.model import Task
 
 WORST_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
 

@@ -24,10 +24,10 @@ from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
 from rlfd_cli.errors import StorageError
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.files.session import SessionReader, TrialRecord
-from rlfd_cli.files.task import Task
 from rlfd_cli.geometry import passage_normal, wall_contact, wall_direction, wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.task.model import Task
 
 MM = 1000.0  # figures show positions in mm for readability; axis labels say so
 MAX_LINE_POINTS = 1500  # 1 kHz trajectories are drawn thinned to this: same picture, faster

@@ -19,7 +19,7 @@ from rlfd_cli.errors import CheckFailedError, InputError, IntegrityError
 from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.session import add_run, read_session
 from rlfd_cli.files.session_store import SessionWriter
-from rlfd_cli.files.task import LoadedTask, Task, task_from_text
+from rlfd_cli.files.task import LoadedTask, task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import rotation
 from rlfd_cli.options import FORCE_TRIP_MAX, RISE_LIMIT_MAX, SEED_MAX
@@ -27,6 +27,7 @@ from rlfd_cli.sim.closed_loop import AssistLog
 from rlfd_cli.sim.people import PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.sim.scenarios import HOLD_TIME, WORST_CASE_SIGNS, simulate_assisted
+from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.checking import check_status
 from rlfd_cli.workflow.memory import budget_bytes, describe
 from rlfd_cli.workflow.outcomes import outcome_attrs

@@ -31,7 +31,7 @@ from rlfd_cli.control.tuning import TUNE_LADDER, Tuning, apply_tuning
 from rlfd_cli.errors import InputError
 from rlfd_cli.files.session import SessionReader, add_check, add_run, read_session
 from rlfd_cli.files.session_store import SessionWriter
-from rlfd_cli.files.task import LoadedTask, Task, task_from_text
+from rlfd_cli.files.task import LoadedTask, task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.sim.closed_loop import run_assisted
@@ -45,6 +45,7 @@ from rlfd_cli.sim.montecarlo import (
 from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
 from rlfd_cli.sim.pushes import KINDS, Push
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
+from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few

@@ -14,7 +14,8 @@ from rlfd_cli.files.csv_trials import Trial, data_line, read_trial_csv
 from rlfd_cli.files.profile import LoadedProfile
 from rlfd_cli.files.session import DEMONSTRATIONS, add_trial, read_session
 from rlfd_cli.files.session_store import SessionWriter
-from rlfd_cli.files.task import LoadedTask, Task, task_from_text
+from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.recording import check_task_matches, ensure_task
 from rlfd_cli.workflow.sessions import (
     check_profile_matches,

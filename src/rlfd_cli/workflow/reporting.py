@@ -24,10 +24,11 @@ from rlfd_cli.files.session import (
     read_session,
 )
 from rlfd_cli.files.session_store import utc_now
-from rlfd_cli.files.task import Task, task_from_text
+from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.metrics import trajectory_metrics
 from rlfd_cli.report.check_figure import load_check
+from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.summary import model_summary
