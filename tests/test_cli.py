@@ -223,3 +223,29 @@ def test_no_arguments_shows_help():
     assert "internal error" not in proc.stderr
     assert proc.returncode in (0, 2)
     assert "Usage: rlfd" in proc.stdout + proc.stderr
+
+
+def test_ctrl_c_surfacing_as_another_exception_is_an_interrupt(monkeypatch, capsys):
+    """A KeyboardInterrupt raised inside a C extension's callback (h5py's FastRLock.__exit__)
+    comes out as SystemError chained to it: exit 130 with the clean message, not 'internal
+    error' (seen once in the Ctrl-C suite under load)."""
+    from rlfd_cli import cli as cli_module
+
+    class Command:
+        def main(self, **kwargs):
+            try:
+                raise KeyboardInterrupt
+            except KeyboardInterrupt:
+                raise SystemError("<cyfunction FastRLock.__exit__> returned a result with an "
+                                  "exception set") from None
+
+    class Broken:
+        def main(self, **kwargs):
+            raise SystemError("a real bug")
+
+    monkeypatch.setattr(cli_module, "build_command", lambda: Command())
+    assert cli_module.run(["record"]) == 130
+    assert "interrupted: stopped cleanly" in capsys.readouterr().err
+    monkeypatch.setattr(cli_module, "build_command", lambda: Broken())
+    assert cli_module.run(["record"]) == 1
+    assert "internal error: SystemError: a real bug" in capsys.readouterr().err

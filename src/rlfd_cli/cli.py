@@ -211,12 +211,30 @@ def run(args: list[str], *, debug: bool = False) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return ExitCode.OK
     except Exception as exc:
+        if _caused_by_ctrl_c(exc):
+            return _interrupted()
         if debug:
             traceback.print_exc()
         sys.stderr.write(
             f"internal error: {type(exc).__name__}: {exc}\n"
             "This is a bug in rlfd; run again with --debug for the traceback and report it.\n")
         return int(ExitCode.INTERNAL)
+
+
+def _caused_by_ctrl_c(exc: BaseException) -> bool:
+    """Whether ``exc`` is how a Ctrl-C surfaced: a KeyboardInterrupt raised inside a C
+    extension's callback (h5py's lock, a finaliser) comes out as another exception, e.g.
+    ``SystemError: ... returned a result with an exception set``, chained to it."""
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, KeyboardInterrupt):
+            return True
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    from rlfd_cli import interrupts
+
+    return interrupts.pressed and isinstance(exc, SystemError)
 
 
 def _interrupted() -> int:
