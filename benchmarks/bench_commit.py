@@ -80,7 +80,8 @@ def grow(base: Path, target: Path, runs: int) -> None:
 
 def measure(session: Path, folder: Path, label: str, repeats: int) -> list[list[str]]:
     rows = []
-    for what, args in (("record --from-csv (1 trial)", ("record", session, "--from-csv")),
+    for what, args in (("inspect --verify (read only)", ("inspect", session, "--verify")),
+                       ("record --from-csv (1 trial)", ("record", session, "--from-csv")),
                        ("assist --trials 1", ("assist", session, "--trials", "1"))):
         samples = []
         for r in range(repeats):
@@ -93,7 +94,8 @@ def measure(session: Path, folder: Path, label: str, repeats: int) -> list[list[
         size = session.stat().st_size / 2**20
         best = min(s[0] for s in samples)
         peak = max(s[1] for s in samples)
-        rows.append([label, f"{size:.0f}", what, f"{best:.2f}", f"{peak:.0f}"])
+        rows.append([label, f"{size:.0f}", what, f"{best:.2f}", f"{peak:.0f}",
+                     f"{os.getloadavg()[0]:.2f}"])
         print(" | ".join(rows[-1]), flush=True)
     return rows
 
@@ -109,7 +111,7 @@ def main() -> None:
     folder.mkdir(parents=True, exist_ok=True)
     print(f"sessions in {folder}; load {os.getloadavg()[0]:.2f}", flush=True)
     base = base_session(folder)
-    header = ["stored runs", "session MB", "commit", "time s (best)", "peak RSS MB"]
+    header = ["stored runs", "session MB", "command", "time s (best)", "peak RSS MB", "load"]
     print(" | ".join(header), flush=True)
     table = []
     for runs in counts:

@@ -244,9 +244,9 @@ def write_model(h5: h5py.File, gmm: GaussianMixture, selection: KSelection,
 def read_back_model(h5: h5py.File, path: str | Path, where: str = "model") -> StoredModel:
     """Read a model just written into an uncommitted copy, with every reader check (the
     commit reseals anyway; sealing here lets the seal checks pass)."""
-    from rlfd_cli.files.session_store import seal_all
+    from rlfd_cli.files.session_store import seal_changed
 
-    seal_all(h5)
+    seal_changed(h5)
     return SessionReader(h5, path).model(where)
 
 

@@ -5,11 +5,16 @@ How the guarantees are kept:
 * **One writer.** A writer holds an exclusive ``flock`` on ``.<name>.lock`` beside the session
   for as long as it runs. A second writer is refused at once (:class:`SessionInUseError`). The
   kernel drops the lock when the process dies, even by SIGKILL, so a lock is never stale.
-* **Atomic commits.** Each change is made by HDF5 on an in-memory copy of the session, then
-  written with plain writes to ``.<name>.<pid>.tmp``, fsynced and renamed over the session
-  (``os.replace``), and the folder is fsynced. A crash at any moment leaves either the old
-  file or the new one, never a mix; readers never need the lock; a full disk is a clean error
-  (HDF5 never sees it). Leftover copies of a killed writer are removed by the next writer.
+* **Atomic commits.** Each change is made on a copy: the kernel copies the session to
+  ``.<name>.<pid>.tmp`` (``copy_file_range``, so the file never passes through this
+  process's memory), HDF5 opens the copy read-write and appends what the change adds, the
+  changed objects are resealed, the copy is closed, fsynced and renamed over the session
+  (``os.replace``), and the folder is fsynced. A commit writes what it adds plus one kernel
+  copy, and its memory does not grow with the session. A crash at any moment leaves either
+  the old file or the new one, never a mix (the session itself is never opened for
+  writing); readers never need the lock; a full disk fails the write to the copy, which is
+  discarded (a clean error, the session unchanged). Leftover copies of a killed writer are
+  removed by the next writer.
 * **Verified before written.** The first change of a writer checks the whole file (dataset
   checksums, attribute seals, audit log) and refuses to build on one that does not verify.
 * **Audit log.** Every commit appends one JSON entry to ``/audit``; each entry holds the sha256
@@ -48,7 +53,15 @@ from rlfd_cli.errors import (
     StorageError,
 )
 from rlfd_cli.files.attr_schema import AUDIT_ENTRY, check_attrs
-from rlfd_cli.files.hdf5_data import STRING, check_seal, printable, seal, text_digest
+from rlfd_cli.files.hdf5_data import (
+    SEAL,
+    STRING,
+    attrs_digest,
+    check_seal,
+    printable,
+    seal,
+    text_digest,
+)
 from rlfd_cli.files.identity import register_input
 from rlfd_cli.files.structure import check_structure, structure_problems
 
@@ -255,35 +268,44 @@ class SessionWriter:
             raise RuntimeError("SessionWriter must be entered before change()")
         temp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
         h5: h5py.File | None = None
+        copy: CopyFile | None = None
         try:
             try:
-                # HDF5 works on an in-memory copy; only plain Python writes touch the disk, so
-                # a full disk is a clean OSError (HDF5 itself misbehaves after a failed write).
-                buffer = MemoryFile()
+                # HDF5 works on a copy of the session made by the kernel (no image of the
+                # file in this process's memory): it appends to the copy in place, so a
+                # commit writes what it adds, plus the copy. The session itself is never
+                # opened for writing; on any error the copy is discarded.
                 if self.path.exists():
                     self.verify_once()  # never build on a file that does not verify
-                    buffer.load(self.path)
-                    h5 = h5py.File(buffer, "r+", locking=False)
+                    copy_file(self.path, temp)
+                    copy = CopyFile(temp)
+                    h5 = h5py.File(copy, "r+", locking=False)
                 else:
                     if patient_id is None:
                         raise InputError("session does not exist", path=self.path)
-                    h5 = h5py.File(buffer, "w-", locking=False)
+                    copy = CopyFile(temp, create=True)
+                    h5 = h5py.File(copy, "w-", locking=False)
                     _initialise(h5, patient_id)
-                yield h5
-                interrupts.check()  # a Ctrl-C Python dropped still stops before the commit
-                _append_audit(h5, action, summary() if callable(summary) else summary,
-                              self.argv, (details() if callable(details) else details) or {})
-                seal_all(h5)
-                h5.close()
-                h5 = None
-                with memoryview(buffer.data) as view:
-                    _write_durably(temp, view, like=self.path)
-                buffer.data = bytearray()
+                try:
+                    yield h5
+                    interrupts.check()  # a Ctrl-C Python dropped still stops the commit
+                    _append_audit(h5, action, summary() if callable(summary) else summary,
+                                  self.argv,
+                                  (details() if callable(details) else details) or {})
+                    seal_changed(h5)
+                    h5.close()
+                    h5 = None
+                except Exception:
+                    copy.raise_write_failure()  # what HDF5 did after it is meaningless
+                    raise
+                copy.finish()  # a failed write (full disk) is raised here; else fsync
+                if self.path.exists():
+                    shutil.copymode(self.path, temp)
                 os.replace(temp, self.path)
                 _fsync_dir(self.path.parent)
                 self.commits += 1
             except RlfdError as exc:
-                if exc.path is None:  # found in the in-memory copy: name the session file
+                if exc.path is None:  # found in the working copy: name the session file
                     raise type(exc)(str(exc), path=self.given) from None
                 raise
             except (OSError, RuntimeError) as exc:
@@ -294,58 +316,101 @@ class SessionWriter:
             if h5 is not None:
                 with contextlib.suppress(Exception):
                     h5.close()
+            if copy is not None:
+                copy.close()
             if temp.exists():
                 with contextlib.suppress(OSError):
                     temp.unlink()
 
 
-class MemoryFile:
-    """A growable in-memory file for h5py (its ``fileobj`` driver), holding the session's
-    bytes once: the file is read straight into it (``readinto``), grows in place, and is
-    written out from it without a copy. (``io.BytesIO`` needs a second copy to load.)"""
+def copy_file(source: Path, target: Path) -> None:
+    """Copy ``source`` to a new file ``target`` inside the kernel (``copy_file_range``: a
+    reflink where the file system shares blocks, else an in-kernel copy; ``sendfile`` where
+    that is unavailable), never through this process's memory. ``target`` is not fsynced
+    here: the commit fsyncs it once, after HDF5 has closed it."""
+    with source.open("rb") as src:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(target)  # a copy of an earlier failed change of this process
+        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
+        try:
+            size = os.fstat(src.fileno()).st_size
+            done = 0
+            copy: Callable[[int, int, int], int] = _copy_range
+            while done < size:
+                try:
+                    n = copy(src.fileno(), fd, size - done)
+                except OSError as exc:
+                    if copy is _copy_range and exc.errno in _NO_COPY_RANGE:
+                        copy = _send  # e.g. across file systems on old kernels, or FUSE
+                        continue
+                    raise
+                if n == 0:
+                    raise OSError(errno.EIO, f"{source} shrank while it was copied")
+                done += n
+        finally:
+            os.close(fd)
 
-    def __init__(self) -> None:
-        self.data = bytearray()
-        self.pos = 0
 
-    def load(self, path: Path) -> None:
-        with path.open("rb") as handle:
-            size = os.fstat(handle.fileno()).st_size
-            self.data = bytearray(size)
-            with memoryview(self.data) as view:
-                done = 0
-                while done < size:
-                    n = handle.readinto(view[done:])
-                    if not n:
-                        break
-                    done += n
-            del self.data[done:]
+_NO_COPY_RANGE = {errno.ENOSYS, errno.EXDEV, errno.EINVAL, errno.EOPNOTSUPP, errno.ENOTSUP}
+_COPY_STEP = 1 << 30  # bytes per system call
+
+
+def _copy_range(src: int, dst: int, left: int) -> int:
+    return os.copy_file_range(src, dst, min(left, _COPY_STEP))
+
+
+def _send(src: int, dst: int, left: int) -> int:
+    return os.sendfile(dst, src, None, min(left, _COPY_STEP))
+
+
+class CopyFile:
+    """The working copy as a file object for h5py's ``fileobj`` driver: reads and writes go
+    straight to the file with ``pread``/``pwrite`` (nothing is held in memory), and a write
+    that fails (a full disk, a file size limit) is recorded instead of reported to HDF5,
+    which misbehaves after a failed write (it can crash at exit). The copy is discarded in
+    that case: :meth:`finish` or :meth:`raise_write_failure` raises the recorded error."""
+
+    def __init__(self, path: Path, *, create: bool = False) -> None:
+        flags = os.O_RDWR | os.O_NOFOLLOW | (os.O_CREAT | os.O_EXCL if create else 0)
+        self.fd: int | None = os.open(path, flags, 0o644)
         self.pos = 0
+        self.size = os.fstat(self.fd).st_size
+        self.failure: OSError | None = None
+
+    def _fd(self) -> int:
+        if self.fd is None:
+            raise ValueError("the working copy is closed")
+        return self.fd
 
     def readinto(self, target: Any) -> int:
-        n = max(0, min(len(target), len(self.data) - self.pos))
-        with memoryview(self.data) as view:
-            target[:n] = view[self.pos:self.pos + n]
+        with memoryview(target) as view:
+            n = os.preadv(self._fd(), [view.cast("B")], self.pos)
         self.pos += n
         return n
 
     def read(self, size: int = -1) -> bytes:
-        end = len(self.data) if size is None or size < 0 else self.pos + size
-        chunk = bytes(self.data[self.pos:end])
-        self.pos += len(chunk)
-        return chunk
+        size = max(0, self.size - self.pos) if size is None or size < 0 else size
+        data = os.pread(self._fd(), size, self.pos)
+        self.pos += len(data)
+        return data
 
     def write(self, chunk: Any) -> int:
         with memoryview(chunk) as view:
-            n = view.nbytes
-            if self.pos > len(self.data):
-                self.data.extend(bytes(self.pos - len(self.data)))
-            self.data[self.pos:self.pos + n] = view.cast("B")
+            data = view.cast("B")
+            n = data.nbytes
+            if self.failure is None:
+                try:
+                    done = 0
+                    while done < n:
+                        done += os.pwrite(self._fd(), data[done:], self.pos + done)
+                except OSError as exc:
+                    self.failure = exc
         self.pos += n
+        self.size = max(self.size, self.pos)
         return n
 
     def seek(self, offset: int, whence: int = 0) -> int:
-        base = {0: 0, 1: self.pos, 2: len(self.data)}[whence]
+        base = {0: 0, 1: self.pos, 2: self.size}[whence]
         self.pos = max(0, base + offset)
         return self.pos
 
@@ -354,10 +419,12 @@ class MemoryFile:
 
     def truncate(self, size: int | None = None) -> int:
         size = self.pos if size is None else size
-        if size < len(self.data):
-            del self.data[size:]
-        else:
-            self.data.extend(bytes(size - len(self.data)))
+        if self.failure is None:
+            try:
+                os.ftruncate(self._fd(), size)
+            except OSError as exc:
+                self.failure = exc
+        self.size = size
         return size
 
     def flush(self) -> None:
@@ -372,20 +439,19 @@ class MemoryFile:
     def seekable(self) -> bool:
         return True
 
+    def raise_write_failure(self) -> None:
+        if self.failure is not None:
+            raise self.failure
 
-def _write_durably(path: Path, data: memoryview, *, like: Path) -> None:
-    """Write ``data`` to a new file ``path`` and fsync it; keep ``like``'s permissions."""
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC | os.O_NOFOLLOW, 0o644)
-    try:
-        view = memoryview(data)
-        while view:
-            written = os.write(fd, view)
-            view = view[written:]
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-    if like.exists():
-        shutil.copymode(like, path)
+    def finish(self) -> None:
+        """Raise the first failed write, else make the copy durable (fsync)."""
+        self.raise_write_failure()
+        os.fsync(self._fd())
+
+    def close(self) -> None:
+        if self.fd is not None:
+            os.close(self.fd)
+            self.fd = None
 
 
 def _is_write_failure(exc: BaseException) -> bool:
@@ -510,9 +576,30 @@ def read_audit(h5: h5py.File, file_name: str) -> list[dict[str, Any]]:
 
 
 def seal_all(h5: h5py.File) -> None:
-    """Seal the attributes of every object (the root, groups, datasets) before a commit."""
+    """Seal the attributes of every object (the root, groups, datasets)."""
     seal(h5)
     h5.visititems(lambda _, item: seal(item))
+
+
+def seal_changed(h5: h5py.File) -> int:
+    """Seal every object whose attributes changed (or are new) before a commit: the same
+    result as :func:`seal_all`, but an object whose stored seal is already right is not
+    written again, so a commit rewrites the headers of what it touched, not of every object
+    in the session. Returns the number of seals written."""
+    written = 0
+
+    def visit(_: str, item: Any) -> None:
+        nonlocal written
+        digest = attrs_digest(item)
+        stored = item.attrs.get(SEAL)
+        if (stored.decode("utf-8", "replace") if isinstance(stored, bytes) else stored) \
+                != digest:
+            item.attrs[SEAL] = digest
+            written += 1
+
+    visit("", h5)
+    h5.visititems(visit)
+    return written
 
 
 def verify_file(h5: h5py.File, file_name: str,
