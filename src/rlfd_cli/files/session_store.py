@@ -109,12 +109,36 @@ def open_for_reading(path: str | Path, *, structure: bool = True) -> h5py.File:
                              path=path) from None
     try:
         check_format(h5, path)
-        if structure:
+        if structure and file_identity(h5) not in _STRUCTURE_CHECKED:
             check_structure(h5, str(path))  # links, virtual datasets, sizes: before any read
+            _remember_structure(h5)
     except BaseException:
         h5.close()
         raise
     return h5
+
+
+#: Identities (:func:`file_identity`) of files this process found self-contained and of
+#: plausible size: a command opens its session several times, and the walk over every object
+#: costs seconds in a session of a thousand runs. A file changed in any way (even in place)
+#: has a new ctime, and a commit makes a new file (a new inode), so neither is taken for one
+#: already checked.
+_STRUCTURE_CHECKED: set[tuple[int, ...]] = set()
+
+
+def file_identity(h5: h5py.File) -> tuple[int, ...] | None:
+    """(device, inode, size, mtime, ctime) of the file ``h5`` has open (None if unknown)."""
+    try:
+        st = os.fstat(h5.id.get_vfd_handle())
+    except Exception:
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+
+
+def _remember_structure(h5: h5py.File) -> None:
+    identity = file_identity(h5)
+    if identity is not None:
+        _STRUCTURE_CHECKED.add(identity)
 
 
 def check_format(h5: h5py.File, path: Path) -> None:
@@ -239,9 +263,11 @@ class SessionWriter:
             return
         from rlfd_cli.files.session import SessionReader
 
-        h5 = open_for_reading(self.path)
+        h5 = open_for_reading(self.path, structure=False)  # verify() checks the structure
         try:  # the same checks as inspect --verify: checksums, seals, audit, every item
             problems = SessionReader(h5, str(self.given)).verify()
+            if not problems:
+                _remember_structure(h5)
         finally:
             h5.close()
         if problems:
@@ -286,13 +312,14 @@ class SessionWriter:
                     copy = CopyFile(temp, create=True)
                     h5 = h5py.File(copy, "w-", locking=False)
                     _initialise(h5, patient_id)
+                before = object_addresses(h5)
                 try:
                     yield h5
                     interrupts.check()  # a Ctrl-C Python dropped still stops the commit
                     _append_audit(h5, action, summary() if callable(summary) else summary,
                                   self.argv,
                                   (details() if callable(details) else details) or {})
-                    seal_changed(h5)
+                    seal_changed(h5, before)
                     h5.close()
                     h5 = None
                 except Exception:
@@ -581,14 +608,33 @@ def seal_all(h5: h5py.File) -> None:
     h5.visititems(lambda _, item: seal(item))
 
 
-def seal_changed(h5: h5py.File) -> int:
-    """Seal every object whose attributes changed (or are new) before a commit: the same
-    result as :func:`seal_all`, but an object whose stored seal is already right is not
-    written again, so a commit rewrites the headers of what it touched, not of every object
-    in the session. Returns the number of seals written."""
+def object_addresses(h5: h5py.File) -> dict[str, int]:
+    """Every object below the root by name, with its address in the file (one C-level walk;
+    the attributes are not read)."""
+    found: dict[str, int] = {}
+
+    def visit(name: bytes, info: Any) -> None:
+        found[name.decode("utf-8", "surrogateescape")] = int(info.addr)
+
+    h5py.h5o.visit(h5.id, visit, info=True)
+    return found
+
+
+def seal_changed(h5: h5py.File, before: dict[str, int] | None = None) -> int:
+    """Seal what a change touched before it is committed; return the number of seals
+    written. ``before`` is :func:`object_addresses` of the copy before the change (None:
+    check every object, as :func:`seal_all` does, writing only seals that are wrong).
+
+    A session is append-only (docs/session-format.md, writing rules): committed objects are
+    never deleted or edited, except that a group's counters (``last_run``, ...) advance when
+    a member is added to it, and the root's and ``/audit``'s attributes change with every
+    audit entry. So the objects whose attributes a change can alter are the objects it
+    created or moved (a name whose address is new), the groups above them, the root and
+    ``/audit``: only these are resealed (a seal already right is not written again), and a
+    commit costs what it adds, not a walk of every attribute in the session."""
     written = 0
 
-    def visit(_: str, item: Any) -> None:
+    def reseal(item: Any) -> None:
         nonlocal written
         digest = attrs_digest(item)
         stored = item.attrs.get(SEAL)
@@ -597,27 +643,46 @@ def seal_changed(h5: h5py.File) -> int:
             item.attrs[SEAL] = digest
             written += 1
 
-    visit("", h5)
-    h5.visititems(visit)
+    if before is None:
+        reseal(h5)
+        h5.visititems(lambda _, item: reseal(item))
+        return written
+    after = object_addresses(h5)
+    touched = {name for name, addr in after.items() if before.get(name) != addr}
+    parents = {name.rsplit("/", k)[0] for name in touched
+               for k in range(1, name.count("/") + 1)}
+    for name in sorted(touched | parents | ({"audit"} & after.keys())):
+        reseal(h5[name])
+    reseal(h5)
     return written
 
 
+def seal_subtree(group: h5py.Group) -> None:
+    """Seal ``group`` and everything below it (e.g. a model just written, before it is read
+    back with every reader check)."""
+    seal(group)
+    group.visititems(lambda _, item: seal(item))
+
+
 def verify_file(h5: h5py.File, file_name: str,
-                read_later: Callable[[str], bool] | None = None) -> list[str]:
+                read_later: Callable[[str], bool] | None = None, *,
+                structure_checked: bool = False) -> list[str]:
     """Every problem found: dataset checksums, attribute seals, the audit log. Empty if the
-    file verifies. Datasets for which ``read_later(name)`` is true only have their seal
-    checked here: the caller reads (and so checksums) them itself."""
+    file verifies. Datasets for which ``read_later(name)`` is true are left to the caller,
+    which reads them with the reader's checks (their seal and checksum). With
+    ``structure_checked`` the caller has already found no structure problems."""
     from rlfd_cli.files.hdf5_data import read_array, read_text
 
-    problems: list[str] = structure_problems(h5, file_name)
+    problems: list[str] = [] if structure_checked else structure_problems(h5, file_name)
     if problems:  # reading would follow links or allocate what the file only declares
         return problems
 
     def visit(name: str, item: Any) -> None:
         try:
+            if isinstance(item, h5py.Dataset) and read_later and read_later(name):
+                return  # read_array checks its seal and its checksum there
             check_seal(item, file_name)
-            if isinstance(item, h5py.Dataset) and name != "audit" and not (
-                    read_later and read_later(name)):
+            if isinstance(item, h5py.Dataset) and name != "audit":
                 base = name.rsplit("/", 1)[-1]
                 if item.dtype.kind in "fiub":
                     read_array(item.parent, base, file_name)
