@@ -1,0 +1,198 @@
+"""The commit path (rlfd_cli.files.session_store): the session is copied by the kernel, HDF5
+appends to the copy, the copy is renamed over the session.
+
+* A SIGKILL inside the new windows (during the kernel copy, during HDF5's append to the copy)
+  leaves the old session byte for byte, verifying; the next writer removes the copy.
+* A failed write (a full disk) is never shown to HDF5: the change fails with a clean storage
+  error, the session is unchanged, no copy is left, and the next change in the same process
+  works.
+* A commit appends: objects already committed keep their place in the file, and only what the
+  change touched is resealed.
+* Run arrays: t and position float64 exactly, the others float32 (docs/session-format.md).
+* `rlfd inspect S --plot S` (the output folder is the session): exit 2.
+"""
+
+from __future__ import annotations
+
+import errno
+import hashlib
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import make_demos, run_cli, write_demo_csvs, write_profile
+from rlfd_cli.errors import StorageError
+from rlfd_cli.files import session_store
+from rlfd_cli.files.profile import load_profile
+from rlfd_cli.files.session import add_run, add_trial, read_session
+from rlfd_cli.files.session_store import SessionWriter, object_addresses
+from rlfd_cli.workflow.importing import import_csv_trials
+
+ARGV = ["rlfd", "test"]
+
+
+@pytest.fixture
+def session(tmp_path: Path) -> Path:
+    """A session with two imported demonstrations and one stored run."""
+    profile = load_profile(write_profile(tmp_path / "profile.yaml"))
+    csvs = write_demo_csvs(tmp_path / "csv", make_demos(2, duration=2.0))
+    path = tmp_path / "s.h5"
+    import_csv_trials(path, csvs, profile, ["rlfd", "record", str(path)])
+    with SessionWriter(path, ARGV) as w, w.change("assist", "one run") as h5:
+        add_run(h5, _run_arrays(3000), _RUN_ATTRS)
+    return path
+
+
+_RUN_ATTRS = {"mode": "patient", "success": True, "run_index": 0, "stop_reason": "none",
+              "fit_id": "fit_001"}
+
+
+def _run_arrays(n: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(n)
+    arrays = {k: rng.normal(size=(n, 2)) for k in ("position", "command", "target", "force",
+                                                    "deviation")}
+    arrays.update(t=np.arange(n) * 1e-3, k_t=rng.uniform(1, 1800, n),
+                  k_n=rng.uniform(1, 1800, n))
+    return arrays
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _copies(path: Path) -> list[str]:
+    return sorted(p.name for p in path.parent.glob(f".{path.name}.*.tmp"))
+
+
+def _verifies(path: Path) -> None:
+    with read_session(path) as reader:
+        assert reader.verify() == []
+
+
+KILLED_WRITER = """\
+import os, signal, sys
+import numpy as np
+from rlfd_cli.files import session_store
+from rlfd_cli.files.session import add_run
+from rlfd_cli.files.session_store import SessionWriter
+
+where = sys.argv[2]
+if where == "copy":  # the kernel copy has done part of the file
+    def part(src, dst, left):
+        os.copy_file_range(src, dst, max(1, left // 2))
+        os.kill(os.getpid(), signal.SIGKILL)
+    session_store._copy_range = part
+n = 3000
+arrays = {k: np.ones((n, 2)) for k in ("position", "command", "target", "force", "deviation")}
+arrays.update(t=np.arange(n) * 1e-3, k_t=np.ones(n), k_n=np.ones(n))
+attrs = {"mode": "patient", "success": True, "run_index": 1, "stop_reason": "none",
+         "fit_id": "fit_001"}
+with SessionWriter(sys.argv[1], ["killed"]) as w, w.change("assist", "killed") as h5:
+    add_run(h5, arrays, attrs)
+    h5.flush()  # the new run's data and metadata are in the copy
+    os.kill(os.getpid(), signal.SIGKILL)
+"""
+
+
+@pytest.mark.parametrize("where", ["copy", "append"])
+def test_sigkill_in_the_copy_or_the_append_leaves_the_old_session(session: Path,
+                                                                  where: str) -> None:
+    before = _digest(session)
+    done = subprocess.run([sys.executable, "-c", KILLED_WRITER, str(session), where],
+                          capture_output=True, text=True, timeout=120,
+                          stdin=subprocess.DEVNULL)
+    assert done.returncode == -signal.SIGKILL, done.stderr
+    assert _digest(session) == before  # the session itself was never opened for writing
+    assert len(_copies(session)) == 1  # the killed writer's copy, which no reader opens
+    _verifies(session)
+    with SessionWriter(session, ARGV) as w:  # the next writer removes it
+        assert _copies(session) == []
+        with w.change("record", "after the kill") as h5:
+            add_trial(h5, "demonstrations", np.arange(20) / 50, np.zeros((20, 2)), None, {})
+    _verifies(session)
+    with read_session(session) as reader:
+        assert reader.run_names() == ["run_001"]
+        assert [e["action"] for e in reader.audit()][-2:] == ["assist", "record"]
+
+
+@pytest.mark.parametrize("fail", [errno.ENOSPC, errno.EFBIG])
+def test_a_failed_write_is_a_clean_error_and_the_session_is_unchanged(
+        session: Path, monkeypatch: pytest.MonkeyPatch, fail: int) -> None:
+    before = _digest(session)
+    real = session_store.os.pwrite
+    calls = {"n": 0}
+
+    def pwrite(fd: int, data: bytes, offset: int) -> int:
+        calls["n"] += 1
+        if calls["n"] > 3:  # the first writes go through; then the disk is full
+            raise OSError(fail, "no room")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(session_store.os, "pwrite", pwrite)
+    with SessionWriter(session, ARGV) as w:
+        with pytest.raises(StorageError, match=r"disk full.*unchanged"), \
+                w.change("assist", "doomed") as h5:
+            add_run(h5, _run_arrays(5000), {**_RUN_ATTRS, "run_index": 1})
+        assert _digest(session) == before and _copies(session) == []
+        monkeypatch.setattr(session_store.os, "pwrite", real)  # space again
+        with w.change("assist", "fits now") as h5:
+            add_run(h5, _run_arrays(5000), {**_RUN_ATTRS, "run_index": 1})
+    _verifies(session)
+    with read_session(session) as reader:
+        assert reader.run_names() == ["run_001", "run_002"]
+
+
+def test_a_commit_appends_and_reseals_only_what_it_touched(
+        session: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import h5py
+
+    with h5py.File(session, "r") as h5:
+        old = object_addresses(h5)
+    written = []
+    real = session_store.seal_changed
+
+    def counting(h5: h5py.File, before: dict[str, int] | None = None) -> int:
+        written.append(real(h5, before))
+        return written[-1]
+
+    monkeypatch.setattr(session_store, "seal_changed", counting)
+    with SessionWriter(session, ARGV) as w, w.change("assist", "another") as h5:
+        add_run(h5, _run_arrays(3000), {**_RUN_ATTRS, "run_index": 1})
+    with h5py.File(session, "r") as h5:
+        new = object_addresses(h5)
+    assert {name: new[name] for name in old} == old  # nothing committed moved
+    added = set(new) - set(old)
+    assert added == {"assistance/run_002", *(f"assistance/run_002/{k}" for k in
+                                             _run_arrays(2))}
+    # the new group and its 8 datasets, /assistance (its counter), /audit and the root
+    assert written == [len(added) + 3]
+    _verifies(session)
+
+
+def test_run_arrays_keep_their_documented_precision(session: Path) -> None:
+    arrays = _run_arrays(3000)
+    with read_session(session) as reader:
+        run = reader.run("run_001")
+        stored = {k: reader.h5[f"assistance/run_001/{k}"].dtype for k in arrays}
+    assert stored == {k: np.dtype(np.float64 if k in ("t", "position") else np.float32)
+                      for k in arrays}
+    for key, value in arrays.items():
+        assert run.arrays[key].dtype == np.float64
+        error = np.abs(run.arrays[key] - value)
+        assert (error <= (0 if key in ("t", "position") else 2.0**-24) * np.abs(value)).all()
+
+
+def test_inspect_plot_into_the_session_itself_is_refused(session: Path) -> None:
+    """``rlfd inspect s.h5 --plot s.h5`` (or a link to it): bad input, exit 2, untouched."""
+    before = _digest(session)
+    link = session.with_name("link.h5")
+    link.symlink_to(session.name)
+    for target in (session, link):
+        done = run_cli("inspect", session, "--plot", target)
+        assert done.returncode == 2, done.stderr
+        assert "same file as the input" in done.stderr and "Traceback" not in done.stderr
+    assert _digest(session) == before
