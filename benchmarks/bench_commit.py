@@ -5,17 +5,21 @@ holding 10, 100 and 1000 assisted runs. Run on demand (never in the test suite):
     python benchmarks/bench_commit.py --runs 10,100   # other sizes
     python benchmarks/bench_commit.py --keep DIR      # keep the sessions in DIR
 
-The base session is made by the CLI (3 simulated demonstrations, ``fit --k 3``,
-``assist --trials 10``); larger ones copy its runs inside the file (HDF5 object copy, so the
-stored bytes are those rlfd wrote) and reseal it, which is much faster than simulating 1000
-runs. Each commit runs as its own ``python -m rlfd_cli`` process; peak memory is its maximum
-resident set size (``wait4``), time is wall-clock. Commits measured:
+    # before/after: the same script against another tree's code
+    PYTHONPATH=/path/to/other/src python benchmarks/bench_commit.py
 
+The base session is made by the CLI under test (3 simulated demonstrations, ``fit --k 3``,
+``assist --trials 10``), so its runs are stored as that version stores them; larger ones
+copy its runs inside the file (HDF5 object copy, so the stored bytes are those rlfd wrote)
+and reseal it, which is much faster than simulating 1000 runs. Each command runs as its own
+``python -m rlfd_cli`` process; peak memory is its maximum resident set size (``wait4``),
+time is wall-clock (best of ``--repeats``), load is the 1-minute load average after it
+(the machine may be shared: compare rows of one run). Measured:
+
+* ``inspect --verify``: reads and checks everything, writes nothing: the share of a commit
+  that is the check every writer makes before its first change;
 * ``record --from-csv``: adds one 20-sample trial (the smallest commit);
 * ``assist --trials 1``: simulates and adds one run (about 12 s of 1 kHz data).
-
-Both verify the whole session first (checksums, seals, every item), then write the new file
-and rename it over the session (docs/session-format.md), so they grow with the session.
 """
 
 from __future__ import annotations
