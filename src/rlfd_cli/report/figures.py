@@ -21,7 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
 
-from rlfd_cli.errors import InputError, StorageError
+from rlfd_cli.errors import StorageError
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.files.identity import refuse_if_input
 from rlfd_cli.files.session import SessionReader, TrialRecord
@@ -502,9 +502,6 @@ def save_figure(fig: plt.Figure, path: Path) -> Path:
 def write_session_figures(reader: SessionReader, folder: Path) -> list[Path]:
     """The PNGs of ``rlfd inspect --plot``; figures that need a model are skipped without."""
     refuse_if_input(folder)  # --plot naming the session itself (or a link to it): exit 2
-    if folder.exists() and not folder.is_dir():
-        raise InputError("is not a folder (--plot takes the folder to write PNGs into)",
-                         path=folder)
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
