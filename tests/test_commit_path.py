@@ -8,7 +8,8 @@ appends to the copy, the copy is renamed over the session.
   works.
 * A commit appends: objects already committed keep their place in the file, and only what the
   change touched is resealed.
-* Run arrays: t and position float64 exactly, the others float32 (docs/session-format.md).
+* Run arrays: t, position, k_t, k_n float64 exactly; command, target, force, deviation
+  float32 (docs/session-format.md).
 * `rlfd inspect S --plot S` (the output folder is the session): exit 2.
 """
 
@@ -178,12 +179,12 @@ def test_run_arrays_keep_their_documented_precision(session: Path) -> None:
     with read_session(session) as reader:
         run = reader.run("run_001")
         stored = {k: reader.h5[f"assistance/run_001/{k}"].dtype for k in arrays}
-    assert stored == {k: np.dtype(np.float64 if k in ("t", "position") else np.float32)
-                      for k in arrays}
+    exact = ("t", "position", "k_t", "k_n")
+    assert stored == {k: np.dtype(np.float64 if k in exact else np.float32) for k in arrays}
     for key, value in arrays.items():
         assert run.arrays[key].dtype == np.float64
         error = np.abs(run.arrays[key] - value)
-        assert (error <= (0 if key in ("t", "position") else 2.0**-24) * np.abs(value)).all()
+        assert (error <= (0 if key in exact else 2.0**-24) * np.abs(value)).all()
 
 
 def test_inspect_plot_into_the_session_itself_is_refused(session: Path) -> None:

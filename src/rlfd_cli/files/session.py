@@ -82,11 +82,13 @@ RUN_TAILS = {"position": (2,), "command": (2,), "target": (2,), "force": (2,),
 #: Run datasets stored only when the run has them (the energy tank's level per tick).
 OPTIONAL_RUN_UNITS = {"tank_energy": "J"}
 #: Run datasets stored as float32 (relative rounding error at most 2^-24, about 6e-8 of the
-#: value: 30 nm at 0.5 m, 1e-4 N/m at 1800 N/m), which makes a run's file about 2.7 times
-#: smaller. ``t`` and ``position`` stay float64: metrics differentiate the position three
-#: times (log dimensionless jerk), and float32 positions move a run's LDLJ by 0.1 to 0.2.
+#: value: 30 nm at 0.5 m, 3e-6 N at 50 N), which makes a 12 s run 456 kB instead of 802 kB.
+#: Kept float64: ``t``; ``position``, which metrics differentiate three times (float32
+#: positions move a run's log dimensionless jerk by 0.1 to 0.2); and ``k_t``, ``k_n``, the
+#: record of the stiffness applied (compared exactly with the schedule's, and rounding could
+#: put a value at k_max above a k_max that float32 cannot represent).
 #: Readers return every run array as float64, whichever way it was stored.
-RUN_FLOAT32 = frozenset({"command", "target", "force", "deviation", "k_t", "k_n"})
+RUN_FLOAT32 = frozenset({"command", "target", "force", "deviation"})
 CHECKS = "checks"
 _NUMBERED = re.compile(r"^(?P<stem>[a-z]+)_(?P<n>\d+)$")
 
