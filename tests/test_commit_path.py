@@ -11,6 +11,7 @@ appends to the copy, the copy is renamed over the session.
 * Run arrays: t, position, k_t, k_n float64 exactly; command, target, force, deviation
   float32 (docs/session-format.md).
 * `rlfd inspect S --plot S` (the output folder is the session): exit 2.
+* `assist` refuses (exit 5) before running when the disk cannot hold the commit.
 """
 
 from __future__ import annotations
@@ -197,3 +198,21 @@ def test_inspect_plot_into_the_session_itself_is_refused(session: Path) -> None:
         assert done.returncode == 2, done.stderr
         assert "same file as the input" in done.stderr and "Traceback" not in done.stderr
     assert _digest(session) == before
+
+
+def test_assist_refuses_before_running_when_the_disk_cannot_hold_the_commit(
+        session: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The commit needs room for a working copy of the session plus the new runs."""
+    import shutil
+
+    from rlfd_cli.workflow import assisting
+
+    size = session.stat().st_size
+    need = size + 10 * 12_000 * assisting.DISK_BYTES_PER_TICK
+    usage = shutil.disk_usage(session.parent)
+    monkeypatch.setattr(assisting.shutil, "disk_usage",
+                        lambda _: usage._replace(free=need - 1))
+    with pytest.raises(StorageError, match=r"not enough disk space.*nothing was run"):
+        assisting.check_disk(session, 12_000, 10)
+    monkeypatch.setattr(assisting.shutil, "disk_usage", lambda _: usage._replace(free=need))
+    assisting.check_disk(session, 12_000, 10)

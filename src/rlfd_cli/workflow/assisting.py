@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import shutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -15,7 +16,7 @@ from rlfd_cli.control.energy import TankSettings, energy_audit
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
 from rlfd_cli.control.tuning import apply_tuning
-from rlfd_cli.errors import CheckFailedError, InputError, IntegrityError
+from rlfd_cli.errors import CheckFailedError, InputError, IntegrityError, StorageError
 from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.session import add_run, read_session
 from rlfd_cli.files.session_store import SessionWriter
@@ -179,6 +180,27 @@ def check_memory(session: Path, n_ticks: int, n_runs: int, chunk: int) -> None:
             f"{hint} (nothing was run or written)", path=session)
 
 
+#: Bytes a stored run takes on disk per tick (measured: 456 kB for a 12 s run, 38 B/tick;
+#: with margin for runs that compress less).
+DISK_BYTES_PER_TICK = 64
+
+
+def check_disk(session: Path, n_ticks: int, n_runs: int) -> None:
+    """Refuse (exit 5) before starting when the folder has no room for the commit: the
+    working copy of the session plus the runs it adds (docs/session-format.md)."""
+    try:
+        size = session.stat().st_size
+        free = shutil.disk_usage(session.parent).free
+    except OSError:
+        return  # unknown: a full disk is still a clean error at the commit
+    need = size + n_runs * n_ticks * DISK_BYTES_PER_TICK
+    if need > free:
+        raise StorageError(
+            f"not enough disk space: {n_runs} run(s) need about {describe(need)} in this "
+            f"folder (a working copy of the session and the new runs), {describe(free)} "
+            "free; nothing was run or written", path=session)
+
+
 def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: Task,
                task_source: str, fit_id: Any, options: AssistOptions, profile: Profile,
                mode: str, index: int, force: tuple[float, float] | None,
@@ -260,6 +282,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         n_ticks = table.t.shape[0] + round(HOLD_TIME / params.dt)
         chunk = runs_per_chunk(n_ticks, len(indices), options.side_by_side)
         check_memory(session, n_ticks, len(indices), chunk)
+        check_disk(session, n_ticks, len(indices))
         if not passed:  # said once nothing else can refuse the command
             warn(f"{why}: this model has no passing safety check; run rlfd check")
         summaries: list[RunSummary] = []
