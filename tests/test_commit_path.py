@@ -12,6 +12,7 @@ appends to the copy, the copy is renamed over the session.
   float32 (docs/session-format.md).
 * `rlfd inspect S --plot S` (the output folder is the session): exit 2.
 * `assist` refuses (exit 5) before running when the disk cannot hold the commit.
+* Forked batch workers never write through the parent's progress-bar redirection.
 """
 
 from __future__ import annotations
@@ -216,3 +217,59 @@ def test_assist_refuses_before_running_when_the_disk_cannot_hold_the_commit(
         assisting.check_disk(session, 12_000, 10)
     monkeypatch.setattr(assisting.shutil, "disk_usage", lambda _: usage._replace(free=need))
     assisting.check_disk(session, 12_000, 10)
+
+
+HELD_STDERR = """\
+import io
+import sys
+import threading
+
+from rlfd_cli.workflow.batch_pool import run_jobs
+
+held = threading.Lock()
+
+
+class Redirected(io.TextIOBase):  # sys.stderr as a progress bar redirects it: its writes
+    # take a lock the bar's refresh thread holds while it draws
+
+    def write(self, text):
+        with held:
+            return sys.__stderr__.write(text)
+
+
+ready = threading.Event()
+
+
+def drawing():
+    held.acquire()  # caught mid-draw by the fork: the lock stays held in the child
+    ready.set()
+    threading.Event().wait()
+
+
+threading.Thread(target=drawing, daemon=True).start()
+ready.wait()
+sys.stderr = Redirected()
+
+
+def job(i):
+    sys.stderr.write(f"warning: job {i}\\n")  # a worker's warning
+    return i
+
+
+print(run_jobs(job, [(1,), (2,), (3,)], 2))
+"""
+
+
+def test_forked_batch_workers_do_not_inherit_a_held_stderr_lock(tmp_path: Path) -> None:
+    """A batch worker forked while the progress bar's thread held its stderr redirection's
+    lock (measured with rich: 1 fork in 200 at 50 Hz) blocked on its first warning, and the
+    batch with it; here the lock is held for the whole batch, so the old code always hung."""
+    try:
+        done = subprocess.run([sys.executable, "-c", HELD_STDERR], cwd=tmp_path,
+                              capture_output=True, text=True, timeout=60,
+                              stdin=subprocess.DEVNULL)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the batch hung: a worker blocked on the inherited stderr lock")
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[1, 2, 3]"
+    assert sorted(done.stderr.splitlines()) == [f"warning: job {i}" for i in (1, 2, 3)]

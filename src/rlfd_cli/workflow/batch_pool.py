@@ -10,6 +10,9 @@ their parent.
   when the pipe closes.
 * Workers ignore Ctrl-C; on an interrupt the parent hands out no more jobs, lets the ones in
   flight finish, then raises KeyboardInterrupt.
+* Workers are forked, possibly while the parent's progress bar thread runs: they write to
+  the process's own stdout and stderr, never through the bar's redirection (whose lock a
+  fork can leave held).
 """
 
 from __future__ import annotations
@@ -73,6 +76,13 @@ def exit_with_parent(parent_pid: int) -> None:
 
 
 def _worker(conn: Connection, function: Callable[..., Any], parent_pid: int) -> None:
+    # A worker is forked (it inherits imports and settings) while the parent may run a
+    # progress bar, whose refresh thread redirects sys.stdout/sys.stderr through a lock it
+    # holds while drawing. A fork at that moment leaves the lock held for good in the child
+    # (the thread that held it does not exist there): its first warning would block forever
+    # and the batch with it. Workers write to the process's own streams instead.
+    if sys.__stdout__ is not None and sys.__stderr__ is not None:
+        sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     exit_with_parent(parent_pid)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     while True:
