@@ -13,8 +13,9 @@ The base session is made by the CLI under test (3 simulated demonstrations, ``fi
 copy its runs inside the file (HDF5 object copy, so the stored bytes are those rlfd wrote)
 and reseal it, which is much faster than simulating 1000 runs. Each command runs as its own
 ``python -m rlfd_cli`` process; peak memory is its maximum resident set size (``wait4``),
-time is wall-clock (best of ``--repeats``), load is the 1-minute load average after it
-(the machine may be shared: compare rows of one run). Measured:
+time is wall-clock and CPU time (user + system; less sensitive to a busy machine) is the
+process's, each the best of ``--repeats``; load is the 1-minute load average after it (the
+machine may be shared: compare rows of one run). Measured:
 
 * ``inspect --verify``: reads and checks everything, writes nothing: the share of a commit
   that is the check every writer makes before its first change;
@@ -41,8 +42,8 @@ TASK = ROOT / "sample_data" / "task_two_gaps.yaml"
 CSV = "t,x1,x2\n" + "".join(f"{i / 50!r},{0.004 * i!r},{0.002 * i!r}\n" for i in range(20))
 
 
-def cli(*args: str | Path, cwd: Path) -> tuple[float, float, str]:
-    """Run ``python -m rlfd_cli ARGS``: (seconds, peak RSS in MB, stderr)."""
+def cli(*args: str | Path, cwd: Path) -> tuple[float, float, float, str]:
+    """Run ``python -m rlfd_cli ARGS``: (wall seconds, peak RSS in MB, CPU seconds, stderr)."""
     start = time.perf_counter()
     proc = subprocess.Popen([sys.executable, "-m", "rlfd_cli", *map(str, args)], cwd=cwd,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
@@ -54,7 +55,7 @@ def cli(*args: str | Path, cwd: Path) -> tuple[float, float, str]:
     proc.returncode = code
     if code != 0:
         raise SystemExit(f"rlfd {' '.join(map(str, args))} failed ({code}): {err}")
-    return seconds, usage.ru_maxrss / 1024, err
+    return seconds, usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime, err
 
 
 def base_session(folder: Path) -> Path:
@@ -94,11 +95,12 @@ def measure(session: Path, folder: Path, label: str, repeats: int) -> list[list[
                 csv = folder / f"new_{label}_{r}.csv"
                 csv.write_text(CSV.replace("0.004", f"0.00{r + 4}"))
                 extra = (str(csv),)
-            samples.append(cli(*args, *extra, cwd=folder)[:2])
+            samples.append(cli(*args, *extra, cwd=folder)[:3])
         size = session.stat().st_size / 2**20
         best = min(s[0] for s in samples)
         peak = max(s[1] for s in samples)
-        rows.append([label, f"{size:.0f}", what, f"{best:.2f}", f"{peak:.0f}",
+        cpu = min(s[2] for s in samples)
+        rows.append([label, f"{size:.0f}", what, f"{best:.2f}", f"{cpu:.2f}", f"{peak:.0f}",
                      f"{os.getloadavg()[0]:.2f}"])
         print(" | ".join(rows[-1]), flush=True)
     return rows
@@ -115,7 +117,8 @@ def main() -> None:
     folder.mkdir(parents=True, exist_ok=True)
     print(f"sessions in {folder}; load {os.getloadavg()[0]:.2f}", flush=True)
     base = base_session(folder)
-    header = ["stored runs", "session MB", "command", "time s (best)", "peak RSS MB", "load"]
+    header = ["stored runs", "session MB", "command", "time s (best)", "CPU s (best)",
+              "peak RSS MB", "load"]
     print(" | ".join(header), flush=True)
     table = []
     for runs in counts:
