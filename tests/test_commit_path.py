@@ -8,8 +8,6 @@ appends to the copy, the copy is renamed over the session.
   works.
 * A commit appends: objects already committed keep their place in the file, and only what the
   change touched is resealed.
-* Run arrays: t, position, k_t, k_n float64 exactly; command, target, force, deviation
-  float32 (docs/session-format.md).
 * `rlfd inspect S --plot S` (the output folder is the session): exit 2.
 * `assist` refuses (exit 5) before running when the disk cannot hold the commit.
 * Forked batch workers never write through the parent's progress-bar redirection.
@@ -174,19 +172,6 @@ def test_a_commit_appends_and_reseals_only_what_it_touched(
     # the new group and its 8 datasets, /assistance (its counter), /audit and the root
     assert written == [len(added) + 3]
     _verifies(session)
-
-
-def test_run_arrays_keep_their_documented_precision(session: Path) -> None:
-    arrays = _run_arrays(3000)
-    with read_session(session) as reader:
-        run = reader.run("run_001")
-        stored = {k: reader.h5[f"assistance/run_001/{k}"].dtype for k in arrays}
-    exact = ("t", "position", "k_t", "k_n")
-    assert stored == {k: np.dtype(np.float64 if k in exact else np.float32) for k in arrays}
-    for key, value in arrays.items():
-        assert run.arrays[key].dtype == np.float64
-        error = np.abs(run.arrays[key] - value)
-        assert (error <= (0 if key in exact else 2.0**-24) * np.abs(value)).all()
 
 
 def test_inspect_plot_into_the_session_itself_is_refused(session: Path) -> None:

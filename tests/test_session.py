@@ -27,7 +27,6 @@ from rlfd_cli.files.hdf5_data import array_digest, text_digest
 from rlfd_cli.files.profile import load_profile
 from rlfd_cli.files.session import (
     DEMONSTRATIONS,
-    RUN_FLOAT32,
     RUN_UNITS,
     SCHEDULE_UNITS,
     add_run,
@@ -139,15 +138,8 @@ def test_model_and_run_round_trip_exactly(session):
         assert m.attrs["seed"] == 7
         assert m.profile_yaml == loaded.text
         stored = r.run("run_001")
-        for k, v in run_arrays.items():  # float64 to the reader, whatever is stored
-            assert stored.arrays[k].dtype == np.float64
-            if k in RUN_FLOAT32:  # documented: rounded to float32, at most 2^-24 relative
-                assert r.h5[f"assistance/run_001/{k}"].dtype == np.float32
-                np.testing.assert_array_equal(stored.arrays[k], v.astype(np.float32))
-                assert (np.abs(stored.arrays[k] - v) <= 2.0**-24 * np.abs(v)).all()
-            else:  # t and position exactly
-                assert r.h5[f"assistance/run_001/{k}"].dtype == np.float64
-                np.testing.assert_array_equal(stored.arrays[k], v)
+        for k, v in run_arrays.items():
+            np.testing.assert_array_equal(stored.arrays[k], v)
         assert stored.attrs["mode"] == "patient" and bool(stored.attrs["success"]) is True
         assert r.verify() == []
 

@@ -41,8 +41,6 @@ from rlfd_cli.errors import InputError, IntegrityError, RlfdError
 from rlfd_cli.files import attr_schema as schema
 from rlfd_cli.files.csv_trials import MIN_TIME_STEP
 from rlfd_cli.files.hdf5_data import (
-    COMPRESS_FROM,
-    array_digest,
     attrs_dict,
     check_seal,
     printable,
@@ -81,14 +79,6 @@ RUN_TAILS = {"position": (2,), "command": (2,), "target": (2,), "force": (2,),
              "deviation": (2,)}
 #: Run datasets stored only when the run has them (the energy tank's level per tick).
 OPTIONAL_RUN_UNITS = {"tank_energy": "J"}
-#: Run datasets stored as float32 (relative rounding error at most 2^-24, about 6e-8 of the
-#: value: 30 nm at 0.5 m, 3e-6 N at 50 N), which makes a 12 s run 456 kB instead of 802 kB.
-#: Kept float64: ``t``; ``position``, which metrics differentiate three times (float32
-#: positions move a run's log dimensionless jerk by 0.1 to 0.2); and ``k_t``, ``k_n``, the
-#: record of the stiffness applied (compared exactly with the schedule's, and rounding could
-#: put a value at k_max above a k_max that float32 cannot represent).
-#: Readers return every run array as float64, whichever way it was stored.
-RUN_FLOAT32 = frozenset({"command", "target", "force", "deviation"})
 CHECKS = "checks"
 _NUMBERED = re.compile(r"^(?P<stem>[a-z]+)_(?P<n>\d+)$")
 
@@ -266,10 +256,7 @@ def add_run(h5: h5py.File, arrays: dict[str, NDArray], attrs: dict[str, Any]) ->
     name = next_name(parent, "run")
     group = parent.create_group(name)
     for key, units in RUN_UNITS.items():
-        if key in RUN_FLOAT32:
-            _write_float32(group, key, arrays[key], units)
-        else:
-            write_array(group, key, arrays[key], units)
+        write_array(group, key, arrays[key], units)
     for key, units in OPTIONAL_RUN_UNITS.items():
         if key in arrays:
             write_array(group, key, arrays[key], units)
@@ -277,17 +264,6 @@ def add_run(h5: h5py.File, arrays: dict[str, NDArray], attrs: dict[str, Any]) ->
     for key, value in attrs.items():
         _set_attr(group, key, value)
     return name
-
-
-def _write_float32(group: h5py.Group, name: str, data: NDArray, units: str) -> None:
-    """Store ``data`` rounded to float32 (see RUN_FLOAT32), with the same checksum and
-    compression rules as :func:`rlfd_cli.files.hdf5_data.write_array`."""
-    array = np.asarray(data, dtype=np.float32)
-    packed = {"compression": "gzip", "compression_opts": 4, "shuffle": True} \
-        if array.size >= COMPRESS_FROM else {}
-    dataset = group.create_dataset(name, data=array, **packed)
-    dataset.attrs["units"] = units
-    dataset.attrs["sha256"] = array_digest(array)
 
 
 def add_check(h5: h5py.File, arrays: dict[str, tuple[NDArray, str]],
@@ -329,12 +305,6 @@ def _guarded(method: Callable[..., Any]) -> Callable[..., Any]:
                                  path=self.path) from None
 
     return wrapper
-
-
-def _as_float64(array: NDArray) -> NDArray[np.float64]:
-    """A run array as the float64 every reader computes with (float32 ones are widened,
-    exactly)."""
-    return array if array.dtype == np.float64 else array.astype(np.float64)
 
 
 def _finite(array: NDArray, what: str, path: str) -> NDArray:
@@ -509,8 +479,7 @@ class SessionReader:
     @_guarded
     def run(self, name: str) -> RunRecord:
         group = self._group(f"{ASSISTANCE}/{name}")  # its seal is checked once, here
-        arrays = {key: _as_float64(read_array(group, key, self.path,
-                                              shape_tail=RUN_TAILS.get(key, ())))
+        arrays = {key: read_array(group, key, self.path, shape_tail=RUN_TAILS.get(key, ()))
                   for key in [*RUN_UNITS, *(k for k in OPTIONAL_RUN_UNITS if k in group)]}
         n = arrays["t"].shape[0]
         if any(a.shape[0] != n for a in arrays.values()):

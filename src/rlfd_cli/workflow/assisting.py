@@ -180,9 +180,9 @@ def check_memory(session: Path, n_ticks: int, n_runs: int, chunk: int) -> None:
             f"{hint} (nothing was run or written)", path=session)
 
 
-#: Bytes a stored run takes on disk per tick (measured: 456 kB for a 12 s run, 38 B/tick;
+#: Bytes a stored run takes on disk per tick (measured: 802 kB for a 12 s run, 67 B/tick;
 #: with margin for runs that compress less).
-DISK_BYTES_PER_TICK = 64
+DISK_BYTES_PER_TICK = 96
 
 
 def check_disk(session: Path, n_ticks: int, n_runs: int) -> None:
