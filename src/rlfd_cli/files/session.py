@@ -244,9 +244,9 @@ def write_model(h5: h5py.File, gmm: GaussianMixture, selection: KSelection,
 def read_back_model(h5: h5py.File, path: str | Path, where: str = "model") -> StoredModel:
     """Read a model just written into an uncommitted copy, with every reader check (the
     commit reseals anyway; sealing here lets the seal checks pass)."""
-    from rlfd_cli.files.session_store import seal_all
+    from rlfd_cli.files.session_store import seal_subtree
 
-    seal_all(h5)
+    seal_subtree(h5[where])
     return SessionReader(h5, path).model(where)
 
 
@@ -469,14 +469,16 @@ class SessionReader:
 
     @_guarded
     def run_attrs(self, name: str) -> dict[str, Any]:
-        group = self._group(f"{ASSISTANCE}/{name}")
+        return self._run_attrs(self._group(f"{ASSISTANCE}/{name}"))
+
+    def _run_attrs(self, group: h5py.Group) -> dict[str, Any]:
         attrs = attrs_dict(group, self.path)
         schema.check_attrs(attrs, schema.RUN, group.name, self.path, schema.RUN_REQUIRED)
         return attrs
 
     @_guarded
     def run(self, name: str) -> RunRecord:
-        group = self._group(f"{ASSISTANCE}/{name}")
+        group = self._group(f"{ASSISTANCE}/{name}")  # its seal is checked once, here
         arrays = {key: read_array(group, key, self.path, shape_tail=RUN_TAILS.get(key, ()))
                   for key in [*RUN_UNITS, *(k for k in OPTIONAL_RUN_UNITS if k in group)]}
         n = arrays["t"].shape[0]
@@ -485,7 +487,7 @@ class SessionReader:
                                  path=self.path)
         if n > 1 and not (np.diff(arrays["t"]) > 0).all():
             raise IntegrityError(f"{group.name}/t is not strictly increasing", path=self.path)
-        return RunRecord(name, arrays, self.run_attrs(name))
+        return RunRecord(name, arrays, self._run_attrs(group))
 
     @_guarded
     def check_names(self) -> list[str]:
@@ -515,9 +517,11 @@ class SessionReader:
 
         # One pass over the data: the datasets the content checks read are checksummed
         # there; the rest (and every seal, and the audit log) here.
-        problems = verify_file(self.h5, self.path, read_by_content_checks)
-        if structure_problems(self.h5, self.path):
-            return problems  # links or implausible sizes: nothing more may be read
+        structure = structure_problems(self.h5, self.path)
+        if structure:
+            return structure  # links or implausible sizes: nothing more may be read
+        problems = verify_file(self.h5, self.path, read_by_content_checks,
+                               structure_checked=True)
         for problem in content_problems(self):
             if problem not in problems:
                 problems.append(problem)
