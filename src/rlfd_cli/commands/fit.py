@@ -113,6 +113,17 @@ def fit(
             "normalised: every trial rescaled to the mean duration.",
         ),
     ] = "raw",
+    task_parameterised: Annotated[
+        bool,
+        typer.Option(
+            "--task-parameterised",
+            help="Fit a task-parameterised GMM over the frames of each demonstration's "
+            "layout (start A, each gap's centre and wall, goal B; positions in m, a gap's "
+            "along-wall axis in opening widths), so that rlfd assist/check --task reproduce "
+            "the schedule for a new layout with the same gaps. Needs every demonstration's "
+            "task (not CSV imports without --task). Same K options.",
+        ),
+    ] = False,
     json_output: Annotated[bool, typer.Option("--json", help="Print the result as JSON.")] = False,
 ) -> None:
     """Learn the model and the TNVIC schedule from the demonstrations.
@@ -152,7 +163,8 @@ def fit(
     )  # type: ignore[arg-type]
     loaded = load_profile(profile) if profile is not None else None
     report = fit_session(session, loaded, options, console.COMMAND_LINE,
-                         include=_names("--trials", trials), exclude=_names("--exclude", exclude))
+                         include=_names("--trials", trials), exclude=_names("--exclude", exclude),
+                         task_parameterised=task_parameterised)
     result = report.result
     sel = result.selection
     doc = {
@@ -171,6 +183,8 @@ def fit(
         "n_fit_samples": result.n_fit_samples,
         "profile_source": report.profile_source,
         "schedule": schedule_summary(result.schedule),
+        "kind": "task-parameterised" if report.frames else "plain",
+        "frames": report.frames,
     }
     if json_output:
         console.emit_json(doc)
@@ -179,6 +193,10 @@ def fit(
         f"{session}: model {report.fit_id}, K = {doc['K']} from {len(report.trials)} "
         f"trial(s) ({result.n_samples} samples, {result.n_fit_samples} used for the fit)"
     )
+    if report.frames:
+        console.out(f"  task-parameterised over {len(report.frames)} frames "
+                    f"({', '.join(report.frames)}); the schedule below is its reproduction "
+                    "on the session's task (rlfd assist/check --task NEW.yaml: on NEW)")
     console.out("\n".join(format_bic(doc)))
     console.out("schedule")
     console.out("\n".join(format_schedule(doc["schedule"])))

@@ -99,7 +99,7 @@ RUN = {"mode": one_of("patient", "worst_case", "check_replay"),
        "fit_id": text, "task_id": text, "task_source": text, "f_max": POSITIVE,
        "k_max": POSITIVE, "tau": POSITIVE, "hold_time_s": real(0.0, 1e6),
        "limits": anything_json, "robot": anything_json, "person": anything_json,
-       "side_by_side": boolean, "recorded_utc": text, **OUTCOME}
+       "side_by_side": boolean, "recorded_utc": text, "layout": text, **OUTCOME}
 RUN_REQUIRED = ("mode", "success", "stop_reason", "fit_id", "run_index")
 MODEL = {"fit_id": text, "created_utc": text}
 GMM = {"K": integer(1, 10**4), "bic_k": list_of(integer(1, 10**4)),

@@ -12,7 +12,10 @@ Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session
                            (version 1 named both trial_<n>; see trial_stem)
     /model                 the current model: gmm/ and schedule/ (see write_model)
     /model_history/fit_<n> earlier models, moved here when re-fitted
+    /model/tpgmm           a task-parameterised model's per-frame GMM (files.tpgmm_store)
     /assistance/<run>      closed-loop TNVIC runs (rlfd assist)
+    /layouts/layout_<n>    another layout runs were made on, with its schedule
+                           (files.layout_store)
     /checks/<check>        Monte Carlo safety checks of a model (rlfd check): per-run
                            arrays, the summary (attrs) and the fit_id it checked
     /audit                 append-only JSON log, one entry per commit
@@ -115,6 +118,9 @@ class StoredModel:
     #: The validated profile the model was fitted with: the one source of the limits the
     #: controller enforces (the schedule was checked against it when read).
     profile: Profile | None = None
+    #: The task-parameterised model (/model/tpgmm), when the fit was one; the GMM and the
+    #: schedule above are then its reproduction on the session's /task (checked when read).
+    tpgmm: Any = None
 
 
 @dataclass(frozen=True)
@@ -453,8 +459,14 @@ class SessionReader:
                        adapted="adaptation" in group)
         model_attrs = attrs_dict(group, self.path)
         schema.check_attrs(model_attrs, schema.MODEL, group.name, self.path, ("fit_id",))
-        return StoredModel(GaussianMixture(weights, means, covariances), selection, schedule,
-                           {**gmm_attrs, **model_attrs}, profile_text, profile)
+        gmm = GaussianMixture(weights, means, covariances)
+        tpgmm = None
+        if "tpgmm" in group:  # its reproduction on /task must be the GMM and schedule above
+            from rlfd_cli.files.tpgmm_store import read_tpgmm
+
+            tpgmm = read_tpgmm(self, where, gmm, schedule, profile)
+        return StoredModel(gmm, selection, schedule, {**gmm_attrs, **model_attrs},
+                           profile_text, profile, tpgmm)
 
     @_guarded
     def model_history(self) -> list[str]:

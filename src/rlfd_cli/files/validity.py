@@ -25,6 +25,7 @@ def read_by_content_checks(name: str) -> bool:
 
 def _read_pattern() -> re.Pattern[str]:
     from rlfd_cli.files.session import RUN_UNITS, SCHEDULE_UNITS
+    from rlfd_cli.files.tpgmm_store import TPGMM_DATASETS
 
     model = r"(model|model_history/fit_\d+)"
     return re.compile("|".join([
@@ -33,6 +34,9 @@ def _read_pattern() -> re.Pattern[str]:
         model + r"/gmm/(weights|means|covariances)",
         model + r"/profile/yaml",
         model + "/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
+        model + "/tpgmm/(" + "|".join(TPGMM_DATASETS) + ")",
+        r"layouts/layout_\d+/task",
+        r"layouts/layout_\d+/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
         r"assistance/run_\d+/(" + "|".join(RUN_UNITS) + ")",
     ]))
 
@@ -81,5 +85,10 @@ def content_problems(reader: SessionReader) -> list[str]:
                             f"{profile[0].patient_id!r}")
     for name in attempt(reader.run_names) or []:
         attempt(lambda n=name: reader.run(n))
+    from rlfd_cli.files.layout_store import layout_problems
+
+    for problem in layout_problems(reader):
+        if problem not in problems:
+            problems.append(problem)
     attempt(reader.audit)
     return problems

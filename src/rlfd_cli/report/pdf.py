@@ -168,6 +168,15 @@ def figure_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
     if data.model is None:
         return pages
     pages.append(schedule_page(data))
+    for name in used_layouts(data):  # Fig. 8 again on each other layout runs were made on
+        layout = data.layouts[name]
+        page = schedule_page(data.on_layout(name))
+        how = ("schedule reproduced for it by the task-parameterised model"
+               if layout.schedule is not None else
+               "the plain model's schedule, learnt on the session's layout, unchanged")
+        _subtitle(page, f"On layout {name} (task {layout.task.task_id}, "
+                  f"{layout.attrs.get('task_source')}): {how}")
+        pages.append(page)
     entries = {e["name"]: e for e in doc["assisted"] + doc["worst_case"]}
     conditions = doc.get("conditions") or []
     labels = distinguishing_labels(conditions)
@@ -180,18 +189,25 @@ def figure_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
                 continue
             note = (f"Condition {c['id']}: {labels[c['id']]}" if len(conditions) > 1
                     else None)
+            seen = data.on_layout(runs[0].attrs.get("layout"))  # a condition is one layout
             if mode == "patient":
                 rms = {r.name: (entries[r.name].get("metrics") or {}).get("rms_deviation_m")
                        for r in runs}
-                page = assisted_page(data, runs, rms)
+                page = assisted_page(seen, runs, rms)
                 _subtitle(page, note)
                 pages.append(page)
                 continue
             for start in range(0, len(runs), 4):
-                page = worst_case_page(data, runs[start:start + 4], entries, tolerance)
+                page = worst_case_page(seen, runs[start:start + 4], entries, tolerance)
                 _subtitle(page, note)
                 pages.append(page)
     return pages
+
+
+def used_layouts(data: ReportData) -> list[str]:
+    """The stored layouts (other than /task) that at least one run was made on, in order."""
+    used = {r.attrs.get("layout") for r in data.runs}
+    return [name for name in data.layouts if name in used]
 
 
 def _subtitle(fig: plt.Figure, text: str | None) -> None:

@@ -46,6 +46,7 @@ from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
 from rlfd_cli.sim.pushes import KINDS, Push
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow.layout_schedules import schedule_on
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
@@ -318,7 +319,9 @@ def check_session(session: Path, options: CheckOptions, argv: list[str], *, tune
     with SessionWriter(session, argv, must_exist=True) as writer:
         with read_session(session) as reader:
             model, task, task_source, task_text = _load(reader, session, task_override)
-        schedule = model.schedule
+            # On another layout a task-parameterised model's schedule is reproduced for it:
+            # the check then covers (and its digest names) that schedule.
+            schedule = schedule_on(model, reader, task_override).schedule
         tried: list[dict[str, Any]] = []
         ladder = [options.tuning, *(t for t in TUNE_LADDER if t != options.tuning)] if tune \
             else [options.tuning]
@@ -418,6 +421,9 @@ def replay(session: Path, run_index: int, argv: list[str], *,
             if task_override is None and attrs.get("task_yaml"):
                 task = task_from_text(attrs["task_yaml"], f"{session}:/checks/{name}")
                 task_source = str(attrs.get("task_source", task_source))
+                task_override = LoadedTask(task, attrs["task_yaml"],
+                                           f"{session}:/checks/{name}")
+            schedule = schedule_on(model, reader, task_override).schedule
             recorded = reader.check_arrays(name, ["run_index", "clearance"])
         runs = int(attrs.get("runs", 0))
         if not 0 <= run_index < runs:
@@ -429,7 +435,12 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         options = CheckOptions(runs=runs, seed=int(attrs["seed"]),
                                tuning=Tuning.from_attrs(attrs.get("tuning")),
                                tank=tank_from_attrs(attrs.get("tank")))
-        setup = make_setup(model.schedule, task, options)
+        if model.tpgmm is not None and attrs.get("schedule_sha256") not in (
+                None, schedule_digest(schedule)):
+            raise InputError(f"--replay: {name} checked another schedule than the one "
+                             f"{model.attrs.get('fit_id')} gives on its layout; replay "
+                             "with the task it checked (--task)", path=session)
+        setup = make_setup(schedule, task, options)
         push, log, outcome = replay_one(setup, options.seed, run_index)
         arrays = _replay_arrays(log, setup.table)
         row = int(np.searchsorted(recorded["run_index"], run_index))

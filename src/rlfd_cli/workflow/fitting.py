@@ -11,14 +11,27 @@ from rlfd_cli import console
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.csv_trials import MAX_ABS_POSITION
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import DEMONSTRATIONS, read_back_model, read_session, write_model
+from rlfd_cli.files.session import (
+    DEMONSTRATIONS,
+    SessionReader,
+    read_back_model,
+    read_session,
+    write_model,
+)
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.tpgmm_store import write_tpgmm
 from rlfd_cli.model.pipeline import (
+    BLEND_S,
     FitOptions,
     FitResult,
     TooFewSamplesError,
+    aligned_times,
+    end_statistics,
     fit_demonstrations,
+    fit_samples_grouped,
 )
+from rlfd_cli.model.tpgmm import TaskParameterisedGMM, fit_tpgmm, layout_anchor
+from rlfd_cli.task.model import Task
 
 MIN_TRIALS = 2  # variability needs at least two demonstrations
 
@@ -37,6 +50,7 @@ class FitReport:
     replaced: str | None = None
     flagged: list[dict[str, object]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    frames: list[str] | None = None  # a task-parameterised model's frames
 
 
 def choose_trials(names: list[str], include: list[str] | None,
@@ -70,9 +84,12 @@ def flag_demonstrations(names: list[str], selection) -> list[dict[str, object]]:
 
 def fit_session(session: Path, profile: LoadedProfile | None, options: FitOptions,
                 argv: list[str], *, include: list[str] | None = None,
-                exclude: list[str] | None = None) -> FitReport:
+                exclude: list[str] | None = None,
+                task_parameterised: bool = False) -> FitReport:
     """Fit the session's demonstrations (all, or ``include`` minus ``exclude``) and store the
-    model, keeping the earlier one in /model_history. Warnings go to stderr and the report."""
+    model, keeping the earlier one in /model_history. Warnings go to stderr and the report.
+    ``task_parameterised``: a TP-GMM over the frames of each demonstration's layout, stored
+    under /model/tpgmm with its reproduction on /task as /model/gmm and /model/schedule."""
     notes: list[str] = []
     with SessionWriter(session, argv, must_exist=True) as writer:
         with read_session(session) as reader:
@@ -82,6 +99,8 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
             stored, stored_text, stored_attrs = reader.profile()
             replaced = (str(reader.h5["model"].attrs.get("fit_id", "model"))
                         if reader.has_model() else None)
+            layouts = demonstration_layouts(reader, [tr.name for tr in trials], session) \
+                if task_parameterised else None
         if len(trials) < MIN_TRIALS:
             raise InputError(f"{len(trials)} demonstration(s) selected; fitting needs at "
                              f"least {MIN_TRIALS} (rlfd record adds them)", path=session)
@@ -100,10 +119,14 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
         chosen = profile.profile if profile else stored
         text = profile.text if profile else stored_text
         source = profile.source if profile else f"session:{stored_attrs.get('source', '')}"
+        tp = None
         try:
-            result = fit_demonstrations(
-                [tr.t for tr in trials], [tr.position for tr in trials],
-                f_max=chosen.f_max, k_max=chosen.k_max, tau=chosen.tau, options=options)
+            if layouts is None:
+                result = fit_demonstrations(
+                    [tr.t for tr in trials], [tr.position for tr in trials],
+                    f_max=chosen.f_max, k_max=chosen.k_max, tau=chosen.tau, options=options)
+            else:
+                result, tp = fit_task_parameterised(trials, layouts, chosen, options, session)
         except TooFewSamplesError as exc:
             raise InputError(str(exc), path=session) from None
         names = [tr.name for tr in trials]
@@ -121,11 +144,16 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                  **selection_attrs(sel), "flagged": [f["trial"] for f in flagged],
                  "ends": {key: (value.tolist() if isinstance(value, np.ndarray) else value)
                           for key, value in result.ends.items()}}
-        summary = (f"fitted K={result.gmm.n_components} on {len(names)} trial(s); "
+        kind = (f"task-parameterised over {len(tp.frame_names)} frames, "
+                f"{len(set(layouts.demos.values()))} layout(s), " if tp and layouts else "")
+        summary = (f"fitted {kind}K={result.gmm.n_components} on {len(names)} trial(s); "
                    f"profile {source}")
         with writer.change("fit", summary, details={"trials": names}) as h5:
             fit_id = write_model(h5, result.gmm, result.selection, result.schedule, attrs,
                                  chosen, text, source)
+            if tp is not None and layouts is not None:
+                write_tpgmm(h5["model"], tp, ends=options.ends, blend_s=BLEND_S,
+                            layouts={n: t.task_id for n, t in layouts.demos.items()})
             try:  # never commit a model that the readers would refuse
                 read_back_model(h5, session)
             except IntegrityError as exc:
@@ -134,7 +162,79 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                                  "demonstrations' units and values", path=session) from None
     for note in notes:
         console.warn(note)
-    return FitReport(fit_id, result, names, source, replaced, flagged, notes)
+    return FitReport(fit_id, result, names, source, replaced, flagged, notes,
+                     list(tp.frame_names) if tp is not None else None)
+
+
+@dataclass(frozen=True)
+class DemonstrationLayouts:
+    """The layout (task) of each demonstration to fit, and the session's /task."""
+
+    demos: dict[str, Task]
+    session_task: Task
+
+
+def demonstration_layouts(reader: SessionReader, names: list[str],
+                          session: Path) -> DemonstrationLayouts:
+    """Each demonstration's task; refused (one line, exit 2) when one has none, or when the
+    session has no /task (the layout /model/schedule is reproduced on)."""
+    from rlfd_cli.workflow.layout_schedules import session_task
+
+    own = session_task(reader)
+    if own is None:
+        raise InputError("--task-parameterised: the session has no /task (its trials were "
+                         "imported from CSV without --task); a task-parameterised model needs "
+                         "the layout of every demonstration", path=session)
+    demos: dict[str, Task] = {}
+    for name in names:
+        task = reader.trial_task(DEMONSTRATIONS, name)
+        if task is None:
+            raise InputError(f"--task-parameterised: /demonstrations/{name} has no task (an "
+                             "import without --task); record it with its layout or leave it "
+                             "out with --exclude", path=session)
+        demos[name] = task
+    return DemonstrationLayouts(demos, own)
+
+
+def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
+                           options: FitOptions, session: Path,
+                           ) -> tuple[FitResult, TaskParameterisedGMM]:
+    """The TP-GMM over the demonstrations' frames and, as the FitResult, its world mixture and
+    schedule reproduced on the session's /task. A layout whose frames differ from the
+    session task's (other gaps) is an input error naming the demonstration."""
+    from rlfd_cli.files.tpgmm_store import StoredTPGMM, reproduce, world_on
+    from rlfd_cli.task.frames import task_frames
+
+    reference = task_frames(layouts.session_task)
+    frames = []
+    for tr in trials:
+        task = layouts.demos[tr.name]
+        mine = task_frames(task)
+        if mine.names != reference.names:
+            raise InputError(
+                f"--task-parameterised: /demonstrations/{tr.name} was made on layout "
+                f"{task.task_id} with frames ({', '.join(mine.names)}), which are not the "
+                f"session task's ({', '.join(reference.names)}): only layouts with the same "
+                "gaps in the same order can share a model", path=session)
+        frames.append(mine)
+    times, positions = [tr.t for tr in trials], [tr.position for tr in trials]
+    try:
+        tp, selection = fit_tpgmm(times, positions, frames, options)
+    except ValueError as exc:
+        if isinstance(exc, TooFewSamplesError):
+            raise
+        raise InputError(f"--task-parameterised: {exc}", path=session) from None
+    stored = StoredTPGMM(tp, options.ends, BLEND_S, {})
+    world = world_on(stored, layouts.session_task, "the session's /task")
+    schedule = reproduce(stored, layouts.session_task, profile, what="the session's /task")
+    aligned, _ = aligned_times(times, options.time_alignment)
+    n_fit = fit_samples_grouped(aligned, positions, options.fit_rate_hz)[0].shape[0]
+    ends = end_statistics(aligned, positions)
+    if options.ends == "blend":
+        anchor = layout_anchor(tp, reference, BLEND_S)
+        ends = {**ends, "start_mean_m": anchor.start, "end_mean_m": anchor.end}
+    return FitResult(world, selection, schedule, float(tp.t_end),
+                     int(sum(len(t) for t in times)), int(n_fit), ends), tp
 
 
 def selection_attrs(sel) -> dict[str, object]:

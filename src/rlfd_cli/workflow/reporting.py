@@ -7,13 +7,14 @@ the PDF's figures need.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from rlfd_cli import __version__
+from rlfd_cli.files.layout_store import StoredLayout
 from rlfd_cli.files.session import (
     DEMONSTRATIONS,
     UNASSISTED,
@@ -30,6 +31,7 @@ from rlfd_cli.metrics import trajectory_metrics
 from rlfd_cli.report.check_figure import load_check
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
+from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.summary import model_summary
 
@@ -44,7 +46,7 @@ RUN_OUTCOME_KEYS = ("mode", "seed", "run_index", "fit_id", "success", "collision
 CONDITION_LIMITS = ("stiffness_rise_limit", "max_speed", "force_trip")
 #: Run attributes that, when a run has them, are part of its condition too (an energy tank,
 #: a handle other than the default).
-CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor")
+CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "layout")
 
 
 @dataclass
@@ -58,6 +60,24 @@ class ReportData:
     models: dict[str, StoredModel] = field(default_factory=dict)
     task: Task | None = None
     check: dict[str, Any] | None = None  # the latest rlfd check (report.check_figure)
+    #: Layouts other than /task that runs were made on (rlfd assist --task), by name.
+    layouts: dict[str, StoredLayout] = field(default_factory=dict)
+    #: The task each demonstration was recorded on (None: unknown, e.g. a CSV import).
+    demo_tasks: dict[str, Task | None] = field(default_factory=dict)
+
+    def on_layout(self, name: str | None) -> ReportData:
+        """This data as seen on layout ``name`` (None: the session's /task): its task, and
+        the model (of the layout's fit) with the schedule its runs used; demonstrations
+        recorded on that layout only (none when it was never demonstrated on)."""
+        if name is None or name not in self.layouts:
+            return self
+        layout = self.layouts[name]
+        model = self.models.get(layout.fit_id, self.model)
+        if model is not None and layout.schedule is not None:
+            model = replace(model, schedule=layout.schedule)
+        demos = [tr for tr in self.demonstrations
+                 if self.demo_tasks.get(tr.name) == layout.task]
+        return replace(self, model=model, task=layout.task, demonstrations=demos)
 
 
 def _metrics(t: np.ndarray, position: np.ndarray, force: np.ndarray | None,
@@ -85,6 +105,7 @@ def _trial_entry(trial: TrialRecord, task: Task | None, model: StoredModel | Non
 def _run_entry(run: RunRecord, task: Task | None, model: StoredModel | None) -> dict:
     a = run.arrays
     entry = {"name": run.name, **{k: run.attrs[k] for k in RUN_OUTCOME_KEYS if k in run.attrs}}
+    entry["layout"] = run.attrs.get("layout")  # None: the session's /task
     entry["metrics"] = _metrics(a["t"], a["position"], a["force"], task, model,
                                 a["k_t"], a["k_n"])
     return entry
@@ -141,12 +162,16 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         model = reader.model() if reader.has_model() else None
         data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED),
                           [reader.run(n) for n in reader.run_names()], model, models, task,
-                          load_check(reader))
+                          load_check(reader), stored_layouts(reader))
         audit = reader.audit()
     demos = [_trial_entry(tr, task, model) for tr in data.demonstrations]
     alone = [_trial_entry(tr, task, model) for tr in data.unassisted]
-    runs = [_run_entry(run, task, models.get(str(run.attrs.get("fit_id")), model))
-            for run in data.runs]
+    runs = []
+    for run in data.runs:  # each run against the task and schedule it was made with
+        seen = data.on_layout(run.attrs.get("layout"))
+        fit = str(run.attrs.get("fit_id"))
+        used = seen.model if run.attrs.get("layout") in data.layouts else models.get(fit, model)
+        runs.append(_run_entry(run, seen.task or task, used))
     conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
     for entry, run in zip(runs, data.runs, strict=True):
         entry["condition"] = conditions.of_run[run.name]
@@ -167,6 +192,9 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         "data_origin": data_origin(data.demonstrations + data.unassisted, data.runs),
         "profile": {**profile.model_dump(), "source": profile_attrs.get("source")},
         "task": task.model_dump() if task else None,
+        "layouts": [layout_summary(layout, [r.name for r in data.runs
+                                            if r.attrs.get("layout") == name])
+                    for name, layout in data.layouts.items()],
         "conditions": conditions.table,
         "model": model_summary(model) if model else None,
         "demonstrations": demos,

@@ -106,7 +106,17 @@ def model_summary(model: StoredModel) -> dict[str, Any]:
         "n_samples": attrs.get("n_samples"),
         "n_fit_samples": attrs.get("n_fit_samples"),
         "schedule": schedule_summary(model.schedule),
+        **model_kind(model),
     }
+
+
+def model_kind(model: StoredModel) -> dict[str, Any]:
+    """``kind`` (plain or task-parameterised) and, for the latter, its frames and the
+    layouts (task ids) of the demonstrations it was fitted on."""
+    if model.tpgmm is None:
+        return {"kind": "plain", "frames": None}
+    return {"kind": "task-parameterised", "frames": list(model.tpgmm.frame_names),
+            "fitted_layouts": model.tpgmm.attrs.get("layouts")}
 
 
 def _trial_entry(reader: SessionReader, kind: str, name: str) -> dict[str, Any]:
@@ -130,6 +140,10 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
     unassisted = [_trial_entry(reader, UNASSISTED, n) for n in reader.trial_names(UNASSISTED)]
     model = reader.model() if reader.has_model() else None
     runs = [{"name": n, **_run_outcome(reader.run_attrs(n))} for n in reader.run_names()]
+    from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
+
+    layouts = [layout_summary(layout, [r["name"] for r in runs if r.get("layout") == name])
+               for name, layout in stored_layouts(reader).items()]
     checks = reader.check_names()
     latest_check = None
     if checks:
@@ -151,6 +165,7 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
         "model": model_summary(model) if model else None,
         "model_history": [h.rsplit("/", 1)[-1] for h in reader.model_history()],
         "assistance": runs,
+        "layouts": layouts,
         "latest_check": latest_check,
         "audit": [{k: e.get(k) for k in ("seq", "utc", "action", "summary", "argv",
                                           "rlfd_version", "user")} for e in audit],
@@ -164,8 +179,10 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
 
 def _run_outcome(attrs: dict[str, Any]) -> dict[str, Any]:
     keys = ("mode", "success", "collisions", "stop_reason", "goal_reached", "seed",
-            "fit_id", "worst_case_force_tn", "min_clearance_m", "energy")
-    return {k: attrs[k] for k in keys if k in attrs}
+            "fit_id", "worst_case_force_tn", "min_clearance_m", "energy", "task_id")
+    out = {k: attrs[k] for k in keys if k in attrs}
+    out["layout"] = attrs.get("layout")  # None: the session's /task
+    return out
 
 
 def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
@@ -252,7 +269,8 @@ def format_run(run: dict[str, Any]) -> str:
             f"goal {'reached' if run.get('goal_reached') else 'missed'}"
             + ("" if stop == "none" else f", protective stop: {stop}")
             + format_clearance(run.get("min_clearance_m"))
-            + f"  (seed {run.get('seed')}, {run.get('fit_id')})")
+            + f"  (seed {run.get('seed')}, {run.get('fit_id')}"
+            + (f", on {run['layout']}" if run.get("layout") else "") + ")")
 
 
 def format_clearance(clearance: dict[str, float] | None) -> str:
@@ -334,6 +352,10 @@ def format_summary(doc: dict[str, Any]) -> str:
         lines.append(f"model     {model['fit_id']} (K = {model['K']}, fitted "
                      f"{model['created_utc']} on {len(model['trials'])} trial(s), "
                      f"time {model['time_alignment']})")
+        if model.get("kind") == "task-parameterised":
+            lines.append(f"  task-parameterised over {len(model['frames'])} frames "
+                         f"({', '.join(model['frames'])}); /model/schedule is its "
+                         "reproduction on the session's task")
         lines += format_bic(model)
         lines.append("schedule")
         lines += format_schedule(model["schedule"])
@@ -347,6 +369,10 @@ def format_summary(doc: dict[str, Any]) -> str:
         lines.append(f"assistance ({len(doc['assistance'])} runs)")
         for run in doc["assistance"]:
             lines.append("  " + format_run(run))
+    for layout in doc.get("layouts") or []:
+        lines.append(f"layout    {layout['name']}: task {layout['task_id']} "
+                     f"({layout['task_source']}), model {layout['fit_id']}, schedule "
+                     f"{layout['schedule_source']}; runs {', '.join(layout['runs']) or 'none'}")
     if doc.get("latest_check"):
         check = doc["latest_check"]
         lines.append(f"latest check {check['name']} ({check.get('fit_id')}, "

@@ -1,0 +1,268 @@
+"""``/layouts/layout_<n>``: the layout (task) assisted runs were made on, and its schedule.
+
+``rlfd assist SESSION --task NEW.yaml`` stores one group per (model, layout) it used, not one
+per run, and every run made there carries a ``layout`` attribute naming it::
+
+    /layouts/layout_<n>     task (YAML text); attrs: fit_id, task_id, task_source,
+                            schedule_source ("reproduced" or "model"), created_utc
+    /layouts/layout_<n>/schedule   only when schedule_source is "reproduced": the schedule
+                            reproduced for the layout from the task-parameterised model
+                            (the datasets and attributes of /model/schedule)
+
+A plain model's runs on another layout use /model/schedule unchanged (``schedule_source``
+``model``): only the layout is stored. Readers refuse a group whose task does not validate,
+whose fit_id names no stored model, whose schedule breaks the limits of that model's
+profile (as /model/schedule) or, for a task-parameterised model, differs from the schedule
+that model reproduces on the stored task.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import h5py
+import numpy as np
+
+from rlfd_cli.errors import IntegrityError
+from rlfd_cli.files import attr_schema as schema
+from rlfd_cli.files.hdf5_data import (
+    attrs_dict,
+    check_seal,
+    printable,
+    read_array,
+    read_text,
+    write_array,
+    write_text,
+)
+from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.task.model import Task
+
+if TYPE_CHECKING:
+    from rlfd_cli.files.session import SessionReader, StoredModel
+
+LAYOUTS = "layouts"
+REPRODUCED = "reproduced"
+MODEL_SCHEDULE = "model"
+LAYOUT_SCHEMA = {"fit_id": schema.text, "task_id": schema.text, "task_source": schema.text,
+                 "schedule_source": schema.one_of(REPRODUCED, MODEL_SCHEDULE),
+                 "created_utc": schema.text}
+#: Relative tolerance when a stored schedule must equal one recomputed from its model (the
+#: same code on another machine may round differently in the last bits, never more).
+REPRODUCTION_RTOL = 1e-7
+
+
+@dataclass(frozen=True)
+class StoredLayout:
+    """A stored layout: its task, the YAML it came from, and the schedule its runs used
+    (None: the model's /model/schedule, for a plain model)."""
+
+    name: str
+    task: Task
+    text: str
+    schedule: Schedule | None
+    attrs: dict[str, Any]
+
+    @property
+    def fit_id(self) -> str:
+        return str(self.attrs["fit_id"])
+
+
+def write_schedule(group: h5py.Group, schedule: Schedule) -> None:
+    """The datasets and attributes of a schedule group (as /model/schedule)."""
+    from rlfd_cli.files.session import SCHEDULE_UNITS
+
+    for name, units in SCHEDULE_UNITS.items():
+        write_array(group, name, getattr(schedule, name), units)
+    group.attrs["dt"] = schedule.dt
+    group.attrs["f_max"] = schedule.f_max
+    group.attrs["k_max"] = schedule.k_max
+    group.attrs["tau"] = schedule.tau
+
+
+def read_schedule(group: h5py.Group, path: str) -> tuple[Schedule, float]:
+    """A schedule group's arrays (checksummed, finite, equal lengths) and its dt; the caller
+    checks it against the model's profile (:func:`rlfd_cli.files.session.check_schedule`)."""
+    from rlfd_cli.files.session import SCHEDULE_TAILS, SCHEDULE_UNITS
+
+    check_seal(group, path)
+    arrays = {}
+    for name in SCHEDULE_UNITS:
+        array = read_array(group, name, path, shape_tail=SCHEDULE_TAILS.get(name, ()))
+        if not np.isfinite(array).all():
+            raise IntegrityError(f"{group.name}/{name} holds NaN or infinite values", path=path)
+        arrays[name] = array
+    n = arrays["t"].shape[0]
+    if n < 2 or any(a.shape[0] != n for a in arrays.values()):
+        raise IntegrityError(f"{group.name}: datasets have different lengths", path=path)
+    attrs = attrs_dict(group, path)
+    schema.check_attrs(attrs, schema.SCHEDULE, group.name, path, ("dt", "f_max", "k_max", "tau"))
+    limits = {key: float(attrs[key]) for key in ("f_max", "k_max", "tau")}
+    return Schedule(**arrays, **limits), float(attrs["dt"])
+
+
+def schedule_difference(stored: Schedule, expected: Schedule) -> str | None:
+    """The first array of ``stored`` that differs from ``expected`` (None: they agree within
+    REPRODUCTION_RTOL of each array's largest magnitude)."""
+    from rlfd_cli.files.session import SCHEDULE_UNITS
+
+    for name in SCHEDULE_UNITS:
+        a, b = getattr(stored, name), getattr(expected, name)
+        if a.shape != b.shape:
+            return f"{name} has shape {a.shape}, the reproduction {b.shape}"
+        scale = float(np.max(np.abs(b))) if b.size else 0.0
+        if not np.allclose(a, b, rtol=REPRODUCTION_RTOL, atol=REPRODUCTION_RTOL * scale):
+            worst = float(np.max(np.abs(a - b)))
+            return f"{name} differs from the reproduction by up to {worst:.3g}"
+    for key in ("f_max", "k_max", "tau"):
+        if getattr(stored, key) != getattr(expected, key):
+            return f"{key} is {getattr(stored, key)!r}, the reproduction {getattr(expected, key)!r}"
+    return None
+
+
+def layout_names(h5: h5py.File) -> list[str]:
+    from rlfd_cli.files.session import numbered_names
+
+    return numbered_names(h5[LAYOUTS], "layout") if LAYOUTS in h5 else []
+
+
+def find_layout(h5: h5py.File, fit_id: str, task: Task, path: str) -> str | None:
+    """The stored layout of model ``fit_id`` on ``task`` (same validated task), if any: runs
+    on a layout already used share its group."""
+    from rlfd_cli.files.task import task_from_text
+
+    for name in layout_names(h5):
+        group = h5[f"{LAYOUTS}/{name}"]
+        if str(group.attrs.get("fit_id", "")) != fit_id:
+            continue
+        text = read_text(group, "task", path)
+        if task_from_text(text, f"{path}:/{LAYOUTS}/{name}/task") == task:
+            return name
+    return None
+
+
+def add_layout(h5: h5py.File, *, text: str, task: Task, source: str, fit_id: str,
+               schedule: Schedule | None) -> str:
+    """Store a new /layouts/layout_<n> (the reproduced ``schedule``, or None for the model's
+    own); returns its name. Never overwrites."""
+    from rlfd_cli.files.session import next_name
+    from rlfd_cli.files.session_store import utc_now
+
+    parent = h5.require_group(LAYOUTS)
+    name = next_name(parent, "layout")
+    group = parent.create_group(name)
+    write_text(group, "task", text)
+    group.attrs["fit_id"] = fit_id
+    group.attrs["task_id"] = printable(task.task_id)
+    group.attrs["task_source"] = printable(source)
+    group.attrs["schedule_source"] = MODEL_SCHEDULE if schedule is None else REPRODUCED
+    group.attrs["created_utc"] = utc_now()
+    if schedule is not None:
+        write_schedule(group.create_group("schedule"), schedule)
+    return name
+
+
+def model_for_fit(reader: SessionReader, fit_id: str) -> StoredModel:
+    """The stored model (current or in /model_history) with ``fit_id``."""
+    if reader.has_model() and str(reader.h5["model"].attrs.get("fit_id", "")) == fit_id:
+        return reader.model()
+    where = f"model_history/{fit_id}"
+    if where in reader.h5:
+        return reader.model(where)
+    raise IntegrityError(f"no stored model {fit_id!r} (named by a layout or run)",
+                         path=reader.path)
+
+
+def read_layout(reader: SessionReader, name: str,
+                model: StoredModel | None = None) -> StoredLayout:
+    """/layouts/<name>, with every check (see the module docstring). ``model``: the model
+    with the layout's fit_id when the caller has it already."""
+    from rlfd_cli.files.session import check_schedule
+    from rlfd_cli.files.task import task_from_text
+    from rlfd_cli.files.tpgmm_store import reproduce
+
+    path = reader.path
+    try:
+        group = reader.h5[f"{LAYOUTS}/{name}"]
+    except KeyError:
+        raise IntegrityError(f"missing group /{LAYOUTS}/{name}", path=path) from None
+    if not isinstance(group, h5py.Group):
+        raise IntegrityError(f"/{LAYOUTS}/{name} is not a group", path=path)
+    check_seal(group, path)
+    attrs = attrs_dict(group, path)
+    where = group.name
+    schema.check_attrs(attrs, LAYOUT_SCHEMA, where, path, ("fit_id", "schedule_source"))
+    text = read_text(group, "task", path)
+    try:
+        task = task_from_text(text, f"{path}:{where}/task")
+    except Exception as exc:  # a stored task that does not validate is damage, not input
+        first = str(exc).splitlines()[0] if str(exc) else "invalid"
+        raise IntegrityError(f"{where}/task is not a valid task: {first}", path=path) from None
+    if model is None or str(model.attrs.get("fit_id")) != attrs["fit_id"]:
+        model = model_for_fit(reader, str(attrs["fit_id"]))
+    schedule = None
+    if attrs["schedule_source"] == MODEL_SCHEDULE:
+        if model.tpgmm is not None:
+            raise IntegrityError(f"{where}: model {attrs['fit_id']} is task-parameterised, "
+                                 "so its layouts must hold the reproduced schedule", path=path)
+        if "schedule" in group:
+            raise IntegrityError(f"{where} holds a schedule but says its runs used the "
+                                 "model's", path=path)
+    else:
+        if model.tpgmm is None:
+            raise IntegrityError(f"{where}: model {attrs['fit_id']} is not task-parameterised "
+                                 "and cannot reproduce a schedule", path=path)
+        if "schedule" not in group or not isinstance(group["schedule"], h5py.Group):
+            raise IntegrityError(f"missing group {where}/schedule", path=path)
+        schedule, dt = read_schedule(group["schedule"], path)
+        if model.profile is None:
+            raise IntegrityError(f"model {attrs['fit_id']} has no profile", path=path)
+        check_schedule(schedule, dt, model.profile, f"{where}/schedule", path)
+        try:
+            expected = reproduce(model.tpgmm, task, model.profile, what=f"{where}/task")
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            raise IntegrityError(f"model {attrs['fit_id']} cannot be reproduced on "
+                                 f"{where}/task: {exc}", path=path) from None
+        problem = schedule_difference(schedule, expected)
+        if problem:
+            raise IntegrityError(f"{where}/schedule is not what model {attrs['fit_id']} "
+                                 f"reproduces on its task: {problem}", path=path)
+    return StoredLayout(name, task, text, schedule, attrs)
+
+
+def layout_problems(reader: SessionReader) -> list[str]:
+    """Every stored layout that does not read, and every run naming a layout that is not
+    stored or belongs to another model (empty when all read)."""
+    from rlfd_cli.errors import RlfdError
+
+    problems: list[str] = []
+    fits: dict[str, str] = {}
+    try:
+        names = layout_names(reader.h5)
+    except Exception as exc:
+        return [f"{reader.path}: cannot list /{LAYOUTS}: {exc}"]
+    for name in names:
+        try:
+            fits[name] = read_layout(reader, name).fit_id
+        except RlfdError as exc:
+            problems.append(str(exc))
+    try:
+        runs = reader.run_names()
+    except RlfdError:
+        return problems  # the run checks name it
+    for run in runs:
+        try:
+            attrs = reader.run_attrs(run)
+        except RlfdError:
+            continue
+        layout = attrs.get("layout")
+        if layout is None:
+            continue
+        if layout not in fits and layout not in names:
+            problems.append(f"{reader.path}: /assistance/{run} names layout {layout!r}, "
+                            f"which is not stored under /{LAYOUTS}")
+        elif layout in fits and fits[layout] != attrs.get("fit_id"):
+            problems.append(f"{reader.path}: /assistance/{run} was made with "
+                            f"{attrs.get('fit_id')} but its layout {layout} with "
+                            f"{fits[layout]}")
+    return problems

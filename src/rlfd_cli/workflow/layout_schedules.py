@@ -1,0 +1,77 @@
+"""Which schedule a command uses on a layout, and the layouts stored runs were made on.
+
+A task-parameterised model (``rlfd fit --task-parameterised``) reproduces its schedule for
+any layout with the frames it was fitted with; a plain model has one schedule, learnt on the
+session's /task, and ``--task`` only moves the walls around it (baseline (a) of issue 13).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from rlfd_cli.errors import InputError, IntegrityError
+from rlfd_cli.files.layout_store import StoredLayout, layout_names, read_layout
+from rlfd_cli.files.session import SessionReader, StoredModel
+from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.task.model import Task
+
+
+@dataclass(frozen=True)
+class LayoutSchedule:
+    """The schedule for a layout: ``reproduced`` for the layout by a task-parameterised
+    model, else the model's own; ``new_layout`` when the layout is not the session's /task
+    (its runs then record it under /layouts)."""
+
+    schedule: Schedule
+    reproduced: bool
+    new_layout: bool
+
+
+def session_task(reader: SessionReader) -> Task | None:
+    text = reader.task_text()
+    return task_from_text(text, f"{reader.path}:/task/yaml") if text is not None else None
+
+
+def schedule_on(model: StoredModel, reader: SessionReader,
+                loaded: LoadedTask | None) -> LayoutSchedule:
+    """The schedule ``model`` gives on ``loaded`` (None: the session's /task). A layout whose
+    frames differ from the model's (another number of gaps, other names or order) is an
+    input error naming its file."""
+    if loaded is None:
+        return LayoutSchedule(model.schedule, False, False)
+    new = loaded.task != session_task(reader)
+    if model.tpgmm is None or not new:
+        return LayoutSchedule(model.schedule, False, new)
+    from rlfd_cli.files.tpgmm_store import reproduce
+
+    if model.profile is None:
+        raise IntegrityError("the model has no profile to take its limits from",
+                             path=reader.path)
+    try:
+        schedule = reproduce(model.tpgmm, loaded.task, model.profile,
+                             what=f"the task {loaded.source}")
+    except ValueError as exc:
+        raise InputError(f"cannot reproduce model {model.attrs.get('fit_id')} on this "
+                         f"layout: {exc}", path=loaded.source) from None
+    return LayoutSchedule(schedule, True, True)
+
+
+PLAIN_MODEL_NOTE = ("model {fit_id} is a plain model: --task runs its schedule, learnt on "
+                    "the session's layout, on {source} unchanged (fit --task-parameterised "
+                    "to reproduce it for a new layout)")
+
+
+def stored_layouts(reader: SessionReader) -> dict[str, StoredLayout]:
+    """Every stored layout by name, read with its checks."""
+    return {name: read_layout(reader, name) for name in layout_names(reader.h5)}
+
+
+def layout_summary(layout: StoredLayout, runs: list[str]) -> dict[str, object]:
+    """What inspect and report say about one stored layout (docs/json-output.md)."""
+    return {"name": layout.name, "task_id": layout.task.task_id,
+            "task_source": layout.attrs.get("task_source"), "fit_id": layout.fit_id,
+            "schedule_source": layout.attrs.get("schedule_source"),
+            "gaps": {g.name: {"centre_m": list(g.centre), "width_m": g.width,
+                              "wall_angle_deg": g.wall_angle_deg} for g in layout.task.gaps},
+            "runs": runs}
