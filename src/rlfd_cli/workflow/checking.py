@@ -180,7 +180,8 @@ def run_outcomes(res: ChunkResult, task: Task) -> dict[str, np.ndarray]:
     hit = clear < 0 if task.reach > 0 else clear <= 0
     order = np.all(np.isfinite(res.passage), axis=1)
     if res.passage.shape[1] > 1:
-        order &= np.all(np.diff(res.passage, axis=1) > 0, axis=1)
+        with np.errstate(invalid="ignore"):  # inf - inf where a run passed neither gap
+            order &= np.all(np.diff(res.passage, axis=1) > 0, axis=1)
     goal = res.final_distance <= task.goal.tolerance
     stopped = np.array([r != "none" for r in res.reasons])
     return {"hit": hit, "collided": hit.any(axis=1), "in_order": order, "goal": goal,

@@ -145,7 +145,7 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                  "ends": {key: (value.tolist() if isinstance(value, np.ndarray) else value)
                           for key, value in result.ends.items()}}
         kind = (f"task-parameterised over {len(tp.frame_names)} frames, "
-                f"{len(set(layouts.demos.values()))} layout(s), " if tp and layouts else "")
+                f"{len({t.model_dump_json() for t in layouts.demos.values()})} layout(s), " if tp and layouts else "")
         summary = (f"fitted {kind}K={result.gmm.n_components} on {len(names)} trial(s); "
                    f"profile {source}")
         with writer.change("fit", summary, details={"trials": names}) as h5:
