@@ -187,7 +187,7 @@ def demonstration_layouts(reader: SessionReader, names: list[str],
                          "the layout of every demonstration", path=session)
     demos: dict[str, Task] = {}
     for name in names:
-        task = reader.trial_task(DEMONSTRATIONS, name)
+        task = reader.trial_task(name, DEMONSTRATIONS)
         if task is None:
             raise InputError(f"--task-parameterised: /demonstrations/{name} has no task (an "
                              "import without --task); record it with its layout or leave it "

@@ -192,9 +192,9 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         "data_origin": data_origin(data.demonstrations + data.unassisted, data.runs),
         "profile": {**profile.model_dump(), "source": profile_attrs.get("source")},
         "task": task.model_dump() if task else None,
-        "layouts": [layout_summary(layout, [r.name for r in data.runs
-                                            if r.attrs.get("layout") == name])
-                    for name, layout in data.layouts.items()],
+        "run_layouts": [layout_summary(layout, [r.name for r in data.runs
+                                                if r.attrs.get("layout") == name])
+                        for name, layout in data.layouts.items()],
         "conditions": conditions.table,
         "model": model_summary(model) if model else None,
         "demonstrations": demos,

@@ -142,8 +142,8 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
     runs = [{"name": n, **_run_outcome(reader.run_attrs(n))} for n in reader.run_names()]
     from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 
-    layouts = [layout_summary(layout, [r["name"] for r in runs if r.get("layout") == name])
-               for name, layout in stored_layouts(reader).items()]
+    run_layouts = [layout_summary(layout, [r["name"] for r in runs if r.get("layout") == name])
+                   for name, layout in stored_layouts(reader).items()]
     checks = reader.check_names()
     latest_check = None
     if checks:
@@ -165,7 +165,7 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
         "model": model_summary(model) if model else None,
         "model_history": [h.rsplit("/", 1)[-1] for h in reader.model_history()],
         "assistance": runs,
-        "layouts": layouts,
+        "run_layouts": run_layouts,
         "latest_check": latest_check,
         "audit": [{k: e.get(k) for k in ("seq", "utc", "action", "summary", "argv",
                                           "rlfd_version", "user")} for e in audit],
@@ -369,7 +369,7 @@ def format_summary(doc: dict[str, Any]) -> str:
         lines.append(f"assistance ({len(doc['assistance'])} runs)")
         for run in doc["assistance"]:
             lines.append("  " + format_run(run))
-    for layout in doc.get("layouts") or []:
+    for layout in doc.get("run_layouts") or []:
         lines.append(f"layout    {layout['name']}: task {layout['task_id']} "
                      f"({layout['task_source']}), model {layout['fit_id']}, schedule "
                      f"{layout['schedule_source']}; runs {', '.join(layout['runs']) or 'none'}")
