@@ -144,8 +144,11 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                  **selection_attrs(sel), "flagged": [f["trial"] for f in flagged],
                  "ends": {key: (value.tolist() if isinstance(value, np.ndarray) else value)
                           for key, value in result.ends.items()}}
-        kind = (f"task-parameterised over {len(tp.frame_names)} frames, "
-                f"{len({t.model_dump_json() for t in layouts.demos.values()})} layout(s), " if tp and layouts else "")
+        kind = ""
+        if tp is not None and layouts is not None:
+            distinct = len({t.model_dump_json() for t in layouts.demos.values()})
+            kind = (f"task-parameterised over {len(tp.frame_names)} frames, {distinct} "
+                    "layout(s), ")
         summary = (f"fitted {kind}K={result.gmm.n_components} on {len(names)} trial(s); "
                    f"profile {source}")
         with writer.change("fit", summary, details={"trials": names}) as h5:
