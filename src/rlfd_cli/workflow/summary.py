@@ -116,7 +116,7 @@ def model_kind(model: StoredModel) -> dict[str, Any]:
     if model.tpgmm is None:
         return {"kind": "plain", "frames": None}
     return {"kind": "task-parameterised", "frames": list(model.tpgmm.frame_names),
-            "fitted_layouts": model.tpgmm.attrs.get("layouts")}
+            "fitted_layouts": model.tpgmm.attrs.get("demonstration_layouts")}
 
 
 def _trial_entry(reader: SessionReader, kind: str, name: str) -> dict[str, Any]:
