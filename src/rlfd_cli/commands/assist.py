@@ -78,7 +78,11 @@ def assist(
         typer.Option(
             "--task",
             metavar="TASK.yaml",
-            help="Task YAML, for sessions imported from CSV (which have none).",
+            help="Assist on this layout (task YAML; lengths m). A task-parameterised "
+            "model (fit --task-parameterised) reproduces its schedule for it, stored with "
+            "the runs under /layouts; a plain model runs its own schedule, learnt on the "
+            "session's layout, unchanged (a note says so). Needed for sessions imported "
+            "from CSV without a task.",
         ),
     ] = None,
     one_by_one: Annotated[

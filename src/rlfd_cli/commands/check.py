@@ -53,7 +53,10 @@ def check(
     ] = None,
     task: Annotated[
         Path | None, typer.Option("--task", metavar="TASK.yaml",
-                                  help="Task YAML, for sessions imported from CSV.")
+                                  help="Check on this layout (task YAML; lengths m): "
+                                  "a task-parameterised model's schedule reproduced for it "
+                                  "(assist --task finds the check), a plain model's own. "
+                                  "Needed for sessions imported from CSV.")
     ] = None,
     workers: Annotated[
         int | None, typer.Option("--workers", metavar="W", min=1, max=64,
