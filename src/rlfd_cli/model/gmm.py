@@ -238,6 +238,13 @@ def _kmeanspp_start(z: NDArray, w: NDArray, k: int,
                     rngs: list[np.random.Generator]) -> _Params:
     """k-means++ seeding (D^2 sampling over each fit's samples, fit b drawing from rngs[b]),
     then nearest-centre labels."""
+    return _from_labels(_features(z), w, kmeanspp_labels(z, w, k, rngs), k)
+
+
+def kmeanspp_labels(z: NDArray, w: NDArray, k: int,
+                    rngs: list[np.random.Generator]) -> NDArray[np.int64]:
+    """The labels (B, N) of :func:`_kmeanspp_start` for samples z (N, D) of any dimension
+    (also used by the task-parameterised EM, :mod:`rlfd_cli.model.tpgmm`)."""
     b, n = w.shape
     labels = np.empty((b, n), dtype=np.int64)
     for i in range(b):
@@ -252,7 +259,7 @@ def _kmeanspp_start(z: NDArray, w: NDArray, k: int,
             d2 = np.minimum(d2, ((z - centres[-1]) ** 2).sum(axis=1))
         c_arr = np.array(centres)
         labels[i] = ((z[:, None, :] - c_arr[None]) ** 2).sum(axis=2).argmin(axis=1)
-    return _from_labels(_features(z), w, labels, k)
+    return labels
 
 
 def _split_start(p: _Params, which: NDArray[np.int64]) -> _Params:
@@ -342,10 +349,14 @@ def _single_threaded_blas():
 PARALLEL_WORK = 150_000
 
 
-def _run_batch(z: NDArray, w: NDArray, k_max: int, seed: int,
-               workers: int | None) -> list[tuple[_Params, NDArray]]:
+def _run_batch(z: object, w: NDArray, k_max: int, seed: int,
+               workers: int | None, worker=None) -> list[tuple[_Params, NDArray]]:
     """K = 1..k_max for all fits in w (B, N), on up to two processes (the fits are
-    independent and each draws from its own generator, so the split changes nothing)."""
+    independent and each draws from its own generator, so the split changes nothing).
+
+    ``worker`` (default :func:`_worker`) takes (z, w, k_max, seeds) and returns the sweep;
+    the task-parameterised EM passes its own, with z its per-frame samples."""
+    worker = _worker if worker is None else worker
     b = w.shape[0]
     if workers is None:
         cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
@@ -353,12 +364,12 @@ def _run_batch(z: NDArray, w: NDArray, k_max: int, seed: int,
     workers = max(1, min(workers, b))
     seeds = [seed * 1009 + i for i in range(b)]
     if workers == 1:
-        return _worker((z, w, k_max, seeds))
+        return worker((z, w, k_max, seeds))
     import multiprocessing
 
     groups = [np.arange(b)[j::workers] for j in range(workers)]
     with multiprocessing.get_context("fork").Pool(workers) as pool:
-        results = pool.map(_worker, [(z, w[g], k_max, [seeds[i] for i in g]) for g in groups])
+        results = pool.map(worker, [(z, w[g], k_max, [seeds[i] for i in g]) for g in groups])
     order = np.argsort(np.concatenate(groups))
     return [(_stack([res[j][0] for res in results]).take(order),
              np.concatenate([res[j][1] for res in results])[order]) for j in range(k_max)]
@@ -394,9 +405,11 @@ def _conditional_logpdf(p: _Params, z: NDArray) -> tuple[NDArray, NDArray]:
     return -0.5 * (d * math.log(2 * math.pi) + log_det + maha), maha
 
 
-def bic_value(mean_loglik: float, n: int, k: int, d: int = 3) -> float:
-    """BIC = -2 log L + p log N with p = (K-1) + K D + K D (D+1) / 2 free parameters."""
-    p = (k - 1) + k * d + k * d * (d + 1) // 2
+def bic_value(mean_loglik: float, n: int, k: int, d: int = 3,
+              n_params: int | None = None) -> float:
+    """BIC = -2 log L + p log N with p = (K-1) + K D + K D (D+1) / 2 free parameters (or
+    ``n_params`` when given, e.g. a task-parameterised model's count)."""
+    p = (k - 1) + k * d + k * d * (d + 1) // 2 if n_params is None else int(n_params)
     return float(-2.0 * mean_loglik * n + p * math.log(n))
 
 
