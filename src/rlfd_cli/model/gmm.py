@@ -349,14 +349,10 @@ def _single_threaded_blas():
 PARALLEL_WORK = 150_000
 
 
-def _run_batch(z: object, w: NDArray, k_max: int, seed: int,
-               workers: int | None, worker=None) -> list[tuple[_Params, NDArray]]:
+def _run_batch(z: NDArray, w: NDArray, k_max: int, seed: int,
+               workers: int | None) -> list[tuple[_Params, NDArray]]:
     """K = 1..k_max for all fits in w (B, N), on up to two processes (the fits are
-    independent and each draws from its own generator, so the split changes nothing).
-
-    ``worker`` (default :func:`_worker`) takes (z, w, k_max, seeds) and returns the sweep;
-    the task-parameterised EM passes its own, with z its per-frame samples."""
-    worker = _worker if worker is None else worker
+    independent and each draws from its own generator, so the split changes nothing)."""
     b = w.shape[0]
     if workers is None:
         cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1
@@ -364,12 +360,12 @@ def _run_batch(z: object, w: NDArray, k_max: int, seed: int,
     workers = max(1, min(workers, b))
     seeds = [seed * 1009 + i for i in range(b)]
     if workers == 1:
-        return worker((z, w, k_max, seeds))
+        return _worker((z, w, k_max, seeds))
     import multiprocessing
 
     groups = [np.arange(b)[j::workers] for j in range(workers)]
     with multiprocessing.get_context("fork").Pool(workers) as pool:
-        results = pool.map(worker, [(z, w[g], k_max, [seeds[i] for i in g]) for g in groups])
+        results = pool.map(_worker, [(z, w[g], k_max, [seeds[i] for i in g]) for g in groups])
     order = np.argsort(np.concatenate(groups))
     return [(_stack([res[j][0] for res in results]).take(order),
              np.concatenate([res[j][1] for res in results])[order]) for j in range(k_max)]
