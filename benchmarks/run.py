@@ -32,12 +32,13 @@ import bench_fit
 import bench_gmr
 import bench_report
 import bench_tick
+import bench_tpgmm
 import bench_trial
 import common
 from common import Context, Row
 
 GROUPS = {m.NAME: m for m in (bench_fit, bench_gmr, bench_cli, bench_tick, bench_trial,
-                              bench_batch, bench_check, bench_report)}
+                              bench_batch, bench_check, bench_report, bench_tpgmm)}
 RESULTS = Path(__file__).resolve().parent / "results" / "latest.json"
 NOTES_WIDTH = 100
 
