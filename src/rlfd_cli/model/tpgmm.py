@@ -30,10 +30,16 @@ each frame's standardised columns with the plain EM's floor (``gmm.REG_COVAR`` t
 column's variance, added in every M-step to every frame covariance): that is the product's
 regularisation, every Lambda_p is finite, and it sits far below the demonstrated spread.
 
-Reused from :mod:`rlfd_cli.model.gmm`: the Gaussian algebra on sufficient statistics
-(``_features``, ``_log_gauss``, ``_m_step``), k-means++ seeding, the batch of the fit on all
-demonstrations with the leave-one-demonstration-out fits (two processes), the scores, the
-``cv`` rule (:func:`forward_se_rule`) and BIC. K rules as for the plain model:
+Reused from :mod:`rlfd_cli.model.gmm`: the sufficient-statistics algebra (``_features``,
+``_log_gauss``'s expansion, the M-step with its floor), k-means++ seeding, the split and
+time-split starts' logic, the held-out score (``_conditional_logpdf``), the ``cv`` rule
+(:func:`forward_se_rule`) and BIC. As there, the fit on all demonstrations and the
+leave-one-demonstration-out fits run side by side as one batch (two processes), each from
+several starts. Two differences, both for speed (issue 13: 15 demonstrations in <= 3 s):
+the 4 frames' statistics go through one matrix product per EM step (:func:`joint_features`),
+and under ``cv`` K is swept only until the rule is decided (it looks LOOKAHEAD candidates
+ahead, so larger K cannot change its answer; the table then ends there). K rules as for the
+plain model:
 
 * ``cv``: each held-out demonstration is scored under the world mixture of *its own* layout
   (mean log N(x | mu(t), Sigma(t)) per sample, nats with positions in m);
@@ -50,6 +56,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -342,10 +349,6 @@ def _split_candidates(p: gm._Params, n: int) -> list[NDArray[np.int64]]:
     return [order[:, j] for j in range(min(n, order.shape[1]))]
 
 
-def _stack(parts: list[gm._Params]) -> gm._Params:
-    return gm._stack(parts)
-
-
 def _fit_k(phis: NDArray, zc: NDArray, w: NDArray, k: int, previous: gm._Params | None,
            rngs: list[np.random.Generator],
            seeded: NDArray[np.bool_]) -> tuple[gm._Params, NDArray]:
@@ -371,7 +374,7 @@ def _fit_k(phis: NDArray, zc: NDArray, w: NDArray, k: int, previous: gm._Params 
         starts.append(_from_resp(phis, w[chosen], _one_hot(labels, k)))
         owners.append(chosen)
     owner = np.concatenate(owners)
-    p, ll = _em(phis, w[owner], _stack(starts), gm.SHORT_EM_ITER)
+    p, ll = _em(phis, w[owner], gm._stack(starts), gm.SHORT_EM_ITER)
     best = np.empty(b, dtype=np.int64)
     for i in range(b):
         mine = np.flatnonzero(owner == i)
@@ -408,7 +411,8 @@ def _sweep(args: tuple) -> tuple[list[tuple[gm._Params, NDArray]], _SweepState]:
 
 
 def _run_sweep(data: tuple[NDArray, NDArray], w: NDArray, seed: int, workers: int,
-               k_stops: list[int], stop) -> list[gm._Params]:
+               k_stops: list[int],
+               stop: Callable[[list[gm._Params]], bool]) -> list[gm._Params]:
     """Fits K = 1, 2, ... for the batch w (B, N) (row 0 the fit on all demonstrations), up to
     each K of ``k_stops`` in turn until ``stop(fits)`` says the K rule is decided; the fits
     are split over ``workers`` processes, fit b drawing from default_rng(seed * 1009 + b)
@@ -434,7 +438,7 @@ def _run_sweep(data: tuple[NDArray, NDArray], w: NDArray, seed: int, workers: in
             results = pool.map(_sweep, jobs) if pool is not None else [_sweep(jobs[0])]
             states = [state for _, state in results]
             for i in range(len(results[0][0])):
-                fits.append(_stack([res[i][0] for res, _ in results]).take(order))
+                fits.append(gm._stack([res[i][0] for res, _ in results]).take(order))
             if stop(fits):
                 break
     finally:
@@ -496,7 +500,10 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
     the layout it was made on (all with the same names). The same time alignment, fit
     decimation (``options.fit_rate_hz``), rest padding for ``ends="pad"``, candidate K and
     rule (``cv`` / ``bic`` / fixed ``k``) as the plain fit. Returns the model (with t_end
-    and the ends in frames) and the K table.
+    and the ends in frames) and the K table; under ``cv`` the table's k_values, bic,
+    cv_score, ... end at the last K fitted (the choice + LOOKAHEAD, said in ``rule``).
+    Scores: ``cv_score`` in nats per sample with positions in m (as the plain fit);
+    ``train_loglik`` per sample in world-standardised units (as the plain fit's).
     """
     if not (len(times) == len(positions) == len(frames)) or not times:
         raise ValueError("times, positions and frames must be non-empty lists of one length")
