@@ -191,17 +191,14 @@ def test_parameter_count_is_the_plain_models_for_one_frame():
         assert tp.n_parameters(k, 4) == plain + 3 * 7 * k  # 7 more per component per frame
 
 
-# -- single layout: the plain model ------------------------------------------------------------
-#: Single-layout reproduction vs the plain fit_demonstrations at the same fixed K: the mean
-#: path within 0.1 mm and sigma_t, sigma_n (hence k = F_max / 3 sigma) within 3 %, when both
-#: EMs reach the same optimum. They differ by EM stopping (EM_TOL in differently
-#: standardised coordinates) and the covariance floor added in other coordinates; run to
-#: 1e-10 they agree to ~0.01 mm and ~0.4 %. Their starts differ (k-means++ space, splits in
-#: samples instead of parameters), so at some K they reach different local optima (measured:
-#: 9 of 18 (seed, K) pairs for K = 3..8 agree; where not, the training likelihoods differ
-#: too); test_one_layout_em_is_the_plain_em checks the algebra without the starts.
-MU_TOL_M = 1e-4
-SIGMA_RTOL = 0.03
+#: Single-layout reproduction vs the plain fit (issue 13 section 2): with one layout
+#: fit_tpgmm solves the plain GMM (the tempered likelihood is the plain one times a constant)
+#: and expresses it in the frames, so the two agree to round-off for every K and seed: measured
+#: 2e-14 m on mu and 2e-10 relative on sigma and k. Before this reduction, two different EM
+#: runs agreed only where they reached the same optimum (9 of 18 (seed, K) pairs, K = 3..8).
+#: test_one_layout_em_is_the_plain_em still checks the general EM's algebra on one layout.
+MU_TOL_M = 1e-9
+SIGMA_RTOL = 1e-6
 
 
 def test_one_layout_em_is_the_plain_em():
@@ -247,13 +244,14 @@ def test_one_layout_em_is_the_plain_em():
                                    atol=1e-5 * np.abs(expect_c).max())
 
 
-@pytest.mark.parametrize("k,seed", [(4, 0), (6, 1), (5, 2)])
+@pytest.mark.parametrize("k,seed", [(4, 0), (6, 1), (None, 4)])
 def test_single_layout_reproduction_equals_the_plain_model(k, seed):
     task = layout()
     times, positions, frames = demos_on([task], 5, seed=seed)
-    options = FitOptions(k=k)
+    options = FitOptions(k=k)  # None: K by the default rule (cv), which must agree too
     model, selection = tp.fit_tpgmm(times, positions, frames, options)
     plain = fit_demonstrations(times, positions, **PROFILE, options=options)
+    k = plain.gmm.n_components if k is None else k
     assert selection.chosen == k and model.means.shape == (k, 4, 3)
     f = task_frames(task)
     schedule = tp.reproduce_schedule(model, f, t_end=model.t_end, **PROFILE,

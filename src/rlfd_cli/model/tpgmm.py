@@ -54,6 +54,7 @@ plain model:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 from collections.abc import Callable
@@ -492,6 +493,47 @@ def _frame_samples(samples: NDArray, demo_of: NDArray, frames: list[TaskFrames])
     return out
 
 
+def one_layout(frames: list[TaskFrames]) -> bool:
+    """Whether every demonstration was made on the same layout (frames equal to 1e-12 m)."""
+    return all(np.allclose(f.A, frames[0].A, rtol=0, atol=1e-12)
+               and np.allclose(f.b, frames[0].b, rtol=0, atol=1e-12) for f in frames[1:])
+
+
+def from_world(gmm: GaussianMixture, frames: TaskFrames) -> tuple[NDArray, NDArray]:
+    """A (t, x1, x2) mixture expressed in each frame of one layout: means (K, P, 3) and
+    covariances (K, P, 3, 3), y = A~^-1 (x - b~) (the inverse of :func:`world_gaussians`)."""
+    big, off = _time_blocks(frames)
+    inv = np.linalg.inv(big)  # (P, 3, 3)
+    means = np.broadcast_to(gmm.means[:, None, :], (gmm.n_components, frames.n_frames, 3))
+    covs = np.broadcast_to(gmm.covariances[:, None], (gmm.n_components, frames.n_frames, 3, 3))
+    return linear_map(means, covs, inv, -np.einsum("pij,pj->pi", inv, off))
+
+
+def _one_layout_fit(samples: NDArray, demo_of: NDArray, scored: NDArray, k_values: NDArray,
+                    options: FitOptions, frames: TaskFrames, aligned: list[NDArray],
+                    positions: list[NDArray], t_end: float,
+                    ) -> tuple[TaskParameterisedGMM, KSelection]:
+    """Demonstrations on one layout: every frame is a fixed affine map of the same samples,
+    so the tempered likelihood is the plain GMM's likelihood (times the maps' constant
+    Jacobian) and its maximum is the plain fit's, expressed in each frame. Fit it with the
+    plain EM and K rule (:func:`rlfd_cli.model.gmm.select_k`, the same starts and samples as
+    ``rlfd fit``): the reproduction on that layout is then the plain model up to round-off
+    (pooling P identical Gaussians gives that Gaussian), for every K and seed, rather than
+    only when two different EM runs happen to reach the same optimum."""
+    gmm, selection = gm.select_k(samples, k_values, groups=demo_of, scored=scored,
+                                 rule=options.k_rule, seed=options.seed,
+                                 rate_hz=options.fit_rate_hz, fixed=options.k)
+    means, covs = from_world(gmm, frames)
+    rule = (f"task-parameterised ({frames.n_frames} frames), every demonstration on one "
+            f"layout: the plain GMM in each frame; {selection.rule}")
+    selection = dataclasses.replace(selection, rule=rule)
+    model = TaskParameterisedGMM(np.array(gmm.weights, dtype=float), np.array(means),
+                                 np.array(covs), tuple(frames.names), float(t_end),
+                                 frame_end_statistics(aligned, positions,
+                                                      [frames] * len(aligned)))
+    return model, selection
+
+
 def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskFrames],
               options: FitOptions) -> tuple[TaskParameterisedGMM, KSelection]:
     """Fit the task-parameterised GMM and choose K as ``fit_demonstrations`` does.
@@ -533,6 +575,9 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
     k_values = np.asarray(sorted({int(k) for k in candidates if k <= supported}),
                           dtype=np.int64)
     n_frames = frames[0].n_frames
+    if one_layout(frames):
+        return _one_layout_fit(samples, demo_of, scored, k_values, options, frames[0],
+                               aligned, positions, t_end)
 
     # Standardise every frame's columns (time is the same column in all of them).
     in_frames = _frame_samples(samples, demo_of, frames)
