@@ -230,25 +230,22 @@ def test_fit_without_each_demonstrations_task_is_refused(tmp_path: Path) -> None
 # -- the single-layout case ------------------------------------------------------------------
 def test_single_layout_tpgmm_reproduces_the_plain_model(tmp_path: Path) -> None:
     """With every demonstration on one layout (the sample session's five) the TP-GMM's
-    schedule there is the plain model's at the same K, within the tolerance the numerics
-    state (tests/test_tpgmm.py: mean path 0.1 mm, sigma 3 %) when both EMs reach the same
-    optimum. K = 5 does on this session (measured: 0.03 mm, 2.6 %); at K = 3 the two EMs'
-    different starts end in different optima (20 mm), which that tolerance excludes."""
+    schedule there is the plain model's, K chosen by the same rule, within the tolerance the
+    numerics state (tests/test_tpgmm.py: round-off)."""
     from test_tpgmm import MU_TOL_M, SIGMA_RTOL
 
     plain = copy(SAMPLE, tmp_path)
     tp = tmp_path / "tp.h5"
     shutil.copy(plain, tp)
-    ok("fit", plain, "--k", "5")
-    ok("fit", tp, "--k", "5", "--task-parameterised")
+    k_plain = json.loads(ok("fit", plain, "--json"))["K"]
+    assert json.loads(ok("fit", tp, "--task-parameterised", "--json"))["K"] == k_plain
     with read_session(plain) as a, read_session(tp) as b:
         sa, sb = a.model().schedule, b.model().schedule
         assert a.model().tpgmm is None and b.model().tpgmm is not None
     np.testing.assert_array_equal(sb.t, sa.t)
     assert np.abs(sb.mu - sa.mu).max() <= MU_TOL_M
-    np.testing.assert_allclose(sb.sigma_n, sa.sigma_n, rtol=SIGMA_RTOL)
-    np.testing.assert_allclose(sb.sigma_t, sa.sigma_t, rtol=SIGMA_RTOL)
-    np.testing.assert_allclose(sb.k_n, sa.k_n, rtol=SIGMA_RTOL)
+    for name in ("sigma_t", "sigma_n", "k_t", "k_n"):
+        np.testing.assert_allclose(getattr(sb, name), getattr(sa, name), rtol=SIGMA_RTOL)
 
 
 # -- report ----------------------------------------------------------------------------------
