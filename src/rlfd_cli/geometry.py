@@ -208,6 +208,23 @@ def segment_distance(points: ArrayLike, seg: ArrayLike) -> FloatArray:
     return np.hypot(*(p - a - t[:, None] * d).T)
 
 
+def segments_distance(seg_a: ArrayLike, seg_b: ArrayLike) -> float:
+    """Distance (m) between two closed segments ``[start, end]`` (each (2, 2), m): 0 when
+    they cross or touch, else the smallest distance of an end of one to the other."""
+    a = np.asarray(seg_a, dtype=float)
+    b = np.asarray(seg_b, dtype=float)
+
+    def side(origin: FloatArray, direction: FloatArray, point: FloatArray) -> float:
+        rel = point - origin
+        return float(np.sign(direction[0] * rel[1] - direction[1] * rel[0]))
+
+    da, db = a[1] - a[0], b[1] - b[0]
+    if (side(b[0], db, a[0]) * side(b[0], db, a[1]) < 0
+            and side(a[0], da, b[0]) * side(a[0], da, b[1]) < 0):
+        return 0.0  # a proper crossing (touching and collinear overlaps give 0 below)
+    return float(min(segment_distance(a, b).min(), segment_distance(b, a).min()))
+
+
 def _piece_distance(s: FloatArray, n: FloatArray, gap: Gap) -> FloatArray:
     """Distance (m) from frame coordinates to the nearer solid piece of the gap's wall."""
     along = np.abs(s)

@@ -25,7 +25,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from rlfd_cli.geometry import wall_distance
+from rlfd_cli.geometry import segments_distance, wall_distance, wall_segment
 from rlfd_cli.identifiers import ID_PATTERN, PLAIN_TEXT
 
 #: A planar rehabilitation robot's workspace is well under a metre; 5 m means a unit mistake
@@ -239,6 +239,24 @@ class Task(BaseModel):
                         "end_on_wall",
                         f"the {what} {_fmt(point)} m touches the wall of gap {gap.name!r}: "
                         "move the wall or the point")
+        return value
+
+    @field_validator("gaps")
+    @classmethod
+    def _walls_apart(cls, value: list[Gap], info: ValidationInfo) -> list[Gap]:
+        """Walls of different gaps may not cross or touch (whole walls, openings included):
+        a wall through another gap's opening blocks it, and crossing walls make the order of
+        the passages (and each gap's frame) ambiguous."""
+        thickness = info.data.get("wall_thickness", 0.0) or 0.0
+        segments = [wall_segment(gap) for gap in value]
+        for i, first in enumerate(value):
+            for j in range(i + 1, len(value)):
+                if segments_distance(segments[i], segments[j]) <= thickness:
+                    raise PydanticCustomError(
+                        "walls_cross",
+                        f"the walls of gaps {first.name!r} and {value[j].name!r} cross or "
+                        f"touch (walls of wall_thickness {thickness:g} m): move, turn or "
+                        "shorten one")
         return value
 
     @property
