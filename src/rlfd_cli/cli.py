@@ -25,6 +25,7 @@ from rlfd_cli.commands import (
     fit,
     history,
     inspect,
+    layouts,
     practise,
     profile,
     record,
@@ -89,6 +90,9 @@ EXAMPLES: dict[str, list[str]] = {
     "adapt": ["rlfd adapt S.h5"],
     "history": ["rlfd history S.h5 sample_data/session.h5 --json"],
     "demo": ["rlfd demo --out rlfd-demo"],
+    "layouts": ["rlfd layouts sample_data/task_two_gaps.yaml --out layouts/ --count 3 --seed 1",
+                "rlfd layouts sample_data/task_two_gaps.yaml --out layouts/ --count 3 "
+                "--seed 2 --shift 0.01 --rotate 20 --force --json"],
 }
 
 
@@ -107,7 +111,8 @@ for _name, _function in (("record", record.record), ("fit", fit.fit),
                          ("check", check.check),
                          ("report", report.report), ("demo", demo.demo),
                          ("export", export.export), ("practise", practise.practise),
-                         ("adapt", adapt.adapt), ("history", history.history)):
+                         ("adapt", adapt.adapt), ("history", history.history),
+                         ("layouts", layouts.layouts)):
     app.command(_name, epilog=epilog(_name))(_function)
 
 

@@ -54,3 +54,47 @@ def task_from_text(text: str, source: str) -> Task:
     e.g. ``session.h5:/task/yaml``. Raises :class:`InputError` (``SOURCE:LINE: field: ...``).
     """
     return validate_text(Task, text, source, what="task")
+
+
+def _number(value: float) -> str:
+    return repr(float(value))  # shortest text that reads back as the same float64
+
+
+def _pair(values: tuple[float, float]) -> str:
+    return f"[{_number(values[0])}, {_number(values[1])}]"
+
+
+def task_yaml(task: Task, header: str = "") -> str:
+    """The YAML form of ``task`` (the layout of ``sample_data/task_two_gaps.yaml``, units in
+    comments), preceded by ``header`` as comment lines. Reads back as exactly ``task``."""
+    import json
+
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    lines += [
+        f"task_id: {json.dumps(task.task_id)}",
+        *([f"description: {json.dumps(task.description)}"] if task.description else []),
+        "workspace:              # m, [min, max] of each coordinate",
+        f"  x1: {_pair(task.workspace.x1)}",
+        f"  x2: {_pair(task.workspace.x2)}",
+        f"start: {_pair(task.start)}     # m, point A",
+        "goal:",
+        f"  position: {_pair(task.goal.position)}  # m, point B",
+        f"  tolerance: {_number(task.goal.tolerance)}         # m",
+        f"decoy: {_pair(task.decoy)}     # m, point B'",
+        f"movement_time: {_number(task.movement_time)}     # s",
+        f"handle_radius: {_number(task.handle_radius)}    # m",
+        f"wall_thickness: {_number(task.wall_thickness)}   # m",
+        "gaps:                   # passed in this order",
+    ]
+    for gap in task.gaps:
+        lines += [
+            f"  - name: {json.dumps(gap.name)}",
+            f"    centre: {_pair(gap.centre)}  # m, centre of the opening",
+            f"    width: {_number(gap.width)}          # m, opening width",
+            f"    wall_angle_deg: {_number(gap.wall_angle_deg)}  # deg from +x1",
+            f"    wall_length: {_number(gap.wall_length)}     # m, whole wall incl. the opening",
+        ]
+    text = "\n".join(lines) + "\n"
+    if task_from_text(text, "generated task") != task:  # pragma: no cover - a bug if it fires
+        raise RuntimeError(f"task {task.task_id}: the YAML written does not read back the same")
+    return text
