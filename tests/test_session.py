@@ -35,7 +35,7 @@ from rlfd_cli.files.session import (
     write_model,
 )
 from rlfd_cli.files.session import write_profile as store_profile
-from rlfd_cli.files.session_store import FORMAT, FORMAT_VERSION, SessionWriter
+from rlfd_cli.files.session_store import CREATED_VERSION, FORMAT, FORMAT_VERSION, SessionWriter
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.pipeline import FitOptions
 from rlfd_cli.model.schedule import build_schedule
@@ -95,7 +95,7 @@ def test_trials_round_trip_exactly(tmp_path):
         np.testing.assert_array_equal(tr.position, no_force.position)
         assert tr.attrs["note"] == "ü" and tr.attrs["tags"] == ["a", "b"]
         assert tr.attrs["n_samples"] == 71
-        assert r.attrs["format"] == FORMAT and r.attrs["format_version"] == FORMAT_VERSION
+        assert r.attrs["format"] == FORMAT and r.attrs["format_version"] == CREATED_VERSION
         assert r.attrs["patient_id"] == "P1"
         h5 = r.h5
         assert h5["demonstrations/demo_001/t"].attrs["units"] == "s"

@@ -89,7 +89,7 @@ OUTCOME = {"success": boolean, "collisions": COUNT, "collisions_by_gap": dict_of
            "final_distance_m": DISTANCE, "left_workspace": boolean}
 TRIAL = {"source": text, "recorded_utc": text, "n_samples": integer(2, 10**8),
          "sample_rate_hz": real(1e-6, 1e7), "seed": SEED, "run_index": INDEX,
-         "task_id": text, "person": anything_json, "robot": anything_json,
+         "task_id": text, "task_source": text, "person": anything_json, "robot": anything_json,
          "source_sha256": text, "kind": text, "units": anything_json, **OUTCOME}
 RUN = {"mode": one_of("patient", "worst_case", "check_replay"),
        "stop_reason": one_of("none", "force_trip", "force_missing",

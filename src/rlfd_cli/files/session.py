@@ -6,8 +6,9 @@ Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session
                                   created_utc, rlfd_version
     /profile               yaml (text); attrs: patient_id, f_max [N], k_max [N/m], tau [s],
                                   notes, source
-    /task                  yaml (text); attrs: task_id, source          (simulated sessions)
-    /demonstrations/demo_<n> t (N,) s, position (N, 2) m, force (N, 2) N (when known)
+    /task                  yaml (text); attrs: task_id, source   (the session's first task)
+    /demonstrations/demo_<n> t (N,) s, position (N, 2) m, force (N, 2) N (when known),
+                           task_yaml (text, simulated trials: the layout it was made on)
     /unassisted/alone_<n>    same, the patient alone (rlfd record --unassisted)
                            (version 1 named both trial_<n>; see trial_stem)
     /model                 the current model: gmm/ and schedule/ (see write_model)
@@ -56,6 +57,7 @@ from rlfd_cli.files.structure import structure_problems
 from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule, damping, stiffness
+from rlfd_cli.task.model import Task
 
 DEMONSTRATIONS = "demonstrations"
 UNASSISTED = "unassisted"
@@ -80,6 +82,12 @@ RUN_TAILS = {"position": (2,), "command": (2,), "target": (2,), "force": (2,),
 #: Run datasets stored only when the run has them (the energy tank's level per tick).
 OPTIONAL_RUN_UNITS = {"tank_energy": "J"}
 CHECKS = "checks"
+#: The format version of a session holding trials on a layout other than /task's (several
+#: layouts of one game, rlfd record --task on a variant): an rlfd that reads only version 2
+#: would take every trial for one on /task and fit a plain model over mixed layouts.
+MULTI_LAYOUT_VERSION = 3
+#: Per-trial task snapshot (dataset in the trial's group).
+TRIAL_TASK = "task_yaml"
 _NUMBERED = re.compile(r"^(?P<stem>[a-z]+)_(?P<n>\d+)$")
 
 
@@ -184,9 +192,11 @@ def write_task(h5: h5py.File, text: str, task_id: str, source: str) -> None:
 
 
 def add_trial(h5: h5py.File, kind: str, t: NDArray, position: NDArray,
-              force: NDArray | None, attrs: dict[str, Any]) -> str:
+              force: NDArray | None, attrs: dict[str, Any], *,
+              task_text: str | None = None) -> str:
     """Append a new trial under /<kind>/<stem>_<n> (:func:`trial_stem`); returns its name.
-    Never overwrites."""
+    Never overwrites. ``task_text``: the YAML of the layout the trial was made on, stored
+    as its ``task_yaml`` (``attrs`` then carry its ``task_id``)."""
     parent = h5.require_group(kind)
     name = next_name(parent, trial_stem(h5, kind))
     group = parent.create_group(name)
@@ -194,6 +204,8 @@ def add_trial(h5: h5py.File, kind: str, t: NDArray, position: NDArray,
     write_array(group, "position", position, "m")
     if force is not None:
         write_array(group, "force", force, "N")
+    if task_text is not None:
+        write_text(group, TRIAL_TASK, task_text)
     group.attrs["recorded_utc"] = utc_now()
     group.attrs["n_samples"] = len(t)
     group.attrs["sample_rate_hz"] = float(1.0 / np.median(np.diff(t)))
@@ -201,6 +213,29 @@ def add_trial(h5: h5py.File, kind: str, t: NDArray, position: NDArray,
     for key, value in attrs.items():
         _set_attr(group, key, value)
     return name
+
+
+def mark_multi_layout(h5: h5py.File) -> None:
+    """Record that the session now holds a trial on a layout other than /task's: raise its
+    format version to :data:`MULTI_LAYOUT_VERSION` (a version-1 session cannot hold one:
+    its callers refuse that first)."""
+    version = int(h5.attrs.get("format_version", 2))
+    if version == 1:
+        raise InputError("a version-1 session holds one layout; record other layouts in a "
+                         "new session")
+    if version < MULTI_LAYOUT_VERSION:
+        h5.attrs["format_version"] = MULTI_LAYOUT_VERSION
+
+
+@dataclass(frozen=True)
+class Layout:
+    """One layout of the session's game and the trials made on it (names in stored order)."""
+
+    task_id: str
+    task: Task
+    text: str
+    demonstrations: tuple[str, ...] = ()
+    unassisted: tuple[str, ...] = ()
 
 
 def write_model(h5: h5py.File, gmm: GaussianMixture, selection: KSelection,
@@ -352,6 +387,97 @@ class SessionReader:
         if "task" not in self.h5:
             return None
         return read_text(self._group("task"), "yaml", self.path)
+
+    @_guarded
+    def task(self) -> Task | None:
+        """The session's (first) task, /task, validated; None when it has none."""
+        text = self.task_text()
+        return None if text is None else self._parsed(text, "/task/yaml")
+
+    @_guarded
+    def trial_task_text(self, name: str, kind: str = DEMONSTRATIONS) -> str | None:
+        """The YAML of the layout trial ``name`` was made on: its own ``task_yaml`` or, for
+        a trial without one (sessions before per-trial tasks, CSV imports), /task's; None
+        when neither exists. Checksum-verified."""
+        group = self._group(f"{kind}/{name}")
+        if TRIAL_TASK in group:
+            return read_text(group, TRIAL_TASK, self.path)
+        return self.task_text()
+
+    @_guarded
+    def trial_task(self, name: str, kind: str = DEMONSTRATIONS) -> Task | None:
+        """The validated task of trial ``name`` (see :meth:`trial_task_text`); its
+        ``task_id`` must equal the trial's ``task_id`` attribute when it has one."""
+        group = self._group(f"{kind}/{name}")
+        own = TRIAL_TASK in group
+        text = self.trial_task_text(name, kind)
+        if text is None:
+            return None
+        task = self._parsed(text, f"{group.name}/{TRIAL_TASK}" if own else "/task/yaml")
+        attrs = attrs_dict(group, self.path)
+        schema.check_attrs(attrs, schema.TRIAL, group.name, self.path)
+        stored = attrs.get("task_id")
+        if stored is not None and stored != task.task_id:
+            where = f"{group.name}/{TRIAL_TASK}" if own else "/task/yaml"
+            raise IntegrityError(f"attribute 'task_id' of {group.name} is {stored!r} but "
+                                 f"{where} is task {task.task_id!r}", path=self.path)
+        if own and attrs.get("task_id") is None:
+            raise IntegrityError(f"{group.name} has a {TRIAL_TASK} but no attribute "
+                                 "'task_id'", path=self.path)
+        return task
+
+    def layouts(self) -> list[Layout]:
+        """The layouts the trials were made on, in order of first use (/task's first when a
+        trial uses it), each with its trials. Trials without any task (CSV imports into a
+        session without /task) are in none. Checked: every layout has /task's gap names in
+        its order (one game); a task_id names one layout; a session with trials on a layout
+        other than /task's has format version >= 3."""
+        base = self.task()
+        found: dict[str, tuple[Task, str, dict[str, list[str]]]] = {}
+        for kind in TRIAL_GROUPS:
+            for name in self.trial_names(kind):
+                task = self.trial_task(name, kind)
+                if task is None:
+                    continue
+                text = self.trial_task_text(name, kind) or ""
+                known = found.get(task.task_id)
+                if known is None:
+                    known = found[task.task_id] = (task, text, {k: [] for k in TRIAL_GROUPS})
+                elif known[0] != task:
+                    raise IntegrityError(f"/{kind}/{name} was made on a task {task.task_id!r} "
+                                         "that differs from another trial's of that task_id",
+                                         path=self.path)
+                known[2][kind].append(name)
+        if base is not None:
+            for task_id, (task, _, _) in found.items():
+                if task.gap_names != base.gap_names:
+                    raise IntegrityError(
+                        f"trials on task {task_id!r} (gaps {', '.join(task.gap_names)}) are "
+                        f"not on a layout of /task's game (gaps {', '.join(base.gap_names)})",
+                        path=self.path)
+            others = [i for i, (task, _, _) in found.items() if task != base]
+            version = self.attrs.get("format_version")
+            if others and isinstance(version, int) and version < MULTI_LAYOUT_VERSION:
+                raise IntegrityError(f"holds trials on layouts other than /task's "
+                                     f"({', '.join(others)}) but its format_version is "
+                                     f"{version}, not {MULTI_LAYOUT_VERSION}", path=self.path)
+        order = sorted(found, key=lambda i: (base is None or found[i][0] != base))
+        return [Layout(i, found[i][0], found[i][1], tuple(found[i][2][DEMONSTRATIONS]),
+                       tuple(found[i][2][UNASSISTED])) for i in order]
+
+    def _parsed(self, text: str, where: str) -> Task:
+        """``text`` validated as a task (cached per text); a stored task that does not
+        validate is an integrity error naming ``where``."""
+        from rlfd_cli.files.task import task_from_text
+
+        cache = self.__dict__.setdefault("_tasks", {})
+        if text not in cache:
+            try:
+                cache[text] = task_from_text(text, f"{self.path}:{where}")
+            except InputError as exc:
+                first = str(exc).splitlines()[0]
+                raise IntegrityError(f"the stored task is invalid: {first}") from None
+        return cache[text]
 
     @_guarded
     def trial_names(self, kind: str = DEMONSTRATIONS) -> list[str]:

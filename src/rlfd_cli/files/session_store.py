@@ -53,9 +53,15 @@ from rlfd_cli.files.identity import register_input
 from rlfd_cli.files.structure import check_structure, structure_problems
 
 FORMAT = "rlfd-session"
-#: 2: trials named per kind (demo_001, alone_001); 1: trial_001 in both groups (still read,
-#: and appended to in its own naming: see rlfd_cli.files.session.trial_stem).
-FORMAT_VERSION = 2
+#: The newest version this rlfd reads and writes. 3: some trial was made on a layout other
+#: than /task's (rlfd_cli.files.session.MULTI_LAYOUT_VERSION; a session becomes version 3
+#: when such a trial is recorded); 2: trials named per kind (demo_001, alone_001); 1:
+#: trial_001 in both groups (still read, and appended to in its own naming: see
+#: rlfd_cli.files.session.trial_stem).
+FORMAT_VERSION = 3
+#: The version of a new session: 2 until it holds trials on several layouts, so that an rlfd
+#: reading up to version 2 still reads every single-layout session.
+CREATED_VERSION = 2
 HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
 
@@ -422,7 +428,7 @@ def _read_holder(fd: int) -> str:
 
 def _initialise(h5: h5py.File, patient_id: str) -> None:
     h5.attrs["format"] = FORMAT
-    h5.attrs["format_version"] = FORMAT_VERSION
+    h5.attrs["format_version"] = CREATED_VERSION
     h5.attrs["session_id"] = uuid.uuid4().hex
     h5.attrs["patient_id"] = patient_id
     h5.attrs["created_utc"] = utc_now()

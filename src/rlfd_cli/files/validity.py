@@ -29,7 +29,8 @@ def _read_pattern() -> re.Pattern[str]:
     model = r"(model|model_history/fit_\d+)"
     return re.compile("|".join([
         r"(profile|task)/yaml",
-        r"(demonstrations/(trial|demo)|unassisted/(trial|alone))_\d+/(t|position|force)",
+        r"(demonstrations/(trial|demo)|unassisted/(trial|alone))_\d+/(t|position|force|"
+        r"task_yaml)",
         model + r"/gmm/(weights|means|covariances)",
         model + r"/profile/yaml",
         model + "/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
@@ -50,7 +51,6 @@ _READ: Any = _Lazy()
 def content_problems(reader: SessionReader) -> list[str]:
     """Every item the commands would refuse (empty when all of them read)."""
     from rlfd_cli.files.session import TRIAL_GROUPS
-    from rlfd_cli.files.task import task_from_text
 
     problems: list[str] = []
 
@@ -64,12 +64,15 @@ def content_problems(reader: SessionReader) -> list[str]:
 
     attempt(lambda: reader.attrs)
     profile = attempt(reader.profile)
-    text = attempt(reader.task_text)
-    if text is not None:
-        attempt(lambda: task_from_text(text, f"{reader.path}:/task/yaml"))
+    attempt(reader.task)
+    tasks_read = True
     for kind in TRIAL_GROUPS:
         for name in attempt(lambda k=kind: reader.trial_names(k)) or []:
             attempt(lambda n=name, k=kind: reader.trial(n, k))
+            tasks_read &= attempt(lambda n=name, k=kind: reader.trial_task(n, k) or True) \
+                is not None
+    if tasks_read:  # one game, one layout per task_id, the version that says so
+        attempt(reader.layouts)
     wheres = (["model"] if attempt(reader.has_model) else []) + (
         attempt(reader.model_history) or [])
     for where in wheres:

@@ -28,7 +28,13 @@ import numpy as np
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.hdf5_data import attrs_dict, check_seal, read_array, write_array
 from rlfd_cli.files.profile import Profile, effective_floor
-from rlfd_cli.files.session import SessionReader, StoredModel, read_session, write_model
+from rlfd_cli.files.session import (
+    MULTI_LAYOUT_VERSION,
+    SessionReader,
+    StoredModel,
+    read_session,
+    write_model,
+)
 from rlfd_cli.files.session_store import SessionWriter, open_for_reading
 from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.model.adaptation import (
@@ -253,6 +259,7 @@ def continue_session(new: Path, previous: Path, argv: list[str]) -> dict[str, An
         model = reader.model()
         attrs = reader.attrs
         patient, session_id = str(attrs["patient_id"]), str(attrs.get("session_id"))
+        source_version = attrs.get("format_version", 2)
         fit_id = str(model.attrs["fit_id"])
         adapted = read_adaptation(reader) is not None
     details = {"continued_from_file": str(previous), "continued_from_session_id": session_id,
@@ -268,6 +275,8 @@ def continue_session(new: Path, previous: Path, argv: list[str]) -> dict[str, An
                     source.copy(source[name], h5, name=name)
         finally:
             source.close()
+        if int(source_version) >= MULTI_LAYOUT_VERSION:  # copied trials on several layouts
+            h5.attrs["format_version"] = MULTI_LAYOUT_VERSION
         h5.attrs["continued_from_session_id"] = session_id
         h5.attrs["continued_from_file"] = str(previous)
         h5["model"].attrs["continued_from_session_id"] = session_id

@@ -18,6 +18,7 @@ from rlfd_cli.files.session import (
     DEMONSTRATIONS,
     UNASSISTED,
     add_trial,
+    mark_multi_layout,
     numbered_names,
     read_session,
     trial_stem,
@@ -50,14 +51,48 @@ class RecordedTrial:
 
 
 def check_task_matches(session: Path, loaded: LoadedTask) -> None:
-    """A session holds one task: refuse a different one (a new session is needed)."""
+    """Imported (CSV) trials are checked against, and stored with, the session's one task:
+    refuse a different one (simulated trials may be on another layout: check_layout)."""
     if not session.exists():
         return
     with read_session(session) as reader:
         stored = reader.task_text()
     if stored is not None and task_from_text(stored, f"{session}:/task/yaml") != loaded.task:
-        raise InputError("task differs from the one this session was recorded with; record "
-                         "a new session for a new task", path=loaded.source)
+        raise InputError("task differs from the one this session was recorded with; CSV "
+                         "imports are checked against the session's task: give that one, "
+                         "or record a new session", path=loaded.source)
+
+
+def check_layout(session: Path, loaded: LoadedTask) -> bool:
+    """Whether trials on ``loaded`` may join ``session``, and whether it is a layout other
+    than the session's /task (True: the session becomes a multi-layout one). Refused (exit
+    2): a different game (other gap names, or the same in another order), a task_id the
+    session already holds with another layout, another layout in a version-1 session."""
+    if not session.exists():
+        return False
+    with read_session(session) as reader:
+        base = reader.task()
+        layouts = reader.layouts()
+        version = reader.attrs.get("format_version")
+    if base is None or base == loaded.task:
+        return False
+    task = loaded.task
+    if task.gap_names != base.gap_names:
+        raise InputError(
+            f"task {task.task_id!r} has gaps {', '.join(task.gap_names)} but this session's "
+            f"game ({base.task_id!r}) has gaps {', '.join(base.gap_names)}, in that order: "
+            f"it is another game, not a layout of this one; record it in a new session",
+            path=loaded.source)
+    for layout in [*layouts, None]:
+        known = base if layout is None else layout.task
+        if known.task_id == task.task_id and known != task:
+            raise InputError(
+                f"task_id {task.task_id!r} is already in this session with another layout "
+                "(gaps or ends differ); give this layout its own task_id", path=loaded.source)
+    if version == 1:
+        raise InputError(f"{session} is a version-1 session, which holds one layout; record "
+                         "other layouts in a new session", path=loaded.source)
+    return True
 
 
 def ensure_task(h5: h5py.File, loaded: LoadedTask) -> None:
@@ -78,7 +113,7 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
     params = RobotParameters()
     with SessionWriter(session, argv) as writer:
         check_profile_matches(writer, profile)
-        check_task_matches(session, task)
+        other_layout = check_layout(session, task)
         patient = patient_for_new_session(writer, profile)
         f_max = profile.profile.f_max if profile else _stored_f_max(session)
         first = _count(session, kind)
@@ -96,13 +131,17 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
             outcome = evaluate_path(log.position, task.task)
             attrs = {"source": source, "kind": kind.rstrip("s"), "seed": seed,
                      "run_index": index, "task_id": task.task.task_id,
+                     "task_source": task.source,
                      "person": style.as_attrs(), "robot": params.as_attrs(),
                      **outcome_attrs(outcome)}
             with writer.change("record", f"simulated {source.split(':')[1]} trial (seed "
                                f"{seed}, run {index})", patient_id=patient) as h5:
                 ensure_profile(h5, profile, str(session))
                 ensure_task(h5, task)
-                name = add_trial(h5, kind, log.t, log.position, log.force, attrs)
+                if other_layout:
+                    mark_multi_layout(h5)
+                name = add_trial(h5, kind, log.t, log.position, log.force, attrs,
+                                 task_text=task.text)
             patient = None
             recorded.append(RecordedTrial(name, kind, index, float(log.t[-1]),
                                           int(log.t.shape[0]), outcome.success,

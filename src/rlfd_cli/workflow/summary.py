@@ -109,7 +109,8 @@ def model_summary(model: StoredModel) -> dict[str, Any]:
     }
 
 
-def _trial_entry(reader: SessionReader, kind: str, name: str) -> dict[str, Any]:
+def _trial_entry(reader: SessionReader, kind: str, name: str,
+                 on_layout: dict[tuple[str, str], str]) -> dict[str, Any]:
     trial = reader.trial(name, kind)
     return {
         "name": name,
@@ -119,15 +120,30 @@ def _trial_entry(reader: SessionReader, kind: str, name: str) -> dict[str, Any]:
         "source": trial.attrs.get("source"),
         "recorded_utc": trial.attrs.get("recorded_utc"),
         "has_force": trial.force is not None,
+        "task_id": on_layout.get((kind, name)),
     }
+
+
+def layouts_summary(reader: SessionReader) -> list[dict[str, Any]]:
+    """Per layout the trials were made on (/task's first): its task_id, whether it is
+    /task, and the names of the demonstrations and patient-alone trials made on it."""
+    base = reader.task()
+    return [{"task_id": layout.task_id, "is_session_task": layout.task == base,
+             "demonstrations": list(layout.demonstrations),
+             "unassisted": list(layout.unassisted)} for layout in reader.layouts()]
 
 
 def session_summary(reader: SessionReader) -> dict[str, Any]:
     """Everything ``rlfd inspect`` reports about a session (reads and verifies what it uses)."""
     attrs = reader.attrs
     profile, _, profile_attrs = reader.profile()
-    trials = [_trial_entry(reader, DEMONSTRATIONS, n) for n in reader.trial_names(DEMONSTRATIONS)]
-    unassisted = [_trial_entry(reader, UNASSISTED, n) for n in reader.trial_names(UNASSISTED)]
+    layouts = layouts_summary(reader)
+    on_layout = {(kind, name): layout["task_id"] for layout in layouts
+                 for kind in (DEMONSTRATIONS, UNASSISTED) for name in layout[kind]}
+    trials = [_trial_entry(reader, DEMONSTRATIONS, n, on_layout)
+              for n in reader.trial_names(DEMONSTRATIONS)]
+    unassisted = [_trial_entry(reader, UNASSISTED, n, on_layout)
+                  for n in reader.trial_names(UNASSISTED)]
     model = reader.model() if reader.has_model() else None
     runs = [{"name": n, **_run_outcome(reader.run_attrs(n))} for n in reader.run_names()]
     checks = reader.check_names()
@@ -148,6 +164,7 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
         "profile": {**profile.model_dump(), "source": profile_attrs.get("source")},
         "trials": trials,
         "unassisted": unassisted,
+        "layouts": layouts,
         "model": model_summary(model) if model else None,
         "model_history": [h.rsplit("/", 1)[-1] for h in reader.model_history()],
         "assistance": runs,
@@ -186,6 +203,11 @@ def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
             out.append(f"sampled below 100 Hz: {', '.join(slow)}")
     if trials and model is None:
         out.append("no model yet (rlfd fit)")
+    demo_layouts = [la for la in doc.get("layouts", []) if la["demonstrations"]]
+    if len(demo_layouts) > 1:
+        out.append(f"demonstrations were made on {len(demo_layouts)} layouts: a plain model "
+                   "fitted over all of them mixes layouts (fit the trials of one layout with "
+                   "rlfd fit --trials)")
     if model is not None:
         used = set(model.attrs.get("trials", []))
         newer = [t["name"] for t in trials if t["name"] not in used]
@@ -325,10 +347,18 @@ def format_summary(doc: dict[str, Any]) -> str:
         if not entries and title == "unassisted":
             continue
         lines.append(f"{title} ({len(entries)})")
+        several = len(doc.get("layouts", [])) > 1
         for t in entries:
             force = "" if t["has_force"] else ", no force"
+            on = f"  on {t['task_id']}" if several and t.get("task_id") else ""
             lines.append(f"  {t['name']}  {t['duration_s']:6.2f} s  {t['n_samples']:6d} samples"
-                         f"  {t['sample_rate_hz']:6.0f} Hz  {t['source']}{force}")
+                         f"  {t['sample_rate_hz']:6.0f} Hz  {t['source']}{force}{on}")
+    if doc.get("layouts"):
+        lines.append(f"layouts ({len(doc['layouts'])})")
+        for layout in doc["layouts"]:
+            first = " (the session's task)" if layout["is_session_task"] else ""
+            lines.append(f"  {layout['task_id']}{first}: {len(layout['demonstrations'])} "
+                         f"demonstration(s), {len(layout['unassisted'])} patient-alone")
     model = doc["model"]
     if model:
         lines.append(f"model     {model['fit_id']} (K = {model['K']}, fitted "

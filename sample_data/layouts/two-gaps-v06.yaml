@@ -1,0 +1,28 @@
+# Layout v06 of task two-gaps (task_two_gaps.yaml), made by:
+#   rlfd layouts task_two_gaps.yaml --seed 13 --shift 0.02 --rotate 10 --resize 0.2  (variant 6, drawn from default_rng([13, 6]))
+# Only the gaps' centres, wall angles and widths differ from the base task.
+# Lengths in m, angles in deg, times in s.
+task_id: "two-gaps-v06"
+description: "Layout v06 of two-gaps: C moved +3.2 mm along the path and +11.3 mm across, wall turned +9.8 deg, opening -0.8%; D moved +10.9 mm along the path and +19.4 mm across, wall turned +3.4 deg, opening +11.2%."
+workspace:              # m, [min, max] of each coordinate
+  x1: [0.0, 0.4]
+  x2: [0.0, 0.3]
+start: [0.05, 0.05]     # m, point A
+goal:
+  position: [0.3, 0.26]  # m, point B
+  tolerance: 0.01         # m
+decoy: [0.36, 0.24]     # m, point B'
+movement_time: 10.0     # s
+handle_radius: 0.005    # m
+wall_thickness: 0.001   # m
+gaps:                   # passed in this order
+  - name: "C"
+    centre: [0.1332, 0.1313]  # m, centre of the opening
+    width: 0.0397          # m, opening width
+    wall_angle_deg: 99.8  # deg from +x1
+    wall_length: 0.24     # m, whole wall incl. the opening
+  - name: "D"
+    centre: [0.3194, 0.1909]  # m, centre of the opening
+    width: 0.0278          # m, opening width
+    wall_angle_deg: 3.4  # deg from +x1
+    wall_length: 0.26     # m, whole wall incl. the opening
