@@ -439,6 +439,11 @@ class SessionReader:
                 task = self.trial_task(name, kind)
                 if task is None:
                     continue
+                if base is not None and task.gap_names != base.gap_names:
+                    raise IntegrityError(
+                        f"/{kind}/{name} was made on task {task.task_id!r} (gaps "
+                        f"{', '.join(task.gap_names)}), not on a layout of /task's game (gaps "
+                        f"{', '.join(base.gap_names)})", path=self.path)
                 text = self.trial_task_text(name, kind) or ""
                 known = found.get(task.task_id)
                 if known is None:
@@ -449,12 +454,6 @@ class SessionReader:
                                          path=self.path)
                 known[2][kind].append(name)
         if base is not None:
-            for task_id, (task, _, _) in found.items():
-                if task.gap_names != base.gap_names:
-                    raise IntegrityError(
-                        f"trials on task {task_id!r} (gaps {', '.join(task.gap_names)}) are "
-                        f"not on a layout of /task's game (gaps {', '.join(base.gap_names)})",
-                        path=self.path)
             others = [i for i, (task, _, _) in found.items() if task != base]
             version = self.attrs.get("format_version")
             if others and isinstance(version, int) and version < MULTI_LAYOUT_VERSION:
