@@ -186,18 +186,18 @@ def test_the_simulated_therapist_demonstrates_every_stored_layout(path):
 def record(session: Path, task: Path, *, trials: int = 1, unassisted: bool = False,
            profile: bool = False):
     return record_simulated(session, load_profile(PAPER) if profile else None, load_task(task),
-                            trials=trials, seed=1, unassisted=unassisted, argv=["test"])
+                            trials=trials, seed=0, unassisted=unassisted, argv=["test"])
 
 
 @pytest.fixture(scope="module")
 def two_layouts(tmp_path_factory) -> Path:
-    """Demonstrations on the sample task and on two-gaps-v01, a patient-alone trial on v02."""
+    """Demonstrations on the sample task and on two-gaps-v02, a patient-alone trial on v01."""
     session = tmp_path_factory.mktemp("layouts") / "s.h5"
     record(session, TASK, profile=True)
     with h5py.File(session, "r") as h5:
         assert h5.attrs["format_version"] == 2  # one layout: still readable by older rlfd
-    record(session, LAYOUTS / "two-gaps-v01.yaml", trials=2)
-    record(session, LAYOUTS / "two-gaps-v02.yaml", unassisted=True)
+    record(session, LAYOUTS / "two-gaps-v02.yaml", trials=2)
+    record(session, LAYOUTS / "two-gaps-v01.yaml", unassisted=True)
     return session
 
 
@@ -206,23 +206,30 @@ def test_trials_keep_the_layout_they_were_made_on(two_layouts):
         assert reader.attrs["format_version"] == 3
         assert reader.task() == BASE
         tasks = {n: reader.trial_task(n).task_id for n in reader.trial_names()}
-        assert tasks == {"demo_001": "two-gaps", "demo_002": "two-gaps-v01",
-                         "demo_003": "two-gaps-v01"}
+        assert tasks == {"demo_001": "two-gaps", "demo_002": "two-gaps-v02",
+                         "demo_003": "two-gaps-v02"}
         assert reader.trial_task("alone_001", "unassisted") == load_task(
-            LAYOUTS / "two-gaps-v02.yaml").task
-        assert reader.trial_task_text("demo_002") == (LAYOUTS / "two-gaps-v01.yaml").read_text()
+            LAYOUTS / "two-gaps-v01.yaml").task
+        assert reader.trial_task_text("demo_002") == (LAYOUTS / "two-gaps-v02.yaml").read_text()
         layouts = reader.layouts()
         assert [(la.task_id, la.demonstrations, la.unassisted) for la in layouts] == [
-            ("two-gaps", ("demo_001",), ()), ("two-gaps-v01", ("demo_002", "demo_003"), ()),
-            ("two-gaps-v02", (), ("alone_001",))]
+            ("two-gaps", ("demo_001",), ()), ("two-gaps-v02", ("demo_002", "demo_003"), ()),
+            ("two-gaps-v01", (), ("alone_001",))]
         assert reader.verify() == []
     doc = json.loads(run_cli("inspect", two_layouts, "--json").stdout)
     assert [(la["task_id"], len(la["demonstrations"])) for la in doc["layouts"]] == [
-        ("two-gaps", 1), ("two-gaps-v01", 2), ("two-gaps-v02", 0)]
-    assert [t["task_id"] for t in doc["trials"]] == ["two-gaps", "two-gaps-v01", "two-gaps-v01"]
+        ("two-gaps", 1), ("two-gaps-v02", 2), ("two-gaps-v01", 0)]
+    assert [t["task_id"] for t in doc["trials"]] == ["two-gaps", "two-gaps-v02", "two-gaps-v02"]
     assert any("2 layouts" in w for w in doc["warnings"])
     text = run_cli("inspect", two_layouts).stdout
-    assert "two-gaps-v01: 2 demonstration(s), 0 patient-alone" in text
+    assert "two-gaps-v02: 2 demonstration(s), 0 patient-alone" in text
+    from rlfd_cli.workflow.reporting import session_report
+
+    report, _ = session_report(two_layouts)  # each trial judged on its own layout
+    assert [d["outcome"]["success"] for d in report["demonstrations"]] == [True] * 3
+    with read_session(two_layouts) as reader:  # on /task, the v02 trials would not succeed
+        assert not all(evaluate_path(reader.trial(n).position, BASE).success
+                       for n in ("demo_002", "demo_003"))
 
 
 def test_another_game_or_a_reused_task_id_is_refused(two_layouts, tmp_path):
@@ -234,15 +241,15 @@ def test_another_game_or_a_reused_task_id_is_refused(two_layouts, tmp_path):
     assert done.returncode == 2 and "Traceback" not in done.stderr
     assert f"{other}: task 'three' has gaps C, E" in done.stderr and "another game" in done.stderr
     swapped = tmp_path / "swapped.yaml"
-    swapped.write_text((LAYOUTS / "two-gaps-v01.yaml").read_text()
+    swapped.write_text((LAYOUTS / "two-gaps-v02.yaml").read_text()
                        .replace('name: "D"', 'name: "X"').replace('name: "C"', 'name: "D"')
                        .replace('name: "X"', 'name: "C"'))
     with pytest.raises(InputError, match="in that order"):
         record(two_layouts, swapped)
     reused = tmp_path / "reused.yaml"
     reused.write_text((LAYOUTS / "two-gaps-v03.yaml").read_text()
-                      .replace("two-gaps-v03", "two-gaps-v01"))
-    with pytest.raises(InputError, match="'two-gaps-v01' is already in this session"):
+                      .replace("two-gaps-v03", "two-gaps-v02"))
+    with pytest.raises(InputError, match="'two-gaps-v02' is already in this session"):
         record(two_layouts, reused)
     assert two_layouts.read_bytes() == before  # nothing written
 
@@ -266,23 +273,23 @@ def _rewrite_task(h5: h5py.File, where: str, text: str) -> None:
 
 def test_verify_catches_a_tampered_per_trial_task(two_layouts, tmp_path):
     where = "demonstrations/demo_002/task_yaml"
-    v01 = (LAYOUTS / "two-gaps-v01.yaml").read_text()
+    v02 = (LAYOUTS / "two-gaps-v02.yaml").read_text()
 
     def flip(h5):  # new text, old checksum
         value = h5[where][()].decode()
-        h5[where][()] = value.replace("0.0355", "0.0356")
+        h5[where][()] = value.replace("0.0382", "0.0383")
 
     assert any(f"checksum mismatch in /{where}" in p for p in _tampered(two_layouts, tmp_path,
                                                                        flip))
     game = _tampered(two_layouts, tmp_path, lambda h5: _rewrite_task(
-        h5, where, v01.replace('name: "D"', 'name: "E"')))
+        h5, where, v02.replace('name: "D"', 'name: "E"')))
     assert any("not on a layout of /task's game" in p for p in game), game
     renamed = _tampered(two_layouts, tmp_path, lambda h5: _rewrite_task(
-        h5, where, v01.replace('task_id: "two-gaps-v01"', 'task_id: "two-gaps-v07"')))
-    assert any("attribute 'task_id' of /demonstrations/demo_002 is 'two-gaps-v01'" in p
+        h5, where, v02.replace('task_id: "two-gaps-v02"', 'task_id: "two-gaps-v07"')))
+    assert any("attribute 'task_id' of /demonstrations/demo_002 is 'two-gaps-v02'" in p
                for p in renamed), renamed
     invalid = _tampered(two_layouts, tmp_path, lambda h5: _rewrite_task(
-        h5, where, v01.replace("width: 0.0355", "width: 0.002")))
+        h5, where, v02.replace("width: 0.0382", "width: 0.002")))
     assert any("the stored task is invalid" in p and "width" in p for p in invalid), invalid
 
     def downgrade(h5):
@@ -336,12 +343,12 @@ def test_layouts_are_kept_by_continue_from(two_layouts, tmp_path):
     continue_session(tmp_path / "next.h5", session, ["test"])
     with read_session(tmp_path / "next.h5") as reader:
         assert reader.attrs["format_version"] == 3 and reader.verify() == []
-        assert [la.task_id for la in reader.layouts()] == ["two-gaps", "two-gaps-v01"]
+        assert [la.task_id for la in reader.layouts()] == ["two-gaps", "two-gaps-v02"]
 
 
 def test_integrity_error_for_two_trials_of_one_task_id_with_different_layouts(two_layouts,
                                                                             tmp_path):
-    v03 = (LAYOUTS / "two-gaps-v03.yaml").read_text().replace("two-gaps-v03", "two-gaps-v01")
+    v03 = (LAYOUTS / "two-gaps-v03.yaml").read_text().replace("two-gaps-v03", "two-gaps-v02")
     problems = _tampered(two_layouts, tmp_path, lambda h5: _rewrite_task(
         h5, "demonstrations/demo_003/task_yaml", v03))
     assert any("differs from another trial's of that task_id" in p for p in problems), problems

@@ -61,7 +61,9 @@ def layouts(
     every layout is checked like any task file (gaps inside the workspace, room for the
     handle in each opening, A and B clear of the walls, walls that do not cross), and a
     draw that fails is drawn again. The same TASK, seed and ranges give the same files.
-    Existing files are not replaced without --force (exit 2, nothing written).
+    Existing files are not replaced without --force (exit 2, nothing written). Beyond the
+    default ranges the simulated therapist of rlfd record touches a wall on more of the
+    layouts (record reports each trial's outcome).
     """
     from rlfd_cli.task.variants import VariantRanges
     from rlfd_cli.workflow.layouts import write_layouts

@@ -1,4 +1,4 @@
-"""The session file's layout (format ``rlfd-session``, version 2): what is stored where.
+"""The session file's layout (format ``rlfd-session``, version 3): what is stored where.
 
 Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session-format.md)::
 

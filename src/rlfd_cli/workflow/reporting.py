@@ -142,9 +142,13 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED),
                           [reader.run(n) for n in reader.run_names()], model, models, task,
                           load_check(reader))
+        # each trial is judged on the layout it was made on (its own task, else /task)
+        on = {(kind, tr.name): reader.trial_task(tr.name, kind)
+              for kind, trials in ((DEMONSTRATIONS, data.demonstrations),
+                                   (UNASSISTED, data.unassisted)) for tr in trials}
         audit = reader.audit()
-    demos = [_trial_entry(tr, task, model) for tr in data.demonstrations]
-    alone = [_trial_entry(tr, task, model) for tr in data.unassisted]
+    demos = [_trial_entry(tr, on[DEMONSTRATIONS, tr.name], model) for tr in data.demonstrations]
+    alone = [_trial_entry(tr, on[UNASSISTED, tr.name], model) for tr in data.unassisted]
     runs = [_run_entry(run, task, models.get(str(run.attrs.get("fit_id")), model))
             for run in data.runs]
     conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
