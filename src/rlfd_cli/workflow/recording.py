@@ -134,8 +134,9 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
                      "task_source": task.source,
                      "person": style.as_attrs(), "robot": params.as_attrs(),
                      **outcome_attrs(outcome)}
+            on = f" on layout {task.task.task_id}" if other_layout else ""
             with writer.change("record", f"simulated {source.split(':')[1]} trial (seed "
-                               f"{seed}, run {index})", patient_id=patient) as h5:
+                               f"{seed}, run {index}){on}", patient_id=patient) as h5:
                 ensure_profile(h5, profile, str(session))
                 ensure_task(h5, task)
                 if other_layout:
