@@ -306,8 +306,11 @@ def read_state(path: Path) -> State:
                 record = reader.trial(name, kind)
                 group = h5[f"{kind}/{name}"]
                 expected = {"t", "position"} | ({"force"} if record.force is not None else set())
+                simulated = str(record.attrs.get("source", "")).startswith("simulator")
+                if simulated:  # a simulated trial stores the layout it was made on
+                    expected |= {"task_yaml"}
                 assert set(group) == expected, f"/{kind}/{name} incomplete: {set(group)}"
-                if str(record.attrs.get("source", "")).startswith("simulator"):
+                if simulated:
                     assert record.force is not None, f"/{kind}/{name} has no force"
                 items.append(Item(name, int(record.attrs["run_index"]), _datasets(group)))
             trials[kind] = items

@@ -21,7 +21,8 @@ from conftest import run_cli
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data" / "session.h5"
 COMMANDS = [["record"], ["fit"], ["inspect"], ["assist"], ["check"], ["report"], ["demo"],
-            ["export"], ["practise"], ["adapt"], ["history"], ["profile", "validate"]]
+            ["export"], ["practise"], ["adapt"], ["history"], ["layouts"],
+            ["profile", "validate"]]
 
 
 def env(**extra: str) -> dict[str, str]:
