@@ -8,7 +8,8 @@ constant force). A run that names another ``backend`` attribute is counted as me
 
 *Conditions.* Runs are comparable only when they used the same model (``fit_id``) and the
 same safety settings (stiffness-rise limit, speed limit, force trip, and a tank, handle or
-``rlfd check --tune`` stiffness floor when a run has one; a disabled tank is no tank). Each
+``rlfd check --tune`` stiffness floor when a run has one; a disabled tank is no tank) on
+the same layout (``layout``: a run of ``rlfd assist --task`` on another layout). Each
 distinct combination is one condition, named A, B, C, ... in the order its first run was
 made.
 """
@@ -130,6 +131,8 @@ def condition_label(settings: dict[str, Any]) -> str:
     for name in ("tank", "energy_tank", "handle", "stiffness_floor_factor"):
         if name in settings:
             parts.append(_extra_label(name, settings[name]))
+    if "layout" in settings:  # rlfd assist --task: a layout other than the session's
+        parts.append(f"on {settings['layout']}")
     return "; ".join(parts)
 
 
