@@ -92,13 +92,16 @@ class AdaptResult:
 
 
 def _runs_of(reader: SessionReader, fit_id: str) -> tuple[list[str], list[tuple], float]:
-    """Patient runs made with model ``fit_id``: names, (t, e_TN) per run, success rate."""
+    """Patient runs made with model ``fit_id`` on the session's /task: names, (t, e_TN) per
+    run, success rate. Runs on another layout (``layout``, rlfd assist --task) followed
+    another schedule or other walls, so they say nothing about this one."""
     model = reader.model()
     theta = model.schedule.theta
     names, errors, successes = [], [], []
     for name in reader.run_names():
         attrs = reader.run_attrs(name)
-        if attrs.get("mode") != "patient" or str(attrs.get("fit_id")) != fit_id:
+        if attrs.get("mode") != "patient" or str(attrs.get("fit_id")) != fit_id \
+                or attrs.get("layout") is not None:
             continue
         run = reader.run(name)
         t, position, target = run.arrays["t"], run.arrays["position"], run.arrays["target"]
