@@ -166,9 +166,16 @@ def test_check_on_a_new_layout_is_found_by_assist_there(fitted: Path, tmp_path: 
     assert "no check" in line
     ok("check", path, "--task", NEW, "--runs", "6", "--max-collision-probability", "1",
        "--workers", "1")
+    # A replay of the check's run 0 uses the schedule the check had (same clearance) and
+    # names the layout; the assist below shares that layout group.
+    replayed = json.loads(ok("check", path, "--replay", "0", "--json"))
+    assert replayed["min_clearance_m"] == pytest.approx(replayed["check_min_clearance_m"],
+                                                        abs=1e-9)
     done = run_cli("assist", path, "--task", NEW, "--require-check", "--trials", "1")
     assert done.returncode in (0, 7), done.stderr  # 7: a run stopped; the check was found
     assert "no passing safety check" not in done.stderr
+    runs = json.loads(ok("inspect", path, "--json"))["assistance"]
+    assert [r["layout"] for r in runs] == ["layout_001", "layout_001"]
     # The check is for NEW's reproduced schedule, not for another layout's.
     refused(8, "assist", path, "--task", OTHER_NEW, "--require-check", "--trials", "1")
     # --tune searches on the reproduced schedule too and stores what passed.

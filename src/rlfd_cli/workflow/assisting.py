@@ -8,7 +8,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from rlfd_cli.console import note, warn
@@ -30,7 +29,7 @@ from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.sim.scenarios import HOLD_TIME, WORST_CASE_SIGNS, simulate_assisted
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.checking import check_status
-from rlfd_cli.workflow.layout_schedules import PLAIN_MODEL_NOTE, LayoutSchedule, schedule_on
+from rlfd_cli.workflow.layout_schedules import PLAIN_MODEL_NOTE, layout_for_runs, schedule_on
 from rlfd_cli.workflow.memory import budget_bytes, describe
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
@@ -213,22 +212,6 @@ def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: 
     return attrs, label, len(events)
 
 
-def _layout_for_runs(h5: h5py.File, on_layout: LayoutSchedule, loaded: LoadedTask | None,
-                     fit_id: str, session: Path) -> str | None:
-    """The /layouts group the runs of this call name (reused when the model already ran on
-    the layout; one group per call, never one per run); None on the session's /task."""
-    if loaded is None or not on_layout.new_layout:
-        return None
-    from rlfd_cli.files.layout_store import add_layout, find_layout
-
-    found = find_layout(h5, fit_id, loaded.task, str(session))
-    if found is not None:
-        return found
-    return add_layout(h5, text=loaded.text, task=loaded.task, source=loaded.source,
-                      fit_id=fit_id, schedule=on_layout.schedule if on_layout.reproduced
-                      else None)
-
-
 def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                    task_override: LoadedTask | None = None,
                    progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
@@ -297,7 +280,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         # One atomic change for the whole command, as before; runs are simulated in chunks
         # and stored (compressed) as each chunk ends, so memory stays bounded by a chunk.
         with writer.change("assist", summary, details=lambda: {"runs": labels}) as h5:
-            layout = _layout_for_runs(h5, on_layout, task_override, str(
+            layout = layout_for_runs(h5, on_layout, task_override, str(
                 model.attrs.get("fit_id")), session)
             starts = list(range(0, len(indices), chunk))
             for begin in progress(starts, len(starts)):

@@ -46,7 +46,7 @@ from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
 from rlfd_cli.sim.pushes import KINDS, Push
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
 from rlfd_cli.task.model import Task
-from rlfd_cli.workflow.layout_schedules import schedule_on
+from rlfd_cli.workflow.layout_schedules import layout_for_runs, schedule_on
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
@@ -424,7 +424,8 @@ def replay(session: Path, run_index: int, argv: list[str], *,
                 task_source = str(attrs.get("task_source", task_source))
                 task_override = LoadedTask(task, attrs["task_yaml"],
                                            f"{session}:/checks/{name}")
-            schedule = schedule_on(model, reader, task_override).schedule
+            on_layout = schedule_on(model, reader, task_override)
+            schedule = on_layout.schedule
             recorded = reader.check_arrays(name, ["run_index", "clearance"])
         runs = int(attrs.get("runs", 0))
         if not 0 <= run_index < runs:
@@ -455,6 +456,10 @@ def replay(session: Path, run_index: int, argv: list[str], *,
             **outcome_attrs(outcome)}
         with writer.change("assist", f"replay of run {run_index} of {name}: "
                            f"{push.describe()}") as h5:
+            layout = layout_for_runs(h5, on_layout, task_override,
+                                     str(model.attrs.get("fit_id")), session)
+            if layout is not None:  # replayed on another layout: the run names it
+                run_attrs["layout"] = layout
             run_name = add_run(h5, arrays, run_attrs)
     return {"run": run_name, "check": name, "run_index": run_index, "push": push.as_dict(),
             "description": push.describe(), "collisions": outcome.collisions,

@@ -8,6 +8,9 @@ session's /task, and ``--task`` only moves the walls around it (baseline (a) of 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
 
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.layout_store import StoredLayout, layout_names, read_layout
@@ -55,6 +58,22 @@ def schedule_on(model: StoredModel, reader: SessionReader,
         raise InputError(f"cannot reproduce model {model.attrs.get('fit_id')} on this "
                          f"layout: {exc}", path=loaded.source) from None
     return LayoutSchedule(schedule, True, True)
+
+
+def layout_for_runs(h5: h5py.File, on_layout: LayoutSchedule, loaded: LoadedTask | None,
+                    fit_id: str, session: Path) -> str | None:
+    """The /layouts group the runs of one command name (reused when the model already ran
+    on the layout: one group per model and layout, never one per run); None on /task."""
+    if loaded is None or not on_layout.new_layout:
+        return None
+    from rlfd_cli.files.layout_store import add_layout, find_layout
+
+    found = find_layout(h5, fit_id, loaded.task, str(session))
+    if found is not None:
+        return found
+    return add_layout(h5, text=loaded.text, task=loaded.task, source=loaded.source,
+                      fit_id=fit_id, schedule=on_layout.schedule if on_layout.reproduced
+                      else None)
 
 
 PLAIN_MODEL_NOTE = ("model {fit_id} is a plain model: --task runs its schedule, learnt on "
