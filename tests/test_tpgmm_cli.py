@@ -124,6 +124,8 @@ def test_assist_on_a_new_layout_stores_its_schedule_once(assisted: Path) -> None
     (layout,) = doc["run_layouts"]
     assert layout["schedule_source"] == "reproduced" and layout["task_id"] == "two-gaps-v05"
     assert layout["runs"] == ["run_001", "run_002", "run_003"]
+    with h5py.File(assisted, "r") as h5:  # an older rlfd must not read them as runs on /task
+        assert int(h5.attrs["format_version"]) == 3
     new = load_task(NEW).task
     with read_session(assisted) as reader:
         model = reader.model()
@@ -158,6 +160,17 @@ def test_tampered_layout_schedule_is_an_integrity_error(assisted: Path, tmp_path
     done = run_cli("inspect", path, "--verify")
     assert done.returncode == 4, done.stdout + done.stderr
     assert "/layouts/layout_001/schedule" in done.stdout + done.stderr
+
+
+def test_layouts_in_a_version_2_session_are_an_integrity_error(assisted: Path,
+                                                                tmp_path: Path) -> None:
+    path = copy(assisted, tmp_path)
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["format_version"] = 2
+        reseal_open(h5)
+    done = run_cli("inspect", path, "--verify")
+    assert done.returncode == 4, done.stdout + done.stderr
+    assert "format_version is 2" in done.stdout + done.stderr
 
 
 def test_check_on_a_new_layout_is_found_by_assist_there(fitted: Path, tmp_path: Path) -> None:

@@ -145,9 +145,10 @@ def add_layout(h5: h5py.File, *, text: str, task: Task, source: str, fit_id: str
                schedule: Schedule | None) -> str:
     """Store a new /layouts/layout_<n> (the reproduced ``schedule``, or None for the model's
     own); returns its name. Never overwrites."""
-    from rlfd_cli.files.session import next_name
+    from rlfd_cli.files.session import mark_multi_layout, next_name
     from rlfd_cli.files.session_store import utc_now
 
+    mark_multi_layout(h5)  # an older rlfd would take these runs for runs on /task
     parent = h5.require_group(LAYOUTS)
     name = next_name(parent, "layout")
     group = parent.create_group(name)
@@ -241,6 +242,12 @@ def layout_problems(reader: SessionReader) -> list[str]:
         names = layout_names(reader.h5)
     except Exception as exc:
         return [f"{reader.path}: cannot list /{LAYOUTS}: {exc}"]
+    from rlfd_cli.files.session import MULTI_LAYOUT_VERSION
+
+    version = reader.attrs.get("format_version")
+    if names and isinstance(version, int) and version < MULTI_LAYOUT_VERSION:
+        problems.append(f"{reader.path}: holds runs on other layouts (/{LAYOUTS}) but its "
+                        f"format_version is {version}, not {MULTI_LAYOUT_VERSION}")
     for name in names:
         try:
             fits[name] = read_layout(reader, name).fit_id
