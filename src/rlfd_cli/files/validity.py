@@ -25,14 +25,19 @@ def read_by_content_checks(name: str) -> bool:
 
 def _read_pattern() -> re.Pattern[str]:
     from rlfd_cli.files.session import RUN_UNITS, SCHEDULE_UNITS
+    from rlfd_cli.files.tpgmm_store import TPGMM_DATASETS
 
     model = r"(model|model_history/fit_\d+)"
     return re.compile("|".join([
         r"(profile|task)/yaml",
-        r"(demonstrations/(trial|demo)|unassisted/(trial|alone))_\d+/(t|position|force)",
+        r"(demonstrations/(trial|demo)|unassisted/(trial|alone))_\d+/(t|position|force|"
+        r"task_yaml)",
         model + r"/gmm/(weights|means|covariances)",
         model + r"/profile/yaml",
         model + "/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
+        model + "/tpgmm/(" + "|".join(TPGMM_DATASETS) + ")",
+        r"layouts/layout_\d+/task",
+        r"layouts/layout_\d+/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
         r"assistance/run_\d+/(" + "|".join(RUN_UNITS) + ")",
     ]))
 
@@ -50,7 +55,6 @@ _READ: Any = _Lazy()
 def content_problems(reader: SessionReader) -> list[str]:
     """Every item the commands would refuse (empty when all of them read)."""
     from rlfd_cli.files.session import TRIAL_GROUPS
-    from rlfd_cli.files.task import task_from_text
 
     problems: list[str] = []
 
@@ -64,12 +68,15 @@ def content_problems(reader: SessionReader) -> list[str]:
 
     attempt(lambda: reader.attrs)
     profile = attempt(reader.profile)
-    text = attempt(reader.task_text)
-    if text is not None:
-        attempt(lambda: task_from_text(text, f"{reader.path}:/task/yaml"))
+    attempt(reader.task)
+    tasks_read = True
     for kind in TRIAL_GROUPS:
         for name in attempt(lambda k=kind: reader.trial_names(k)) or []:
             attempt(lambda n=name, k=kind: reader.trial(n, k))
+            tasks_read &= attempt(lambda n=name, k=kind: reader.trial_task(n, k) or True) \
+                is not None
+    if tasks_read:  # one game, one layout per task_id, the version that says so
+        attempt(reader.layouts)
     wheres = (["model"] if attempt(reader.has_model) else []) + (
         attempt(reader.model_history) or [])
     for where in wheres:
@@ -81,5 +88,10 @@ def content_problems(reader: SessionReader) -> list[str]:
                             f"{profile[0].patient_id!r}")
     for name in attempt(reader.run_names) or []:
         attempt(lambda n=name: reader.run(n))
+    from rlfd_cli.files.layout_store import layout_problems
+
+    for problem in layout_problems(reader):
+        if problem not in problems:
+            problems.append(problem)
     attempt(reader.audit)
     return problems

@@ -238,6 +238,13 @@ def _kmeanspp_start(z: NDArray, w: NDArray, k: int,
                     rngs: list[np.random.Generator]) -> _Params:
     """k-means++ seeding (D^2 sampling over each fit's samples, fit b drawing from rngs[b]),
     then nearest-centre labels."""
+    return _from_labels(_features(z), w, kmeanspp_labels(z, w, k, rngs), k)
+
+
+def kmeanspp_labels(z: NDArray, w: NDArray, k: int,
+                    rngs: list[np.random.Generator]) -> NDArray[np.int64]:
+    """The labels (B, N) of :func:`_kmeanspp_start` for samples z (N, D) of any dimension
+    (also used by the task-parameterised EM, :mod:`rlfd_cli.model.tpgmm`)."""
     b, n = w.shape
     labels = np.empty((b, n), dtype=np.int64)
     for i in range(b):
@@ -252,7 +259,7 @@ def _kmeanspp_start(z: NDArray, w: NDArray, k: int,
             d2 = np.minimum(d2, ((z - centres[-1]) ** 2).sum(axis=1))
         c_arr = np.array(centres)
         labels[i] = ((z[:, None, :] - c_arr[None]) ** 2).sum(axis=2).argmin(axis=1)
-    return _from_labels(_features(z), w, labels, k)
+    return labels
 
 
 def _split_start(p: _Params, which: NDArray[np.int64]) -> _Params:
@@ -394,9 +401,11 @@ def _conditional_logpdf(p: _Params, z: NDArray) -> tuple[NDArray, NDArray]:
     return -0.5 * (d * math.log(2 * math.pi) + log_det + maha), maha
 
 
-def bic_value(mean_loglik: float, n: int, k: int, d: int = 3) -> float:
-    """BIC = -2 log L + p log N with p = (K-1) + K D + K D (D+1) / 2 free parameters."""
-    p = (k - 1) + k * d + k * d * (d + 1) // 2
+def bic_value(mean_loglik: float, n: int, k: int, d: int = 3,
+              n_params: int | None = None) -> float:
+    """BIC = -2 log L + p log N with p = (K-1) + K D + K D (D+1) / 2 free parameters (or
+    ``n_params`` when given, e.g. a task-parameterised model's count)."""
+    p = (k - 1) + k * d + k * d * (d + 1) // 2 if n_params is None else int(n_params)
     return float(-2.0 * mean_loglik * n + p * math.log(n))
 
 

@@ -46,6 +46,7 @@ from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
 from rlfd_cli.sim.pushes import KINDS, Push
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow.layout_schedules import layout_for_runs, schedule_on
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
@@ -179,7 +180,8 @@ def run_outcomes(res: ChunkResult, task: Task) -> dict[str, np.ndarray]:
     hit = clear < 0 if task.reach > 0 else clear <= 0
     order = np.all(np.isfinite(res.passage), axis=1)
     if res.passage.shape[1] > 1:
-        order &= np.all(np.diff(res.passage, axis=1) > 0, axis=1)
+        with np.errstate(invalid="ignore"):  # inf - inf where a run passed neither gap
+            order &= np.all(np.diff(res.passage, axis=1) > 0, axis=1)
     goal = res.final_distance <= task.goal.tolerance
     stopped = np.array([r != "none" for r in res.reasons])
     return {"hit": hit, "collided": hit.any(axis=1), "in_order": order, "goal": goal,
@@ -318,7 +320,9 @@ def check_session(session: Path, options: CheckOptions, argv: list[str], *, tune
     with SessionWriter(session, argv, must_exist=True) as writer:
         with read_session(session) as reader:
             model, task, task_source, task_text = _load(reader, session, task_override)
-        schedule = model.schedule
+            # On another layout a task-parameterised model's schedule is reproduced for it:
+            # the check then covers (and its digest names) that schedule.
+            schedule = schedule_on(model, reader, task_override).schedule
         tried: list[dict[str, Any]] = []
         ladder = [options.tuning, *(t for t in TUNE_LADDER if t != options.tuning)] if tune \
             else [options.tuning]
@@ -418,6 +422,10 @@ def replay(session: Path, run_index: int, argv: list[str], *,
             if task_override is None and attrs.get("task_yaml"):
                 task = task_from_text(attrs["task_yaml"], f"{session}:/checks/{name}")
                 task_source = str(attrs.get("task_source", task_source))
+                task_override = LoadedTask(task, attrs["task_yaml"],
+                                           f"{session}:/checks/{name}")
+            on_layout = schedule_on(model, reader, task_override)
+            schedule = on_layout.schedule
             recorded = reader.check_arrays(name, ["run_index", "clearance"])
         runs = int(attrs.get("runs", 0))
         if not 0 <= run_index < runs:
@@ -429,7 +437,12 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         options = CheckOptions(runs=runs, seed=int(attrs["seed"]),
                                tuning=Tuning.from_attrs(attrs.get("tuning")),
                                tank=tank_from_attrs(attrs.get("tank")))
-        setup = make_setup(model.schedule, task, options)
+        if model.tpgmm is not None and attrs.get("schedule_sha256") not in (
+                None, schedule_digest(schedule)):
+            raise InputError(f"--replay: {name} checked another schedule than the one "
+                             f"{model.attrs.get('fit_id')} gives on its layout; replay "
+                             "with the task it checked (--task)", path=session)
+        setup = make_setup(schedule, task, options)
         push, log, outcome = replay_one(setup, options.seed, run_index)
         arrays = _replay_arrays(log, setup.table)
         row = int(np.searchsorted(recorded["run_index"], run_index))
@@ -443,6 +456,10 @@ def replay(session: Path, run_index: int, argv: list[str], *,
             **outcome_attrs(outcome)}
         with writer.change("assist", f"replay of run {run_index} of {name}: "
                            f"{push.describe()}") as h5:
+            layout = layout_for_runs(h5, on_layout, task_override,
+                                     str(model.attrs.get("fit_id")), session)
+            if layout is not None:  # replayed on another layout: the run names it
+                run_attrs["layout"] = layout
             run_name = add_run(h5, arrays, run_attrs)
     return {"run": run_name, "check": name, "run_index": run_index, "push": push.as_dict(),
             "description": push.describe(), "collisions": outcome.collisions,

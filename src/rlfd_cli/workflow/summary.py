@@ -106,10 +106,21 @@ def model_summary(model: StoredModel) -> dict[str, Any]:
         "n_samples": attrs.get("n_samples"),
         "n_fit_samples": attrs.get("n_fit_samples"),
         "schedule": schedule_summary(model.schedule),
+        **model_kind(model),
     }
 
 
-def _trial_entry(reader: SessionReader, kind: str, name: str) -> dict[str, Any]:
+def model_kind(model: StoredModel) -> dict[str, Any]:
+    """``kind`` (plain or task-parameterised) and, for the latter, its frames and the
+    layouts (task ids) of the demonstrations it was fitted on."""
+    if model.tpgmm is None:
+        return {"kind": "plain", "frames": None}
+    return {"kind": "task-parameterised", "frames": list(model.tpgmm.frame_names),
+            "fitted_layouts": model.tpgmm.attrs.get("demonstration_layouts")}
+
+
+def _trial_entry(reader: SessionReader, kind: str, name: str,
+                 on_layout: dict[tuple[str, str], str]) -> dict[str, Any]:
     trial = reader.trial(name, kind)
     return {
         "name": name,
@@ -119,17 +130,36 @@ def _trial_entry(reader: SessionReader, kind: str, name: str) -> dict[str, Any]:
         "source": trial.attrs.get("source"),
         "recorded_utc": trial.attrs.get("recorded_utc"),
         "has_force": trial.force is not None,
+        "task_id": on_layout.get((kind, name)),
     }
+
+
+def layouts_summary(reader: SessionReader) -> list[dict[str, Any]]:
+    """Per layout the trials were made on (/task's first): its task_id, whether it is
+    /task, and the names of the demonstrations and patient-alone trials made on it."""
+    base = reader.task()
+    return [{"task_id": layout.task_id, "is_session_task": layout.task == base,
+             "demonstrations": list(layout.demonstrations),
+             "unassisted": list(layout.unassisted)} for layout in reader.layouts()]
 
 
 def session_summary(reader: SessionReader) -> dict[str, Any]:
     """Everything ``rlfd inspect`` reports about a session (reads and verifies what it uses)."""
     attrs = reader.attrs
     profile, _, profile_attrs = reader.profile()
-    trials = [_trial_entry(reader, DEMONSTRATIONS, n) for n in reader.trial_names(DEMONSTRATIONS)]
-    unassisted = [_trial_entry(reader, UNASSISTED, n) for n in reader.trial_names(UNASSISTED)]
+    layouts = layouts_summary(reader)
+    on_layout = {(kind, name): layout["task_id"] for layout in layouts
+                 for kind in (DEMONSTRATIONS, UNASSISTED) for name in layout[kind]}
+    trials = [_trial_entry(reader, DEMONSTRATIONS, n, on_layout)
+              for n in reader.trial_names(DEMONSTRATIONS)]
+    unassisted = [_trial_entry(reader, UNASSISTED, n, on_layout)
+                  for n in reader.trial_names(UNASSISTED)]
     model = reader.model() if reader.has_model() else None
     runs = [{"name": n, **_run_outcome(reader.run_attrs(n))} for n in reader.run_names()]
+    from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
+
+    run_layouts = [layout_summary(layout, [r["name"] for r in runs if r.get("layout") == name])
+                   for name, layout in stored_layouts(reader).items()]
     checks = reader.check_names()
     latest_check = None
     if checks:
@@ -148,9 +178,11 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
         "profile": {**profile.model_dump(), "source": profile_attrs.get("source")},
         "trials": trials,
         "unassisted": unassisted,
+        "layouts": layouts,
         "model": model_summary(model) if model else None,
         "model_history": [h.rsplit("/", 1)[-1] for h in reader.model_history()],
         "assistance": runs,
+        "run_layouts": run_layouts,
         "latest_check": latest_check,
         "audit": [{k: e.get(k) for k in ("seq", "utc", "action", "summary", "argv",
                                           "rlfd_version", "user")} for e in audit],
@@ -164,8 +196,10 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
 
 def _run_outcome(attrs: dict[str, Any]) -> dict[str, Any]:
     keys = ("mode", "success", "collisions", "stop_reason", "goal_reached", "seed",
-            "fit_id", "worst_case_force_tn", "min_clearance_m", "energy")
-    return {k: attrs[k] for k in keys if k in attrs}
+            "fit_id", "worst_case_force_tn", "min_clearance_m", "energy", "task_id")
+    out = {k: attrs[k] for k in keys if k in attrs}
+    out["layout"] = attrs.get("layout")  # None: the session's /task
+    return out
 
 
 def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
@@ -186,6 +220,11 @@ def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
             out.append(f"sampled below 100 Hz: {', '.join(slow)}")
     if trials and model is None:
         out.append("no model yet (rlfd fit)")
+    demo_layouts = [la for la in doc.get("layouts", []) if la["demonstrations"]]
+    if len(demo_layouts) > 1 and (model is None or model.tpgmm is None):
+        out.append(f"demonstrations were made on {len(demo_layouts)} layouts: a plain model "
+                   "fitted over all of them mixes layouts (fit the trials of one layout with "
+                   "rlfd fit --trials, or all of them with rlfd fit --task-parameterised)")
     if model is not None:
         used = set(model.attrs.get("trials", []))
         newer = [t["name"] for t in trials if t["name"] not in used]
@@ -252,7 +291,8 @@ def format_run(run: dict[str, Any]) -> str:
             f"goal {'reached' if run.get('goal_reached') else 'missed'}"
             + ("" if stop == "none" else f", protective stop: {stop}")
             + format_clearance(run.get("min_clearance_m"))
-            + f"  (seed {run.get('seed')}, {run.get('fit_id')})")
+            + f"  (seed {run.get('seed')}, {run.get('fit_id')}"
+            + (f", on {run['layout']}" if run.get("layout") else "") + ")")
 
 
 def format_clearance(clearance: dict[str, float] | None) -> str:
@@ -325,15 +365,27 @@ def format_summary(doc: dict[str, Any]) -> str:
         if not entries and title == "unassisted":
             continue
         lines.append(f"{title} ({len(entries)})")
+        several = len(doc.get("layouts", [])) > 1
         for t in entries:
             force = "" if t["has_force"] else ", no force"
+            on = f"  on {t['task_id']}" if several and t.get("task_id") else ""
             lines.append(f"  {t['name']}  {t['duration_s']:6.2f} s  {t['n_samples']:6d} samples"
-                         f"  {t['sample_rate_hz']:6.0f} Hz  {t['source']}{force}")
+                         f"  {t['sample_rate_hz']:6.0f} Hz  {t['source']}{force}{on}")
+    if doc.get("layouts"):
+        lines.append(f"layouts ({len(doc['layouts'])})")
+        for layout in doc["layouts"]:
+            first = " (the session's task)" if layout["is_session_task"] else ""
+            lines.append(f"  {layout['task_id']}{first}: {len(layout['demonstrations'])} "
+                         f"demonstration(s), {len(layout['unassisted'])} patient-alone")
     model = doc["model"]
     if model:
         lines.append(f"model     {model['fit_id']} (K = {model['K']}, fitted "
                      f"{model['created_utc']} on {len(model['trials'])} trial(s), "
                      f"time {model['time_alignment']})")
+        if model.get("kind") == "task-parameterised":
+            lines.append(f"  task-parameterised over {len(model['frames'])} frames "
+                         f"({', '.join(model['frames'])}); /model/schedule is its "
+                         "reproduction on the session's task")
         lines += format_bic(model)
         lines.append("schedule")
         lines += format_schedule(model["schedule"])
@@ -347,6 +399,10 @@ def format_summary(doc: dict[str, Any]) -> str:
         lines.append(f"assistance ({len(doc['assistance'])} runs)")
         for run in doc["assistance"]:
             lines.append("  " + format_run(run))
+    for layout in doc.get("run_layouts") or []:
+        lines.append(f"layout    {layout['name']}: task {layout['task_id']} "
+                     f"({layout['task_source']}), model {layout['fit_id']}, schedule "
+                     f"{layout['schedule_source']}; runs {', '.join(layout['runs']) or 'none'}")
     if doc.get("latest_check"):
         check = doc["latest_check"]
         lines.append(f"latest check {check['name']} ({check.get('fit_id')}, "
