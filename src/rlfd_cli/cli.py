@@ -31,7 +31,7 @@ from rlfd_cli.commands import (
     record,
     report,
 )
-from rlfd_cli.errors import ExitCode, RlfdError
+from rlfd_cli.errors import ExitCode, RlfdError, find_cause
 
 HELP = """Robot learning from demonstration for rehabilitation.
 
@@ -230,15 +230,10 @@ def _caused_by_ctrl_c(exc: BaseException) -> bool:
     """Whether ``exc`` is how a Ctrl-C surfaced: a KeyboardInterrupt raised inside a C
     extension's callback (h5py's lock, a finaliser) comes out as another exception, e.g.
     ``SystemError: ... returned a result with an exception set``, chained to it."""
-    seen: set[int] = set()
-    link: BaseException | None = exc
-    while link is not None and id(link) not in seen:
-        if isinstance(link, KeyboardInterrupt):
-            return True
-        seen.add(id(link))
-        link = link.__cause__ or link.__context__
     from rlfd_cli import interrupts
 
+    if find_cause(exc, KeyboardInterrupt) is not None:
+        return True
     return interrupts.pressed and isinstance(exc, SystemError)
 
 

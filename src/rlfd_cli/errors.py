@@ -79,3 +79,17 @@ class CheckFailedError(RlfdError):
     """``rlfd check`` ran to the end and the model failed it (collisions above the limit)."""
 
     exit_code = ExitCode.CHECK_FAILED
+
+
+def find_cause(exc: BaseException, kind: type[BaseException] | tuple[type[BaseException], ...],
+               ) -> BaseException | None:
+    """``exc`` itself or the first exception of ``kind`` it was raised from or while
+    handling (its ``__cause__`` / ``__context__`` chain), or None."""
+    seen: set[int] = set()
+    link: BaseException | None = exc
+    while link is not None and id(link) not in seen:
+        if isinstance(link, kind):
+            return link
+        seen.add(id(link))
+        link = link.__cause__ or link.__context__
+    return None

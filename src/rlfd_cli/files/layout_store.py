@@ -30,9 +30,7 @@ from rlfd_cli.files.hdf5_data import (
     attrs_dict,
     check_seal,
     printable,
-    read_array,
     read_text,
-    write_array,
     write_text,
 )
 from rlfd_cli.model.schedule import Schedule
@@ -66,39 +64,6 @@ class StoredLayout:
     @property
     def fit_id(self) -> str:
         return str(self.attrs["fit_id"])
-
-
-def write_schedule(group: h5py.Group, schedule: Schedule) -> None:
-    """The datasets and attributes of a schedule group (as /model/schedule)."""
-    from rlfd_cli.files.session import SCHEDULE_UNITS
-
-    for name, units in SCHEDULE_UNITS.items():
-        write_array(group, name, getattr(schedule, name), units)
-    group.attrs["dt"] = schedule.dt
-    group.attrs["f_max"] = schedule.f_max
-    group.attrs["k_max"] = schedule.k_max
-    group.attrs["tau"] = schedule.tau
-
-
-def read_schedule(group: h5py.Group, path: str) -> tuple[Schedule, float]:
-    """A schedule group's arrays (checksummed, finite, equal lengths) and its dt; the caller
-    checks it against the model's profile (:func:`rlfd_cli.files.session.check_schedule`)."""
-    from rlfd_cli.files.session import SCHEDULE_TAILS, SCHEDULE_UNITS
-
-    check_seal(group, path)
-    arrays = {}
-    for name in SCHEDULE_UNITS:
-        array = read_array(group, name, path, shape_tail=SCHEDULE_TAILS.get(name, ()))
-        if not np.isfinite(array).all():
-            raise IntegrityError(f"{group.name}/{name} holds NaN or infinite values", path=path)
-        arrays[name] = array
-    n = arrays["t"].shape[0]
-    if n < 2 or any(a.shape[0] != n for a in arrays.values()):
-        raise IntegrityError(f"{group.name}: datasets have different lengths", path=path)
-    attrs = attrs_dict(group, path)
-    schema.check_attrs(attrs, schema.SCHEDULE, group.name, path, ("dt", "f_max", "k_max", "tau"))
-    limits = {key: float(attrs[key]) for key in ("f_max", "k_max", "tau")}
-    return Schedule(**arrays, **limits), float(attrs["dt"])
 
 
 def schedule_difference(stored: Schedule, expected: Schedule) -> str | None:
@@ -145,7 +110,7 @@ def add_layout(h5: h5py.File, *, text: str, task: Task, source: str, fit_id: str
                schedule: Schedule | None) -> str:
     """Store a new /layouts/layout_<n> (the reproduced ``schedule``, or None for the model's
     own); returns its name. Never overwrites."""
-    from rlfd_cli.files.session import mark_multi_layout, next_name
+    from rlfd_cli.files.session import mark_multi_layout, next_name, write_schedule
     from rlfd_cli.files.session_store import utc_now
 
     mark_multi_layout(h5)  # an older rlfd would take these runs for runs on /task
@@ -178,7 +143,7 @@ def read_layout(reader: SessionReader, name: str,
                 model: StoredModel | None = None) -> StoredLayout:
     """/layouts/<name>, with every check (see the module docstring). ``model``: the model
     with the layout's fit_id when the caller has it already."""
-    from rlfd_cli.files.session import check_schedule
+    from rlfd_cli.files.session import check_schedule, read_schedule
     from rlfd_cli.files.task import task_from_text
     from rlfd_cli.files.tpgmm_store import reproduce
 
@@ -215,6 +180,7 @@ def read_layout(reader: SessionReader, name: str,
                                  "and cannot reproduce a schedule", path=path)
         if "schedule" not in group or not isinstance(group["schedule"], h5py.Group):
             raise IntegrityError(f"missing group {where}/schedule", path=path)
+        check_seal(group["schedule"], path)
         schedule, dt = read_schedule(group["schedule"], path)
         if model.profile is None:
             raise IntegrityError(f"model {attrs['fit_id']} has no profile", path=path)

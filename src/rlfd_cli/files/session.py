@@ -272,14 +272,35 @@ def write_model(h5: h5py.File, gmm: GaussianMixture, selection: KSelection,
     for key, value in attrs.items():  # the trials used, the seed and the fit options
         _set_attr(g, key, value)
 
-    s = model.create_group("schedule")
-    for name, units in SCHEDULE_UNITS.items():
-        write_array(s, name, getattr(schedule, name), units)
-    s.attrs["dt"] = schedule.dt
-    s.attrs["f_max"] = schedule.f_max
-    s.attrs["k_max"] = schedule.k_max
-    s.attrs["tau"] = schedule.tau
+    write_schedule(model.create_group("schedule"), schedule)
     return fit_id
+
+
+def write_schedule(group: h5py.Group, schedule: Schedule) -> None:
+    """A schedule's datasets (:data:`SCHEDULE_UNITS`) and its dt [s], f_max [N],
+    k_max [N/m] and tau [s] attributes (/model/schedule, /layouts/<n>/schedule)."""
+    for name, units in SCHEDULE_UNITS.items():
+        write_array(group, name, getattr(schedule, name), units)
+    group.attrs["dt"] = schedule.dt
+    group.attrs["f_max"] = schedule.f_max
+    group.attrs["k_max"] = schedule.k_max
+    group.attrs["tau"] = schedule.tau
+
+
+def read_schedule(group: h5py.Group, path: str) -> tuple[Schedule, float]:
+    """A schedule group's arrays (checksummed, finite, equal lengths) and its dt (s); the
+    caller checks it against the model's profile (:func:`check_schedule`)."""
+    arrays = {name: _finite(read_array(group, name, path,
+                                       shape_tail=SCHEDULE_TAILS.get(name, ())),
+                            f"{group.name}/{name}", path)
+              for name in SCHEDULE_UNITS}
+    n = arrays["t"].shape[0]
+    if n < 1 or any(a.shape[0] != n for a in arrays.values()):
+        raise IntegrityError(f"{group.name}: datasets have different lengths", path=path)
+    attrs = attrs_dict(group, path)
+    schema.check_attrs(attrs, schema.SCHEDULE, group.name, path, ("dt", "f_max", "k_max", "tau"))
+    limits = {key: float(attrs[key]) for key in ("f_max", "k_max", "tau")}
+    return Schedule(**arrays, **limits), float(attrs["dt"])
 
 
 def read_back_model(h5: h5py.File, path: str | Path, where: str = "model") -> StoredModel:
@@ -563,25 +584,13 @@ class SessionReader:
                                np.asarray(gmm_attrs["bic"], dtype=float),
                                int(gmm_attrs["K"]), str(gmm_attrs["k_rule"]))
         s = self._group(f"{where}/schedule")
-        arrays = {name: _finite(read_array(s, name, self.path,
-                                           shape_tail=SCHEDULE_TAILS.get(name, ())),
-                                f"{s.name}/{name}", self.path)
-                  for name in SCHEDULE_UNITS}
-        n = arrays["t"].shape[0]
-        if n < 1 or any(a.shape[0] != n for a in arrays.values()):
-            raise IntegrityError(f"{s.name}: datasets have different lengths", path=self.path)
-        schedule_attrs = attrs_dict(s, self.path)
-        schema.check_attrs(schedule_attrs, schema.SCHEDULE, s.name, self.path,
-                           ("dt", "f_max", "k_max", "tau"))
-        limits = {key: float(schedule_attrs[key]) for key in ("f_max", "k_max", "tau")}
+        schedule, dt = read_schedule(s, self.path)
         profile_group = self._group(f"{where}/profile")
         profile_text = read_text(profile_group, "yaml", self.path)
         profile = _profile_from(profile_group, profile_text, self.path)
         _check_profile_attrs(profile, attrs_dict(profile_group, self.path), profile_group.name,
                              self.path)
-        schedule = Schedule(**arrays, **limits)
-        check_schedule(schedule, float(schedule_attrs["dt"]), profile, s.name, self.path,
-                       adapted="adaptation" in group)
+        check_schedule(schedule, dt, profile, s.name, self.path, adapted="adaptation" in group)
         model_attrs = attrs_dict(group, self.path)
         schema.check_attrs(model_attrs, schema.MODEL, group.name, self.path, ("fit_id",))
         gmm = GaussianMixture(weights, means, covariances)

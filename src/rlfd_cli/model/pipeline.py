@@ -155,18 +155,27 @@ def rest_padding(times: list[NDArray], positions: list[NDArray], t_end: float,
     return np.vstack(rows), np.concatenate(groups)
 
 
-def fit_demonstrations(
-    times: list[NDArray[np.float64]],
-    positions: list[NDArray[np.float64]],
-    *,
-    f_max: float,
-    k_max: float,
-    tau: float,
-    options: FitOptions,
-    dt: float = CONTROL_PERIOD,
-) -> FitResult:
-    """Fit the GMM (K by the rule unless fixed) and build the 1 kHz schedule up to the last
-    demonstrated time. times: list of (N_j,) s; positions: list of (N_j, 2) m."""
+@dataclass(frozen=True)
+class FitSamples:
+    """What both fits (plain and task-parameterised) learn from: the aligned trials, their
+    decimated (t, x1, x2) rows (N, 3) with the trial of each (N,) and whether it is scored
+    (False: rest padding), the end statistics, t_end (s) and the candidate K that the
+    samples support."""
+
+    aligned: list[NDArray[np.float64]]
+    samples: NDArray[np.float64]
+    groups: NDArray[np.int64]
+    scored: NDArray[np.bool_]
+    ends: dict[str, object]
+    t_end: float
+    k_values: list[int]
+
+
+def prepare_fit(times: list[NDArray[np.float64]], positions: list[NDArray[np.float64]],
+                options: FitOptions) -> FitSamples:
+    """Time alignment, decimation to ``options.fit_rate_hz``, rest padding for ``ends="pad"``
+    and the candidate K (fixed, or ``k_range`` cut to what the samples support). Raises
+    :class:`TooFewSamplesError` when they support none."""
     aligned, t_end = aligned_times(times, options.time_alignment)
     samples, groups = fit_samples_grouped(aligned, positions, options.fit_rate_hz)
     ends = end_statistics(aligned, positions)
@@ -186,7 +195,25 @@ def fit_demonstrations(
             f"{samples.shape[0]} fit samples support at most K = {supported} "
             f"({SAMPLES_PER_COMPONENT} per component); record longer or more trials, "
             "raise --fit-rate, or lower --k / --k-range")
-    candidates = [k for k in candidates if k <= supported]
+    return FitSamples(aligned, samples, groups, scored, ends, t_end,
+                      sorted({int(k) for k in candidates if k <= supported}))
+
+
+def fit_demonstrations(
+    times: list[NDArray[np.float64]],
+    positions: list[NDArray[np.float64]],
+    *,
+    f_max: float,
+    k_max: float,
+    tau: float,
+    options: FitOptions,
+    dt: float = CONTROL_PERIOD,
+) -> FitResult:
+    """Fit the GMM (K by the rule unless fixed) and build the 1 kHz schedule up to the last
+    demonstrated time. times: list of (N_j,) s; positions: list of (N_j, 2) m."""
+    prepared = prepare_fit(times, positions, options)
+    samples, groups, scored = prepared.samples, prepared.groups, prepared.scored
+    ends, t_end, candidates = prepared.ends, prepared.t_end, prepared.k_values
     gmm, selection = select_k(samples, candidates, groups=groups, scored=scored,
                               rule=options.k_rule, seed=options.seed,
                               rate_hz=options.fit_rate_hz, fixed=options.k)

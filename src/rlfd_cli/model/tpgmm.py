@@ -68,13 +68,9 @@ from rlfd_cli.model.gaussian_product import linear_map, pooled_product
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.pipeline import (
     BLEND_S,
-    SAMPLES_PER_COMPONENT,
     FitOptions,
-    TooFewSamplesError,
-    aligned_times,
     end_statistics,
-    fit_samples_grouped,
-    rest_padding,
+    prepare_fit,
 )
 from rlfd_cli.model.schedule import CONTROL_PERIOD, EndAnchor, Schedule, build_schedule
 from rlfd_cli.task.frames import TaskFrames, check_compatible
@@ -553,27 +549,10 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
         check_compatible(frames[0], f, f"the layout of demonstration {j}")
     if options.k_rule not in gm.K_RULES:
         raise ValueError(f"unknown K rule {options.k_rule!r}")
-    aligned, t_end = aligned_times(times, options.time_alignment)
-    samples, demo_of = fit_samples_grouped(aligned, positions, options.fit_rate_hz)
-    plain_ends = end_statistics(aligned, positions)
-    scored = np.ones(samples.shape[0], dtype=bool)
-    if options.ends == "pad" and (plain_ends["start_at_rest"] or plain_ends["end_at_rest"]):
-        pad, pad_of = rest_padding(aligned, positions, t_end, options.fit_rate_hz,
-                                   start=bool(plain_ends["start_at_rest"]),
-                                   end=bool(plain_ends["end_at_rest"]))
-        samples = np.vstack([samples, pad])
-        demo_of = np.concatenate([demo_of, pad_of])
-        scored = np.concatenate([scored, np.zeros(pad.shape[0], dtype=bool)])
-    lo, hi = options.k_range
-    candidates = [options.k] if options.k is not None else list(range(lo, hi + 1))
-    supported = samples.shape[0] // SAMPLES_PER_COMPONENT
-    if min(candidates) > supported:
-        raise TooFewSamplesError(
-            f"{samples.shape[0]} fit samples support at most K = {supported} "
-            f"({SAMPLES_PER_COMPONENT} per component); record longer or more trials, "
-            "raise --fit-rate, or lower --k / --k-range")
-    k_values = np.asarray(sorted({int(k) for k in candidates if k <= supported}),
-                          dtype=np.int64)
+    prepared = prepare_fit(times, positions, options)
+    aligned, t_end, samples = prepared.aligned, prepared.t_end, prepared.samples
+    demo_of, scored = prepared.groups, prepared.scored
+    k_values = np.asarray(prepared.k_values, dtype=np.int64)
     n_frames = frames[0].n_frames
     if one_layout(frames):
         return _one_layout_fit(samples, demo_of, scored, k_values, options, frames[0],

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from rlfd_cli.console import to_json
-from rlfd_cli.errors import RlfdError, StorageError
+from rlfd_cli.errors import RlfdError, StorageError, find_cause
 from rlfd_cli.files.atomic import write_atomic
 
 COHORT_COLUMNS = [
@@ -168,14 +168,8 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool) -> dict[st
 def write_failure(exc: BaseException) -> OSError | None:
     """The OSError behind ``exc`` (itself, or what it was raised while handling: a PDF
     writer's compressor fails after the disk refused a write), or None."""
-    seen: set[int] = set()
-    current: BaseException | None = exc
-    while current is not None and id(current) not in seen:
-        if isinstance(current, OSError):
-            return current
-        seen.add(id(current))
-        current = current.__cause__ or current.__context__
-    return None
+    found = find_cause(exc, OSError)
+    return found if isinstance(found, OSError) else None
 
 
 def unexpected(path: Path, doing: str, exc: BaseException) -> str:
