@@ -281,3 +281,14 @@ def test_report_draws_fig8_on_each_layout_used(assisted: Path, tmp_path: Path) -
     text = pdf_text(out / "s.pdf")
     assert "On layout layout_001 (task two-gaps-v05" in text
     assert text.count("Fig. 8") >= 2
+
+
+def test_plain_fit_over_several_layouts_says_what_it_averages(fitted: Path,
+                                                               tmp_path: Path) -> None:
+    path = copy(fitted, tmp_path)
+    done = run_cli("fit", path, "--k", "3")
+    assert done.returncode == 0, done.stderr
+    assert "made on 3 layouts" in done.stderr and "--task-parameterised" in done.stderr
+    one = run_cli("fit", path, "--k", "3", "--trials", "demo_001,demo_002")
+    assert one.returncode == 0, one.stderr
+    assert "layouts" not in one.stderr

@@ -25,10 +25,8 @@ from rlfd_cli.model.pipeline import (
     FitOptions,
     FitResult,
     TooFewSamplesError,
-    aligned_times,
-    end_statistics,
     fit_demonstrations,
-    fit_samples_grouped,
+    prepare_fit,
 )
 from rlfd_cli.model.tpgmm import TaskParameterisedGMM, fit_tpgmm, layout_anchor
 from rlfd_cli.task.model import Task
@@ -101,6 +99,14 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                         if reader.has_model() else None)
             layouts = demonstration_layouts(reader, [tr.name for tr in trials], session) \
                 if task_parameterised else None
+            if not task_parameterised:
+                made_on = {layout.task_id for layout in reader.layouts()
+                           if set(layout.demonstrations) & set(keep)}
+                if len(made_on) > 1:
+                    notes.append(f"the demonstrations were made on {len(made_on)} layouts "
+                                 f"({', '.join(sorted(made_on))}): a plain model averages "
+                                 "their paths as if on one; fit --task-parameterised learns "
+                                 "each layout's")
         if len(trials) < MIN_TRIALS:
             raise InputError(f"{len(trials)} demonstration(s) selected; fitting needs at "
                              f"least {MIN_TRIALS} (rlfd record adds them)", path=session)
@@ -230,9 +236,8 @@ def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
     stored = StoredTPGMM(tp, options.ends, BLEND_S, {})
     world = world_on(stored, layouts.session_task, "the session's /task")
     schedule = reproduce(stored, layouts.session_task, profile, what="the session's /task")
-    aligned, _ = aligned_times(times, options.time_alignment)
-    n_fit = fit_samples_grouped(aligned, positions, options.fit_rate_hz)[0].shape[0]
-    ends = end_statistics(aligned, positions)
+    prepared = prepare_fit(times, positions, options)
+    n_fit, ends = int(prepared.scored.sum()), prepared.ends
     if options.ends == "blend":
         anchor = layout_anchor(tp, reference, BLEND_S)
         ends = {**ends, "start_mean_m": anchor.start, "end_mean_m": anchor.end}
