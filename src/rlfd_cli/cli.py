@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from rlfd_cli import __version__, console
+from rlfd_cli import __version__, console, interrupts
 from rlfd_cli.commands import (
     adapt,
     assist,
@@ -31,7 +31,7 @@ from rlfd_cli.commands import (
     record,
     report,
 )
-from rlfd_cli.errors import ExitCode, RlfdError, find_cause
+from rlfd_cli.errors import ExitCode, RlfdError
 
 HELP = """Robot learning from demonstration for rehabilitation.
 
@@ -168,7 +168,7 @@ def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI and exit with the documented code."""
     args = sys.argv[1:] if argv is None else list(argv)
     debug = "--debug" in args or os.environ.get("RLFD_DEBUG") == "1"
-    from rlfd_cli import diagnostics, interrupts
+    from rlfd_cli import diagnostics
 
     interrupts.install()
     diagnostics.install(debug=debug)  # warnings and library logs: one clean line each
@@ -216,7 +216,7 @@ def run(args: list[str], *, debug: bool = False) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return ExitCode.OK
     except Exception as exc:
-        if _caused_by_ctrl_c(exc):
+        if interrupts.caused_by_ctrl_c(exc):
             return _interrupted()
         if debug:
             traceback.print_exc()
@@ -224,17 +224,6 @@ def run(args: list[str], *, debug: bool = False) -> int:
             f"internal error: {type(exc).__name__}: {exc}\n"
             "This is a bug in rlfd; run again with --debug for the traceback and report it.\n")
         return int(ExitCode.INTERNAL)
-
-
-def _caused_by_ctrl_c(exc: BaseException) -> bool:
-    """Whether ``exc`` is how a Ctrl-C surfaced: a KeyboardInterrupt raised inside a C
-    extension's callback (h5py's lock, a finaliser) comes out as another exception, e.g.
-    ``SystemError: ... returned a result with an exception set``, chained to it."""
-    from rlfd_cli import interrupts
-
-    if find_cause(exc, KeyboardInterrupt) is not None:
-        return True
-    return interrupts.pressed and isinstance(exc, SystemError)
 
 
 def _interrupted() -> int:

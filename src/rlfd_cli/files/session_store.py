@@ -487,6 +487,10 @@ class CopyFile:
             self.fd = None
 
 
+for _method in ("readinto", "read", "write", "seek", "tell", "truncate", "flush"):
+    interrupts.defer_inside(getattr(CopyFile, _method))  # HDF5's C code calls these
+
+
 def _is_write_failure(exc: BaseException) -> bool:
     """An OSError, or one of the RuntimeErrors h5py raises when HDF5 cannot write."""
     if isinstance(exc, OSError):
@@ -704,6 +708,8 @@ def verify_file(h5: h5py.File, file_name: str,
     try:
         h5.visititems(visit)
     except Exception as exc:  # damaged object headers or B-trees
+        if interrupts.caused_by_ctrl_c(exc):  # a Ctrl-C, not damage
+            raise KeyboardInterrupt from None
         problems.append(f"{file_name}: damaged HDF5 structure: {exc}")
     try:
         read_audit(h5, file_name)

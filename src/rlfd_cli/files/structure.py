@@ -18,6 +18,7 @@ from typing import Any
 
 import h5py
 
+from rlfd_cli import interrupts
 from rlfd_cli.errors import IntegrityError
 
 MAX_ROWS = 4_000_000  # one hour at 1 kHz
@@ -62,6 +63,8 @@ def structure_problems(h5: h5py.File, file_name: str) -> list[str]:
     except _TooManyError:
         problems.append(f"holds more than {MAX_OBJECTS} objects")
     except Exception as exc:  # damaged B-trees or object headers
+        if interrupts.caused_by_ctrl_c(exc):  # a Ctrl-C, not damage
+            raise KeyboardInterrupt from None
         if not problems:  # else the damage was already named where the walk met it
             problems.append(f"damaged HDF5 structure: {str(exc)[:160]}")
     return [f"{file_name}: {p}" for p in problems]

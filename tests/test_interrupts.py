@@ -1,0 +1,74 @@
+"""Ctrl-C never raises inside h5py or a callback HDF5 makes into rlfd: it is remembered and
+raised once the stack is back in rlfd's own code (rlfd_cli.interrupts). The Ctrl-C suite in
+test_crash_safety.py hit both failure modes at random moments (a SystemError from h5py's
+lock, tracebacks from object finalizers writing through the working copy)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from rlfd_cli import interrupts
+
+
+@pytest.fixture
+def handlers():
+    """rlfd's handlers installed for the test, the previous ones restored after it."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGALRM)}
+    old_hook = sys.unraisablehook
+    interrupts.install()
+    interrupts.pressed = False
+    yield
+    signal.setitimer(signal.ITIMER_REAL, 0)
+    for s, handler in old.items():
+        signal.signal(s, handler)
+    sys.unraisablehook = old_hook
+    interrupts.pressed = False
+
+
+def _spin(seconds: float) -> None:
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        pass
+
+
+@interrupts.defer_inside
+def _callback_hdf5_would_make() -> str:
+    os.kill(os.getpid(), signal.SIGINT)
+    _spin(0.05)  # the handler runs here, inside the callback: it must not raise
+    return "returned"
+
+
+def test_ctrl_c_inside_a_registered_callback_is_raised_after_it_returns(handlers) -> None:
+    assert _callback_hdf5_would_make() == "returned"
+    assert interrupts.pressed
+    started = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        _spin(2.0)  # rlfd's own code: the retry timer raises it here
+    assert time.monotonic() - started < 1.0
+
+
+def test_ctrl_c_in_rlfds_own_code_raises_at_once(handlers) -> None:
+    assert not interrupts.unsafe(sys._getframe())
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+        _spin(1.0)
+
+
+def test_h5pys_own_frames_count_as_inside_h5py(tmp_path) -> None:
+    """A callback h5py calls (visititems) runs with h5py's Python layer on the stack; a plain
+    function does not."""
+    path = tmp_path / "f.h5"
+    with h5py.File(path, "w") as h5:
+        h5["x"] = np.arange(3)
+    seen = []
+    with h5py.File(path, "r") as h5:
+        h5.visititems(lambda name, item: seen.append(interrupts.unsafe(sys._getframe())))
+    assert seen == [True]
+    assert not interrupts.unsafe(sys._getframe())
