@@ -224,3 +224,21 @@ def test_bad_input_is_one_line_and_exit_2(session: Path, args: list[str], words:
     proc = run_cli("check", session, *args)
     assert proc.returncode == 2 and words in proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+
+
+def test_a_check_counts_only_on_the_layout_it_checked(session: Path) -> None:
+    """A plain model's schedule is the same on every layout, so fit id and schedule digest
+    alone took a check on the session's layout for one on another (found by the layout
+    study: assist --require-check on a layout whose walls the check never saw)."""
+    other = ROOT / "sample_data" / "layouts" / "two-gaps-v03.yaml"
+    passed = run_cli("check", session, "--runs", "4", "--stiffness-rise-limit", "1000",
+                     "--max-collision-probability", "1")
+    assert passed.returncode == 0, passed.stderr
+    refused = run_cli("assist", session, "--task", other, "--trials", "1", "--require-check")
+    assert refused.returncode == 8, refused.stderr
+    assert "no check on layout two-gaps-v03" in refused.stderr
+    failed = run_cli("check", session, "--task", other, "--runs", "4",
+                     "--max-collision-probability", "0")
+    assert failed.returncode == 8, failed.stderr
+    own = run_cli("assist", session, "--trials", "1", "--require-check")  # still passes here
+    assert own.returncode == 0, own.stderr

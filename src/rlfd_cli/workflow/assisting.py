@@ -248,8 +248,8 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
             # A task-parameterised model reproduces its schedule for another layout; a plain
             # model's runs there use its own (workflow.layouts).
             on_layout = schedule_on(model, reader, task_override)
-            passed, why, tuning, checked_tank = check_status(reader, on_layout.schedule,
-                                                             model.attrs.get("fit_id"))
+            passed, why, tuning, checked_tank = check_status(
+                reader, on_layout.schedule, model.attrs.get("fit_id"), task)
         if not passed and options.require_check:
             raise CheckFailedError(f"refusing to assist: {why} (--require-check)",
                                    path=session)

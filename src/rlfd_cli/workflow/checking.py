@@ -387,20 +387,29 @@ def tank_from_attrs(attrs: dict[str, Any] | None) -> TankSettings:
                         float(attrs.get("t_min_j", 1e-3)))
 
 
-def check_status(reader: SessionReader, schedule: Schedule, fit_id: str | None,
+def check_status(reader: SessionReader, schedule: Schedule, fit_id: str | None, task: Task,
                  ) -> tuple[bool, str, Tuning | None, TankSettings | None]:
-    """Whether the current model has a passing check: (passed, why, the tuning and the tank
-    it passed with). A check counts only for the same fit and schedule (re-fit: re-check)."""
+    """Whether the current model has a passing check on ``task``: (passed, why, the tuning
+    and the tank it passed with). A check counts only for the same fit, schedule and layout
+    (a plain model's schedule is the same on every layout, but its walls are not); a check
+    stored without its task (before per-check tasks) was made on the session's /task."""
     digest = schedule_digest(schedule)
+    session_task = reader.task()
     for name in reversed(reader.check_names()):
         attrs = reader.check_attrs(name)
         if attrs.get("fit_id") != fit_id or attrs.get("schedule_sha256") != digest:
+            continue
+        text = attrs.get("task_yaml")
+        checked = (task_from_text(text, f"{reader.path}:/checks/{name}") if text
+                   else session_task)
+        if checked != task:
             continue
         if attrs.get("passed"):
             return (True, f"{name} passed", Tuning.from_attrs(attrs.get("tuning")),
                     tank_from_attrs(attrs.get("tank")))
         return False, f"its latest check {name} failed", None, None
-    return False, f"model {fit_id} has no check", None, None
+    where = "" if task == session_task else f" on layout {task.task_id}"
+    return False, f"model {fit_id} has no check{where}", None, None
 
 
 # -- replay ---------------------------------------------------------------------------------
