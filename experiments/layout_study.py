@@ -157,6 +157,7 @@ class Settings:
     seed: int
     tune_runs: int
     k_rule: str = "cv"
+    k: int | None = None  # fixed K (rlfd fit --k); None: chosen by k_rule
     check_workers: int = 2
 
     @property
@@ -222,7 +223,8 @@ def record(session: Path, profile: LoadedProfile, layouts: list[LoadedTask], per
 
 
 def fit(session: Path, settings: Settings, task_parameterised: bool) -> None:
-    fit_session(session, None, FitOptions(k_rule=settings.k_rule, seed=settings.seed), ARGV,
+    fit_session(session, None, FitOptions(k=settings.k, k_rule=settings.k_rule,
+                                       seed=settings.seed), ARGV,
                 task_parameterised=task_parameterised)
 
 
