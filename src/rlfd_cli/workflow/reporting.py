@@ -141,6 +141,26 @@ def _group_summary(entries: list[dict[str, Any]]) -> dict[str, Any] | None:
     }
 
 
+def model_on(model: StoredModel | None, layout: Task | None, session_task: Task | None,
+             cache: dict[str, StoredModel]) -> StoredModel | None:
+    """The model as it assists on ``layout``: a task-parameterised model's schedule
+    reproduced there (a trial on another layout is measured against that); otherwise the
+    model as stored."""
+    if model is None or model.tpgmm is None or layout is None or layout == session_task \
+            or model.profile is None:
+        return model
+    from rlfd_cli.files.tpgmm_store import reproduce
+
+    key = layout.model_dump_json()  # one reproduction per layout (``cache``: per report)
+    if key not in cache:
+        try:
+            cache[key] = replace(model, schedule=reproduce(model.tpgmm, layout, model.profile,
+                                                           what=f"layout {layout.task_id}"))
+        except ValueError:  # another game: judged against the stored schedule
+            cache[key] = model
+    return cache[key]
+
+
 def _models(reader: SessionReader) -> dict[str, StoredModel]:
     out = {}
     if reader.has_model():
@@ -163,9 +183,19 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED),
                           [reader.run(n) for n in reader.run_names()], model, models, task,
                           load_check(reader), stored_layouts(reader))
+        # each trial is judged on the layout it was made on (its own task, else /task)
+        on = {(kind, tr.name): reader.trial_task(tr.name, kind)
+              for kind, trials in ((DEMONSTRATIONS, data.demonstrations),
+                                   (UNASSISTED, data.unassisted)) for tr in trials}
         audit = reader.audit()
-    demos = [_trial_entry(tr, task, model) for tr in data.demonstrations]
-    alone = [_trial_entry(tr, task, model) for tr in data.unassisted]
+    data.demo_tasks = {tr.name: on[DEMONSTRATIONS, tr.name] for tr in data.demonstrations}
+    cache: dict[str, StoredModel] = {}
+    demos = [_trial_entry(tr, on[DEMONSTRATIONS, tr.name],
+                          model_on(model, on[DEMONSTRATIONS, tr.name], task, cache))
+             for tr in data.demonstrations]
+    alone = [_trial_entry(tr, on[UNASSISTED, tr.name],
+                          model_on(model, on[UNASSISTED, tr.name], task, cache))
+             for tr in data.unassisted]
     runs = []
     for run in data.runs:  # each run against the task and schedule it was made with
         seen = data.on_layout(run.attrs.get("layout"))
