@@ -178,6 +178,8 @@ def run_outcomes(runs: list[RunSummary]) -> dict[str, Any]:
             "touching": touching, "touching_ci95": wilson(touching, n),
             "episodes": sum(r.collisions for r in runs),
             "goal_reached": sum(r.goal_reached for r in runs),
+            "final_distance_mm_median": 1000 * float(np.median([r.final_distance
+                                                                for r in runs])),
             "stopped": sum(r.stop_reason != "none" for r in runs)}
 
 
@@ -333,6 +335,7 @@ def totals(rows: list[dict[str, Any]], settings: Settings) -> dict[str, Any]:
                     "n": n, "success": ok, "success_ci95": wilson(ok, n),
                     "touching": touching, "touching_ci95": wilson(touching, n),
                     "episodes": sum(p["episodes"] for p in parts),
+                    "goal_reached": sum(p["goal_reached"] for p in parts),
                     "layouts": len(members),
                     "layouts_all_success": sum(p["success"] == p["n"] for p in parts),
                     "mean_margin_min_mm": min(margins) if margins else None,
@@ -352,7 +355,7 @@ def table(study: dict[str, Any]) -> str:
     settings = study["settings"]
     modes = ["as_learnt", *(["tuned"] if settings["tune_runs"] else [])]
     lines = [f"{'layout':<18} {'arm':<10} {'K':>2} | " + " | ".join(
-        f"{mode:<9} ok/n  touch epis" for mode in modes) +
+        f"{mode:<9} ok/n  touch epis atB" for mode in modes) +
         " | mean at wall: offset/margin mm | beyond demonstrated (TP-GMM's layouts)"]
     for r in study["rows"]:
         for j, arm in enumerate(ARMS):
@@ -361,15 +364,15 @@ def table(study: dict[str, Any]) -> str:
             for mode in modes:
                 o = a[mode]
                 cells.append(f"{o['success']:>9}/{o['n']:<4} {o['touching']:>5} "
-                             f"{o['episodes']:>4}")
+                             f"{o['episodes']:>4} {o['goal_reached']:>3}")
             name = (r["layout"] + ("*" if r["outside_family"] else "")) if j == 0 else ""
             extra = r["beyond_text"] if j == 0 else ""
             lines.append(f"{name:<18} {arm:<10} {a['K']:>2} | " + " | ".join(cells) +
                          f" | {_passing(a['mean_passing'])} | {extra}")
     lines.append("")
-    lines.append("totals (success and runs touching a wall with Wilson 95% intervals; episodes; "
-                 "layouts where every run succeeded; gap crossings of the mean with no margin "
-                 "left for the handle)")
+    lines.append("totals (success and runs touching a wall with Wilson 95% intervals; collision "
+                 "episodes; runs ending within B's tolerance; layouts where every run "
+                 "succeeded; gap crossings of the mean with no margin left for the handle)")
     for group, arms in study["totals"].items():
         for arm, by_mode in arms.items():
             for mode, t in by_mode.items():
@@ -379,7 +382,8 @@ def table(study: dict[str, Any]) -> str:
                     f"  {group:<8} {arm:<10} {mode:<9} success {t['success']:>3}/{t['n']:<3} "
                     f"= {t['success'] / t['n']:6.1%} [{lo:.1%}, {hi:.1%}]  touching "
                     f"{t['touching']:>3} = {t['touching'] / t['n']:6.1%} [{tlo:.1%}, "
-                    f"{thi:.1%}]  episodes {t['episodes']:>4}  all-ok layouts "
+                    f"{thi:.1%}]  episodes {t['episodes']:>4}  at B {t['goal_reached']:>3}  "
+                    f"all-ok layouts "
                     f"{t['layouts_all_success']}/{t['layouts']}  mean into wall "
                     f"{t['mean_into_wall']}")
     if settings["tune_runs"]:
