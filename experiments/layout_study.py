@@ -146,6 +146,17 @@ def mean_passing(mu: np.ndarray, task: Task) -> dict[str, dict[str, float] | Non
     return out
 
 
+def runs_passing(paths: list[np.ndarray], task: Task) -> dict[str, float | None]:
+    """Per gap: the median over the assisted runs of where each run's path passes the wall
+    (:func:`mean_passing`'s offset, mm); None when no run crosses the line."""
+    out: dict[str, float | None] = {}
+    per_run = [mean_passing(path, task) for path in paths]
+    for gap in task.gaps:
+        values = [p[gap.name]["offset_mm"] for p in per_run if p[gap.name] is not None]
+        out[gap.name] = float(np.median(values)) if values else None
+    return out
+
+
 # -- one arm ---------------------------------------------------------------------------------
 
 
@@ -195,10 +206,12 @@ def assist_arm(session: Path, held_out: LoadedTask, settings: Settings) -> dict[
         model = reader.fitted_model()
         on_layout = schedule_on(model, reader, held_out)
         k = int(model.gmm.n_components)
+        paths = [reader.run(r.name).arrays["position"] for r in runs]
     result: dict[str, Any] = {
         "K": k,
         "reproduced_for_layout": on_layout.reproduced,
         "mean_passing": mean_passing(on_layout.schedule.mu, held_out.task),
+        "runs_passing": runs_passing(paths, held_out.task),
         "as_learnt": run_outcomes(runs)}
     if settings.tune_runs:
         outcome = check_session(tuned_copy, CheckOptions(runs=settings.tune_runs,
@@ -351,12 +364,17 @@ def _passing(m: dict[str, dict[str, float] | None]) -> str:
                     f"{g} {v['offset_mm']:+5.1f}/{v['margin_mm']:+5.1f}" for g, v in m.items())
 
 
+def _runs(m: dict[str, float | None]) -> str:
+    return " ".join(f"{g} {'--':>5}" if v is None else f"{g} {v:+5.1f}" for g, v in m.items())
+
+
 def table(study: dict[str, Any]) -> str:
     settings = study["settings"]
     modes = ["as_learnt", *(["tuned"] if settings["tune_runs"] else [])]
     lines = [f"{'layout':<18} {'arm':<10} {'K':>2} | " + " | ".join(
         f"{mode:<9} ok/n  touch epis atB" for mode in modes) +
-        " | mean at wall: offset/margin mm | beyond demonstrated (TP-GMM's layouts)"]
+        " | mean at wall: offset/margin mm | runs: median offset mm"
+        " | beyond demonstrated (TP-GMM's layouts)"]
     for r in study["rows"]:
         for j, arm in enumerate(ARMS):
             a = r["arms"][arm]
@@ -368,7 +386,8 @@ def table(study: dict[str, Any]) -> str:
             name = (r["layout"] + ("*" if r["outside_family"] else "")) if j == 0 else ""
             extra = r["beyond_text"] if j == 0 else ""
             lines.append(f"{name:<18} {arm:<10} {a['K']:>2} | " + " | ".join(cells) +
-                         f" | {_passing(a['mean_passing'])} | {extra}")
+                         f" | {_passing(a['mean_passing'])} | {_runs(a['runs_passing'])}"
+                         f" | {extra}")
     lines.append("")
     lines.append("totals (success and runs touching a wall with Wilson 95% intervals; collision "
                  "episodes; runs ending within B's tolerance; layouts where every run "

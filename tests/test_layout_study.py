@@ -68,6 +68,7 @@ def test_a_tiny_study_has_every_arm_with_sane_numbers(study):
     assert row["arms"]["tpgmm"]["reproduced_for_layout"]
     assert not row["arms"]["plain-orig"]["reproduced_for_layout"]
     for arm in row["arms"].values():
+        assert set(arm["runs_passing"]) == {"C", "D"}
         runs = arm["as_learnt"]
         assert runs["n"] == 1 and 0 <= runs["success"] <= 1 and 0 <= runs["touching"] <= 1
         assert runs["success"] + runs["touching"] <= 1
