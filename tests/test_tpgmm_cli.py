@@ -124,6 +124,8 @@ def test_assist_on_a_new_layout_stores_its_schedule_once(assisted: Path) -> None
     (layout,) = doc["run_layouts"]
     assert layout["schedule_source"] == "reproduced" and layout["task_id"] == "two-gaps-v05"
     assert layout["runs"] == ["run_001", "run_002", "run_003"]
+    with h5py.File(assisted, "r") as h5:  # an older rlfd must not read them as runs on /task
+        assert int(h5.attrs["format_version"]) == 3
     new = load_task(NEW).task
     with read_session(assisted) as reader:
         model = reader.model()
@@ -160,15 +162,33 @@ def test_tampered_layout_schedule_is_an_integrity_error(assisted: Path, tmp_path
     assert "/layouts/layout_001/schedule" in done.stdout + done.stderr
 
 
+def test_layouts_in_a_version_2_session_are_an_integrity_error(assisted: Path,
+                                                                tmp_path: Path) -> None:
+    path = copy(assisted, tmp_path)
+    with h5py.File(path, "r+") as h5:
+        h5.attrs["format_version"] = 2
+        reseal_open(h5)
+    done = run_cli("inspect", path, "--verify")
+    assert done.returncode == 4, done.stdout + done.stderr
+    assert "format_version is 2" in done.stdout + done.stderr
+
+
 def test_check_on_a_new_layout_is_found_by_assist_there(fitted: Path, tmp_path: Path) -> None:
     path = copy(fitted, tmp_path)
     line = refused(8, "assist", path, "--task", NEW, "--require-check", "--trials", "1")
     assert "no check" in line
     ok("check", path, "--task", NEW, "--runs", "6", "--max-collision-probability", "1",
        "--workers", "1")
+    # A replay of the check's run 0 uses the schedule the check had (same clearance) and
+    # names the layout; the assist below shares that layout group.
+    replayed = json.loads(ok("check", path, "--replay", "0", "--json"))
+    assert replayed["min_clearance_m"] == pytest.approx(replayed["check_min_clearance_m"],
+                                                        abs=1e-9)
     done = run_cli("assist", path, "--task", NEW, "--require-check", "--trials", "1")
     assert done.returncode in (0, 7), done.stderr  # 7: a run stopped; the check was found
     assert "no passing safety check" not in done.stderr
+    runs = json.loads(ok("inspect", path, "--json"))["assistance"]
+    assert [r["layout"] for r in runs] == ["layout_001", "layout_001"]
     # The check is for NEW's reproduced schedule, not for another layout's.
     refused(8, "assist", path, "--task", OTHER_NEW, "--require-check", "--trials", "1")
     # --tune searches on the reproduced schedule too and stores what passed.
