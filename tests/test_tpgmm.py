@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from conftest import via_curve
 from rlfd_cli.geometry import passage_normal
 from rlfd_cli.model import gmm as gm
 from rlfd_cli.model import tpgmm as tp
@@ -26,16 +27,6 @@ PROFILE = {"f_max": 10.0, "k_max": 1800.0, "tau": 0.15}
 
 
 # -- synthetic demonstrations ------------------------------------------------------------------
-def _catmull(u: np.ndarray, via: np.ndarray) -> np.ndarray:
-    n = via.shape[0] - 1
-    padded = np.vstack([2 * via[0] - via[1], via, 2 * via[-1] - via[-2]])
-    seg = np.clip((u * n).astype(int), 0, n - 1)
-    s = (u * n - seg)[:, None]
-    p0, p1, p2, p3 = padded[seg], padded[seg + 1], padded[seg + 2], padded[seg + 3]
-    return 0.5 * ((2 * p1) + (-p0 + p2) * s + (2 * p0 - 5 * p1 + 4 * p2 - p3) * s**2
-                  + (-p0 + 3 * p1 - 3 * p2 + p3) * s**3)
-
-
 def demonstration(task, rng: np.random.Generator, *, rate: float = 50.0,
                   duration: float = 6.0, lateral: float = 0.003, noise: float = 0.0005,
                   fraction: dict[str, float] | None = None):
@@ -56,7 +47,7 @@ def demonstration(task, rng: np.random.Generator, *, rate: float = 50.0,
     via.append(b)
     t = np.arange(round(duration * rate) + 1) / rate
     s = t / duration
-    x = _catmull(10 * s**3 - 15 * s**4 + 6 * s**5, np.array(via))
+    x = via_curve(10 * s**3 - 15 * s**4 + 6 * s**5, np.array(via))
     return t, x + rng.normal(0.0, noise, x.shape)
 
 
