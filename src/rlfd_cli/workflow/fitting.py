@@ -187,9 +187,7 @@ def demonstration_layouts(reader: SessionReader, names: list[str],
                           session: Path) -> DemonstrationLayouts:
     """Each demonstration's task; refused (one line, exit 2) when one has none, or when the
     session has no /task (the layout /model/schedule is reproduced on)."""
-    from rlfd_cli.workflow.layout_schedules import session_task
-
-    own = session_task(reader)
+    own = reader.task()
     if own is None:
         raise InputError("--task-parameterised: the session has no /task (its trials were "
                          "imported from CSV without --task); a task-parameterised model needs "

@@ -15,9 +15,8 @@ import h5py
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.layout_store import StoredLayout, layout_names, read_layout
 from rlfd_cli.files.session import SessionReader, StoredModel
-from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.files.task import LoadedTask
 from rlfd_cli.model.schedule import Schedule
-from rlfd_cli.task.model import Task
 
 
 @dataclass(frozen=True)
@@ -31,11 +30,6 @@ class LayoutSchedule:
     new_layout: bool
 
 
-def session_task(reader: SessionReader) -> Task | None:
-    text = reader.task_text()
-    return task_from_text(text, f"{reader.path}:/task/yaml") if text is not None else None
-
-
 def schedule_on(model: StoredModel, reader: SessionReader,
                 loaded: LoadedTask | None) -> LayoutSchedule:
     """The schedule ``model`` gives on ``loaded`` (None: the session's /task). A layout whose
@@ -43,7 +37,7 @@ def schedule_on(model: StoredModel, reader: SessionReader,
     input error naming its file."""
     if loaded is None:
         return LayoutSchedule(model.schedule, False, False)
-    new = loaded.task != session_task(reader)
+    new = loaded.task != reader.task()
     if model.tpgmm is None or not new:
         return LayoutSchedule(model.schedule, False, new)
     from rlfd_cli.files.tpgmm_store import reproduce
