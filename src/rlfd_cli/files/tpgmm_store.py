@@ -115,12 +115,10 @@ def reproduce(stored: StoredTPGMM, task: Task, profile: Profile, *, what: str) -
 def layout_frames(stored: StoredTPGMM, task: Task, what: str):
     """The frames of ``task``, refused (ValueError naming ``what``) unless they are the
     model's (same gaps in the same order)."""
-    from rlfd_cli.task.frames import task_frames
+    from rlfd_cli.task.frames import check_compatible, task_frames
 
     frames = task_frames(task)
-    if tuple(frames.names) != tuple(stored.frame_names):
-        raise ValueError(f"{what} has frames ({', '.join(frames.names)}) but the model was "
-                         f"fitted with ({', '.join(stored.frame_names)})")
+    check_compatible(stored.frame_names, frames, what)
     return frames
 
 
