@@ -281,6 +281,8 @@ def test_report_draws_fig8_on_each_layout_used(assisted: Path, tmp_path: Path) -
     text = pdf_text(out / "s.pdf")
     assert "On layout layout_001 (task two-gaps-v05" in text
     assert text.count("Fig. 8") >= 2
+    # Fig. 7 draws only the demonstrations made on /task over its walls, and says so
+    assert "4 of the 6 demonstrations were made on" in " ".join(text.split())
 
 
 def test_plain_fit_over_several_layouts_says_what_it_averages(fitted: Path,

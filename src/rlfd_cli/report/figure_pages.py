@@ -57,17 +57,28 @@ def demonstration_page(data: ReportData) -> plt.Figure:
                              "(a) Patient alone (aims at B′)")
         ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                   frameon=False)
+    # Only trials made on the drawn task go over its walls (and have their collisions
+    # marked); trials of unknown layout (CSV imports) were checked against it.
+    demos = [tr for tr in data.demonstrations
+             if data.task is None or data.demo_tasks.get(tr.name) in (None, data.task)]
+    elsewhere = len(data.demonstrations) - len(demos)
     ax = fig.add_axes((0.05, rows[-1][0], left_w, rows[-1][1]))
-    paths = [tr.position for tr in data.demonstrations]
-    handles = plot_paths(ax, paths, run_styles([tr.name for tr in data.demonstrations]),
+    paths = [tr.position for tr in demos]
+    handles = plot_paths(ax, paths, run_styles([tr.name for tr in demos]),
                          data.task, "(b) Demonstrations (therapist with patient)")
     ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
               frameon=False)
     ax = fig.add_axes((0.43, 0.20, 0.54, 0.68))
-    handles = plot_demonstrations(ax, data.demonstrations,
-                                  data.model.gmm if data.model else None, title="(c) GMM",
-                                  task=data.task)
+    handles = plot_demonstrations(ax, demos, data.model.gmm if data.model else None,
+                                  title="(c) GMM", task=data.task)
     _legend_below(ax, handles, ncol=3)
+    if elsewhere and data.task is not None:
+        note = (f"{elsewhere} of the {len(data.demonstrations)} demonstrations were made on "
+                f"other layouts and are not drawn over this task's walls "
+                f"({data.task.task_id}); the model learnt from all of them. Fig. 8 is drawn "
+                "again on each layout assisted runs used.")
+        for i, line in enumerate(textwrap.wrap(note, 60)):
+            fig.text(0.05, 0.20 - 0.02 * i, line, fontsize=8)
     if data.model is not None:
         note = ("(c) Each ellipse spans 2 standard deviations (2σ) of one Gaussian, so that "
                 "neighbouring components stay apart; the 3σ band of the path learnt from "
