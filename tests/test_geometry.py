@@ -31,6 +31,7 @@ from rlfd_cli.geometry import (
     opening_segment,
     passage_normal,
     segment_distance,
+    segments_distance,
     swept_distance,
     to_gap_frame,
     unit_vector,
@@ -598,8 +599,12 @@ def scenes(draw: st.DrawFn) -> tuple[Task, np.ndarray]:
     except ValidationError:  # goal at the start, or an end on a wall: not a valid task
         assume(False)
     ends = np.array([task.start, task.goal.position])
-    # Ends must stay clear of walls after a rigid motion too (rounding moves them ~1e-16).
+    # Ends must stay clear of walls after a rigid motion too (rounding moves them ~1e-16),
+    # and so must the walls of different gaps (the task model refuses walls that touch).
     assume(all(wall_distance(ends, gap).min() > 1e-9 + radius for gap in task.gaps))
+    walls = [wall_segment(gap) for gap in task.gaps]
+    assume(all(segments_distance(a, b) > 1e-9 for i, a in enumerate(walls)
+               for b in walls[i + 1:]))
     path = draw(st.lists(st.tuples(st.floats(-1.5, 1.5), st.floats(-1.5, 1.5)),
                          min_size=2, max_size=25))
     return task, np.array(path)
