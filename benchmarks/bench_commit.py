@@ -17,10 +17,13 @@ time is wall-clock and CPU time (user + system; less sensitive to a busy machine
 process's, each the best of ``--repeats``; load is the 1-minute load average after it (the
 machine may be shared: compare rows of one run). Measured:
 
-* ``inspect --verify``: reads and checks everything, writes nothing: the share of a commit
-  that is the check every writer makes before its first change;
-* ``record --from-csv``: adds one 20-sample trial (the smallest commit);
-* ``assist --trials 1``: simulates and adds one run (about 12 s of 1 kHz data).
+* ``inspect --verify``: reads and checks everything, writes nothing: what a writer checks
+  before its first change on a file no rlfd writer has marked (docs/session-format.md);
+* ``record --from-csv``, first commit: adds one 20-sample trial (the smallest commit) to a
+  file whose state no writer has marked (its lock file removed first, as after a copy or an
+  edit by another tool), so the writer checks it in full;
+* ``record --from-csv``, next commit: the same on the state the previous commit marked;
+* ``assist --trials 1``, next commit: simulates and adds one run (about 12 s of 1 kHz data).
 """
 
 from __future__ import annotations
@@ -84,15 +87,21 @@ def grow(base: Path, target: Path, runs: int) -> None:
 
 
 def measure(session: Path, folder: Path, label: str, repeats: int) -> list[list[str]]:
+    lock = session.with_name(f".{session.name}.lock")
     rows = []
-    for what, args in (("inspect --verify (read only)", ("inspect", session, "--verify")),
-                       ("record --from-csv (1 trial)", ("record", session, "--from-csv")),
-                       ("assist --trials 1", ("assist", session, "--trials", "1"))):
+    for what, args, first in (
+            ("inspect --verify (read only)", ("inspect", session, "--verify"), False),
+            ("record --from-csv, first commit (full check)", ("record", session,
+                                                              "--from-csv"), True),
+            ("record --from-csv, next commit", ("record", session, "--from-csv"), False),
+            ("assist --trials 1, next commit", ("assist", session, "--trials", "1"), False)):
         samples = []
         for r in range(repeats):
             extra: tuple[str, ...] = ()
+            if first:  # no writer has marked this state: as after a copy or another tool
+                lock.unlink(missing_ok=True)
             if args[0] == "record":
-                csv = folder / f"new_{label}_{r}.csv"
+                csv = folder / f"new_{label}_{first}_{r}.csv"
                 csv.write_text(CSV.replace("0.004", f"0.00{r + 4}"))
                 extra = (str(csv),)
             samples.append(cli(*args, *extra, cwd=folder)[:3])

@@ -156,8 +156,9 @@ def test_a_commit_appends_and_reseals_only_what_it_touched(
     written = []
     real = session_store.seal_changed
 
-    def counting(h5: h5py.File, before: dict[str, int] | None = None) -> int:
-        written.append(real(h5, before))
+    def counting(h5: h5py.File, before: dict[str, int] | None = None,
+                 original: Path | None = None) -> int:
+        written.append(real(h5, before, original))
         return written[-1]
 
     monkeypatch.setattr(session_store, "seal_changed", counting)

@@ -197,9 +197,9 @@ def read_layout(reader: SessionReader, name: str,
     return StoredLayout(name, task, text, schedule, attrs)
 
 
-def layout_problems(reader: SessionReader) -> list[str]:
-    """Every stored layout that does not read, and every run naming a layout that is not
-    stored or belongs to another model (empty when all read)."""
+def layout_problems(reader: SessionReader, runs: list[str] | None = None) -> list[str]:
+    """Every stored layout that does not read, and every run (of ``runs``; None: all)
+    naming a layout that is not stored or belongs to another model (empty when all read)."""
     from rlfd_cli.errors import RlfdError
 
     problems: list[str] = []
@@ -220,7 +220,7 @@ def layout_problems(reader: SessionReader) -> list[str]:
         except RlfdError as exc:
             problems.append(str(exc))
     try:
-        runs = reader.run_names()
+        runs = reader.run_names() if runs is None else runs
     except RlfdError:
         return problems  # the run checks name it
     for run in runs:

@@ -16,7 +16,14 @@ How the guarantees are kept:
   discarded (a clean error, the session unchanged). Leftover copies of a killed writer are
   removed by the next writer.
 * **Verified before written.** The first change of a writer checks the whole file (dataset
-  checksums, attribute seals, audit log) and refuses to build on one that does not verify.
+  checksums, attribute seals, audit log, every item as the commands read it) and refuses to
+  build on one that does not verify, unless the lock file's mark
+  (:mod:`rlfd_cli.files.verified_mark`) says rlfd checked or committed this very file state;
+  then the writer checks what a commit extends (the root, the top-level objects, the audit
+  chain) and the command checks what it reads as it reads it. Either way, an object a commit
+  reseals is checked in the original first (so damage is never resealed, whatever the mode),
+  and what a commit adds is read back with the readers' checks before it is committed, so a
+  commit costs what it adds, not what the session holds.
 * **Audit log.** Every commit appends one JSON entry to ``/audit``; each entry holds the sha256
   of the previous one, and the root records the count and the last entry, so the log can be
   checked to be append-only and complete.
@@ -64,6 +71,7 @@ from rlfd_cli.files.hdf5_data import (
 )
 from rlfd_cli.files.identity import register_input
 from rlfd_cli.files.structure import check_structure, structure_problems
+from rlfd_cli.files.verified_mark import file_state, make_mark, matches, read_mark, write_lock_text
 
 FORMAT = "rlfd-session"
 #: The newest version this rlfd reads and writes. 3: some trial was made on a layout other
@@ -190,7 +198,12 @@ class SessionWriter:
         self.argv = list(sys.argv if argv is None else argv)
         self._lock_path = self.path.with_name(f".{self.path.name}.lock")
         self._lock_fd: int | None = None
+        self._holder = ""
+        self._mark: dict | None = None
         self.commits = 0
+        #: How the first change checked the existing file: "full" (every item), "marked" (the
+        #: lock file's mark matched: what a commit extends), or None (not checked yet).
+        self.checked: str | None = None
 
     # -- lock -------------------------------------------------------------------------------
     def __enter__(self) -> SessionWriter:
@@ -220,10 +233,9 @@ class SessionWriter:
                 "has finished", path=self.path) from None
         self._lock_fd = fd
         self._refuse_hard_links()
-        with contextlib.suppress(OSError):
-            os.ftruncate(fd, 0)
-            line = f"pid {os.getpid()}: {' '.join(self.argv)[:200]}\n"
-            os.write(fd, line.encode("utf-8", "surrogateescape"))
+        self._mark = read_mark(fd)  # kept: it names the file state last checked in full
+        self._holder = f"pid {os.getpid()}: {' '.join(self.argv)[:200]}"
+        write_lock_text(fd, self._holder, self._mark)
         self._remove_stale_copies()
         return self
 
@@ -263,25 +275,45 @@ class SessionWriter:
         return self.path.exists()
 
     def verify_once(self) -> None:
-        """Check the whole existing file (checksums, seals, audit) before the first change;
-        later changes build on commits this writer made itself under the lock."""
+        """Check the existing file before the first change; later changes build on commits
+        this writer made itself under the lock.
+
+        In full (``inspect --verify``'s checks: checksums, seals, audit, every item), unless
+        the lock file's mark names this very file state: then only what a commit extends
+        without reading it (the root, the seals of the top-level objects, the audit chain).
+        """
         if self._verified:
             return
         from rlfd_cli.files.session import SessionReader
 
         h5 = open_for_reading(self.path, structure=False)  # verify() checks the structure
-        try:  # the same checks as inspect --verify: checksums, seals, audit, every item
-            problems = SessionReader(h5, str(self.given)).verify()
+        try:
+            state = _mark_of(h5, file_state(h5.id.get_vfd_handle()))
+            if matches(self._mark, state):
+                problems = _extended_problems(h5, str(self.given))
+                self.checked = "marked"
+            else:  # the same checks as inspect --verify: checksums, seals, audit, every item
+                problems = SessionReader(h5, str(self.given)).verify()
+                self.checked = "full"
+                if not problems and state == _mark_of(h5, file_state(
+                        h5.id.get_vfd_handle())):  # unchanged while it was read
+                    self._set_mark(state)
             if not problems:
                 _remember_structure(h5)
         finally:
             h5.close()
         if problems:
+            self.checked = None
             first = problems[0].removeprefix(f"{self.given}: ")
             raise IntegrityError(
                 f"does not verify ({first}{'; ...' if len(problems) > 1 else ''}); "
                 "nothing was written: run rlfd inspect --verify", path=self.given)
         self._verified = True
+
+    def _set_mark(self, mark: dict | None) -> None:
+        self._mark = mark
+        if self._lock_fd is not None:
+            write_lock_text(self._lock_fd, self._holder, mark)
 
     @contextlib.contextmanager
     def change(self, action: str, summary: str | Callable[[], str], *,
@@ -307,7 +339,8 @@ class SessionWriter:
                 # file in this process's memory): it appends to the copy in place, so a
                 # commit writes what it adds, plus the copy. The session itself is never
                 # opened for writing; on any error the copy is discarded.
-                if self.path.exists():
+                original = self.path if self.path.exists() else None
+                if original is not None:
                     self.verify_once()  # never build on a file that does not verify
                     copy_file(self.path, temp)
                     copy = CopyFile(temp)
@@ -325,7 +358,9 @@ class SessionWriter:
                     _append_audit(h5, action, summary() if callable(summary) else summary,
                                   self.argv,
                                   (details() if callable(details) else details) or {})
-                    seal_changed(h5, before)
+                    seal_changed(h5, before, original)
+                    check_added(h5, before, str(self.given))
+                    audit = (h5.attrs.get("audit_entries"), h5.attrs.get("audit_head_sha256"))
                     h5.close()
                     h5 = None
                 except Exception:
@@ -337,6 +372,10 @@ class SessionWriter:
                 os.replace(temp, self.path)
                 _fsync_dir(self.path.parent)
                 self.commits += 1
+                # This state is the checked one plus what was just read back: mark it (the
+                # copy's descriptor still names the file, renamed: its ctime is the rename's).
+                self._set_mark(make_mark(file_state(copy.fd), *audit)
+                               if copy.fd is not None else None)
             except RlfdError as exc:
                 if exc.path is None:  # found in the working copy: name the session file
                     raise type(exc)(str(exc), path=self.given) from None
@@ -630,10 +669,20 @@ def object_addresses(h5: h5py.File) -> dict[str, int]:
     return found
 
 
-def seal_changed(h5: h5py.File, before: dict[str, int] | None = None) -> int:
+def changed_names(h5: h5py.File, before: dict[str, int]) -> set[str]:
+    """Names of the objects a change created or moved (a name whose address is new), from
+    :func:`object_addresses` of the copy before the change."""
+    return {name for name, addr in object_addresses(h5).items() if before.get(name) != addr}
+
+
+def seal_changed(h5: h5py.File, before: dict[str, int] | None = None,
+                 original: Path | None = None) -> int:
     """Seal what a change touched before it is committed; return the number of seals
     written. ``before`` is :func:`object_addresses` of the copy before the change (None:
     check every object, as :func:`seal_all` does, writing only seals that are wrong).
+    ``original``, the session the copy was made from: an object that was already committed
+    and whose seal is now wrong is checked there first, so a commit never reseals an object
+    whose attributes were damaged before it (it would hide the damage).
 
     A session is append-only (docs/session-format.md, writing rules): committed objects are
     never deleted or edited, except that a group's counters (``last_run``, ...) advance when
@@ -643,28 +692,80 @@ def seal_changed(h5: h5py.File, before: dict[str, int] | None = None) -> int:
     ``/audit``: only these are resealed (a seal already right is not written again), and a
     commit costs what it adds, not a walk of every attribute in the session."""
     written = 0
+    committed = {addr: name for name, addr in (before or {}).items()}
+    source: h5py.File | None = None
 
-    def reseal(item: Any) -> None:
-        nonlocal written
+    def reseal(item: Any, old_name: str | None = None) -> None:
+        """``old_name``: the object's name in ``original`` when it was committed there."""
+        nonlocal written, source
         digest = attrs_digest(item)
         stored = item.attrs.get(SEAL)
         if (stored.decode("utf-8", "replace") if isinstance(stored, bytes) else stored) \
-                != digest:
-            item.attrs[SEAL] = digest
-            written += 1
+                == digest:
+            return
+        if original is not None and old_name is not None:
+            if source is None:
+                source = h5py.File(original, "r", locking=False)
+            check_seal(source[old_name], str(original))  # damaged before this change: refuse
+        item.attrs[SEAL] = digest
+        written += 1
 
-    if before is None:
-        reseal(h5)
-        h5.visititems(lambda _, item: reseal(item))
+    try:
+        if before is None:
+            reseal(h5)
+            h5.visititems(lambda _, item: reseal(item))
+            return written
+        after = object_addresses(h5)
+        touched = {name for name, addr in after.items() if before.get(name) != addr}
+        parents = {name.rsplit("/", k)[0] for name in touched
+                   for k in range(1, name.count("/") + 1)}
+        for name in sorted(touched | parents | ({"audit"} & after.keys())):
+            reseal(h5[name], committed.get(after[name]))
+        reseal(h5, "/")
         return written
-    after = object_addresses(h5)
-    touched = {name for name, addr in after.items() if before.get(name) != addr}
-    parents = {name.rsplit("/", k)[0] for name in touched
-               for k in range(1, name.count("/") + 1)}
-    for name in sorted(touched | parents | ({"audit"} & after.keys())):
-        reseal(h5[name])
-    reseal(h5)
-    return written
+    finally:
+        if source is not None:
+            source.close()
+
+
+def check_added(h5: h5py.File, before: dict[str, int], file_name: str) -> None:
+    """Read back what a change created or moved, with the readers' checks (seals,
+    checksums, every item it belongs to: :func:`rlfd_cli.files.validity.added_problems`),
+    before it is committed: a writer never commits what a reader would refuse. Raises
+    IntegrityError (exit 4) naming the first problem."""
+    from rlfd_cli.files.session import SessionReader
+    from rlfd_cli.files.validity import added_problems
+
+    problems = added_problems(SessionReader(h5, file_name), changed_names(h5, before))
+    if problems:
+        first = problems[0].removeprefix(f"{file_name}: ")
+        raise IntegrityError(f"what this change wrote does not read back ({first}); nothing "
+                             "was written (this is a fault in rlfd: please report it)",
+                             path=file_name)
+
+
+def _mark_of(h5: h5py.File, state: list[int] | None) -> dict | None:
+    """The mark (:mod:`rlfd_cli.files.verified_mark`) of the file ``h5`` in ``state``."""
+    return make_mark(state, h5.attrs.get("audit_entries", 0),
+                     h5.attrs.get("audit_head_sha256", ""))
+
+
+def _extended_problems(h5: h5py.File, file_name: str) -> list[str]:
+    """What a commit extends without reading it, checked when the file state is one rlfd
+    already checked in full (its root seal is checked on opening): the seal of every
+    top-level object (the groups whose counters advance) and the audit chain."""
+    problems: list[str] = []
+    try:
+        for name in h5:
+            check_seal(h5[name], file_name)
+        read_audit(h5, file_name)
+    except IntegrityError as exc:
+        problems.append(str(exc))
+    except Exception as exc:  # damaged object headers
+        if interrupts.caused_by_ctrl_c(exc):
+            raise KeyboardInterrupt from None
+        problems.append(f"{file_name}: damaged HDF5 structure: {exc}")
+    return problems
 
 
 def seal_subtree(group: h5py.Group) -> None:

@@ -3,6 +3,7 @@
 ``rlfd inspect --verify``, every writer before its first change (``record``, ``fit``,
 ``assist``) and, item by item, ``report`` and ``inspect`` apply the same checks, so a file
 one of them accepts is accepted by all, and one any of them refuses is reported by verify.
+Every commit reads back what it added with the same checks (:func:`added_problems`).
 """
 
 from __future__ import annotations
@@ -10,6 +11,8 @@ from __future__ import annotations
 import re
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
+
+import h5py
 
 from rlfd_cli.errors import RlfdError
 
@@ -52,11 +55,17 @@ class _Lazy:
 _READ: Any = _Lazy()
 
 
-def content_problems(reader: SessionReader) -> list[str]:
-    """Every item the commands would refuse (empty when all of them read)."""
-    from rlfd_cli.files.session import TRIAL_GROUPS
+def content_problems(reader: SessionReader, only: set[str] | None = None) -> list[str]:
+    """Every item the commands would refuse (empty when all of them read). With ``only``
+    (object names without the leading /), just the profile, task, trials, models and runs
+    named there, with the rules that bind them to the rest (the root, the model's patient,
+    the layouts, the audit log): what :func:`added_problems` reads back after a change."""
+    from rlfd_cli.files.session import ASSISTANCE, TRIAL_GROUPS
 
     problems: list[str] = []
+
+    def wanted(name: str) -> bool:
+        return only is None or name in only
 
     def attempt(read: Callable[[], Any]) -> Any:
         try:
@@ -67,31 +76,88 @@ def content_problems(reader: SessionReader) -> list[str]:
             return None
 
     attempt(lambda: reader.attrs)
-    profile = attempt(reader.profile)
-    attempt(reader.task)
+    profile = attempt(reader.profile) if wanted("profile") else None
+    if wanted("task"):
+        attempt(reader.task)
     tasks_read = True
+    trials_changed = False
     for kind in TRIAL_GROUPS:
         for name in attempt(lambda k=kind: reader.trial_names(k)) or []:
+            if not wanted(f"{kind}/{name}"):
+                continue
+            trials_changed = True
             attempt(lambda n=name, k=kind: reader.trial(n, k))
             tasks_read &= attempt(lambda n=name, k=kind: reader.trial_task(n, k) or True) \
                 is not None
-    if tasks_read:  # one game, one layout per task_id, the version that says so
-        attempt(reader.layouts)
+    if tasks_read and (only is None or trials_changed):  # one game, one layout per task_id,
+        attempt(reader.layouts)  # the version that says so
     wheres = (["model"] if attempt(reader.has_model) else []) + (
         attempt(reader.model_history) or [])
-    for where in wheres:
+    for where in filter(wanted, wheres):
         model = attempt(lambda w=where: reader.model(w))
+        if model is not None and model.profile is not None and profile is None:
+            profile = attempt(reader.profile)  # the model must be for the session's patient
         if model is not None and profile is not None and model.profile is not None \
                 and model.profile.patient_id != profile[0].patient_id:
             problems.append(f"{reader.path}: /{where}/profile is for patient "
                             f"{model.profile.patient_id!r}, the session for "
                             f"{profile[0].patient_id!r}")
-    for name in attempt(reader.run_names) or []:
+    runs = [name for name in attempt(reader.run_names) or []
+            if wanted(f"{ASSISTANCE}/{name}")]
+    for name in runs:
         attempt(lambda n=name: reader.run(n))
-    from rlfd_cli.files.layout_store import layout_problems
+    from rlfd_cli.files.layout_store import LAYOUTS, layout_problems
 
-    for problem in layout_problems(reader):
+    if only is None or runs or any(name.startswith(f"{LAYOUTS}/") for name in only):
+        for problem in layout_problems(reader, None if only is None else runs):
+            if problem not in problems:
+                problems.append(problem)
+    attempt(reader.audit)
+    return problems
+
+
+def added_problems(reader: SessionReader, names: set[str]) -> list[str]:
+    """What verify would find in the objects ``names`` (a change's new or moved objects,
+    without the leading /): their layout and sizes, seals and checksums, and the checks of
+    the items they belong to (:func:`content_problems` with ``only``)."""
+    from rlfd_cli.files.hdf5_data import check_seal, read_array, read_text
+    from rlfd_cli.files.structure import dataset_problem
+
+    h5, path = reader.h5, reader.path
+    problems: list[str] = []
+    for item in (h5, h5.get("audit")):  # changed by every commit
+        try:
+            if item is not None:
+                check_seal(item, path)
+        except RlfdError as exc:
+            problems.append(str(exc))
+    for name in sorted(names):
+        try:
+            link = h5.get(name, getlink=True)
+            if not isinstance(link, h5py.HardLink):
+                problems.append(f"{path}: /{name} is not a hard link")
+                continue
+            item = h5[name]
+            if isinstance(item, h5py.Dataset):
+                problem = dataset_problem(item)
+                if problem:
+                    problems.append(f"{path}: /{name} {problem}")
+                    continue
+            if isinstance(item, h5py.Dataset) and read_by_content_checks(name):
+                continue  # read below, with the reader's checks
+            check_seal(item, path)
+            if isinstance(item, h5py.Dataset) and name != "audit":  # audit: read below
+                base = name.rsplit("/", 1)[-1]
+                if item.dtype.kind in "fiub":
+                    read_array(item.parent, base, path)
+                else:
+                    read_text(item.parent, base, path)
+        except RlfdError as exc:
+            problems.append(str(exc))
+    # an item is named by its group: the members of a new run, trial or model are read there
+    groups = {"/".join(name.split("/")[:depth]) for name in names
+              for depth in range(1, name.count("/") + 2)}
+    for problem in content_problems(reader, groups):
         if problem not in problems:
             problems.append(problem)
-    attempt(reader.audit)
     return problems
