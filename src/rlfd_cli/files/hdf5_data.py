@@ -46,8 +46,14 @@ def _plain(value: Any) -> Any:
 def attrs_digest(obj: h5py.HLObject) -> str:
     """sha256 (hex) of an object's attributes other than the seal itself (names, values and
     their types; floats exactly)."""
+    return _digest_of(dict(obj.attrs.items()))
+
+
+def _digest_of(raw: dict[str, Any]) -> str:
+    """:func:`attrs_digest` of attributes already read (``raw``: name -> value as h5py
+    reads it)."""
     items = sorted((key, type(value).__name__, _plain(value))
-                   for key, value in obj.attrs.items() if key != SEAL)
+                   for key, value in raw.items() if key != SEAL)
     return hashlib.sha256(json.dumps(items, default=repr).encode("utf-8")).hexdigest()
 
 
@@ -56,19 +62,22 @@ def seal(obj: h5py.HLObject) -> None:
     obj.attrs[SEAL] = attrs_digest(obj)
 
 
-def check_seal(obj: h5py.HLObject, file_name: str) -> None:
-    """Refuse an object whose attributes do not match their seal."""
+def check_seal(obj: h5py.HLObject, file_name: str) -> dict[str, Any]:
+    """Refuse an object whose attributes do not match their seal; return the attributes as
+    read (name -> value as h5py reads it, the seal included), so that they are read once."""
     try:
-        stored = obj.attrs.get(SEAL)
-        actual = attrs_digest(obj)
+        raw = dict(obj.attrs.items())
+        actual = _digest_of(raw)
     except Exception as exc:  # damaged attribute storage
         raise IntegrityError(f"cannot read the attributes of {obj.name}: {exc}",
                              path=file_name) from None
+    stored = raw.get(SEAL)
     if stored is None:
         raise IntegrityError(f"{obj.name} has no attribute checksum", path=file_name)
     if _as_str(stored) != actual:
         raise IntegrityError(f"checksum mismatch in the attributes of {obj.name}: metadata "
                              "is corrupt", path=file_name)
+    return raw
 
 
 def printable(value: Any) -> Any:
@@ -117,7 +126,8 @@ def write_text(group: h5py.Group, name: str, text: str, **attrs: Any) -> None:
         dataset.attrs[key] = value
 
 
-def _dataset(group: h5py.Group, name: str, file_name: str) -> h5py.Dataset:
+def _dataset(group: h5py.Group, name: str,
+             file_name: str) -> tuple[h5py.Dataset, dict[str, Any]]:
     try:
         item = group[name]
     except KeyError:
@@ -126,14 +136,13 @@ def _dataset(group: h5py.Group, name: str, file_name: str) -> h5py.Dataset:
         raise IntegrityError(f"cannot read {group.name}/{name}: {exc}", path=file_name) from None
     if not isinstance(item, h5py.Dataset):
         raise IntegrityError(f"{item.name} is not a dataset", path=file_name)
-    check_seal(item, file_name)
-    return item
+    return item, check_seal(item, file_name)
 
 
 def read_array(group: h5py.Group, name: str, file_name: str, *, shape_tail: tuple = (),
                ndim: int | None = None) -> NDArray:
     """Read and verify a numeric dataset; optionally check its trailing shape and rank."""
-    dataset = _dataset(group, name, file_name)
+    dataset, attrs = _dataset(group, name, file_name)
     if dataset.dtype.kind not in "fiub":
         raise IntegrityError(f"{dataset.name} has dtype {dataset.dtype}, expected real numbers",
                              path=file_name)
@@ -141,7 +150,7 @@ def read_array(group: h5py.Group, name: str, file_name: str, *, shape_tail: tupl
         array = dataset[()]
     except Exception as exc:
         raise IntegrityError(f"cannot read {dataset.name}: {exc}", path=file_name) from None
-    expected = dataset.attrs.get("sha256")
+    expected = attrs.get("sha256")
     if expected is None:
         raise IntegrityError(f"{dataset.name} has no checksum", path=file_name)
     if array_digest(array) != _as_str(expected):
@@ -159,7 +168,7 @@ def read_array(group: h5py.Group, name: str, file_name: str, *, shape_tail: tupl
 
 def read_text(group: h5py.Group, name: str, file_name: str) -> str:
     """Read and verify a scalar string dataset."""
-    dataset = _dataset(group, name, file_name)
+    dataset, attrs = _dataset(group, name, file_name)
     if dataset.dtype.kind != "O" or dataset.shape != ():
         raise IntegrityError(f"{dataset.name} has dtype {dataset.dtype} and shape "
                              f"{dataset.shape}, expected one text string", path=file_name)
@@ -170,7 +179,7 @@ def read_text(group: h5py.Group, name: str, file_name: str) -> str:
     text = _as_str(value)
     if not isinstance(text, str):
         raise IntegrityError(f"{dataset.name} is not text", path=file_name)
-    if text_digest(text) != _as_str(dataset.attrs.get("sha256", "")):
+    if text_digest(text) != _as_str(attrs.get("sha256", "")):
         raise IntegrityError(f"checksum mismatch in {dataset.name}: data is corrupt",
                              path=file_name)
     return text
@@ -180,10 +189,12 @@ def _as_str(value: Any) -> Any:
     return value.decode("utf-8") if isinstance(value, bytes) else value
 
 
-def attrs_dict(obj: h5py.HLObject, file_name: str = "") -> dict[str, Any]:
-    """Attributes as plain Python values (JSON-encoded ones decoded; the seal left out)."""
+def attrs_dict(obj: h5py.HLObject, file_name: str = "",
+               raw: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Attributes as plain Python values (JSON-encoded ones decoded; the seal left out).
+    ``raw``: the attributes as :func:`check_seal` returned them (else they are read)."""
     out: dict[str, Any] = {}
-    for key, value in obj.attrs.items():
+    for key, value in (obj.attrs.items() if raw is None else raw.items()):
         if key == SEAL:
             continue
         value = _plain(value)

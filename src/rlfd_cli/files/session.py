@@ -617,14 +617,15 @@ class SessionReader:
     def run_attrs(self, name: str) -> dict[str, Any]:
         return self._run_attrs(self._group(f"{ASSISTANCE}/{name}"))
 
-    def _run_attrs(self, group: h5py.Group) -> dict[str, Any]:
-        attrs = attrs_dict(group, self.path)
+    def _run_attrs(self, group: h5py.Group,
+                   raw: dict[str, Any] | None = None) -> dict[str, Any]:
+        attrs = attrs_dict(group, self.path, raw)
         schema.check_attrs(attrs, schema.RUN, group.name, self.path, schema.RUN_REQUIRED)
         return attrs
 
     @_guarded
     def run(self, name: str) -> RunRecord:
-        group = self._group(f"{ASSISTANCE}/{name}")  # its seal is checked once, here
+        group, raw = self._sealed_group(f"{ASSISTANCE}/{name}")  # attributes read once
         arrays = {key: read_array(group, key, self.path, shape_tail=RUN_TAILS.get(key, ()))
                   for key in [*RUN_UNITS, *(k for k in OPTIONAL_RUN_UNITS if k in group)]}
         n = arrays["t"].shape[0]
@@ -633,7 +634,7 @@ class SessionReader:
                                  path=self.path)
         if n > 1 and not (np.diff(arrays["t"]) > 0).all():
             raise IntegrityError(f"{group.name}/t is not strictly increasing", path=self.path)
-        return RunRecord(name, arrays, self._run_attrs(group))
+        return RunRecord(name, arrays, self._run_attrs(group, raw))
 
     @_guarded
     def check_names(self) -> list[str]:
@@ -683,6 +684,10 @@ class SessionReader:
         return problems
 
     def _group(self, name: str) -> h5py.Group:
+        return self._sealed_group(name)[0]
+
+    def _sealed_group(self, name: str) -> tuple[h5py.Group, dict[str, Any]]:
+        """The group ``name``, its seal checked, and its attributes as read for that."""
         try:
             item = self.h5[name]
         except KeyError:
@@ -691,8 +696,7 @@ class SessionReader:
             raise IntegrityError(f"cannot read /{name}: {exc}", path=self.path) from None
         if not isinstance(item, h5py.Group):
             raise IntegrityError(f"/{name} is not a group", path=self.path)
-        check_seal(item, self.path)
-        return item
+        return item, check_seal(item, self.path)
 
 
 #: Relative tolerance when a stored value must equal one computed from others.

@@ -145,8 +145,9 @@ def added_problems(reader: SessionReader, names: set[str]) -> list[str]:
                     continue
             if isinstance(item, h5py.Dataset) and read_by_content_checks(name):
                 continue  # read below, with the reader's checks
-            check_seal(item, path)
-            if isinstance(item, h5py.Dataset) and name != "audit":  # audit: read below
+            if not isinstance(item, h5py.Dataset) or name == "audit":  # audit: read below
+                check_seal(item, path)  # read_array and read_text check the others'
+            else:
                 base = name.rsplit("/", 1)[-1]
                 if item.dtype.kind in "fiub":
                     read_array(item.parent, base, path)
