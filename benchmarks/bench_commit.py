@@ -29,6 +29,7 @@ machine may be shared: compare rows of one run). Measured:
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import shutil
 import subprocess
@@ -42,6 +43,7 @@ import h5py
 ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / "profiles" / "paper.yaml"
 TASK = ROOT / "sample_data" / "task_two_gaps.yaml"
+TRIALS = itertools.count(1)
 CSV = "t,x1,x2\n" + "".join(f"{i / 50!r},{0.004 * i!r},{0.002 * i!r}\n" for i in range(20))
 
 
@@ -96,13 +98,14 @@ def measure(session: Path, folder: Path, label: str, repeats: int) -> list[list[
             ("record --from-csv, next commit", ("record", session, "--from-csv"), False),
             ("assist --trials 1, next commit", ("assist", session, "--trials", "1"), False)):
         samples = []
-        for r in range(repeats):
+        for _ in range(repeats):
             extra: tuple[str, ...] = ()
             if first:  # no writer has marked this state: as after a copy or another tool
                 lock.unlink(missing_ok=True)
             if args[0] == "record":
-                csv = folder / f"new_{label}_{first}_{r}.csv"
-                csv.write_text(CSV.replace("0.004", f"0.00{r + 4}"))
+                n = next(TRIALS)  # every trial is new (rlfd refuses a repeated import)
+                csv = folder / f"new_{label}_{n}.csv"
+                csv.write_text(CSV.replace("0.004", f"0.004{n:03d}"))
                 extra = (str(csv),)
             samples.append(cli(*args, *extra, cwd=folder)[:3])
         size = session.stat().st_size / 2**20

@@ -157,8 +157,8 @@ def test_a_commit_appends_and_reseals_only_what_it_touched(
     real = session_store.seal_changed
 
     def counting(h5: h5py.File, before: dict[str, int] | None = None,
-                 original: Path | None = None) -> int:
-        written.append(real(h5, before, original))
+                 original: Path | None = None, **kw: dict[str, int]) -> int:
+        written.append(real(h5, before, original, **kw))
         return written[-1]
 
     monkeypatch.setattr(session_store, "seal_changed", counting)

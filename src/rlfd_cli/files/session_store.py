@@ -237,7 +237,17 @@ class SessionWriter:
         self._holder = f"pid {os.getpid()}: {' '.join(self.argv)[:200]}"
         write_lock_text(fd, self._holder, self._mark)
         self._remove_stale_copies()
+        self._trust_marked_structure()
         return self
+
+    def _trust_marked_structure(self) -> None:
+        """When the session is in the state the mark names, its structure (links, sizes) was
+        checked with it: the command's reads need not walk every object again."""
+        if self._mark is None or not self.path.exists():
+            return
+        with contextlib.suppress(Exception), h5py.File(self.path, "r", locking=False) as h5:
+            if matches(self._mark, _mark_of(h5, file_state(h5.id.get_vfd_handle()))):
+                _remember_structure(h5)
 
     def _refuse_hard_links(self) -> None:
         """A session with several hard links would be locked once per name, and the first
@@ -342,6 +352,8 @@ class SessionWriter:
                 original = self.path if self.path.exists() else None
                 if original is not None:
                     self.verify_once()  # never build on a file that does not verify
+                    with h5py.File(original, "r", locking=False) as source:
+                        before = object_addresses(source)  # the copy's, byte for byte
                     copy_file(self.path, temp)
                     copy = CopyFile(temp)
                     h5 = h5py.File(copy, "r+", locking=False)
@@ -351,15 +363,16 @@ class SessionWriter:
                     copy = CopyFile(temp, create=True)
                     h5 = h5py.File(copy, "w-", locking=False)
                     _initialise(h5, patient_id)
-                before = object_addresses(h5)
+                    before = object_addresses(h5)
                 try:
                     yield h5
                     interrupts.check()  # a Ctrl-C Python dropped still stops the commit
                     _append_audit(h5, action, summary() if callable(summary) else summary,
                                   self.argv,
                                   (details() if callable(details) else details) or {})
-                    seal_changed(h5, before, original)
-                    check_added(h5, before, str(self.given))
+                    after = object_addresses(h5)  # sealing moves no object
+                    seal_changed(h5, before, original, after=after)
+                    check_added(h5, changed_names(before, after), str(self.given))
                     audit = (h5.attrs.get("audit_entries"), h5.attrs.get("audit_head_sha256"))
                     h5.close()
                     h5 = None
@@ -658,31 +671,35 @@ def seal_all(h5: h5py.File) -> None:
 
 
 def object_addresses(h5: h5py.File) -> dict[str, int]:
-    """Every object below the root by name, with its address in the file (one C-level walk;
-    the attributes are not read)."""
+    """Every object below the root by name (a hard link's path), with its address in the
+    file: one C-level walk over the groups' link tables, which reads no object header."""
     found: dict[str, int] = {}
+    hard = h5py.h5l.TYPE_HARD
 
     def visit(name: bytes, info: Any) -> None:
-        found[name.decode("utf-8", "surrogateescape")] = int(info.addr)
+        if info.type == hard:  # for other links, info.u is not an address
+            found[name.decode("utf-8", "surrogateescape")] = int(info.u)
 
-    h5py.h5o.visit(h5.id, visit, info=True)
+    h5.id.links.visit(visit, info=True)
     return found
 
 
-def changed_names(h5: h5py.File, before: dict[str, int]) -> set[str]:
+def changed_names(before: dict[str, int], after: dict[str, int]) -> set[str]:
     """Names of the objects a change created or moved (a name whose address is new), from
-    :func:`object_addresses` of the copy before the change."""
-    return {name for name, addr in object_addresses(h5).items() if before.get(name) != addr}
+    :func:`object_addresses` of the copy before and after the change."""
+    return {name for name, addr in after.items() if before.get(name) != addr}
 
 
 def seal_changed(h5: h5py.File, before: dict[str, int] | None = None,
-                 original: Path | None = None) -> int:
+                 original: Path | None = None, *,
+                 after: dict[str, int] | None = None) -> int:
     """Seal what a change touched before it is committed; return the number of seals
     written. ``before`` is :func:`object_addresses` of the copy before the change (None:
     check every object, as :func:`seal_all` does, writing only seals that are wrong).
     ``original``, the session the copy was made from: an object that was already committed
     and whose seal is now wrong is checked there first, so a commit never reseals an object
-    whose attributes were damaged before it (it would hide the damage).
+    whose attributes were damaged before it (it would hide the damage). ``after``:
+    :func:`object_addresses` of the copy now, when the caller has it.
 
     A session is append-only (docs/session-format.md, writing rules): committed objects are
     never deleted or edited, except that a group's counters (``last_run``, ...) advance when
@@ -715,8 +732,8 @@ def seal_changed(h5: h5py.File, before: dict[str, int] | None = None,
             reseal(h5)
             h5.visititems(lambda _, item: reseal(item))
             return written
-        after = object_addresses(h5)
-        touched = {name for name, addr in after.items() if before.get(name) != addr}
+        after = object_addresses(h5) if after is None else after
+        touched = changed_names(before, after)
         parents = {name.rsplit("/", k)[0] for name in touched
                    for k in range(1, name.count("/") + 1)}
         for name in sorted(touched | parents | ({"audit"} & after.keys())):
@@ -728,15 +745,15 @@ def seal_changed(h5: h5py.File, before: dict[str, int] | None = None,
             source.close()
 
 
-def check_added(h5: h5py.File, before: dict[str, int], file_name: str) -> None:
-    """Read back what a change created or moved, with the readers' checks (seals,
+def check_added(h5: h5py.File, names: set[str], file_name: str) -> None:
+    """Read back ``names``, what a change created or moved, with the readers' checks (seals,
     checksums, every item it belongs to: :func:`rlfd_cli.files.validity.added_problems`),
     before it is committed: a writer never commits what a reader would refuse. Raises
     IntegrityError (exit 4) naming the first problem."""
     from rlfd_cli.files.session import SessionReader
     from rlfd_cli.files.validity import added_problems
 
-    problems = added_problems(SessionReader(h5, file_name), changed_names(h5, before))
+    problems = added_problems(SessionReader(h5, file_name), names)
     if problems:
         first = problems[0].removeprefix(f"{file_name}: ")
         raise IntegrityError(f"what this change wrote does not read back ({first}); nothing "
@@ -792,8 +809,9 @@ def verify_file(h5: h5py.File, file_name: str,
         try:
             if isinstance(item, h5py.Dataset) and read_later and read_later(name):
                 return  # read_array checks its seal and its checksum there
-            check_seal(item, file_name)
-            if isinstance(item, h5py.Dataset) and name != "audit":
+            if not isinstance(item, h5py.Dataset) or name == "audit":
+                check_seal(item, file_name)  # read_array and read_text check the others'
+            else:
                 base = name.rsplit("/", 1)[-1]
                 if item.dtype.kind in "fiub":
                     read_array(item.parent, base, file_name)

@@ -63,7 +63,7 @@ def read_mark(lock_fd: int) -> dict | None:
     """The mark stored in the lock file (None when there is none or it does not parse)."""
     with contextlib.suppress(OSError, UnicodeDecodeError, json.JSONDecodeError):
         text = os.pread(lock_fd, READ_LIMIT, 0).decode("utf-8")
-        for line in text.splitlines()[1:2]:
+        for line in text.split("\n")[1:2]:
             if line.startswith(PREFIX):
                 mark = json.loads(line[len(PREFIX):])
                 return mark if isinstance(mark, dict) else None
@@ -73,7 +73,7 @@ def read_mark(lock_fd: int) -> dict | None:
 def write_lock_text(lock_fd: int, holder: str, mark: dict | None) -> None:
     """Replace the lock file's text: the holder line, then the mark (if any). A crash while
     writing leaves no mark or one that does not parse: the next writer checks in full."""
-    text = holder.rstrip("\n") + "\n"
+    text = " ".join(holder.split("\n")) + "\n"  # one line, whatever argv holds
     if mark is not None:
         text += PREFIX + json.dumps(mark, sort_keys=True) + "\n"
     with contextlib.suppress(OSError):

@@ -87,23 +87,21 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
     """
     trials: list[Trial] = [read_trial_csv(path, units=units, columns=columns)
                            for path in csv_files]
-    known = _known_task(session, task)
-    flags = {path: task_flags(trial, path, known) if known else []
-             for trial, path in zip(trials, csv_files, strict=True)}
-    if strict:
-        for found in flags.values():
-            if found:
-                raise InputError(f"{found[0]}; refused (--strict): nothing written")
     seen: dict[str, str] = {}
     for trial, path in zip(trials, csv_files, strict=True):
         if trial.sha256 in seen:
             raise InputError(f"same content as {seen[trial.sha256]} given in this command",
                              path=path)
         seen[trial.sha256] = str(path)
-    with SessionWriter(session, argv) as writer:
+    with SessionWriter(session, argv) as writer:  # the session is read under the lock
+        known = _known_task(session, task)
+        flags = {path: task_flags(trial, path, known) if known else []
+                 for trial, path in zip(trials, csv_files, strict=True)}
+        if strict:
+            for found in flags.values():
+                if found:
+                    raise InputError(f"{found[0]}; refused (--strict): nothing written")
         check_profile_matches(writer, profile)
-        if task is not None:
-            check_task_matches(session, task)  # again, under the lock
         if writer.exists:
             _refuse_already_recorded(session, trials, csv_files)
         patient = patient_for_new_session(writer, profile)
