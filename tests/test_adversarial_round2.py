@@ -554,7 +554,7 @@ def test_memory_estimate_refuses_before_anything_runs(tmp_path, monkeypatch):
 
     path = tmp_path / "s.h5"
     path.write_bytes(b"x" * 1000)
-    # 1001 s runs, 2 GiB: 200 MiB + 1.1 kB + n x 1.001e6 x 96 B stored + one run's
+    # 1001 s runs, 2 GiB: 200 MiB + n x 1.001e6 x 96 B stored + one run's
     # 1.001e6 x 480 B working set fits for n = 15 (2.132e9 B), not for 16 (2.228e9 B)
     monkeypatch.setattr(assisting, "budget_bytes", lambda: 2 * 2**30)
     assisting.check_memory(path, 1_001_000, 15, 1)
@@ -564,6 +564,11 @@ def test_memory_estimate_refuses_before_anything_runs(tmp_path, monkeypatch):
     with pytest.raises(InputError, match="too long for this machine"):
         assisting.check_memory(path, 1_001_000, 50, 1)
     assisting.check_memory(path, 12_000, 10, 10)  # a normal request passes
+    # the session's size does not count: a commit never holds the session in memory
+    monkeypatch.setattr(assisting, "budget_bytes", lambda: 2 * 2**30)
+    with path.open("r+b") as handle:
+        handle.truncate(3 * 2**30)  # sparse: 3 GiB, more than the whole budget
+    assisting.check_memory(path, 1_001_000, 15, 1)
 
 
 # -- class 6: batch and process faults --------------------------------------------------------

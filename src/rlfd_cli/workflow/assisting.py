@@ -144,7 +144,9 @@ def _load_task(session: Path, reader_text: str | None,
 
 #: Bytes per tick and run: simulation working set (inputs, noise, logs, stored arrays)...
 WORKING_BYTES_PER_TICK = 480
-#: ...and what a run adds to the in-memory session once stored (13 float64, gzip).
+#: ...and what a stored run may keep in memory until the commit: an upper bound (its 13
+#: float64 columns gzipped; measured: about 70 kB per stored 12 s run, 6 B per tick, since
+#: the runs are written to the working copy as each chunk ends).
 STORED_BYTES_PER_TICK = 96
 #: Memory one chunk of side-by-side runs may use.
 CHUNK_BYTES = 128 * 2**20
@@ -162,16 +164,14 @@ def runs_per_chunk(n_ticks: int, n_runs: int, side_by_side: bool) -> int:
 
 
 def check_memory(session: Path, n_ticks: int, n_runs: int, chunk: int) -> None:
-    """Refuse (exit 2) before starting when the runs would not fit in memory."""
-    try:
-        size = session.stat().st_size
-    except OSError:
-        size = 0
-    need = (BASELINE_BYTES + 1.1 * size + n_runs * n_ticks * STORED_BYTES_PER_TICK
+    """Refuse (exit 2) before starting when the runs would not fit in memory. The session's
+    size does not count: a commit works on a kernel copy of it, written in place
+    (files.session_store; peak 94 MB with a 795 MB session, benchmarks/bench_commit.py)."""
+    need = (BASELINE_BYTES + n_runs * n_ticks * STORED_BYTES_PER_TICK
             + chunk * n_ticks * WORKING_BYTES_PER_TICK)
     budget = budget_bytes()
     if need > budget:
-        room = budget - BASELINE_BYTES - 1.1 * size - n_ticks * WORKING_BYTES_PER_TICK
+        room = budget - BASELINE_BYTES - n_ticks * WORKING_BYTES_PER_TICK
         most = max(0, int(room // (n_ticks * STORED_BYTES_PER_TICK)))
         hint = f"use --trials {most} or fewer" if most else "the runs are too long for " \
             "this machine"
