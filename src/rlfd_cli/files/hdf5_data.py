@@ -185,6 +185,17 @@ def read_text(group: h5py.Group, name: str, file_name: str) -> str:
     return text
 
 
+def check_object(item: h5py.HLObject, file_name: str, *, seal_only: bool = False) -> None:
+    """Check one object as verify does: a group's seal, or a dataset's seal and checksum
+    (``seal_only``: its seal alone, e.g. a dataset whose reader checks the rest)."""
+    if seal_only or not isinstance(item, h5py.Dataset):
+        check_seal(item, file_name)
+        return
+    base = item.name.rsplit("/", 1)[-1]
+    read = read_array if item.dtype.kind in "fiub" else read_text
+    read(item.parent, base, file_name)
+
+
 def _as_str(value: Any) -> Any:
     return value.decode("utf-8") if isinstance(value, bytes) else value
 

@@ -799,7 +799,7 @@ def verify_file(h5: h5py.File, file_name: str,
     file verifies. Datasets for which ``read_later(name)`` is true are left to the caller,
     which reads them with the reader's checks (their seal and checksum). With
     ``structure_checked`` the caller has already found no structure problems."""
-    from rlfd_cli.files.hdf5_data import read_array, read_text
+    from rlfd_cli.files.hdf5_data import check_object
 
     problems: list[str] = [] if structure_checked else structure_problems(h5, file_name)
     if problems:  # reading would follow links or allocate what the file only declares
@@ -809,14 +809,7 @@ def verify_file(h5: h5py.File, file_name: str,
         try:
             if isinstance(item, h5py.Dataset) and read_later and read_later(name):
                 return  # read_array checks its seal and its checksum there
-            if not isinstance(item, h5py.Dataset) or name == "audit":
-                check_seal(item, file_name)  # read_array and read_text check the others'
-            else:
-                base = name.rsplit("/", 1)[-1]
-                if item.dtype.kind in "fiub":
-                    read_array(item.parent, base, file_name)
-                else:
-                    read_text(item.parent, base, file_name)
+            check_object(item, file_name, seal_only=name == "audit")  # read_audit: the rest
         except IntegrityError as exc:
             problems.append(str(exc))
 

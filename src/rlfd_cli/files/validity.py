@@ -120,7 +120,7 @@ def added_problems(reader: SessionReader, names: set[str]) -> list[str]:
     """What verify would find in the objects ``names`` (a change's new or moved objects,
     without the leading /): their layout and sizes, seals and checksums, and the checks of
     the items they belong to (:func:`content_problems` with ``only``)."""
-    from rlfd_cli.files.hdf5_data import check_seal, read_array, read_text
+    from rlfd_cli.files.hdf5_data import check_object, check_seal
     from rlfd_cli.files.structure import dataset_problem
 
     h5, path = reader.h5, reader.path
@@ -145,14 +145,7 @@ def added_problems(reader: SessionReader, names: set[str]) -> list[str]:
                     continue
             if isinstance(item, h5py.Dataset) and read_by_content_checks(name):
                 continue  # read below, with the reader's checks
-            if not isinstance(item, h5py.Dataset) or name == "audit":  # audit: read below
-                check_seal(item, path)  # read_array and read_text check the others'
-            else:
-                base = name.rsplit("/", 1)[-1]
-                if item.dtype.kind in "fiub":
-                    read_array(item.parent, base, path)
-                else:
-                    read_text(item.parent, base, path)
+            check_object(item, path, seal_only=name == "audit")  # the audit: read below
         except RlfdError as exc:
             problems.append(str(exc))
     # an item is named by its group: the members of a new run, trial or model are read there
