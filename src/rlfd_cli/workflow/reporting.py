@@ -49,13 +49,18 @@ CONDITION_LIMITS = ("stiffness_rise_limit", "max_speed", "force_trip")
 CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "layout")
 
 
+#: The arrays of a run that the report's figures draw (Figs. 9 and 10: paths, normal force
+#: and velocity); a report keeps only these of each run once its metrics are computed.
+DRAWN_RUN_ARRAYS = ("t", "position", "force")
+
+
 @dataclass
 class ReportData:
     """Arrays for the figures: trials, runs, the current model and the task (or None)."""
 
     demonstrations: list[TrialRecord]
     unassisted: list[TrialRecord]
-    runs: list[RunRecord]
+    runs: list[RunRecord]  # each with the arrays in DRAWN_RUN_ARRAYS only
     model: StoredModel | None
     models: dict[str, StoredModel] = field(default_factory=dict)
     task: Task | None = None
@@ -180,15 +185,25 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
         task = task_from_text(task_text, f"{path}:/task/yaml") if task_text else None
         models = _models(reader)
         model = reader.model() if reader.has_model() else None
-        data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED),
-                          [reader.run(n) for n in reader.run_names()], model, models, task,
-                          load_check(reader), stored_layouts(reader))
+        data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED), [],
+                          model, models, task, load_check(reader), stored_layouts(reader))
         # each trial is judged on the layout it was made on (its own task, else /task)
         on = {(kind, tr.name): reader.trial_task(tr.name, kind)
               for kind, trials in ((DEMONSTRATIONS, data.demonstrations),
                                    (UNASSISTED, data.unassisted)) for tr in trials}
+        data.demo_tasks = {tr.name: on[DEMONSTRATIONS, tr.name] for tr in data.demonstrations}
+        # One run in memory at a time: its metrics are computed as it is read, and the
+        # figures keep only the arrays they draw (a report of 1000 runs held all 13 columns)
+        runs = []
+        for name in reader.run_names():  # each run against the task and schedule it used
+            run = reader.run(name)
+            seen = data.on_layout(run.attrs.get("layout"))
+            fit = str(run.attrs.get("fit_id"))
+            used = seen.model if run.attrs.get("layout") in data.layouts else models.get(
+                fit, model)
+            runs.append(_run_entry(run, seen.task or task, used))
+            data.runs.append(replace(run, arrays={k: run.arrays[k] for k in DRAWN_RUN_ARRAYS}))
         audit = reader.audit()
-    data.demo_tasks = {tr.name: on[DEMONSTRATIONS, tr.name] for tr in data.demonstrations}
     cache: dict[str, StoredModel] = {}
     demos = [_trial_entry(tr, on[DEMONSTRATIONS, tr.name],
                           model_on(model, on[DEMONSTRATIONS, tr.name], task, cache))
@@ -196,12 +211,6 @@ def session_report(path: str | Path) -> tuple[dict[str, Any], ReportData]:
     alone = [_trial_entry(tr, on[UNASSISTED, tr.name],
                           model_on(model, on[UNASSISTED, tr.name], task, cache))
              for tr in data.unassisted]
-    runs = []
-    for run in data.runs:  # each run against the task and schedule it was made with
-        seen = data.on_layout(run.attrs.get("layout"))
-        fit = str(run.attrs.get("fit_id"))
-        used = seen.model if run.attrs.get("layout") in data.layouts else models.get(fit, model)
-        runs.append(_run_entry(run, seen.task or task, used))
     conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
     for entry, run in zip(runs, data.runs, strict=True):
         entry["condition"] = conditions.of_run[run.name]
