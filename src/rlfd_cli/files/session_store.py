@@ -143,10 +143,10 @@ _STRUCTURE_CHECKED: set[tuple[int, ...]] = set()
 def file_identity(h5: h5py.File) -> tuple[int, ...] | None:
     """(device, inode, size, mtime, ctime) of the file ``h5`` has open (None if unknown)."""
     try:
-        st = os.fstat(h5.id.get_vfd_handle())
+        state = file_state(h5.id.get_vfd_handle())
     except Exception:
         return None
-    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
+    return None if state is None else tuple(state)
 
 
 def _remember_structure(h5: h5py.File) -> None:
