@@ -118,7 +118,7 @@ def test_corpus_trial_loads():
     (csv_text(rows=with_row(6, "0.05,0.1,0.0")), 8, "column t: time must increase strictly"),
     (csv_text(rows=with_row(6, "0.01,0.1,0.0")), 8, "t = 0.01 s after 0.05 s"),
     (csv_text(rows=with_row(7, "0.07,120.0,0.0")), 9, "column x1: 120 m is outside +-5 m"),
-    (csv_text(rows=with_row(7, "0.07,0.0,-350")), 9, "not millimetres"),
+    (csv_text(rows=with_row(7, "0.07,0.0,-350")), 9, "if the file is in cm or mm"),
 ])
 def test_refused(tmp_path, content, where, fragment):
     path = write(tmp_path, content)
@@ -132,7 +132,7 @@ def test_millimetre_recording_refused(tmp_path):
     demo = make_demos(1, duration=0.5)[0]
     mm = Demo(demo.t, demo.position * 1000.0)
     message = refused(write_csv(tmp_path / "mm.csv", mm))
-    assert "metres, not millimetres" in message
+    assert "if the file is in cm or mm, give --units with --task" in message
 
 
 def test_force_out_of_range_refused(tmp_path):
@@ -267,7 +267,7 @@ def test_units_scale_positions_only(tmp_path, units, divisor):
 def test_millimetres_hint_names_units_option(tmp_path):
     demo = make_demos(1, duration=0.5)[0]
     path = write_csv(tmp_path / "mm.csv", Demo(demo.t, demo.position * 1000.0))
-    assert "--units mm" in refused(path)
+    assert "give --units with --task" in refused(path)  # mm (or cm): the task decides
     trial = read_trial_csv(path, units="mm")  # the same file, read in mm
     np.testing.assert_allclose(trial.position, demo.position, rtol=1e-14, atol=1e-17)
 

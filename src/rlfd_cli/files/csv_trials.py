@@ -208,8 +208,7 @@ def read_trial_csv(path: str | Path, *, units: str = "m",
     if units != "m":
         position = position / UNITS[units]
     _check_range(position, MAX_ABS_POSITION, "x", "m", path,
-                 hint="; positions must be in metres, not millimetres (or give --units mm)"
-                 if units == "m" else f" (read in {units}, --units {units})")
+                 hint=f" (read in {units}){unit_hint(position * UNITS[units], units)}")
     force = None
     if "f1" in cols:
         force = np.column_stack([cols["f1"], cols["f2"]])
@@ -357,6 +356,20 @@ def data_line(path: Path, sample_index: int) -> int | None:
                 if seen == sample_index:
                     return line_no
     return None
+
+
+def unit_hint(raw: NDArray, units: str) -> str:
+    """What other --units would make the file's raw position numbers ``raw`` (N, 2) lie
+    within +-MAX_ABS_POSITION m, without picking one: a cm file read as mm fits as well as
+    a mm file, so only the task's workspace can tell (``rlfd record --task``)."""
+    fitting = [u for u in UNITS if u != units
+               and float(np.max(np.abs(raw))) / UNITS[u] <= MAX_ABS_POSITION]
+    if not fitting:
+        return ""
+    spans = "; ".join(f"in {u} x1 spans {raw[:, 0].min() / UNITS[u]:.3g}..."
+                      f"{raw[:, 0].max() / UNITS[u]:.3g} m" for u in fitting)
+    return (f": if the file is in {' or '.join(fitting)}, give --units with --task, which "
+            f"checks the positions against the task's workspace ({spans})")
 
 
 def _check_range(values: NDArray, limit: float, prefix: str, unit: str, path: Path,

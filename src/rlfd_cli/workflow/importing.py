@@ -10,7 +10,7 @@ import numpy as np
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
-from rlfd_cli.files.csv_trials import Trial, data_line, read_trial_csv
+from rlfd_cli.files.csv_trials import UNITS, Trial, data_line, read_trial_csv
 from rlfd_cli.files.profile import LoadedProfile
 from rlfd_cli.files.session import DEMONSTRATIONS, add_trial, read_session
 from rlfd_cli.files.session_store import SessionWriter
@@ -38,26 +38,46 @@ class ImportedTrial:
     warnings: list[str] = field(default_factory=list)
 
 
-def task_flags(trial: Trial, path: Path, task: Task) -> list[str]:
-    """What looks wrong about ``trial`` on ``task``: a start far from A, samples outside the
-    workspace. Each message names the file (and the line of the first sample outside)."""
+def task_flags(trial: Trial, path: Path, task: Task, position: np.ndarray | None = None
+               ) -> list[str]:
+    """What looks wrong about ``trial`` (or its ``position`` (N, 2) m read another way) on
+    ``task``: a start far from A, samples outside the workspace. Each message names the file
+    (and the line of the first sample outside)."""
+    position = trial.position if position is None else position
     flags = []
     start = np.asarray(task.start, dtype=float)
-    distance = float(np.hypot(*(trial.position[0] - start)))
+    distance = float(np.hypot(*(position[0] - start)))
     if distance > START_TOLERANCE:
-        x1, x2 = trial.position[0]
+        x1, x2 = position[0]
         flags.append(f"{path}: starts at ({x1:g}, {x2:g}) m, {distance * 1000:.0f} mm from the "
                      f"start A ({start[0]:g}, {start[1]:g}) m of task {task.task_id} (more "
                      f"than {START_TOLERANCE * 1000:.0f} mm); check --units and --columns")
     bounds = task.workspace.bounds
-    outside = ((trial.position < bounds[:, 0]) | (trial.position > bounds[:, 1])).any(axis=1)
+    outside = ((position < bounds[:, 0]) | (position > bounds[:, 1])).any(axis=1)
     if outside.any():
         i = int(np.argmax(outside))
-        x1, x2 = trial.position[i]
+        x1, x2 = position[i]
         flags.append(f"{path}:{data_line(path, i)}: leaves the workspace of task "
                      f"{task.task_id} ({task.workspace.describe()}) at ({x1:g}, {x2:g}) m, "
                      f"{int(outside.sum())} sample(s) outside")
     return flags
+
+
+def refuse_wrong_unit(trial: Trial, path: Path, task: Task, units: str) -> None:
+    """Refuse a trial flagged on ``task`` in ``units`` that another unit would clear (starts
+    near A and stays in the workspace): the file's unit is then wrong, and importing it would
+    give a trial scaled 10 or 100 times (InputError naming the unit that fits)."""
+    flags = task_flags(trial, path, task)
+    if not flags:
+        return
+    raw = trial.position * UNITS[units]
+    for other, divisor in UNITS.items():
+        if other != units and not task_flags(trial, path, task, raw / divisor):
+            what = flags[0].split(": ", 1)[1].split("; check --units")[0]
+            raise InputError(
+                f"read in {units}, the trial {what}; read in {other} it starts within "
+                f"{START_TOLERANCE * 1000:.0f} mm of A and stays inside the workspace: give "
+                f"--units {other} (nothing written)", path=path)
 
 
 def _known_task(session: Path, task: LoadedTask | None) -> Task | None:
@@ -95,6 +115,12 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
         seen[trial.sha256] = str(path)
     with SessionWriter(session, argv) as writer:  # the session is read under the lock
         known = _known_task(session, task)
+        if known is not None:
+            for trial, path in zip(trials, csv_files, strict=True):
+                refuse_wrong_unit(trial, path, known, units)
+        elif units != "m":
+            console.warn(f"positions read in {units} were not checked against a task (none "
+                         "given or stored): give --task T.yaml, which catches a wrong unit")
         flags = {path: task_flags(trial, path, known) if known else []
                  for trial, path in zip(trials, csv_files, strict=True)}
         if strict:
