@@ -268,3 +268,79 @@ def test_the_runner_checks_exit_codes(tmp_path):
     block = Block(ROOT / "README.md", 1, ("sh", "example"),
                   ("rlfd inspect nope.h5    # [exit 2]",))
     Shell(tmp_path, block).run_block()
+
+
+# -- exit codes and units in the docs are the code's ----------------------------------------------
+#: Words one of which the text around "exit N" must hold, per code whose meaning depends on
+#: the command (the code's own table: errors.ExitCode and its comments).
+EXIT_WORDS = {7: ("stop", "link", "robot", "final position"),
+              8: ("check", "gate", "refuse"),
+              9: ("wall", "collid", "touch")}
+EXIT_MENTION = re.compile(r"\bexit(?: code)?(?:s)?(?: is)? (\d+)((?:(?:,| or| and|, else)"
+                          r" \d+)*)")
+
+
+def exit_mentions(text: str) -> list[tuple[int, str]]:
+    """(code, the text around it) for every "exit N" (and "exit 0, else 8", "exit 2 or 3")."""
+    out = []
+    for match in EXIT_MENTION.finditer(text):
+        codes = [match.group(1), *re.findall(r"\d+", match.group(2))]
+        around = text[max(0, match.start() - 160):match.end() + 80].lower()
+        out.extend((int(code), around) for code in codes)
+    return out
+
+
+def help_texts() -> dict[str, str]:
+    from rlfd_cli.cli import EXAMPLES
+
+    names = [*EXAMPLES, "replay", "robot-emulator"]
+    return {name: run_cli(*name.split(), "--help").stdout for name in names}
+
+
+def test_every_exit_code_the_docs_and_help_name_is_the_codes_and_means_it():
+    from rlfd_cli.errors import ExitCode
+
+    texts = {str(doc.relative_to(ROOT)): doc.read_text("utf-8") for doc in DOCS}
+    texts.update({f"rlfd {name} --help": text for name, text in help_texts().items()})
+    wrong = []
+    for where, text in texts.items():
+        flat = " ".join(text.split())
+        for code, around in exit_mentions(flat):
+            if code not in set(ExitCode):
+                wrong.append((where, code, "no such exit code", around))
+            elif code in EXIT_WORDS and not any(w in around for w in EXIT_WORDS[code]):
+                wrong.append((where, code, f"not said of {EXIT_WORDS[code]}", around))
+    assert wrong == []
+
+
+def test_the_mention_finder_reads_the_forms_the_docs_use():
+    assert [c for c, _ in exit_mentions("(exit 0, else 8: fails) exit 2 or 3")] == [0, 8, 2, 3]
+    assert [c for c, _ in exit_mentions("The exit code is 7 when")] == [7]
+    # the old json-output.md row (exit 7 for a failed check) is caught
+    assert not any(w in exit_mentions("`passed` ... max_collision_probability (exit 0, else 7)")
+                   [1][1] for w in EXIT_WORDS[7])
+
+
+def test_the_readme_exit_table_is_the_codes_table():
+    from rlfd_cli.errors import ExitCode
+
+    table = (ROOT / "README.md").read_text("utf-8").split("## Exit codes")[1].split("\n## ")[0]
+    rows = [int(m) for m in re.findall(r"^\| (\d+) \|", table, flags=re.M)]
+    assert rows == sorted(int(c) for c in ExitCode)
+
+
+def test_check_help_says_the_clearance_units_its_output_and_json_use(tmp_path):
+    """--help: m in --json and the session, shown in mm; the text output is in mm and the
+    JSON's clearances are the same numbers in m."""
+    import json
+
+    shown = " ".join(run_cli("check", "--help").stdout.split())
+    assert "clearance percentiles (m in --json and the session, shown in mm)" in shown
+    session = tmp_path / "S.h5"
+    shutil.copyfile(ROOT / "sample_data" / "session.h5", session)
+    text = run_cli("check", session, "--runs", "12", "--seed", "3")
+    assert text.returncode in (0, 8), text.stderr
+    line = next(ln for ln in text.stdout.splitlines() if ln.strip().startswith("clearance"))
+    p0_mm = float(re.search(r"p0 (-?[\d.]+) mm", line).group(1))
+    doc = json.loads(run_cli("check", session, "--runs", "12", "--seed", "3", "--json").stdout)
+    assert doc["min_clearance_m"]["p0"] * 1000 == pytest.approx(p0_mm, abs=0.006)

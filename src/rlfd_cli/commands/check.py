@@ -79,7 +79,8 @@ def check(
     onsets) with tremor and sensor noise, the paper's 4 diagonals and the simulated patient.
 
     Reports the collision probability with a 95% Wilson interval (overall and per gap), the
-    goal rate, clearance percentiles [m], the largest deviation [sigma], an energy audit and
+    goal rate, clearance percentiles (m in --json and the session, shown in mm), the
+    largest deviation [sigma], an energy audit and
     where dk/dt breaks the Kronander-Billard stability condition. Stored under /checks with
     its settings (reference included: rlfd assist counts a check only for its reference).
     Exit 0 when it passes, 8 when the model fails.
