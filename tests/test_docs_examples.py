@@ -4,10 +4,10 @@ docs/ runs as written, and their exit codes and units are the code's.
 Examples are the fenced blocks whose info string holds the word ``example`` (```` ```sh
 example ````; GitHub still highlights them as sh). They are read from the markdown here, so
 a doc edit is tested as it is written. Each block runs in a fresh folder holding *copies* of
-profiles/ and sample_data/ (so the tracked files cannot change, and that is checked), one
-command after another, in-process (``conftest.run_cli``) except a background ``&`` command,
-which gets its own process. The blocks use a small shell subset, and anything else fails
-the test rather than being skipped:
+profiles/, sample_data/ and docs/examples/ (so the tracked files cannot change, and that is
+checked), one command after another, in-process (``conftest.run_cli``) except a
+background ``&`` command, which gets its own process. The blocks use a small shell subset,
+and anything else fails the test rather than being skipped:
 
 - ``NAME=value`` and ``$NAME``/``${NAME}``; ``for X in a b c; do`` ... ``done``;
 - ``cp SRC DST`` and ``mkdir -p DIR``; ``cmd1 && cmd2``; a trailing ``\\`` continues a line;
@@ -36,6 +36,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DOCS = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 #: Steps of the set-up block that install or test rather than use rlfd (run by .ci/run).
 SETUP_STEPS = ("python3 -m venv ", ". .venv/bin/activate", "pip install ", "pytest")
+#: The tracked folders the examples read (copied into each block's folder).
+EXAMPLE_FILES = ("profiles", "sample_data", "docs/examples")
 #: Shell syntax the examples may not use (each would be a word of its own).
 OPERATORS = {"|", ";", "<", ">", ">>", "2>", "&>", "||"}
 
@@ -196,7 +198,7 @@ class Shell:
 
 def tracked_snapshot() -> dict[str, str]:
     out = {}
-    for folder in ("sample_data", "profiles"):
+    for folder in EXAMPLE_FILES:
         for path in sorted((ROOT / folder).rglob("*")):
             if path.is_file():
                 out[str(path.relative_to(ROOT))] = hashlib.sha256(path.read_bytes()).hexdigest()
@@ -222,7 +224,7 @@ def _params():
 # -- every example runs ----------------------------------------------------------------------------
 @pytest.mark.parametrize("block", _params())
 def test_the_example_block_runs_as_written(block, tmp_path):
-    for folder in ("profiles", "sample_data"):
+    for folder in EXAMPLE_FILES:
         shutil.copytree(ROOT / folder, tmp_path / folder)
     before = tracked_snapshot()
     shell = Shell(tmp_path, block)

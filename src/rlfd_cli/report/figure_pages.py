@@ -149,26 +149,54 @@ def _median_by(runs: list[RunRecord], metric: dict[str, float | None]) -> int | 
     return median_index([metric.get(r.name) for r in runs])
 
 
+#: Fig. 9 draws at most this many runs' paths, forces and velocities (spread over the runs
+#: by RMS deviation, the median among them): more lines add nothing a reader can see, and
+#: cost memory and time in proportion (1000 runs at 1500 points each held 1.2 GB).
+MAX_DRAWN_RUNS = 40
+
+
+def runs_to_draw(rms: list[float | None], cap: int = MAX_DRAWN_RUNS) -> list[int]:
+    """Indices (ascending) of at most ``cap`` runs to draw out of ``len(rms)``: evenly
+    spaced in the order of RMS deviation (``rms``, m; None or not finite last), so the
+    least and the most deviating are drawn, and the median run (median_index) always."""
+    n = len(rms)
+    if n <= cap:
+        return list(range(n))
+    order = sorted(range(n), key=lambda i: (rms[i] is None or not np.isfinite(rms[i]),
+                                            rms[i] if rms[i] is not None else 0.0))
+    picked = {order[round(k)] for k in np.linspace(0, n - 1, cap - 1)}
+    median = median_index(rms)
+    picked.add(order[(n - 1) // 2] if median is None else median)
+    return sorted(picked)
+
+
 def assisted_page(data: ReportData, runs: list[RunRecord],
                   rms: dict[str, float | None]) -> plt.Figure:
     """Fig. 9: paths (many runs in one style, the median by RMS deviation marked), normal
-    force and normal velocity. ``rms`` maps run name to its RMS deviation (m)."""
+    force and normal velocity. ``rms`` maps run name to its RMS deviation (m). At most
+    MAX_DRAWN_RUNS runs are drawn (runs_to_draw); every run's collisions are marked."""
     schedule = data.model.schedule
     fig = plt.figure(figsize=PAGE)
     fig.suptitle(f"Fig. 9 - Assisted runs ({len(runs)}): paths, normal force and normal "
                  "velocity", fontsize=13, weight="bold")
-    median = _median_by(runs, rms)
+    collisions = ([r.arrays["collision_points"] for r in runs]
+                  if all("collision_points" in r.arrays for r in runs) else None)
+    total = len(runs)
+    overall = _median_by(runs, rms)  # the median of all runs, drawn whatever is left out
+    median_name = None if overall is None else runs[overall].name
+    runs = [runs[i] for i in runs_to_draw([rms.get(r.name) for r in runs])]
+    median = next((i for i, r in enumerate(runs) if r.name == median_name), None)
     labels = [f"{r.name} ({'success' if r.attrs.get('success') else 'failed'})" for r in runs]
-    styles = run_styles(labels, median)
+    styles = run_styles(labels, median, total)
     ax = fig.add_axes((0.05, 0.24, 0.36, 0.64))
     handles = plot_paths(ax, [r.arrays["position"] for r in runs], styles, data.task,
-                         "(a) Assisted paths", mean=schedule.mu,
-                         collisions=[r.arrays["collision_points"] for r in runs]
-                         if all("collision_points" in r.arrays for r in runs) else None)
+                         "(a) Assisted paths", mean=schedule.mu, collisions=collisions)
     _legend_below(ax, handles)
     if median is not None and len(runs) >= 7:
+        drawn = ("" if len(runs) == total else f" Drawn: {len(runs)} of {total} runs, "
+                 "spread from the least to the most deviating; collisions of all runs.")
         fig.text(0.05, 0.035, f"Median run: the run with the median RMS deviation from the "
-                 f"mean path ({rms[runs[median].name] * MM:.1f} mm).", fontsize=8)
+                 f"mean path ({rms[runs[median].name] * MM:.1f} mm).{drawn}", fontsize=8)
     ax_f = fig.add_axes((0.50, 0.61, 0.46, 0.27))
     ax_v = fig.add_axes((0.50, 0.26, 0.46, 0.27), sharex=ax_f)
     measured = []  # (t, F_N, v_N) at full rate, for the caption's numbers

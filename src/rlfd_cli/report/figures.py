@@ -206,18 +206,21 @@ class PathStyle:
     zorder: float = 4
 
 
-def run_styles(labels: Sequence[str], median: int | None = None) -> list[PathStyle]:
+def run_styles(labels: Sequence[str], median: int | None = None,
+               total: int | None = None) -> list[PathStyle]:
     """Distinct colours for a few paths; for many, one thin grey style and the median
-    (index ``median``) in blue, so a figure of 20 runs stays readable."""
+    (index ``median``) in blue, so a figure of 20 runs stays readable. ``total``: the runs
+    these ``labels`` were drawn from, when only some are drawn."""
     n = len(labels)
     if n < MANY_RUNS or median is None:
         return [PathStyle(lab, RUN_COLOURS[i % len(RUN_COLOURS)]) for i, lab in
                 enumerate(labels)]
-    styles = [PathStyle(f"all {n} runs" if i == 0 else None, "0.55", lw=0.7, alpha=0.7,
+    grey = f"all {n} runs" if total in (None, n) else f"{n} of {total} runs"
+    styles = [PathStyle(grey if i == 0 else None, "0.55", lw=0.7, alpha=0.7,
                         zorder=3) for i in range(n)]
     styles[median] = PathStyle(f"median run: {labels[median]}", "tab:blue", lw=2.0, zorder=5)
     if median == 0:
-        styles[1] = PathStyle(f"all {n} runs", "0.55", lw=0.7, alpha=0.7, zorder=3)
+        styles[1] = PathStyle(grey, "0.55", lw=0.7, alpha=0.7, zorder=3)
     return styles
 
 
@@ -340,7 +343,8 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
     if task is not None:
         plot_task(ax, task)
     left, right = band_edges(schedule, n_std)
-    outline = np.vstack([left, right[::-1]]) * MM
+    thin_left, thin_right = thin(left, right)  # a 1 kHz outline costs seconds in matplotlib
+    outline = np.vstack([thin_left, thin_right[::-1]]) * MM
     band = ax.fill(outline[:, 0], outline[:, 1], color=BAND_COLOUR, alpha=0.25, lw=0,
                    label=f"{n_std:g}σ band across the path", zorder=2)[0]
     step = max(1, round(ellipses_every / schedule.dt))

@@ -130,25 +130,37 @@ def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: 
                rows: list[list[str]], widths: list[float], font: float = 8.0,
                row_height: float = ROW_HEIGHT, first_column_left: bool = False) -> float:
     """Draw a table whose top-left corner is at (left, top) in figure fraction; returns its
-    bottom."""
+    bottom. ``widths``: each column's share of ``width``. Drawn as one grid of lines, a
+    grey header band and one text per cell (matplotlib's Table measures every cell's text
+    again on each draw, a fifth of a report's PDF time)."""
+    from matplotlib.collections import LineCollection
+
     height = row_height * (len(rows) + HEADER_ROWS)
     ax = fig.add_axes((left, top - height, width, height))
     ax.axis("off")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
     if not rows:
         ax.text(0, 1, "none", va="top", fontsize=font)
         return top - height
-    table = ax.table(cellText=rows, colLabels=columns, cellLoc="center", colWidths=widths,
-                     bbox=(0, 0, 1, 1))
-    table.auto_set_font_size(False)
-    table.set_fontsize(font)
     unit = 1.0 / (len(rows) + HEADER_ROWS)
-    for (row, col), cell in table.get_celld().items():
-        cell.set_edgecolor("0.75")
-        cell.set_height(unit * (HEADER_ROWS if row == 0 else 1.0))
-        if row == 0:
-            cell.set_facecolor("0.9")
-            cell.set_text_props(weight="bold")
-        elif col == 0 and first_column_left:
-            cell.set_text_props(ha="left")
-            cell.PAD = 0.02
+    header = HEADER_ROWS * unit
+    total = float(sum(widths))
+    edges = np.concatenate([[0.0], np.cumsum(widths) / total])
+    ys = [1.0, 1.0 - header, *(1.0 - header - unit * np.arange(1, len(rows) + 1))]
+    ax.add_patch(plt.Rectangle((0, 1 - header), 1, header, facecolor="0.9", lw=0,
+                               zorder=0))
+    grid = [[(0, y), (1, y)] for y in ys] + [[(x, 0), (x, 1)] for x in edges]
+    ax.add_collection(LineCollection(grid, colors="0.75", linewidths=0.8, zorder=1))
+    pad = 0.02 * (edges[1] - edges[0])
+    for col, label in enumerate(columns):
+        ax.text((edges[col] + edges[col + 1]) / 2, 1 - header / 2, label, ha="center",
+                va="center", fontsize=font, weight="bold", zorder=2)
+    for i, row in enumerate(rows):
+        y = 1 - header - unit * (i + 0.5)
+        for col, cell in enumerate(row):
+            at_left = col == 0 and first_column_left
+            x = edges[col] + pad if at_left else (edges[col] + edges[col + 1]) / 2
+            ax.text(x, y, cell, ha="left" if at_left else "center", va="center",
+                    fontsize=font, zorder=2)
     return top - height
