@@ -64,3 +64,52 @@ def test_the_table_draws_every_cell_as_text_at_its_column(tmp_path):
     plt.close(fig)
     text = pdf_text(path)
     assert "demo_001" in text and "Final [mm]" in text
+
+
+# -- where the data came from: runs over the robot link are not "always simulated" -------------
+def _trial(source: str, **attrs):
+    from rlfd_cli.files.session import TrialRecord
+
+    return TrialRecord("demo_001", "demonstrations", np.zeros(2), np.zeros((2, 2)), None,
+                       {"source": source, **attrs})
+
+
+def _run(**attrs):
+    from rlfd_cli.files.session import RunRecord
+
+    return RunRecord("run_001", {}, attrs)
+
+
+def test_runs_over_the_robot_link_count_as_measured_and_name_the_link():
+    from rlfd_cli.workflow.conditions import data_origin
+
+    link = "udp://127.0.0.1:9870"
+    origin = data_origin([_trial("simulator:therapist-patient")],
+                         [_run(backend=link), _run()])
+    assert (origin["simulated"], origin["measured_runs"], origin["simulated_runs"]) == (
+        False, 1, 1)
+    text = origin["statement"]
+    assert text.startswith("Mixed data: 1 run(s) over the robot link (measured); 1 trial(s) "
+                           "SIMULATED; 1 run(s) SIMULATED")
+    assert "all 1 run" not in text and f"Robot link: {link}" in text
+    assert "robot-emulator" in text  # what answered the link is not known
+
+
+def test_trials_recorded_over_the_link_are_measured_not_imported():
+    from rlfd_cli.workflow.conditions import data_origin
+
+    link = "udp://10.0.0.2:9870"
+    origin = data_origin([_trial("simulator:therapist-patient", backend=link),
+                          _trial("csv:a.csv")], [])
+    assert origin["simulated"] is False and origin["measured_trials"] == 2
+    assert origin["statement"] == (
+        "Measured data: 1 trial(s) imported from recordings (measured); 1 trial(s) recorded "
+        f"over the robot link (measured). Robot link: {link} (a robot, or rlfd "
+        "robot-emulator: rlfd cannot tell which answered).")
+
+
+def test_all_simulated_says_so():
+    from rlfd_cli.workflow.conditions import data_origin
+
+    origin = data_origin([_trial("simulator:therapist-patient")], [_run()])
+    assert origin["simulated"] is True and "no person was measured" in origin["statement"]

@@ -53,7 +53,7 @@ def short_origin(origin: dict[str, Any] | None) -> str:
         return SIMULATED_MARK
     if origin["measured_trials"] and not (origin["simulated_trials"] or
                                           origin["simulated_runs"]):
-        return "Measured data (imported recordings)"
+        return "Measured data (recordings or the robot link; no simulator)"
     return ("Measured trials, SIMULATED runs" if origin["simulated_runs"]
             else "Measured and SIMULATED trials")
 

@@ -2,9 +2,11 @@
 
 *Data origin.* A trial's ``source`` attribute says how it entered the session:
 ``simulator:...`` (``rlfd record --task``) or ``csv:<file>`` (``rlfd record --from-csv``, a
-measured recording). Assisted and worst-case runs are always simulated: rlfd has no
-hardware back end, so every run is the simulated robot with a simulated patient (or a
-constant force). A run that names another ``backend`` attribute is counted as measured.
+measured recording). A trial or run with a ``backend`` attribute other than ``simulator``
+was made over the robot link (``--robot udp://...``, docs/robot-link.md): it is counted as
+measured, on whatever answered the link (a robot, or ``rlfd robot-emulator``, which rlfd
+cannot tell apart). Every other run is the simulated robot with a simulated patient (or a
+constant force).
 
 *Conditions.* Runs are comparable only when they used the same model (``fit_id``) and the
 same safety settings (stiffness-rise limit, speed limit, force trip, and a tank, handle or
@@ -28,8 +30,17 @@ SIMULATED_BACKEND = "simulator"
 
 
 def is_simulated_trial(trial: TrialRecord) -> bool:
-    """True unless the trial was imported from a file (``source`` ``csv:...``)."""
-    return not str(trial.attrs.get("source", "")).startswith("csv:")
+    """True unless the trial was imported from a file (``source`` ``csv:...``) or recorded
+    over the robot link (a ``backend`` other than the simulator)."""
+    return (not str(trial.attrs.get("source", "")).startswith("csv:")
+            and str(trial.attrs.get("backend", SIMULATED_BACKEND)) == SIMULATED_BACKEND)
+
+
+def link_backends(records: Sequence[TrialRecord | RunRecord]) -> list[str]:
+    """The robot links (``backend`` attributes other than the simulator) ``records`` used."""
+    found = {str(r.attrs.get("backend")) for r in records
+             if str(r.attrs.get("backend", SIMULATED_BACKEND)) != SIMULATED_BACKEND}
+    return sorted(found)
 
 
 def is_simulated_run(run: RunRecord) -> bool:
@@ -45,18 +56,28 @@ def data_origin(trials: Sequence[TrialRecord], runs: Sequence[RunRecord]) -> dic
     if everything_simulated:
         text = ("SIMULATED DATA: every trial and run here comes from rlfd's simulator "
                 "(simulated therapist, patient and robot); no person was measured.")
-    elif sim_trials == 0 and sim_runs == 0:
-        text = "Measured data: every trial was imported from a recording."
     else:
+        links = link_backends([*trials, *runs])
+        over_link = sum(not is_simulated_trial(t) and not str(t.attrs.get("source", ""))
+                        .startswith("csv:") for t in trials)
+        imported = measured_trials - over_link
         parts = []
-        if measured_trials:
-            parts.append(f"{measured_trials} trial(s) imported from recordings (measured)")
+        if imported:
+            parts.append(f"{imported} trial(s) imported from recordings (measured)")
+        if over_link:
+            parts.append(f"{over_link} trial(s) recorded over the robot link (measured)")
+        if measured_runs:
+            parts.append(f"{measured_runs} run(s) over the robot link (measured)")
         if sim_trials:
             parts.append(f"{sim_trials} trial(s) SIMULATED")
         if sim_runs:
-            parts.append(f"all {sim_runs} assisted run(s) SIMULATED (simulated robot and "
-                         "patient)")
-        text = "Mixed data: " + "; ".join(parts) + "."
+            every = "all " if not measured_runs else ""
+            parts.append(f"{every}{sim_runs} run(s) SIMULATED (simulated robot and patient)")
+        head = "Measured data" if not (sim_trials or sim_runs) else "Mixed data"
+        text = head + ": " + "; ".join(parts) + "."
+        if links:
+            text += (f" Robot link: {', '.join(links)} (a robot, or rlfd robot-emulator: "
+                     "rlfd cannot tell which answered).")
     return {"simulated": everything_simulated, "simulated_trials": sim_trials,
             "measured_trials": measured_trials, "simulated_runs": sim_runs,
             "measured_runs": measured_runs, "statement": text}
