@@ -71,3 +71,29 @@ def test_record_gives_the_same_trials_whatever_the_session_held(tmp_path: Path) 
                     "--seed", "8")
     assert again.returncode == 0, again.stderr
     assert "--seed 8 already" in again.stderr
+
+
+def _noise_of_practise(path: Path, first: int) -> list[tuple[int, np.ndarray]]:
+    with h5py.File(path, "r") as h5:
+        group = h5["assistance"]
+        names = sorted(group)[first:]
+        return [(int(group[n].attrs["run_index"]), group[n]["position"][()]) for n in names]
+
+
+def test_practise_numbers_its_runs_within_the_command(tmp_path: Path) -> None:
+    """Run k of ``practise --seed S`` draws from [S, k] whatever the session held: its
+    run_index is k (the learning patient's state still carries over, so the paths differ,
+    but the first run of a fresh and of a used session, same state, are the same)."""
+    fresh, used = tmp_path / "fresh.h5", tmp_path / "used.h5"
+    shutil.copy(SAMPLE_SESSION, fresh)
+    shutil.copy(SAMPLE_SESSION, used)
+    done = run_cli("assist", "--unchecked", used, "--trials", "2", "--seed", "3")
+    assert done.returncode in (0, 9), done.stderr
+    counts = {p: len(_runs(p)) for p in (fresh, used)}
+    for path in (fresh, used):
+        done = run_cli("practise", "--unchecked", path, "--trials", "2", "--probes", "0",
+                       "--seed", "4")
+        assert done.returncode in (0, 9), done.stderr
+    a, b = _noise_of_practise(fresh, counts[fresh]), _noise_of_practise(used, counts[used])
+    assert [k for k, _ in a] == [k for k, _ in b] == [0, 1]
+    np.testing.assert_array_equal(a[0][1], b[0][1])  # same state, same draws: same run

@@ -96,8 +96,6 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
             task = task_from_text(task_text, f"{session}:/task/yaml")
             stored = latest_state(reader.h5, str(session))
             session_id = str(reader.attrs.get("session_id"))
-            first_run = len(reader.run_names())
-            first_probe = len(reader.trial_names(UNASSISTED))
             schedule = model.schedule
             limits_of = gate.session_limits(reader, model)  # /profile, the model agreeing
             decision = gate.decide(
@@ -133,7 +131,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
         reference = schedule.mu[np.minimum(np.arange(n), schedule.t.shape[0] - 1)]
         runs, probe_trials = [], []
         for i in range(trials):
-            index = first_run + i
+            index = i  # within this command (README, "Seeds"), not the session's count
             pos, vel, shake, noise, style = _draw(task, state, run_rng(seed, index), t, params)
             log = practise_assisted(table, limits, table.k_t[:, None], table.k_n[:, None],
                                     pos[:, None], vel[:, None], shake[:, None],
@@ -162,7 +160,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 "reference": reference_attrs(table.phase), **outcome}))
             state = _learn(state, learning, t, pos, log.position, reference, session_id)
         for q in range(probes):
-            rng = np.random.default_rng([int(seed), first_probe + q, 1])
+            rng = np.random.default_rng([int(seed), q, 1])  # probe q of this command
             pos, vel, shake, noise, style = _draw(task, state, rng, t, params)
             log = practise_alone(task.start, pos[:, None], vel[:, None], shake[:, None],
                                  (noise[0][:, None], noise[1][:, None]),
@@ -171,7 +169,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
             outcome = outcome_attrs(evaluate_path(log.position, task))
             probe_trials.append((log, {
                 "source": "simulator:learning-patient-alone", "kind": "unassisted",
-                "seed": seed, "run_index": first_probe + q, "task_id": task.task_id,
+                "seed": seed, "run_index": q, "task_id": task.task_id,
                 "person": {"model": "learning-patient", "effort": state.effort,
                            "tremor_amplitude": state.tremor_amplitude},
                 "robot": params.as_attrs(), **outcome}))
