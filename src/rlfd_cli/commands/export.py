@@ -9,17 +9,6 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
-from rlfd_cli.errors import InputError, StorageError
-
-
-def export_file_name(kind: str, name: str) -> str:
-    """``<name>.csv``; a version-1 trial name (``trial_<n>``, the same in both kinds) gets
-    its kind as a prefix, so exports of different kinds never clash."""
-    from rlfd_cli.files.session import LEGACY_TRIAL_STEM, TRIAL_STEMS
-
-    if name.startswith(f"{LEGACY_TRIAL_STEM}_") and kind in TRIAL_STEMS:
-        return f"{TRIAL_STEMS[kind]}-{name}.csv"
-    return f"{name}.csv"
 
 
 def export(
@@ -50,8 +39,14 @@ def export(
             "demonstrations: t, the handle position and the patient's measured force.",
         ),
     ] = False,
+    measures: Annotated[
+        bool,
+        typer.Option("--measures", help="Also write measures-<kind>.csv: each file's reaching "
+                     "measures (SI units, as rlfd report computes them)."),
+    ] = False,
     json_output: Annotated[
-        bool, typer.Option("--json", help="Print the files written as JSON.")
+        bool, typer.Option("--json", help="Print the files written as JSON (each with its "
+                           "reaching measures, SI).")
     ] = False,
 ) -> None:
     """Write SESSION's trials (or runs) as CSV files.
@@ -63,48 +58,21 @@ def export(
     can go into one folder: in a version-1 session, whose trials are all trial_<n>, the
     files are demo-trial_001.csv and alone-trial_001.csv. Existing files are never
     overwritten; an export that fails midway (disk full, Ctrl-C) leaves none of its files.
-    """
-    from rlfd_cli.files.atomic import write_atomic
-    from rlfd_cli.files.csv_trials import trial_csv_text
-    from rlfd_cli.files.identity import check_outputs
-    from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, read_session
 
-    if unassisted and assisted:
-        raise InputError("give at most one of --unassisted and --assisted")
-    kind = "assisted" if assisted else UNASSISTED if unassisted else DEMONSTRATIONS
-    with read_session(session) as reader:
-        if assisted:
-            items = [(run.name, run.arrays["t"], run.arrays["position"], run.arrays["force"],
-                      run.attrs.get("mode")) for run in (reader.run(n)
-                                                          for n in reader.run_names())]
-        else:
-            items = [(t.name, t.t, t.position, t.force, None) for t in reader.trials(kind)]
-    if not items:
-        what = "assisted runs" if assisted else f"{kind} trials"
-        raise InputError(f"no {what} to export", path=session)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create the folder: {exc.strerror}", path=out) from None
-    targets = [out / export_file_name(kind, name) for name, *_ in items]
-    existing = [str(p) for p in targets if p.exists()]
-    if existing:
-        raise InputError(f"would overwrite {existing[0]}; choose an empty folder", path=out)
-    check_outputs(targets, [session])
-    written = []
-    done: list[Path] = []
-    try:  # all the files or none: a failure midway (disk full, Ctrl-C) removes those made
-        for (name, t, position, force, mode), target in zip(items, targets, strict=True):
-            write_atomic(target, trial_csv_text(t, position, force).encode())
-            done.append(target)
-            written.append({"file": str(target), "name": name, "kind": kind, "mode": mode,
-                            "n_samples": int(t.shape[0]), "has_force": force is not None})
-    except BaseException:
-        for target in done:
-            target.unlink(missing_ok=True)
-        raise
-    if not json_output:
-        for row in written:
-            console.out(f"{row['file']}: {row['n_samples']} samples ({row['name']})")
+    With --measures, measures-<kind>.csv beside them: one row per file with the standard
+    reaching measures (reaction time s, initial direction error rad, initial speed
+    ratio, speed maxima, peak speed m/s, movement time s, path-length ratio, SPARC,
+    LDLJ), as rlfd report computes them; an empty cell does not apply.
+    """
+    from rlfd_cli.workflow.exporting import export_session
+
+    doc = export_session(session, out, unassisted=unassisted, assisted=assisted,
+                         measures=measures)
     if json_output:
-        console.emit_json({"session": str(session), "kind": kind, "files": written})
+        console.emit_json(doc)
+        return
+    for row in doc["files"]:
+        console.out(f"{row['file']}: {row['n_samples']} samples ({row['name']})")
+    if doc["measures_file"]:
+        console.out(f"{doc['measures_file']}: reaching measures of the "
+                    f"{len(doc['files'])} file(s)")

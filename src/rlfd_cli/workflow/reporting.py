@@ -107,8 +107,12 @@ class ReportData:
                        layout_name=name)
 
 
-def _metrics(t: np.ndarray, position: np.ndarray, force: np.ndarray | None,
-             task: Task | None, model: StoredModel | None, k_t=None, k_n=None) -> dict:
+def movement_metrics(t: np.ndarray, position: np.ndarray, force: np.ndarray | None,
+                     task: Task | None, model: StoredModel | None, k_t=None,
+                     k_n=None) -> dict:
+    """Every metric of one trial or run (metrics.trajectory_metrics) as the report and
+    ``rlfd export`` compute it: from A to B of ``task`` (else its first and last sample),
+    against ``model``'s schedule when given; {} for fewer than 2 samples."""
     if t.shape[0] < 2:
         return {}
     start = np.asarray(task.start) if task else position[0]
@@ -126,14 +130,14 @@ def _trial_entry(trial: TrialRecord, task: Task | None, model: StoredModel | Non
     return {"name": trial.name, "source": trial.attrs.get("source"),
             "recorded_utc": trial.attrs.get("recorded_utc"),
             "seed": trial.attrs.get("seed"), "outcome": outcome,
-            "metrics": _metrics(trial.t, trial.position, trial.force, task, model)}
+            "metrics": movement_metrics(trial.t, trial.position, trial.force, task, model)}
 
 
 def _run_entry(run: RunRecord, task: Task | None, model: StoredModel | None) -> dict:
     a = run.arrays
     entry = {"name": run.name, **{k: run.attrs[k] for k in RUN_OUTCOME_KEYS if k in run.attrs}}
     entry["layout"] = run.attrs.get("layout")  # None: the session's /task
-    entry["metrics"] = _metrics(a["t"], a["position"], a["force"], task, model,
+    entry["metrics"] = movement_metrics(a["t"], a["position"], a["force"], task, model,
                                 a["k_t"], a["k_n"])
     return entry
 
