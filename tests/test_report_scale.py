@@ -113,3 +113,11 @@ def test_all_simulated_says_so():
 
     origin = data_origin([_trial("simulator:therapist-patient")], [_run()])
     assert origin["simulated"] is True and "no person was measured" in origin["statement"]
+
+
+def test_a_zero_limit_reads_none_allowed():
+    from rlfd_cli.report.verdict import allowed_phrase
+
+    assert allowed_phrase(0.0) == "none allowed"
+    assert allowed_phrase(0.01) == "allowed at most 1.0 %"
+    assert allowed_phrase(None) == "allowed at most -"

@@ -24,6 +24,7 @@ from rlfd_cli.files.session import SessionReader
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.report.figures import MM, plot_task
+from rlfd_cli.report.verdict import allowed_phrase
 from rlfd_cli.task.model import Task
 
 WORST_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
@@ -104,8 +105,8 @@ def check_lines(summary: dict[str, Any]) -> list[tuple[str, str]]:
                        "4 diagonals"),
              ("Collisions", f"{summary.get('collisions')} of {n} runs: probability "
                             f"{pct(summary.get('collision_probability'))} (95 % Wilson "
-                            f"interval {pct(lo)} to {pct(hi)}); allowed at most "
-                            f"{pct(summary.get('max_collision_probability'))}")]
+                            f"interval {pct(lo)} to {pct(hi)}); "
+                            f"{allowed_phrase(summary.get('max_collision_probability'))}")]
     per_gap = summary.get("per_gap") or {}
     if per_gap:
         lines.append(("Per gap", ", ".join(f"{g} {pct(p)}" for g, p in per_gap.items())))

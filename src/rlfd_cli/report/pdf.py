@@ -32,6 +32,7 @@ from rlfd_cli.report.tables import (
     comparison_table,
     draw_table,
     run_table,
+    wrapped_text,
 )
 from rlfd_cli.report.verdict import (
     distinguishing_labels,
@@ -74,14 +75,6 @@ def add_footers(pages: list[plt.Figure], origin_text: str, where: str) -> None:
                  color="0.2")
 
 
-def _wrapped(fig: plt.Figure, x: float, y: float, text: str, width: int, size: float,
-             step: float, **kwargs: Any) -> float:
-    for line in textwrap.wrap(text, width):
-        fig.text(x, y, line, fontsize=size, **kwargs)
-        y -= step
-    return y
-
-
 def _banner(fig: plt.Figure, y: float, head: str, colour: str, lines: list[str]) -> float:
     """The safety verdict: a framed block, its headline in ``colour``; returns its bottom."""
     wrapped = [w for line in lines for w in textwrap.wrap(line, 150)]
@@ -113,7 +106,7 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
     fig.text(0.04, y, "What the runs and trials did", fontsize=12, weight="bold")
     y -= 0.03
     for line in verdict_lines(doc):
-        y = _wrapped(fig, 0.05, y, "• " + line, 155, 9.5, 0.022)
+        y = wrapped_text(fig, 0.05, y, "• " + line, 155, 9.5, 0.022)
     y -= 0.008
     task = doc["task"]
     details = [
@@ -138,7 +131,7 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
     for c in doc.get("conditions") or []:
         details.append(f"Condition {c['id']} ({len(c['runs'])} runs): {c['label']}")
     for line in details:
-        y = _wrapped(fig, 0.04, y, line, 175, 8, 0.02, color="0.15")
+        y = wrapped_text(fig, 0.04, y, line, 175, 8, 0.02, color="0.15")
     columns, rows = comparison_table(doc)
     y -= 0.015
     pages = [fig]
@@ -168,7 +161,7 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
                             [0.27 / width] + [col_w] * (len(columns) - 1), font=7.5,
                             first_column_left=True, row_height=row_height)
         if doc["worst_case"]:
-            _wrapped(fig, 0.04, bottom - 0.018, "Worst case: the robot alone against a "
+            wrapped_text(fig, 0.04, bottom - 0.018, "Worst case: the robot alone against a "
                      "constant push of f_max; no wall collision is expected, reaching B is "
                      "not.", int(width * 200), 7, 0.016, color="0.3")
     ny = y
@@ -179,7 +172,7 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
     fig.text(x_notes, ny, "What the measures mean", fontsize=11, weight="bold")
     ny -= 0.028
     for note in notes:
-        ny = _wrapped(fig, x_notes, ny, note, chars, 7.5, 0.018) - 0.006
+        ny = wrapped_text(fig, x_notes, ny, note, chars, 7.5, 0.018) - 0.006
     return pages
 
 

@@ -1,10 +1,12 @@
-"""The report's tables: the rows (plain text with units) and drawing them on a page.
+"""The report's tables: the rows (plain text with units) and drawing them on a page, and
+the one wrapped-text drawer every text page uses (wrapped_text).
 
 Row heights are fixed fractions of the page, so nothing overlaps whatever the number of rows.
 """
 
 from __future__ import annotations
 
+import textwrap
 from typing import Any
 
 import matplotlib
@@ -164,3 +166,13 @@ def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: 
             ax.text(x, y, cell, ha="left" if at_left else "center", va="center",
                     fontsize=font, zorder=2)
     return top - height
+
+
+def wrapped_text(fig: plt.Figure, x: float, y: float, text: str, width: int, size: float,
+                 step: float, **kwargs: Any) -> float:
+    """``text`` wrapped at ``width`` characters, one line per ``step`` (figure fraction)
+    down from (x, y); returns the y below the last line."""
+    for line in textwrap.wrap(text, width):
+        fig.text(x, y, line, fontsize=size, **kwargs)
+        y -= step
+    return y

@@ -34,6 +34,12 @@ def _pct(p: Any) -> str:
     return f"{100 * p:.1f} %" if _finite(p) else "-"
 
 
+def allowed_phrase(limit: Any) -> str:
+    """The check's limit on the collision probability in words: "none allowed" for 0 (no
+    run may touch a wall), else "allowed at most 1.0 %"."""
+    return "none allowed" if _finite(limit) and limit == 0 else f"allowed at most {_pct(limit)}"
+
+
 def safety_verdict_lines(doc: dict[str, Any]) -> tuple[str, str, list[str]]:
     """(headline, colour, detail lines) of page 1's safety verdict: whether the current
     model passed rlfd check, on which layout, how many runs, the collision probability with
@@ -54,8 +60,8 @@ def safety_verdict_lines(doc: dict[str, Any]) -> tuple[str, str, list[str]]:
             f"On layout {v.get('layout') or 'of the session'}: {v.get('collisions')} of "
             f"{v.get('runs')} simulated runs (patients and pushes, seed {v.get('seed')}) "
             f"touched a wall: collision probability {_pct(v.get('collision_probability'))} "
-            f"(95 % Wilson interval {_pct(lo)} to {_pct(hi)}); allowed at most "
-            f"{_pct(v.get('max_collision_probability'))}.")
+            f"(95 % Wilson interval {_pct(lo)} to {_pct(hi)}); "
+            f"{allowed_phrase(v.get('max_collision_probability'))}.")
         lines.append(f"Settings: {settings_phrase(v.get('settings'))}.")
         others = [c for c in v.get("by_layout") or [] if c["check"] != v.get("check")]
         if others:

@@ -8,7 +8,6 @@ computed there; this module only words and draws them.
 
 from __future__ import annotations
 
-import textwrap
 from typing import Any
 
 import matplotlib
@@ -17,7 +16,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
 from rlfd_cli.report.figure_pages import PAGE
-from rlfd_cli.report.tables import HEADER_ROWS, draw_table, fmt
+from rlfd_cli.report.tables import HEADER_ROWS, draw_table, fmt, wrapped_text
 from rlfd_cli.report.verdict import local_time
 from rlfd_cli.workflow.history import REACHING
 
@@ -165,10 +164,10 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
         found = f"no earlier visit of this patient found ({progress['searched']})"
     if progress and progress.get("caution"):
         found += f"; note: {progress['caution']}"
-    y = _text(fig, 0.04, 0.925, found, 200, 8.5, 0.02, color="0.25")
+    y = wrapped_text(fig, 0.04, 0.925, found, 200, 8.5, 0.02, color="0.25")
     y -= 0.01
     for line in assistance_lines(doc):
-        y = _text(fig, 0.05, y, "• " + line, 175, 9, 0.022)
+        y = wrapped_text(fig, 0.05, y, "• " + line, 175, 9, 0.022)
     columns, rows, compared = reaching_table(doc)
     y -= 0.02
     fig.text(0.04, y, "Reaching measures (Kinarm visually guided reaching set), per run",
@@ -196,7 +195,7 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
                     "beyond the minimal detectable change MDC95 = 1.96 √(SEM₁² + SEM₂²), "
                     "SEM from the spread of the runs within each visit; smaller changes may "
                     "be measurement noise.")
-    _text(fig, 0.04, bottom - 0.02, explain, 125, 7, 0.016, color="0.25")
+    wrapped_text(fig, 0.04, bottom - 0.02, explain, 125, 7, 0.016, color="0.25")
     trend = (progress or {}).get("trend") or []
     x0 = 0.04 + width + 0.05
     if len(trend) >= 2:
@@ -206,20 +205,13 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
     fig.text(x0, ny, "Therapist's notes", fontsize=11, weight="bold")
     ny -= 0.028
     if not notes:
-        ny = _text(fig, x0, ny, 'None yet (add one with rlfd note SESSION "text").', 60,
+        ny = wrapped_text(fig, x0, ny, 'None yet (add one with rlfd note SESSION "text").', 60,
                    8.5, 0.02, color="0.3")
     for n in notes[-8:]:
-        ny = _text(fig, x0, ny, f"{local_time(n['utc'], seconds=False)}, {n['user']}:", 60,
+        ny = wrapped_text(fig, x0, ny, f"{local_time(n['utc'], seconds=False)}, {n['user']}:", 60,
                    8, 0.019, weight="bold")
-        ny = _text(fig, x0 + 0.01, ny, str(n["text"]), 58, 8, 0.019) - 0.006
+        ny = wrapped_text(fig, x0 + 0.01, ny, str(n["text"]), 58, 8, 0.019) - 0.006
         if ny < 0.07:
             break
     return fig
 
-
-def _text(fig: plt.Figure, x: float, y: float, text: str, width: int, size: float,
-          step: float, **kwargs: Any) -> float:
-    for line in textwrap.wrap(text, width):
-        fig.text(x, y, line, fontsize=size, **kwargs)
-        y -= step
-    return y
