@@ -1,0 +1,186 @@
+"""Movement metrics of one run: timing, path, deviation from the learnt mean, force,
+smoothness (SPARC, LDLJ) and assistance level. Pure numpy: no I/O, no plotting.
+
+Conventions, for every function:
+
+* ``t`` (n,) s, strictly increasing (not necessarily uniform); ``position`` (n, 2) m
+  (any (n, D) works); ``force`` (n, 2) N; ``speed`` (n,) m/s; stiffness (m,) N/m.
+* Velocity is ``np.gradient(position, t, axis=0)``: second-order central differences inside
+  (exact for motion at constant speed, also on a non-uniform grid) and second-order one-sided
+  differences at the two ends (first-order when there are only two samples); the speed is
+  its Euclidean norm. This module does not filter: smoothness metrics of raw, noisy data
+  measure the noise, so low-pass filter the data first (Balasubramanian et al. 2015).
+* A metric that does not exist for the input (no movement, start == goal, no force recorded)
+  is ``None``, never NaN or inf. Malformed input (wrong shapes, NaN, t not increasing)
+  raises ``ValueError``.
+
+Keys of :func:`trajectory_metrics` (flat dict of plain ``float`` or ``None``; the count
+``speed_maxima`` is an ``int``):
+
+``duration_s``
+    t[-1] - t[0] (s), the whole recording.
+``movement_time_s``
+    :func:`movement_time`: from the first to the last sample whose speed exceeds 5% of the
+    peak speed (s); None when the handle never moves.
+``path_length_m``
+    :func:`path_length`: length of the sampled polyline (m).
+``path_length_ratio``
+    :func:`path_length_ratio`: path length / |goal - start| (1 for a straight path; >= 1 for
+    a path from start to goal); None when start == goal.
+``rms_deviation_m``, ``max_deviation_m``
+    :func:`deviation_from_mean`: RMS and maximum Euclidean distance (m) between each sample
+    and the GMR mean mu at the same time; None without ``grid_t``/``mu``.
+``share_within_3sigma``
+    :func:`share_within_band` with n_std = 3: share (0..1) of samples whose Mahalanobis
+    distance to mu(t) under Sigma(t) is <= 3; None without ``sigma``.
+``peak_force_n``, ``mean_force_n``
+    :func:`force_stats`: maximum and sample mean of |F| (N); None without force.
+``peak_speed_m_per_s``
+    :func:`peak_speed`: maximum speed (m/s).
+``sparc``
+    :func:`sparc` (dimensionless, <= 0; closer to 0 is smoother) of the speed profile over
+    the movement (the samples counted by ``movement_time_s``), resampled to a uniform grid;
+    None when the handle never moves or the movement is too short to have a spectrum.
+``ldlj``
+    :func:`log_dimensionless_jerk` (dimensionless, speed-based; larger, i.e. less negative,
+    is smoother; -5.32 for minimum jerk) of the same movement segment; None when it does
+    not exist (fewer than 3 samples, no movement, zero jerk).
+``mean_k_t_n_per_m``, ``mean_k_n_n_per_m``
+    :func:`mean_stiffness`: sample mean of the applied tangential / normal stiffness (N/m),
+    the assistance level; None when not given.
+``reaction_time_s``, ``initial_direction_error_rad``, ``initial_distance_ratio``, \
+``initial_speed_ratio``, ``speed_maxima``
+    :func:`reaching_measures`: the Kinarm visually guided reaching measures that the
+    keys above do not already give (movement time, path-length ratio, peak speed); None
+    when the handle never moves.
+
+Success, collision and safety-event metrics live with the geometry and controller code.
+"""
+
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from rlfd_cli.metrics.core import (
+    MIN_DIMENSIONLESS_JERK,
+    MIN_MOVING_SPEED_M_PER_S,
+    MIN_STRAIGHT_DISTANCE_M,
+    SIGMA_ABS_FLOOR_M2,
+    SIGMA_REL_FLOOR,
+    Deviation,
+    FloatArray,
+    ForceStats,
+    MeanStiffness,
+    _moving_samples,
+    _points,
+    _times,
+    deviation_from_mean,
+    duration,
+    force_stats,
+    interpolate_covariance,
+    interpolate_mean,
+    mahalanobis_distance,
+    mean_stiffness,
+    movement_time,
+    path_length,
+    path_length_ratio,
+    peak_speed,
+    share_within_band,
+    speed_profile,
+)
+from rlfd_cli.metrics.reaching import (
+    EXTREMUM_FRACTION,
+    ONSET_FRACTION,
+    ReachingMeasures,
+    minimal_detectable_change,
+    reaching_measures,
+    speed_extrema,
+)
+from rlfd_cli.metrics.smoothness import _ldlj, log_dimensionless_jerk, sparc
+
+__all__ = [
+    "EXTREMUM_FRACTION", "MIN_DIMENSIONLESS_JERK", "MIN_MOVING_SPEED_M_PER_S",
+    "MIN_STRAIGHT_DISTANCE_M", "ONSET_FRACTION", "SIGMA_ABS_FLOOR_M2", "SIGMA_REL_FLOOR",
+    "Deviation", "ForceStats", "MeanStiffness", "ReachingMeasures", "deviation_from_mean",
+    "duration", "force_stats", "interpolate_covariance", "interpolate_mean",
+    "log_dimensionless_jerk", "mahalanobis_distance", "mean_stiffness",
+    "minimal_detectable_change", "movement_time", "path_length", "path_length_ratio",
+    "peak_speed", "reaching_measures", "share_within_band", "sparc", "speed_extrema",
+    "speed_profile", "trajectory_metrics",
+]
+
+
+def _uniform(t: FloatArray, v: FloatArray) -> tuple[FloatArray, float]:
+    """v (n,) resampled linearly onto n uniform samples over [t[0], t[-1]], and the rate in
+    Hz (a no-op up to rounding when t is already uniform). n >= 2."""
+    grid = np.linspace(t[0], t[-1], t.size)
+    return np.interp(grid, t, v), (t.size - 1) / float(t[-1] - t[0])
+
+
+def _smoothness(t: FloatArray, speed: FloatArray) -> tuple[float | None, float | None]:
+    """(SPARC, LDLJ) of the movement segment: samples from onset to end at 5% of peak."""
+    moving = _moving_samples(speed, 0.05, relative=True)
+    if moving.size < 2:
+        return None, None
+    part = slice(moving[0], moving[-1] + 1)
+    seg_t, seg_v = t[part], speed[part]
+    uniform_v, fs = _uniform(seg_t, seg_v)
+    # A segment reaching the first or last sample starts on a one-sided speed difference.
+    edge = 2 if moving[0] == 0 or moving[-1] == t.size - 1 else 1
+    return sparc(uniform_v, fs), _ldlj(seg_t, seg_v, edge)
+
+
+def trajectory_metrics(
+    t: ArrayLike,
+    position: ArrayLike,
+    force: ArrayLike | None = None,
+    *,
+    start: ArrayLike,
+    goal: ArrayLike,
+    grid_t: ArrayLike | None = None,
+    mu: ArrayLike | None = None,
+    sigma: ArrayLike | None = None,
+    k_t: ArrayLike | None = None,
+    k_n: ArrayLike | None = None,
+) -> dict[str, float | int | None]:
+    """All metrics of one run as a flat dict of float / None (keys: module docstring).
+
+    SPARC and LDLJ use the speed over the movement segment (first to last sample above 5%
+    of the peak speed, as in ``movement_time_s``); SPARC resamples it to a uniform grid of
+    the same number of samples. Deviation metrics need grid_t and mu, the band share also
+    sigma.
+
+    Args:
+        t: (n,) s. position: (n, D) m. force: (n', D) N or None. start, goal: (D,) m.
+        grid_t: (m,) s. mu: (m, D) m. sigma: (m, D, D) m^2. k_t, k_n: (m',) N/m or None.
+    """
+    t = _times(t)
+    x = _points(position, t.size)
+    if (mu is not None or sigma is not None) and (grid_t is None or mu is None):
+        raise ValueError("mu needs grid_t, and sigma needs grid_t and mu")
+    speed = speed_profile(t, x)
+    sparc_value, ldlj_value = _smoothness(t, speed)
+    deviation = None if mu is None else deviation_from_mean(t, x, grid_t, mu)
+    share = None if sigma is None else share_within_band(t, x, grid_t, mu, sigma, 3.0)
+    forces = force_stats(force)
+    stiffness = mean_stiffness(k_t, k_n)
+    reach = reaching_measures(t, x, goal)
+    return {
+        "duration_s": duration(t),
+        "movement_time_s": movement_time(t, x),
+        "path_length_m": path_length(x),
+        "path_length_ratio": path_length_ratio(x, start, goal),
+        "rms_deviation_m": None if deviation is None else deviation.rms_m,
+        "max_deviation_m": None if deviation is None else deviation.max_m,
+        "share_within_3sigma": share,
+        "peak_force_n": forces.peak_n,
+        "mean_force_n": forces.mean_n,
+        "peak_speed_m_per_s": float(np.max(speed)),
+        "sparc": sparc_value,
+        "ldlj": ldlj_value,
+        "mean_k_t_n_per_m": stiffness.k_t_n_per_m,
+        "mean_k_n_n_per_m": stiffness.k_n_n_per_m,
+        **(dict.fromkeys(ReachingMeasures._fields) if reach is None else reach._asdict()),
+    }
