@@ -162,8 +162,11 @@ def trajectory_metrics(
         raise ValueError("mu needs grid_t, and sigma needs grid_t and mu")
     speed = speed_profile(t, x)
     sparc_value, ldlj_value = _smoothness(t, speed)
-    deviation = None if mu is None else deviation_from_mean(t, x, grid_t, mu)
-    share = None if sigma is None else share_within_band(t, x, grid_t, mu, sigma, 3.0)
+    deviation = share = None
+    if mu is not None and grid_t is not None:  # (checked above: mu and sigma need grid_t)
+        deviation = deviation_from_mean(t, x, grid_t, mu)
+        if sigma is not None:
+            share = share_within_band(t, x, grid_t, mu, sigma, 3.0)
     forces = force_stats(force)
     stiffness = mean_stiffness(k_t, k_n)
     reach = reaching_measures(t, x, goal)

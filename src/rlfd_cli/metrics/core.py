@@ -118,7 +118,8 @@ def peak_speed(t: ArrayLike, position: ArrayLike) -> float:
     return float(np.max(speed_profile(t, position)))
 
 
-def _moving_samples(speed: FloatArray, speed_threshold: float, relative: bool) -> FloatArray:
+def _moving_samples(speed: FloatArray, speed_threshold: float,
+                    relative: bool) -> NDArray[np.intp]:
     """Indices of samples whose speed exceeds the threshold and MIN_MOVING_SPEED_M_PER_S
     (empty when none does)."""
     if speed_threshold < 0.0 or not math.isfinite(speed_threshold):

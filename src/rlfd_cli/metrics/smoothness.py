@@ -143,6 +143,7 @@ def log_dimensionless_jerk(
         raise ValueError("give exactly one of speed or position")
     if position is not None:
         return _ldlj(t, speed_profile(t, position), edge=2)
+    assert speed is not None  # exactly one of the two was given
     return _ldlj(t, _vector(speed, t.size), edge=1)
 
 
