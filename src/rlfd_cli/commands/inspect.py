@@ -54,7 +54,7 @@ def inspect(
             doc["verify"] = {"ok": True, "datasets_checked": checked, "problems": []}
         figures: list[str] = []
         if plot is not None:
-            from rlfd_cli.report.figures import write_session_figures
+            from rlfd_cli.report.inspect_figures import write_session_figures
 
             figures = [str(p) for p in write_session_figures(reader, plot)]
             doc["figures"] = figures

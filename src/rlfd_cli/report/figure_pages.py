@@ -17,19 +17,21 @@ from rlfd_cli.files.session import RunRecord
 from rlfd_cli.report.figures import (
     MM,
     PathStyle,
-    corners,
-    gap_times,
-    mark_gap_times,
     median_index,
-    normal_components,
     plot_demonstrations,
     plot_gmr_band,
     plot_paths,
-    plot_sigma_and_stiffness,
     run_styles,
-    slow_peak,
     task_legend_handles,
     thin,
+)
+from rlfd_cli.report.schedule_figures import (
+    corners,
+    gap_times,
+    mark_gap_times,
+    normal_components,
+    plot_sigma_and_stiffness,
+    slow_peak,
 )
 from rlfd_cli.workflow.reporting import ReportData
 

@@ -1,0 +1,182 @@
+"""Fig. 8b-c of the session report: sigma and the stiffness over time, the mean path's
+corners and slow stretches, the times the mean passes each gap, and (Fig. 9b-c) the
+normal components of force and velocity. Conventions: report.figures."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import matplotlib
+
+matplotlib.use("Agg")
+import numpy as np
+from matplotlib.axes import Axes
+
+from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.report.figures import (
+    CORNER_RATE,
+    CORNER_TURN_DEG,
+    MM,
+    SIGMA_COLOUR,
+    STIFFNESS_COLOUR,
+    WALL_COLOUR,
+    thin,
+)
+from rlfd_cli.task.model import Task
+
+
+# -- Fig. 8b-c: sigma and stiffness -----------------------------------------------------------
+@dataclass(frozen=True)
+class Corner:
+    """A span of time where the mean path turns by ``turn_deg`` degrees."""
+
+    start_s: float
+    end_s: float
+    turn_deg: float
+
+
+def corners(schedule: Schedule) -> list[Corner]:
+    """Spans where the GMR mean's heading changes faster than CORNER_RATE and by at least
+    CORNER_TURN_DEG in total, while it moves (heading is meaningless at rest)."""
+    t = schedule.t
+    if t.shape[0] < 3:
+        return []
+    heading = np.unwrap(schedule.theta)
+    rate = np.abs(np.gradient(heading, t))
+    speed = np.linalg.norm(np.gradient(schedule.mu, t, axis=0), axis=1)
+    turning = (rate > CORNER_RATE) & (speed > 0.1 * speed.max())
+    edges = np.flatnonzero(np.diff(np.r_[0, turning.astype(int), 0]))
+    found = []
+    for a, b in zip(edges[::2], edges[1::2], strict=True):
+        turn = float(np.degrees(abs(heading[b - 1] - heading[a])))
+        if turn >= CORNER_TURN_DEG:
+            found.append(Corner(float(t[a]), float(t[b - 1]), turn))
+    return found
+
+
+@dataclass(frozen=True)
+class SlowPeak:
+    """The highest tangential stiffness while the GMR mean (nearly) stands still."""
+
+    t_s: float
+    k_n_per_m: float
+    speed_m_per_s: float
+
+
+def slow_peak(schedule: Schedule, slow: float = 0.15, high: float = 1.5) -> SlowPeak | None:
+    """Where k_t peaks while the mean moves at under ``slow`` of its peak speed, if that
+    peak is above ``high`` times the median k_t (e.g. arriving at B, where every
+    demonstration ends and the spread along the path vanishes); else None."""
+    t = schedule.t
+    if t.shape[0] < 3:
+        return None
+    speed = np.linalg.norm(np.gradient(schedule.mu, t, axis=0), axis=1)
+    still = np.flatnonzero(speed < slow * speed.max())
+    if still.size == 0:
+        return None
+    i = int(still[np.argmax(schedule.k_t[still])])
+    if schedule.k_t[i] <= high * float(np.median(schedule.k_t)):
+        return None
+    return SlowPeak(float(t[i]), float(schedule.k_t[i]), float(speed[i]))
+
+
+def mark_corners(ax: Axes, spans: Sequence[Corner], label: bool) -> None:
+    """Shade each corner's span; its label is raised above the previous one's when the
+    two would touch (labels of corners close in time never overprint)."""
+    if not spans:
+        return
+    width = max(c.end_s for c in spans) - min(c.start_s for c in spans)
+    room = max(0.08 * max(ax.get_xlim()[1] - ax.get_xlim()[0], width), 1e-9)
+    last, level = -np.inf, 0
+    for c in spans:
+        ax.axvspan(c.start_s, c.end_s, color="0.85", zorder=0)
+        if label:
+            middle = (c.start_s + c.end_s) / 2
+            level = level + 1 if middle - last < room else 0
+            last = middle
+            ax.text(middle, 0.03 + 0.13 * level, f"corner\n{c.turn_deg:.0f}°",
+                    transform=ax.get_xaxis_transform(), fontsize=7, ha="center",
+                    va="bottom", color="0.3")
+
+
+def plot_sigma(ax: Axes, schedule: Schedule, axis: str) -> None:
+    """sigma_axis (mm) over time: how much the demonstrations varied (Fig. 8b/c, top)."""
+    sigma = getattr(schedule, f"sigma_{axis}") * MM
+    t, sigma = thin(schedule.t, sigma)
+    ax.plot(t, sigma, color=SIGMA_COLOUR, lw=1.5, label=f"σ_{axis}")
+    ax.set_ylabel(f"σ_{axis} [mm]")
+    ax.set_ylim(0, max(float(sigma.max()) * 1.15, 1e-3))
+    ax.grid(True, alpha=0.3)
+
+
+def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
+                   applied: Sequence[dict] = ()) -> None:
+    """k_axis (N/m) over time with the k_max cap (Fig. 8b/c, bottom), and the stiffness the
+    runs applied (``applied``: entries of ReportData.applied) where it differs from the
+    learnt one (the rise limit raises it early, a floor raises it near walls); the cap is
+    named in the legend, not on the curve."""
+    k = getattr(schedule, f"k_{axis}")
+    t, k = thin(schedule.t, k)
+    ax.plot(t, k, color=STIFFNESS_COLOUR, lw=1.5,
+            label=f"k_{axis} learnt = min(f_max / 3σ_{axis}, k_max)")
+    styles = ("--", "-.", ":")
+    for i, entry in enumerate(applied):
+        k_run = entry[f"k_{axis}"]
+        learnt = np.interp(entry["t"], schedule.t, getattr(schedule, f"k_{axis}"))
+        if np.max(np.abs(k_run - learnt)) < 1.0:  # N/m: the runs applied the learnt one
+            continue
+        how = [f"rise limit {entry['rise_limit']:g} N/m/s"] if entry["rise_limit"] else []
+        if entry.get("floor_factor"):
+            how.append(f"floor {entry['floor_factor']:g}")
+        ax.plot(entry["t"], k_run, styles[i % len(styles)], color="black", lw=1.0,
+                label=f"k_{axis} applied in the runs ({', '.join(how) or 'safety layer'})")
+    ax.axhline(schedule.k_max, color=STIFFNESS_COLOUR, ls=":", lw=1,
+               label=f"k_max = {schedule.k_max:g} N/m")
+    ax.set_ylabel(f"k_{axis} [N/m]")
+    ax.set_ylim(0, schedule.k_max * 1.45)
+    ax.set_xlabel("time [s]")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize=6.5, framealpha=0.9)
+
+
+def plot_sigma_and_stiffness(top: Axes, bottom: Axes, schedule: Schedule, axis: str,
+                             title: str, applied: Sequence[dict] = ()) -> None:
+    """Fig. 8b (axis "t") or 8c ("n"): sigma on ``top``, stiffness (learnt and applied) on
+    ``bottom``, corners shaded on both."""
+    plot_sigma(top, schedule, axis)
+    plot_stiffness(bottom, schedule, axis, applied)
+    spans = corners(schedule)
+    mark_corners(top, spans, label=False)
+    mark_corners(bottom, spans, label=True)
+    top.set_title(title, fontsize=10)
+
+
+def gap_times(schedule: Schedule, task: Task) -> dict[str, float]:
+    """Time (s) at which the GMR mean passes closest to each gap centre (t_C, t_D of Fig. 8)."""
+    out = {}
+    for gap in task.gaps:
+        distance = np.linalg.norm(schedule.mu - np.asarray(gap.centre), axis=1)
+        out[gap.name] = float(schedule.t[int(np.argmin(distance))])
+    return out
+
+
+def mark_gap_times(ax: Axes, times: dict[str, float], label: bool = True) -> None:
+    for name, value in times.items():
+        ax.axvline(value, color=WALL_COLOUR, ls=":", lw=1)
+        if label:  # inside the top of the axes, clear of the title
+            ax.text(value, 0.98, f"t_{name}", transform=ax.get_xaxis_transform(), fontsize=7,
+                    va="top", ha="center", color=WALL_COLOUR, zorder=8,
+                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none"})
+
+
+# -- Fig. 9b-c --------------------------------------------------------------------------------
+def normal_components(t: np.ndarray, force: np.ndarray, position: np.ndarray,
+                      schedule: Schedule) -> tuple[np.ndarray, np.ndarray]:
+    """Force (N) and velocity (m/s) along the path's normal at each run tick (Fig. 9b-c);
+    after the schedule's end its final direction is used. The normal is the tangent turned
+    by +90°, i.e. positive to the left of the direction of travel."""
+    idx = np.minimum(np.arange(t.shape[0]), schedule.theta.shape[0] - 1)
+    normal = np.column_stack([-np.sin(schedule.theta[idx]), np.cos(schedule.theta[idx])])
+    velocity = np.gradient(position, t, axis=0) if t.shape[0] > 1 else np.zeros_like(position)
+    return np.einsum("ni,ni->n", force, normal), np.einsum("ni,ni->n", velocity, normal)
