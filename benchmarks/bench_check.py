@@ -86,9 +86,8 @@ def run(ctx: Context) -> list[Row]:
 
 def main() -> int:
     rows = run(Context(quick="--quick" in sys.argv))
-    import run as runner
 
-    print(runner.format_table(rows))
+    print(common.format_table(rows))
     return 0 if all(r.status != "MISS" for r in rows) else 1
 
 

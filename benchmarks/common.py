@@ -20,6 +20,7 @@ import pstats
 import shutil
 import subprocess
 import sys
+import textwrap
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -314,3 +315,23 @@ def assisted(indices: list[int], side_by_side: bool) -> list[Any]:
 def simulated_seconds(logs: Sequence[Any]) -> float:
     """Total simulated time (s) of closed-loop logs (up to each run's end or stop)."""
     return float(sum(log.t.shape[0] for log in logs)) * fitted().schedule.dt
+
+
+#: Characters per line of a table's notes column.
+NOTES_WIDTH = 100
+
+
+def format_table(rows: list[Row]) -> str:
+    """Fixed-width table; long notes wrap under the notes column."""
+    head = ("name", "measured", "target", "status", "notes")
+    cells = [(r.name, r.measured, r.target, r.status, r.notes) for r in rows]
+    widths = [max(len(head[i]), *(len(c[i]) for c in cells)) for i in range(4)]
+    indent = sum(widths) + 3 * 4
+    lines = [" | ".join(h.ljust(w) for h, w in zip(head[:4], widths, strict=True)) + " | notes",
+             "-+-".join("-" * w for w in widths) + "-+-" + "-" * 40]
+    for c in cells:
+        wrapped = textwrap.wrap(c[4], NOTES_WIDTH) or [""]
+        lines.append(" | ".join(v.ljust(w) for v, w in zip(c[:4], widths, strict=True))
+                     + " | " + wrapped[0])
+        lines += [" " * indent + "   " + more for more in wrapped[1:]]
+    return "\n".join(lines)

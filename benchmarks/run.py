@@ -19,7 +19,6 @@ import os
 import platform
 import subprocess
 import sys
-import textwrap
 import time
 from datetime import UTC, datetime
 from pathlib import Path
@@ -40,7 +39,6 @@ from common import Context, Row
 GROUPS = {m.NAME: m for m in (bench_fit, bench_gmr, bench_cli, bench_tick, bench_trial,
                               bench_batch, bench_check, bench_report, bench_tpgmm)}
 RESULTS = Path(__file__).resolve().parent / "results" / "latest.json"
-NOTES_WIDTH = 100
 
 
 def _parse(argv: list[str] | None) -> argparse.Namespace:
@@ -107,22 +105,6 @@ def _source() -> dict[str, Any]:
             "src_sha256": digest.hexdigest()}
 
 
-def format_table(rows: list[Row]) -> str:
-    """Fixed-width table; long notes wrap under the notes column."""
-    head = ("name", "measured", "target", "status", "notes")
-    cells = [(r.name, r.measured, r.target, r.status, r.notes) for r in rows]
-    widths = [max(len(head[i]), *(len(c[i]) for c in cells)) for i in range(4)]
-    indent = sum(widths) + 3 * 4
-    lines = [" | ".join(h.ljust(w) for h, w in zip(head[:4], widths, strict=True)) + " | notes",
-             "-+-".join("-" * w for w in widths) + "-+-" + "-" * 40]
-    for c in cells:
-        wrapped = textwrap.wrap(c[4], NOTES_WIDTH) or [""]
-        lines.append(" | ".join(v.ljust(w) for v, w in zip(c[:4], widths, strict=True))
-                     + " | " + wrapped[0])
-        lines += [" " * indent + "   " + more for more in wrapped[1:]]
-    return "\n".join(lines)
-
-
 def main(argv: list[str] | None = None) -> int:
     args = _parse(argv)
     if args.list:
@@ -155,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     for key, text in ctx.details.items():
         print(f"\n== {key} ==\n{text}")
     print(f"\nend: {uptime_end}\n")
-    print(format_table(rows))
+    print(common.format_table(rows))
     missed = [r.name for r in rows if r.status == "MISS"]
     print(f"\n{sum(r.status == 'PASS' for r in rows)} PASS, {len(missed)} MISS"
           + (f" ({', '.join(missed)})" if missed else ""))

@@ -49,13 +49,58 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-if TYPE_CHECKING:
-    from rlfd_cli.task.model import Gap, Task, Workspace
+
+# What this module reads of a task, as structural types: :mod:`rlfd_cli.task.model`'s validated
+# Gap, Workspace and Task satisfy them, and geometry stays below the task layer (no import of it).
+class Gap(Protocol):
+    """A wall with one opening: the fields of :class:`rlfd_cli.task.model.Gap` read here."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def centre(self) -> tuple[float, float]: ...  # m, centre of the opening
+    @property
+    def wall_angle_deg(self) -> float: ...  # degrees, direction of the wall
+    @property
+    def wall_length(self) -> float: ...  # m, the wall including the opening
+    @property
+    def width(self) -> float: ...  # m, width of the opening
+
+
+class Workspace(Protocol):
+    """The workspace rectangle: ``x1`` and ``x2`` are (min, max) in m."""
+
+    @property
+    def x1(self) -> tuple[float, float]: ...
+    @property
+    def x2(self) -> tuple[float, float]: ...
+
+
+class Goal(Protocol):
+    """The goal B: ``position`` (m) and ``tolerance`` (m, radius)."""
+
+    @property
+    def position(self) -> tuple[float, float]: ...
+    @property
+    def tolerance(self) -> float: ...
+
+
+class Task(Protocol):
+    """What :func:`evaluate_path` reads of :class:`rlfd_cli.task.model.Task`."""
+
+    @property
+    def gaps(self) -> Sequence[Gap]: ...
+    @property
+    def goal(self) -> Goal: ...
+    @property
+    def workspace(self) -> Workspace: ...
+    @property
+    def reach(self) -> float: ...  # m, handle radius + half the wall thickness
 
 FloatArray = NDArray[np.float64]
 IndexArray = NDArray[np.intp]
