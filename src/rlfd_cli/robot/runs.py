@@ -6,6 +6,7 @@ no further run is started: whoever is at the robot looks first.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -34,21 +35,19 @@ def open_robot(address: str, **kwargs: Any) -> UdpRobot:
     return UdpRobot(host, port, **kwargs)
 
 
-def assisted_over_link(address: str, table: ControlTable, limits: SafetyLimits,
-                       tank: TankSettings | None, indices: list[int],
-                       n_ticks: int) -> LinkedRuns:
-    """Assisted runs ``indices`` one after the other on the robot at ``address``."""
-    from rlfd_cli.sim.scenarios import logged_state
-
-    state = logged_state(table, tank)  # the tank's stiffness and level, the phase index
+def _runs_over_link(address: str, indices: list[int], n_ticks: int,
+                    robot_options: dict[str, Any], one_run: Callable[[UdpRobot], Any],
+                    ends_session: Callable[[Any], bool]) -> LinkedRuns:
+    """Runs ``indices`` one after the other, each on a fresh connection to ``address``:
+    ``one_run(robot)`` does one run and returns its log; no run starts after one for which
+    ``ends_session(log)`` holds, or after the robot did not answer (``refused``)."""
     out = LinkedRuns()
     for index in indices:
-        robot = open_robot(address, workspace=limits.workspace)
+        robot = open_robot(address, **robot_options)
         try:
-            controller = make_controller(table, limits, tank)
             robot.start(index, n_ticks)
             with steady():
-                log: AssistLog = run_assisted(robot, controller, n_ticks, state)
+                log = one_run(robot)
         except LinkError as exc:
             out.refused = str(exc)
             break
@@ -56,29 +55,36 @@ def assisted_over_link(address: str, table: ControlTable, limits: SafetyLimits,
             robot.close()
         out.logs.append(log)
         out.links.append(robot.link_stats())
-        if log.stop_reason in LINK_STOPS:
+        if ends_session(log):
             break
     return out
+
+
+def assisted_over_link(address: str, table: ControlTable, limits: SafetyLimits,
+                       tank: TankSettings | None, indices: list[int],
+                       n_ticks: int) -> LinkedRuns:
+    """Assisted runs ``indices`` on the robot at ``address``; a stop of the link or the robot
+    (:data:`~rlfd_cli.robot.udp.LINK_STOPS`) ends the session."""
+    from rlfd_cli.sim.scenarios import logged_state
+
+    state = logged_state(table, tank)  # the tank's stiffness and level, the phase index
+
+    def one_run(robot: UdpRobot) -> AssistLog:
+        return run_assisted(robot, make_controller(table, limits, tank), n_ticks, state)
+
+    return _runs_over_link(address, indices, n_ticks, {"workspace": limits.workspace},
+                           one_run, lambda log: log.stop_reason in LINK_STOPS)
 
 
 def recorded_over_link(address: str, indices: list[int], n_ticks: int,
                        workspace: Any, force_trip: float) -> LinkedRuns:
     """Transparent trials ``indices`` of ``n_ticks`` ticks (the robot follows the people;
-    the watchdog checks the link, the robot's bits, the workspace and the force trip)."""
-    out = LinkedRuns()
-    for index in indices:
-        robot = open_robot(address, workspace=workspace, force_trip=force_trip)
-        try:
-            robot.start(index, n_ticks)
-            with steady():
-                log: TrialLog = record_transparent(robot, n_ticks)
-        except LinkError as exc:
-            out.refused = str(exc)
-            break
-        finally:
-            robot.close()
-        out.logs.append(log)
-        out.links.append(robot.link_stats())
-        if log.stop_reason != "none":
-            break
-    return out
+    the watchdog checks the link, the robot's bits, the workspace and the force trip); any
+    stop ends the session."""
+
+    def one_run(robot: UdpRobot) -> TrialLog:
+        return record_transparent(robot, n_ticks)
+
+    return _runs_over_link(address, indices, n_ticks,
+                           {"workspace": workspace, "force_trip": force_trip},
+                           one_run, lambda log: log.stop_reason != "none")
