@@ -5,7 +5,7 @@ The earlier suites tried a few values on a few options (test_adversarial_round2.
 ``check --seed`` and ``practise --seed`` had no upper bound and ``check
 --stiffness-rise-limit`` no finiteness check, because each command wrote its own bounds. Here
 every numeric option of every command (walked from the click tree, so a new option is covered
-as soon as it exists) must take its range from :data:`rlfd_cli.options.BOUNDS`, and each
+as soon as it exists) must take its range from :data:`rlfd_cli.bounds.BOUNDS`, and each
 gets the values just outside its range, NaN, +inf, -inf and 2**64; each is refused with
 exit 2, one line, no traceback, and nothing runs. The library entry points refuse the same
 values with the same words.
@@ -17,7 +17,7 @@ import math
 
 import pytest
 
-from rlfd_cli import options
+from rlfd_cli import bounds
 from rlfd_cli.cli import build_command, run
 from rlfd_cli.errors import InputError
 
@@ -47,14 +47,14 @@ def test_every_numeric_option_takes_its_range_from_the_table():
     assert len(NUMERIC) >= 30, NUMERIC
     root = build_command()
     for command, flag, kind in NUMERIC:
-        bound = options.bound_of(command, flag)
+        bound = bounds.bound_of(command, flag)
         param = next(p for p in root.commands[command].params if flag in p.opts)
         assert bound.kind is kind, (command, flag)
         assert getattr(param.callback, "bound", None) is bound, (command, flag)
         assert f"Range: {bound.kind(bound.lo):g} to" in (param.help or ""), (command, flag)
 
 
-def _bad_values(bound: options.Bound) -> list[str]:
+def _bad_values(bound: bounds.Bound) -> list[str]:
     step = 1 if bound.kind is int else max(1e-6, 1e-3 * (bound.hi - bound.lo))
     values = [bound.lo - step, bound.hi + step, 2**64, 99999999999999999999999]
     text = [str(bound.kind(v)) if bound.kind is int else repr(float(v)) for v in values]
@@ -63,7 +63,7 @@ def _bad_values(bound: options.Bound) -> list[str]:
     return text
 
 
-CASES = [(c, f, v) for c, f, _ in NUMERIC for v in _bad_values(options.bound_of(c, f))]
+CASES = [(c, f, v) for c, f, _ in NUMERIC for v in _bad_values(bounds.bound_of(c, f))]
 
 
 @pytest.mark.parametrize("command, flag, value", CASES,
@@ -102,12 +102,12 @@ def test_library_refuses_what_the_cli_refuses_with_the_same_words(value, capsys)
         message = str(info.value)
         assert message.startswith(f"invalid value for {flag}: "), message
         words = message.removeprefix(f"invalid value for {flag}: ")
-        assert words == options.problem(command, flag, value)
+        assert words == bounds.problem(command, flag, value)
         cli_text = str(value) if isinstance(value, int) else repr(value)
         code = run([command, "missing.h5", f"{flag}={cli_text}"])
         err = capsys.readouterr().err
         assert code == 2, err
-        if options.bound_of(command, flag).kind is float or isinstance(value, int):
+        if bounds.bound_of(command, flag).kind is float or isinstance(value, int):
             assert words in err, (words, err)  # the same words from the CLI
         else:  # an int option given "nan": the CLI cannot parse it as an integer
             assert "valid integer" in err, err
@@ -115,6 +115,6 @@ def test_library_refuses_what_the_cli_refuses_with_the_same_words(value, capsys)
 
 def test_seed_range_is_the_one_every_seed_goes_into():
     for command in ("record", "fit", "assist", "check", "practise", "demo", "layouts"):
-        assert options.problem(command, "--seed", 2**32 - 1) is None
-        assert options.problem(command, "--seed", 2**32) is not None
-        assert options.problem(command, "--seed", -1) is not None
+        assert bounds.problem(command, "--seed", 2**32 - 1) is None
+        assert bounds.problem(command, "--seed", 2**32) is not None
+        assert bounds.problem(command, "--seed", -1) is not None

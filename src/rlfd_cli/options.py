@@ -1,133 +1,19 @@
-"""The one table of numeric option bounds, for the CLI and for library callers alike.
+"""Typer options built from the one bounds table (:mod:`rlfd_cli.bounds`) and the options
+several commands share (``--tank``, ``--tank-max``, ``--reference``).
 
-Every numeric option of every command is made with :func:`bounded`, whose callback refuses
-a value outside its :data:`BOUNDS` range, NaN (named as NaN: it passes any range check) and
-infinities, and whose help states the range. Library entry points (e.g.
-:class:`rlfd_cli.workflow.checking.CheckOptions`) call :func:`check` on the same keys, so a
-value the CLI refuses is refused there too, with the same words, as an
-:class:`~rlfd_cli.errors.InputError` (exit 2). tests/test_gate_bounds.py walks every command
-and requires each numeric option to come from this table.
+:func:`bounded` makes a typer option whose callback refuses what
+:func:`rlfd_cli.bounds.problem` refuses, in the library's words, and whose help states the
+range.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Annotated, Any
 
 import typer
 
-from rlfd_cli.task.variant_bounds import MAX_COUNT, MAX_RESIZE, MAX_ROTATE, MAX_SHIFT
-
-#: Seeds go into ``numpy.random.default_rng([seed, k])``, into scikit-learn's EM (which takes
-#: at most 2**32 - 1) and into int64 HDF5 attributes: one range for all of them.
-SEED_MAX = 2**32 - 1
-#: A force trip above 1000 N (10 x the largest allowed f_max) would never protect anyone.
-FORCE_TRIP_MAX = 1000.0
-#: At 1e7 N/m/s the stiffness may rise by the largest k_max (1e4 N/m) within one 1 ms tick:
-#: a higher limit never acts.
-RISE_LIMIT_MAX = 1e7
-
-
-@dataclass(frozen=True)
-class Bound:
-    """Closed range [lo, hi] of an option, in its unit (SI)."""
-
-    kind: type  # int or float
-    lo: float
-    hi: float
-    unit: str
-
-    def describe(self) -> str:
-        """The range as click words it ("0<=x<=4294967295")."""
-        return f"{self.kind(self.lo)}<=x<={self.kind(self.hi)}"
-
-
-#: ``"<command> --option"`` for a bound one command has, ``"--option"`` for one every command
-#: with that option shares. SI units.
-BOUNDS: dict[str, Bound] = {
-    "--seed": Bound(int, 0, SEED_MAX, "1"),
-    "--max-speed": Bound(float, 0.01, 5.0, "m/s"),
-    "--stiffness-rise-limit": Bound(float, 1.0, RISE_LIMIT_MAX, "N/m/s"),
-    "--force-trip": Bound(float, 0.1, FORCE_TRIP_MAX, "N"),
-    "--tank-max": Bound(float, 0.002, 100.0, "J"),
-    "--floor-factor": Bound(float, 0.1, 10.0, "1"),
-    "--patient-pace": Bound(float, 0.2, 5.0, "x the demonstrated pace"),
-    "record --trials": Bound(int, 1, 100, "1"),
-    "assist --trials": Bound(int, 1, 1000, "1"),
-    "practise --trials": Bound(int, 0, 100, "1"),
-    "practise --probes": Bound(int, 0, 100, "1"),
-    "fit --k": Bound(int, 1, 40, "1"),
-    "fit --fit-rate": Bound(float, 1.0, 10_000.0, "Hz"),
-    "check --runs": Bound(int, 1, 100_000, "1"),
-    "check --max-collision-probability": Bound(float, 0.0, 1.0, "1"),
-    "check --replay": Bound(int, 0, 99_999, "1"),
-    "check --workers": Bound(int, 1, 64, "1"),
-    "report --workers": Bound(int, 1, 32, "1"),
-    "adapt --target-success": Bound(float, 0.05, 0.95, "1"),
-    "adapt --forgetting": Bound(float, 0.5, 1.0, "1"),
-    "adapt --window": Bound(float, 0.1, 10.0, "s"),
-    "adapt --max-decrease": Bound(float, 0.0, 0.5, "1"),
-    "record --duration": Bound(float, 0.1, 600.0, "s"),
-    "robot-emulator --port": Bound(int, 0, 65535, "1"),
-    "robot-emulator --drop": Bound(float, 0.0, 1.0, "1"),
-    "robot-emulator --delay-rate": Bound(float, 0.0, 1.0, "1"),
-    "robot-emulator --duplicate": Bound(float, 0.0, 1.0, "1"),
-    "robot-emulator --reorder": Bound(float, 0.0, 1.0, "1"),
-    "robot-emulator --corrupt": Bound(float, 0.0, 1.0, "1"),
-    "robot-emulator --short": Bound(float, 0.0, 1.0, "1"),
-    "robot-emulator --delay": Bound(float, 0.0, 10.0, "s"),
-    "robot-emulator --stall-at": Bound(float, 0.0, 1e6, "s"),
-    "robot-emulator --stall": Bound(float, 0.0, 60.0, "s"),
-    "robot-emulator --fault-at": Bound(float, 0.0, 1e6, "s"),
-    "robot-emulator --estop-at": Bound(float, 0.0, 1e6, "s"),
-    "layouts --count": Bound(int, 1, MAX_COUNT, "1"),
-    "layouts --shift": Bound(float, 0.0, MAX_SHIFT, "m"),
-    "layouts --rotate": Bound(float, 0.0, MAX_ROTATE, "deg"),
-    "layouts --resize": Bound(float, 0.0, MAX_RESIZE, "1"),
-}
-
-
-def bound_of(command: str, flag: str) -> Bound:
-    """The bound of ``flag`` in ``command`` (its own entry, else the shared one)."""
-    found = BOUNDS.get(f"{command} {flag}") or BOUNDS.get(flag)
-    if found is None:
-        raise KeyError(f"{command} {flag} has no entry in rlfd_cli.options.BOUNDS")
-    return found
-
-
-def problem(command: str, flag: str, value: Any) -> str | None:
-    """What is wrong with ``value`` for ``flag`` of ``command`` (None: nothing)."""
-    b = bound_of(command, flag)
-    if value is None:
-        return None
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return f"{value!r} is not a number"
-    if b.kind is int and not isinstance(value, int):
-        if isinstance(value, float) and math.isfinite(value) and value.is_integer():
-            value = int(value)
-        else:
-            return f"{value!r} is not a valid integer"
-    if b.kind is float and isinstance(value, int):
-        value = float(value) if abs(value) < 1e308 else math.copysign(math.inf, value)
-    if isinstance(value, float) and math.isnan(value):
-        return "NaN is not a number"
-    if isinstance(value, float) and math.isinf(value):
-        return f"{value} is not a finite number"
-    if not b.lo <= value <= b.hi:
-        return f"{value} is not in the range {b.describe()}."
-    return None
-
-
-def check(command: str, values: dict[str, Any]) -> None:
-    """Refuse (InputError, exit 2) the first value of ``values`` ({flag: value}) outside
-    its bound: what the CLI refuses for ``command``, with the same words."""
-    from rlfd_cli.errors import InputError
-
-    for flag, value in values.items():
-        found = problem(command, flag, value)
-        if found is not None:
-            raise InputError(f"invalid value for {flag}: {found}")
+from rlfd_cli.bounds import BOUNDS, bound_of, problem
 
 
 def bounded(command: str, flag: str, **kwargs: Any) -> Any:

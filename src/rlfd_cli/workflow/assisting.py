@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from rlfd_cli import options
+from rlfd_cli import bounds
 from rlfd_cli.console import note, warn
 from rlfd_cli.control.energy import TankSettings, energy_audit
 from rlfd_cli.control.phase import (
@@ -67,12 +67,12 @@ class AssistOptions:
     def __post_init__(self) -> None:
         """The option bounds of ``rlfd assist`` (rlfd_cli.options), for callers of the
         library too: an unbounded limit is an input error, never a crash."""
-        options.check("assist", {
+        bounds.check("assist", {
             "--seed": self.seed, "--trials": self.trials, "--max-speed": self.max_speed,
             "--stiffness-rise-limit": self.stiffness_rise_limit,
             "--force-trip": self.force_trip, "--patient-pace": self.patient_pace})
         if self.tank is not None:
-            options.check("assist", {"--tank-max": self.tank.t_max})
+            bounds.check("assist", {"--tank-max": self.tank.t_max})
         if self.reference not in REFERENCES:
             raise InputError(f"--reference: {self.reference!r} is not one of "
                              f"{', '.join(REFERENCES)}")

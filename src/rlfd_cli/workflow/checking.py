@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from rlfd_cli import options
+from rlfd_cli import bounds
 from rlfd_cli.control.energy import TankSettings, kronander_billard, make_controller
 from rlfd_cli.control.phase import (
     DEFAULT_REFERENCE,
@@ -84,7 +84,7 @@ class CheckOptions:
     def __post_init__(self) -> None:
         """The bounds of ``rlfd check``'s options (rlfd_cli.options), for library callers
         too: a value the CLI refuses is an input error here, never a crash mid-check."""
-        options.check("check", {
+        bounds.check("check", {
             "--runs": self.runs, "--seed": self.seed,
             "--max-collision-probability": self.max_collision_probability,
             "--max-speed": self.max_speed, "--force-trip": self.force_trip,
