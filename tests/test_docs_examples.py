@@ -331,6 +331,7 @@ def test_the_readme_exit_table_is_the_codes_table():
     assert rows == sorted(int(c) for c in ExitCode)
 
 
+@pytest.mark.slow
 def test_check_help_says_the_clearance_units_its_output_and_json_use(tmp_path):
     """--help: m in --json and the session, shown in mm; the text output is in mm and the
     JSON's clearances are the same numbers in m."""
