@@ -121,3 +121,24 @@ def test_a_zero_limit_reads_none_allowed():
     assert allowed_phrase(0.0) == "none allowed"
     assert allowed_phrase(0.01) == "allowed at most 1.0 %"
     assert allowed_phrase(None) == "allowed at most -"
+
+
+# -- the planar Mahalanobis distance in closed form equals the eigendecomposition ------------
+@given(st.integers(0, 10_000))
+def test_the_2d_mahalanobis_closed_form_equals_eigh(seed):
+    from rlfd_cli.metrics.core import SIGMA_ABS_FLOOR_M2, SIGMA_REL_FLOOR, mahalanobis_distance
+
+    rng = np.random.default_rng(seed)
+    n = 50
+    root = rng.normal(size=(n, 2, 2)) * 10.0 ** rng.uniform(-4, -1, size=(n, 1, 1))
+    sigma = root @ np.swapaxes(root, 1, 2)
+    sigma[::7] = np.outer([1.0, 2.0], [1.0, 2.0]) * 1e-6  # singular: variance on one line
+    sigma[::11] = 0.0  # no variance at all
+    d = rng.normal(size=(n, 2)) * 1e-3
+    s = 0.5 * (sigma + np.swapaxes(sigma, 1, 2))
+    eigval, eigvec = np.linalg.eigh(s)
+    eigval = np.maximum(eigval, np.maximum(SIGMA_REL_FLOOR * eigval[:, -1:], SIGMA_ABS_FLOOR_M2))
+    want = np.sqrt(np.sum(np.einsum("nij,ni->nj", eigvec, d) ** 2 / eigval, axis=-1))
+    got = mahalanobis_distance(d, sigma)
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+    assert np.all(mahalanobis_distance(np.zeros((n, 2)), sigma) == 0.0)

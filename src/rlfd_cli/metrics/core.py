@@ -242,11 +242,30 @@ def mahalanobis_distance(deviation: ArrayLike, sigma: ArrayLike) -> FloatArray:
     if s.shape != d.shape + d.shape[-1:]:
         raise ValueError(f"sigma shape {s.shape} does not match deviations {d.shape}")
     s = 0.5 * (s + np.swapaxes(s, -1, -2))
+    if d.shape[-1] == 2:
+        return _mahalanobis_2d(d, s)
     eigval, eigvec = np.linalg.eigh(s)  # ascending eigenvalues, orthonormal eigenvectors
     floor = np.maximum(SIGMA_REL_FLOOR * eigval[..., -1:], SIGMA_ABS_FLOOR_M2)
     eigval = np.maximum(eigval, floor)
     along = np.einsum("...ij,...i->...j", eigvec, d)  # components on the eigenvectors
     return np.sqrt(np.sum(along**2 / eigval, axis=-1))
+
+
+def _mahalanobis_2d(d: FloatArray, s: FloatArray) -> FloatArray:
+    """:func:`mahalanobis_distance` for D = 2 in closed form (the planar case: a batched
+    LAPACK eigh of 10^4 2x2 matrices per run was a tenth of a report's time). Symmetric
+    [[a, b], [b, c]] has eigenvalues (a + c)/2 +- hypot((a - c)/2, b) and, for the larger,
+    the eigenvector (cos th, sin th) with th = atan2(2b, a - c) / 2; same floors."""
+    a, b, c = s[..., 0, 0], s[..., 0, 1], s[..., 1, 1]
+    half_sum, radius = 0.5 * (a + c), np.hypot(0.5 * (a - c), b)
+    big, small = half_sum + radius, half_sum - radius
+    floor = np.maximum(SIGMA_REL_FLOOR * big, SIGMA_ABS_FLOOR_M2)
+    big, small = np.maximum(big, floor), np.maximum(small, floor)
+    theta = 0.5 * np.arctan2(2.0 * b, a - c)
+    cos, sin = np.cos(theta), np.sin(theta)
+    along_big = d[..., 0] * cos + d[..., 1] * sin
+    along_small = d[..., 1] * cos - d[..., 0] * sin
+    return np.sqrt(along_big**2 / big + along_small**2 / small)
 
 
 def share_within_band(

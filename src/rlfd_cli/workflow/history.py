@@ -18,7 +18,7 @@ import numpy as np
 from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
 from rlfd_cli.files.hdf5_data import printable
-from rlfd_cli.files.session import UNASSISTED, SessionReader, read_session
+from rlfd_cli.files.session import UNASSISTED, RunRecord, SessionReader, read_session
 from rlfd_cli.workflow.adapting import read_adaptation
 
 
@@ -58,37 +58,34 @@ def _learnt_k_n(reader: SessionReader, fit_id: str, cache: dict) -> np.ndarray |
     return value
 
 
-def session_entry(path: Path) -> dict[str, Any]:
-    """One row of the history (see the module docstring); numbers SI, None when absent."""
-    with read_session(path) as reader:
-        attrs = reader.attrs
-        runs: list[dict[str, Any]] = []
-        cache: dict[str, np.ndarray | None] = {}
-        for name in reader.run_names():
-            run_attrs = reader.run_attrs(name)
-            if run_attrs.get("mode") != "patient":
-                continue
-            run = reader.run(name)
-            a = run.arrays
-            k_n = a["k_n"]
-            learnt = _learnt_k_n(reader, str(run_attrs.get("fit_id")), cache)
-            share = None
-            if learnt is not None and k_n.shape[0]:  # the learnt k_n where each tick read
-                dt = float(a["t"][1] - a["t"][0]) if a["t"].shape[0] > 1 else 1e-3
-                idx = read_indices(k_n.shape[0], learnt.shape[0], dt, a.get("phase"))
-                share = float(np.mean(k_n) / np.mean(learnt[idx]))
-            deviation = np.hypot(*(a["position"] - a["target"]).T)
-            runs.append({
-                "success": bool(run_attrs.get("success")),
-                "collisions": int(run_attrs.get("collisions", 0)),
-                "rms": float(np.sqrt(np.mean(deviation ** 2))) if deviation.size else None,
-                "peak_force": float(np.max(np.hypot(*a["force"].T))) if deviation.size
-                else None,
-                "k_n": float(np.mean(k_n)) if k_n.size else None, "share": share})
-        alone = [bool(reader.trial(n, UNASSISTED).attrs.get("success"))
-                 for n in reader.trial_names(UNASSISTED)]
-        model_id = str(reader.model().attrs.get("fit_id")) if reader.has_model() else None
-        adapted = read_adaptation(reader) is not None if reader.has_model() else False
+def run_row(run: RunRecord, reader: SessionReader, cache: dict) -> dict[str, Any]:
+    """The history's numbers of one patient run (its full-rate arrays): success,
+    collisions, RMS deviation from the target (m), peak |force| (N), mean k_n (N/m) and its
+    share of the learnt k_n where each tick read it (the assistance level)."""
+    a = run.arrays
+    k_n = a["k_n"]
+    learnt = _learnt_k_n(reader, str(run.attrs.get("fit_id")), cache)
+    share = None
+    if learnt is not None and k_n.shape[0]:  # the learnt k_n where each tick read
+        dt = float(a["t"][1] - a["t"][0]) if a["t"].shape[0] > 1 else 1e-3
+        idx = read_indices(k_n.shape[0], learnt.shape[0], dt, a.get("phase"))
+        share = float(np.mean(k_n) / np.mean(learnt[idx]))
+    deviation = np.hypot(*(a["position"] - a["target"]).T)
+    return {"success": bool(run.attrs.get("success")),
+            "collisions": int(run.attrs.get("collisions", 0)),
+            "rms": float(np.sqrt(np.mean(deviation ** 2))) if deviation.size else None,
+            "peak_force": float(np.max(np.hypot(*a["force"].T))) if deviation.size else None,
+            "k_n": float(np.mean(k_n)) if k_n.size else None, "share": share}
+
+
+def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """The history row of the session open in ``reader``, from its patient runs' rows
+    (:func:`run_row`); the trials alone and the model are read from ``reader``."""
+    attrs = reader.attrs
+    alone = [bool(reader.trial(n, UNASSISTED).attrs.get("success"))
+             for n in reader.trial_names(UNASSISTED)]
+    model_id = str(reader.model().attrs.get("fit_id")) if reader.has_model() else None
+    adapted = read_adaptation(reader) is not None if reader.has_model() else False
 
     def pick(key: str) -> float | None:
         return _mean([r[key] for r in runs if r[key] is not None])
@@ -108,6 +105,15 @@ def session_entry(path: Path) -> dict[str, Any]:
         "unassisted_success_rate": _mean([float(s) for s in alone]),
         "model_fit_id": model_id, "model_adapted": adapted,
     }
+
+
+def session_entry(path: Path) -> dict[str, Any]:
+    """One row of the history (see the module docstring); numbers SI, None when absent."""
+    with read_session(path) as reader:
+        cache: dict[str, np.ndarray | None] = {}
+        runs = [run_row(reader.run(name), reader, cache) for name in reader.run_names()
+                if reader.run_attrs(name).get("mode") == "patient"]
+        return entry_of(path, reader, runs)
 
 
 def patient_histories(paths: Iterable[Path],
@@ -241,35 +247,35 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
 def visit_measures(path: Path) -> dict[str, Any]:
     """One earlier visit as the progress section needs it: the history row (assistance,
     outcomes), the reaching measures of its assisted patient runs and patient-alone trials
-    (per run, for the MDC) and its dose."""
+    (per run, for the MDC, computed as the report computes them) and its dose. Each run is
+    read once."""
     from rlfd_cli.files.session import UNASSISTED as ALONE
-    from rlfd_cli.metrics import trajectory_metrics
+    from rlfd_cli.workflow.reporting import movement_metrics
 
-    row = session_entry(path)
     groups: dict[str, list[dict[str, Any]]] = {"assisted": [], "unassisted": []}
     with read_session(path) as reader:
         task = reader.task() if reader.task_text() else None
         schedule = reader.model().schedule if reader.has_model() else None
-
-        def measures(t: np.ndarray, x: np.ndarray, f: np.ndarray | None) -> dict[str, Any]:
-            ends = (task.start, task.goal.position) if task else (x[0], x[-1])
-            return {"metrics": trajectory_metrics(t - t[0], x, f, start=np.asarray(ends[0]),
-                                                  goal=np.asarray(ends[1]))}
-
         fits: list[str] = []
+        rows: list[dict[str, Any]] = []
+        cache: dict[str, np.ndarray | None] = {}
         for name in reader.run_names():
-            run_attrs = reader.run_attrs(name)
-            if run_attrs.get("mode") != "patient":
+            if reader.run_attrs(name).get("mode") != "patient":
                 continue
-            if str(run_attrs.get("fit_id")) not in fits:
-                fits.append(str(run_attrs.get("fit_id")))
-            a = reader.run(name).arrays
+            run = reader.run(name)
+            rows.append(run_row(run, reader, cache))
+            if str(run.attrs.get("fit_id")) not in fits:
+                fits.append(str(run.attrs.get("fit_id")))
+            a = run.arrays
             if a["t"].shape[0] >= 2:
-                groups["assisted"].append(measures(a["t"], a["position"], a["force"]))
+                groups["assisted"].append({"metrics": movement_metrics(
+                    a["t"], a["position"], a["force"], task, None)})
         for name in reader.trial_names(ALONE):
             trial = reader.trial(name, ALONE)
             if trial.t.shape[0] >= 2:
-                groups["unassisted"].append(measures(trial.t, trial.position, trial.force))
+                groups["unassisted"].append({"metrics": movement_metrics(
+                    trial.t, trial.position, trial.force, task, None)})
+        row = entry_of(path, reader, rows)
     return {**row, "reaching": {g: reaching_values(e) for g, e in groups.items()},
             "dose": dose(groups["assisted"], groups["unassisted"]), "run_fit_ids": fits,
             "schedule": None if schedule is None else stiffness_schedule(schedule)}

@@ -31,7 +31,7 @@ from rlfd_cli.metrics import trajectory_metrics
 from rlfd_cli.report.check_figure import load_check
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
-from rlfd_cli.workflow.history import dose
+from rlfd_cli.workflow.history import dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.summary import model_summary
@@ -381,8 +381,12 @@ def session_report(path: str | Path, history: Path | None = None, *,
         # One run in memory at a time: its metrics are computed as it is read, and the
         # figures keep only the arrays they draw (a report of 1000 runs held all 13 columns)
         runs = []
+        history_runs: list[dict[str, Any]] = []  # rlfd history's rows, from the same read
+        learnt_cache: dict[str, Any] = {}
         for name in reader.run_names():  # each run against the task and schedule it used
             run = reader.run(name)
+            if with_progress and run.attrs.get("mode") == "patient":
+                history_runs.append(run_row(run, reader, learnt_cache))
             seen = data.on_layout(run.attrs.get("layout"))
             fit = str(run.attrs.get("fit_id"))
             used = seen.model if run.attrs.get("layout") in data.layouts else models.get(
@@ -391,6 +395,7 @@ def session_report(path: str | Path, history: Path | None = None, *,
             _keep_applied(data.applied, run)
             data.runs.append(drawn_run(run, seen.task or task))
         audit = reader.audit()
+        history_row = entry_of(Path(path), reader, history_runs) if with_progress else None
         verdict = safety_verdict(reader, model)
         patient_runs_now = [r for r in runs if r.get("mode") == "patient"]
         assistance = assistance_now(model, reader, patient_runs_now)
@@ -454,9 +459,7 @@ def session_report(path: str | Path, history: Path | None = None, *,
         "notes": therapist_notes(audit),
     }
     if with_progress:
-        from rlfd_cli.workflow.history import session_entry
-
-        doc["history_row"] = session_entry(Path(path))  # as rlfd history counts them
+        doc["history_row"] = history_row  # as rlfd history counts them (workflow.history)
         doc["progress"] = progress(Path(path), doc, history)
         doc.pop("history_row")
     return doc, data
