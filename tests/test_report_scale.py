@@ -142,3 +142,23 @@ def test_the_2d_mahalanobis_closed_form_equals_eigh(seed):
     got = mahalanobis_distance(d, sigma)
     np.testing.assert_allclose(got, want, rtol=1e-6)
     assert np.all(mahalanobis_distance(np.zeros((n, 2)), sigma) == 0.0)
+
+
+# -- Fig. 9's caption: the oscillation's frequency, not the movement's -------------------------
+@pytest.mark.parametrize("tremor_hz", [3.0, 4.6, 5.8, 9.0])
+def test_the_dominant_oscillation_is_the_tremor_under_a_larger_slow_swing(tremor_hz):
+    """v_N of a reach: a slow swing (1.2 Hz, 50 mm/s, ten times the tremor, as the gap
+    transients of a long run) plus a 5 mm/s tremor; sampled as Fig. 9 draws (~94 Hz)."""
+    from rlfd_cli.report.figure_pages import dominant_oscillation_hz
+
+    dt = 16.0 / 1500
+    t = np.arange(1500) * dt
+    v = 0.05 * np.sin(2 * np.pi * 1.2 * t) * np.exp(-((t - 6.5) / 1.5) ** 2) \
+        + 0.005 * np.sin(2 * np.pi * tremor_hz * t)
+    assert dominant_oscillation_hz(v, dt) == pytest.approx(tremor_hz, abs=0.15)
+
+
+def test_no_oscillation_frequency_from_too_short_a_record():
+    from rlfd_cli.report.figure_pages import dominant_oscillation_hz
+
+    assert dominant_oscillation_hz(np.zeros(50), 0.01) is None

@@ -239,6 +239,29 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     return fig
 
 
+#: s: the moving average taken off v_N before its spectrum (its first zero is at 2 Hz):
+#: a reach's own speed changes (gaps, corners) reach 1-2 Hz and would outweigh a tremor.
+MOVEMENT_WINDOW_S = 0.5
+#: Hz: oscillations below this are the movement, not a tremor or the controller ringing.
+MIN_OSCILLATION_HZ = 2.0
+
+
+def dominant_oscillation_hz(v: np.ndarray, dt: float) -> float | None:
+    """The frequency (Hz) of the largest oscillation of ``v`` (n,) sampled every ``dt`` s
+    once the movement is taken off (a MOVEMENT_WINDOW_S moving average), at or above
+    MIN_OSCILLATION_HZ; None when the record is too short to hold one."""
+    width = max(1, round(MOVEMENT_WINDOW_S / dt))
+    if v.shape[0] <= 2 * width:
+        return None
+    slow = np.convolve(v, np.ones(width) / width, mode="same")
+    fast = (v - slow)[width:-width]  # the ends' average is one-sided
+    fast = (fast - np.mean(fast)) * np.hanning(fast.shape[0])
+    power = np.abs(np.fft.rfft(fast)) ** 2
+    freq = np.fft.rfftfreq(fast.shape[0], dt)
+    band = freq >= MIN_OSCILLATION_HZ
+    return float(freq[band][np.argmax(power[band])]) if band.any() else None
+
+
 def oscillation_notes(measured: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
                       schedule: Any, attrs: dict[str, Any]) -> list[str]:
     """Why F_N sits at ±f_max and v_N oscillates, from the data drawn: the share of the
@@ -258,12 +281,9 @@ def oscillation_notes(measured: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
     t, _, v = max(measured, key=lambda m: m[0].shape[0])
     dt = float(np.median(np.diff(t)))
     if t.shape[0] > 256 and dt > 0:
-        v = (v - np.mean(v)) * np.hanning(v.shape[0])
-        power = np.abs(np.fft.rfft(v)) ** 2
-        freq = np.fft.rfftfreq(v.shape[0], dt)
-        band = freq >= 1.0  # the movement itself is slower than 1 Hz
-        if band.any():
-            peak = float(freq[band][np.argmax(power[band])])
+        peak_hz = dominant_oscillation_hz(v, dt)
+        if peak_hz is not None:
+            peak = peak_hz
             robot = attrs.get("robot") or {}
             mass = float(robot.get("mass", 0.0) or 0.0)
             k_min = float(min(np.min(schedule.k_t), np.min(schedule.k_n)))
