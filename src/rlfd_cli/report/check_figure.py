@@ -19,6 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
+from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from rlfd_cli.files.session import SessionReader
 from rlfd_cli.files.task import task_from_text
@@ -59,8 +60,12 @@ def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list
                           norm=LogNorm(vmin=1, vmax=max(float(counts.max()), 2.0)),
                           alpha=0.8, interpolation="nearest", zorder=1)
         # in axes coordinates, so it sits beside the box the equal aspect leaves
-        plt.colorbar(image, cax=ax.inset_axes((1.02, 0.0, 0.025, 1.0)),
-                     label="samples per mm² (all runs)")
+        bar = plt.colorbar(image, cax=ax.inset_axes((1.02, 0.0, 0.025, 1.0)),
+                           label="samples per mm² (all runs)")
+        # plain numbers (1, 10, 100): the default 10^n labels are mathtext, whose parser
+        # costs a report a second of CPU to build
+        bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        bar.ax.yaxis.set_minor_formatter(NullFormatter())
     if task.reach > 0:
         for gap in task.gaps:
             for piece in wall_pieces(gap):
