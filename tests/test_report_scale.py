@@ -156,9 +156,13 @@ def test_the_dominant_oscillation_is_the_tremor_under_a_larger_slow_swing(tremor
     v = 0.05 * np.sin(2 * np.pi * 1.2 * t) * np.exp(-((t - 6.5) / 1.5) ** 2) \
         + 0.005 * np.sin(2 * np.pi * tremor_hz * t)
     assert dominant_oscillation_hz(v, dt) == pytest.approx(tremor_hz, abs=0.15)
+    # and under a sudden jump of the speed across the path (a gap's turn: 100 mm/s for
+    # 0.8 s), which has power at every frequency but in a few segments only
+    jump = 0.1 * ((t > 6.0) & (t < 6.8))
+    assert dominant_oscillation_hz(v + jump, dt) == pytest.approx(tremor_hz, abs=0.15)
 
 
 def test_no_oscillation_frequency_from_too_short_a_record():
     from rlfd_cli.report.figure_pages import dominant_oscillation_hz
 
-    assert dominant_oscillation_hz(np.zeros(50), 0.01) is None
+    assert dominant_oscillation_hz(np.zeros(400), 0.01) is None  # 4 s: under 2 x 2 s + 1 s

@@ -244,20 +244,31 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
 MOVEMENT_WINDOW_S = 0.5
 #: Hz: oscillations below this are the movement, not a tremor or the controller ringing.
 MIN_OSCILLATION_HZ = 2.0
+#: s: v_N is cut into segments this long (half overlapping) and the median of their spectra
+#: is taken, so that an oscillation lasting the whole run outweighs a short transient (a
+#: gap's sudden turn has power at every frequency, but in one or two segments only).
+SEGMENT_S = 2.0
 
 
 def dominant_oscillation_hz(v: np.ndarray, dt: float) -> float | None:
-    """The frequency (Hz) of the largest oscillation of ``v`` (n,) sampled every ``dt`` s
-    once the movement is taken off (a MOVEMENT_WINDOW_S moving average), at or above
-    MIN_OSCILLATION_HZ; None when the record is too short to hold one."""
+    """The frequency (Hz) of the oscillation that lasts through ``v`` (n,) sampled every
+    ``dt`` s: the movement taken off (a MOVEMENT_WINDOW_S moving average), the median over
+    half-overlapping SEGMENT_S segments of their Hann-windowed spectra (zero-padded 8x, so
+    the peak is placed finer than 1/SEGMENT_S), its peak at or above MIN_OSCILLATION_HZ.
+    None when the record is shorter than three segments."""
     width = max(1, round(MOVEMENT_WINDOW_S / dt))
-    if v.shape[0] <= 2 * width:
+    seg = round(SEGMENT_S / dt)
+    if v.shape[0] < 2 * width + 2 * seg or seg < 8:
         return None
     slow = np.convolve(v, np.ones(width) / width, mode="same")
     fast = (v - slow)[width:-width]  # the ends' average is one-sided
-    fast = (fast - np.mean(fast)) * np.hanning(fast.shape[0])
-    power = np.abs(np.fft.rfft(fast)) ** 2
-    freq = np.fft.rfftfreq(fast.shape[0], dt)
+    starts = range(0, fast.shape[0] - seg + 1, seg // 2)
+    window = np.hanning(seg)
+    n_fft = 8 * seg
+    spectra = [np.abs(np.fft.rfft((fast[i:i + seg] - np.mean(fast[i:i + seg])) * window,
+                                  n_fft)) ** 2 for i in starts]
+    power = np.median(np.array(spectra), axis=0)
+    freq = np.fft.rfftfreq(n_fft, dt)
     band = freq >= MIN_OSCILLATION_HZ
     return float(freq[band][np.argmax(power[band])]) if band.any() else None
 
