@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.model.conditioning import conditional_logpdf
+
 #: Covariance floor added to the diagonal in standardised units (variance / column variance).
 #: For a 0.1 m spread of positions this is (0.1 mm)^2: below a rehabilitation robot's encoder
 #: resolution, so it never hides demonstrated variability, yet keeps every component invertible.
@@ -393,32 +395,8 @@ def _run_batch(z: NDArray, w: NDArray, k_max: int, seed: int,
 def _conditional_logpdf(p: _Params, z: NDArray) -> tuple[NDArray, NDArray]:
     """log N(x | mu(t), Sigma(t)) (B, N) by GMR (eq. 3) on standardised samples z (N, D)
     (or (B, N, D), one set per fit), and the squared Mahalanobis distance (B, N) of x from
-    mu(t) under Sigma(t)."""
-    zb = z if z.ndim == 3 else z[None]
-    t = zb[:, None, :, 0]  # (B or 1, 1, N)
-    mu_t = p.means[..., 0]  # (B, K)
-    var_t = p.covs[..., 0, 0]
-    cov_xt = p.covs[..., 1:, 0]  # (B, K, D-1)
-    gain = cov_xt / var_t[..., None]
-    cond_cov = p.covs[..., 1:, 1:] - gain[..., :, None] * cov_xt[..., None, :]
-    with np.errstate(divide="ignore"):
-        log_h = (np.log(p.weights)[..., None] - 0.5 * np.log(2 * np.pi * var_t)[..., None]
-                 - 0.5 * (t - mu_t[..., None]) ** 2 / var_t[..., None])
-    log_h -= log_h.max(axis=1, keepdims=True)
-    h = np.exp(log_h)
-    h /= h.sum(axis=1, keepdims=True)  # (B, K, N)
-    cond_mean = p.means[..., None, 1:] + gain[..., None, :] * (t[..., None]
-                                                              - mu_t[..., None, None])
-    mu = np.einsum("bkn,bknd->bnd", h, cond_mean)
-    spread = cond_mean - mu[:, None]
-    sigma = (np.einsum("bkn,bkde->bnde", h, cond_cov)
-             + np.einsum("bkn,bknd,bkne->bnde", h, spread, spread))
-    diff = zb[:, :, 1:] - mu
-    inv = np.linalg.inv(sigma)
-    maha = np.einsum("bnd,bnde,bne->bn", diff, inv, diff)
-    _, log_det = np.linalg.slogdet(sigma)
-    d = z.shape[-1] - 1
-    return -0.5 * (d * math.log(2 * math.pi) + log_det + maha), maha
+    mu(t) under Sigma(t): :func:`rlfd_cli.model.conditioning.conditional_logpdf`."""
+    return conditional_logpdf(p.weights, p.means, p.covs, z)
 
 
 def bic_value(mean_loglik: float, n: int, k: int, d: int = 3,

@@ -9,14 +9,16 @@ full covariance of the conditional mixture matched to one Gaussian:
     mu(t)       = sum_i h_i(t) mu_i|t
     Sigma(t)    = sum_i h_i(t) (S_i|t + (mu_i|t - mu(t)) (mu_i|t - mu(t))^T)
 
-The weights h_i are computed with log-sum-exp, so a query far from every component takes the
-nearest one (in its own standard deviations) instead of 0/0.
+The computation is the one batched conditioning of :mod:`rlfd_cli.model.conditioning`
+(also the held-out score's); this module is its single-mixture face.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from rlfd_cli.model.conditioning import Conditioner
 
 
 def gmr(
@@ -33,24 +35,8 @@ def gmr(
     Returns:
         mu: (n, D) conditional means in m; sigma: (n, D, D) conditional covariances in m^2.
     """
-    weights = np.asarray(weights, dtype=float)
-    means = np.asarray(means, dtype=float)
-    covariances = np.asarray(covariances, dtype=float)
-    t = np.atleast_1d(np.asarray(t, dtype=float))
-
-    mu_t = means[:, 0]  # (K,)
-    var_t = covariances[:, 0, 0]  # (K,)
-    cov_xt = covariances[:, 1:, 0]  # (K, D)
-    gain = cov_xt / var_t[:, None]  # (K, D)
-    cond_cov = covariances[:, 1:, 1:] - gain[:, :, None] * cov_xt[:, None, :]  # (K, D, D)
-
-    h = responsibilities(weights, mu_t, var_t, t)  # (n, K)
-    cond_mean = means[None, :, 1:] + gain[None] * (t[:, None] - mu_t[None])[:, :, None]
-    used = (h > 0)[:, :, None]  # components of weight 0 must not bring inf * 0 = NaN
-    mu = np.einsum("nk,nkd->nd", h, np.where(used, cond_mean, 0.0))
-    spread = np.where(used, cond_mean - mu[:, None, :], 0.0)  # (n, K, D)
-    sigma = np.einsum("nk,kde->nde", h, cond_cov) + np.einsum("nk,nkd,nke->nde", h, spread, spread)
-    return mu, sigma
+    mu, sigma = Conditioner(weights, means, covariances).condition(t)
+    return mu[0], sigma[0]
 
 
 def responsibilities(
@@ -64,16 +50,11 @@ def responsibilities(
     Log-sum-exp. Where every component's density underflows even in logs (|z| > ~1e154),
     the component nearest in its own standard deviations takes all the weight.
     """
-    z = np.abs(t[:, None] - mu_t[None]) / np.sqrt(var_t)[None]
-    with np.errstate(divide="ignore", over="ignore"):  # weight 0 -> log 0; z^2 -> inf
-        log_p = np.log(weights)[None] - 0.5 * np.log(2.0 * np.pi * var_t)[None] - 0.5 * z * z
-    top = log_p.max(axis=1, keepdims=True)
-    finite = np.isfinite(top[:, 0])
-    h = np.zeros_like(log_p)
-    p = np.exp(log_p[finite] - top[finite])
-    h[finite] = p / p.sum(axis=1, keepdims=True)
-    if not finite.all():
-        far = np.flatnonzero(~finite)
-        candidates = np.where(weights[None] > 0, z[far], np.inf)
-        h[far, np.argmin(candidates, axis=1)] = 1.0
-    return h
+    mu_t = np.asarray(mu_t, dtype=float)
+    var_t = np.asarray(var_t, dtype=float)
+    means = np.column_stack([mu_t, np.zeros_like(mu_t)])
+    covs = np.zeros((mu_t.shape[0], 2, 2))
+    covs[:, 0, 0] = var_t
+    covs[:, 1, 1] = 1.0
+    c = Conditioner(weights, means, covs)
+    return c.responsibilities(c._centred(t))[0].T
