@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.stats import multivariate_normal
 
+from rlfd_cli.model import em
 from rlfd_cli.model import gmm as gm
 from rlfd_cli.model.gmm import EM_TOL, fit_gmm, forward_median_rule, forward_se_rule, select_k
 from rlfd_cli.model.gmr import gmr
@@ -138,9 +139,12 @@ def test_weighted_m_step_equals_the_m_step_on_the_subset():
     keep = rng.random(200) < 0.6
     resp = rng.random((1, 3, 200))
     resp /= resp.sum(axis=1, keepdims=True)
-    phi = gm._features(z)
-    weighted = gm._m_step(phi, keep[None].astype(float), resp)
-    subset = gm._m_step(gm._features(z[keep]), np.ones((1, keep.sum())), resp[:, :, keep])
+    def m_step(samples, w, r):  # the engine's M-step with one identity frame
+        p = em.m_step(em.joint_features(samples[None]), r * w[:, None, :], w.sum(axis=1), 1, 3)
+        return em.Params(p.weights, p.means[:, :, 0], p.covs[:, :, 0])
+
+    weighted = m_step(z, keep[None].astype(float), resp)
+    subset = m_step(z[keep], np.ones((1, keep.sum())), resp[:, :, keep])
     for a, b in ((weighted.weights, subset.weights), (weighted.means, subset.means),
                  (weighted.covs, subset.covs)):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
@@ -193,8 +197,8 @@ def test_conditional_logpdf_is_exact_for_given_parameters():
     x, _, _ = true_mixture(3, 1)
     gmm = fit_gmm(x, 3)
     z, centre, scale = gm._standardise(x)
-    p = gm._Params(gmm.weights[None], ((gmm.means - centre) / scale)[None],
-                  (gmm.covariances / np.outer(scale, scale))[None])
+    p = em.Params(gmm.weights[None], ((gmm.means - centre) / scale)[None, :, None],
+                  (gmm.covariances / np.outer(scale, scale))[None, :, None])
     logpdf, _ = gm._conditional_logpdf(p, z)
     mu, sigma = gmr(gmm.weights, gmm.means, gmm.covariances, x[:, 0])
     expected = [multivariate_normal(m, s).logpdf(q) for m, s, q in zip(mu, sigma, x[:, 1:],

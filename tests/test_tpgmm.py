@@ -16,6 +16,7 @@ from scipy.stats import multivariate_normal
 
 from conftest import via_curve
 from rlfd_cli.geometry import passage_normal
+from rlfd_cli.model import em
 from rlfd_cli.model import gmm as gm
 from rlfd_cli.model import tpgmm as tp
 from rlfd_cli.model.gaussian_product import linear_map, pooled_product
@@ -138,7 +139,7 @@ def random_params(rng, b=2, k=3, p=3):
     roots = rng.normal(size=(b, k, p, 3, 3))
     covs = roots @ np.swapaxes(roots, -1, -2) + 0.3 * np.eye(3)
     weights = rng.dirichlet(np.ones(k), size=b)
-    return gm._Params(weights, rng.normal(size=(b, k, p, 3)), covs)
+    return em.Params(weights, rng.normal(size=(b, k, p, 3)), covs)
 
 
 def frame_samples(rng, p=3, n=40):
@@ -150,7 +151,7 @@ def frame_samples(rng, p=3, n=40):
 def test_tempered_e_step_matches_scipy_densities():
     rng = np.random.default_rng(2)
     z, params = frame_samples(rng), random_params(rng)
-    resp, lse = tp._e_step(tp.joint_features(z), params)
+    resp, lse = em.e_step(em.joint_features(z), params)
     for b in range(2):
         log = np.array([np.log(params.weights[b, k]) + sum(
             multivariate_normal(params.means[b, k, j], params.covs[b, k, j]).logpdf(z[j]) / 3
@@ -166,7 +167,7 @@ def test_m_step_gives_each_frames_weighted_moments_plus_the_floor():
     z = frame_samples(rng)
     resp = rng.dirichlet(np.ones(2), size=(1, 40)).transpose(0, 2, 1)  # (1, K=2, N)
     w = rng.uniform(0.0, 1.0, size=(1, 40))
-    p = tp._m_step(tp.joint_features(z), w, resp)
+    p = em.m_step(em.joint_features(z), resp * w[:, None, :], w.sum(axis=1), 3, 3)
     for k in range(2):
         r = resp[0, k] * w[0]
         assert p.weights[0, k] == pytest.approx(r.sum() / w.sum(), rel=1e-12)
@@ -206,10 +207,11 @@ def test_one_layout_em_is_the_plain_em():
     samples, demo_of = fit_samples_grouped(aligned, positions, 25.0)
     zw, c_w, s_w = gm._standardise(samples)
     g = plain.gmm
-    plain_std = gm._Params(g.weights[None], ((g.means - c_w) / s_w)[None],
-                           (g.covariances / np.outer(s_w, s_w))[None])
-    resp_plain, _ = gm._e_step(gm._features(zw), plain_std)
-    new_plain = gm._m_step(gm._features(zw), np.ones((1, zw.shape[0])), resp_plain)
+    plain_std = em.Params(g.weights[None], ((g.means - c_w) / s_w)[None, :, None],
+                          (g.covariances / np.outer(s_w, s_w))[None, :, None])
+    phi_plain = em.joint_features(zw[None])  # one identity frame
+    resp_plain, _ = em.e_step(phi_plain, plain_std)
+    new_plain = em.m_step(phi_plain, resp_plain, np.array([zw.shape[0]], dtype=float), 1, 3)
 
     f = frames[0]
     y = tp._frame_samples(samples, demo_of, frames)  # (P, N, 3)
@@ -218,17 +220,17 @@ def test_one_layout_em_is_the_plain_em():
     inv = np.linalg.inv(big)
     m_f = np.einsum("pij,kpj->kpi", inv, g.means[:, None] - off[None])
     c_f = inv[None] @ g.covariances[:, None] @ np.swapaxes(inv, -1, -2)[None]
-    params = gm._Params(g.weights[None], ((m_f - centre) / scale)[None],
-                        (c_f / (scale[:, :, None] * scale[:, None, :]))[None])
-    phis = tp.joint_features((y - centre[:, None]) / scale[:, None])
-    resp, _ = tp._e_step(phis, params)
+    params = em.Params(g.weights[None], ((m_f - centre) / scale)[None],
+                       (c_f / (scale[:, :, None] * scale[:, None, :]))[None])
+    phis = em.joint_features((y - centre[:, None]) / scale[:, None])
+    resp, _ = em.e_step(phis, params)
     np.testing.assert_allclose(resp, resp_plain, atol=1e-9)
-    new = tp._m_step(phis, np.ones((1, zw.shape[0])), resp)
+    new = em.m_step(phis, resp, np.array([zw.shape[0]], dtype=float), f.n_frames, 3)
     means = new.means[0] * scale + centre
     covs = new.covs[0] * (scale[:, :, None] * scale[:, None, :])
     world_m, world_c = tp.world_gaussians(means, covs, f)  # (K, P, 3), (K, P, 3, 3)
-    expect_m = new_plain.means[0] * s_w + c_w
-    expect_c = new_plain.covs[0] * np.outer(s_w, s_w)
+    expect_m = new_plain.means[0, :, 0] * s_w + c_w
+    expect_c = new_plain.covs[0, :, 0] * np.outer(s_w, s_w)
     np.testing.assert_allclose(new.weights, new_plain.weights, atol=1e-12)
     for j in range(4):
         np.testing.assert_allclose(world_m[:, j], expect_m, atol=1e-9)
