@@ -31,7 +31,7 @@ from rlfd_cli.files import attr_schema as schema
 from rlfd_cli.files.hdf5_data import attrs_dict, read_array, set_json_attr, write_array
 from rlfd_cli.files.layout_store import REPRODUCTION_RTOL, schedule_difference
 from rlfd_cli.model.gmm import GaussianMixture
-from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule
+from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.model.tpgmm import FrameEnds, TaskParameterisedGMM
 from rlfd_cli.task.model import Task
 
@@ -100,32 +100,19 @@ def write_tpgmm(model_group: h5py.Group, tp: TaskParameterisedGMM, *, ends: str,
 
 
 def reproduce(stored: StoredTPGMM, task: Task, profile: Profile, *, what: str) -> Schedule:
-    """The schedule ``stored`` gives on ``task`` with the limits of ``profile``. Raises
-    ValueError (naming ``what``) when the task's frames are not the model's."""
-    from rlfd_cli.model.tpgmm import layout_anchor, reproduce_schedule
+    """The schedule ``stored`` gives on ``task`` with the limits of ``profile``
+    (:func:`rlfd_cli.model.tpgmm.schedule_on_task`). Raises ValueError (naming ``what``) when
+    the task's frames are not the model's."""
+    from rlfd_cli.model.tpgmm import schedule_on_task
 
-    frames = layout_frames(stored, task, what)
-    anchor = layout_anchor(stored.model, frames, stored.blend_s) if stored.ends == "blend" \
-        else None
-    return reproduce_schedule(stored.model, frames, t_end=stored.model.t_end,
-                              f_max=profile.f_max, k_max=profile.k_max, tau=profile.tau,
-                              dt=CONTROL_PERIOD, anchor=anchor)
-
-
-def layout_frames(stored: StoredTPGMM, task: Task, what: str):
-    """The frames of ``task``, refused (ValueError naming ``what``) unless they are the
-    model's (same gaps in the same order)."""
-    from rlfd_cli.task.frames import check_compatible, task_frames
-
-    frames = task_frames(task)
-    check_compatible(stored.frame_names, frames, what)
-    return frames
+    return schedule_on_task(stored.model, task, profile, ends=stored.ends,
+                            blend_s=stored.blend_s, what=what)
 
 
 def world_on(stored: StoredTPGMM, task: Task, what: str) -> GaussianMixture:
-    from rlfd_cli.model.tpgmm import world_mixture
+    from rlfd_cli.model.tpgmm import mixture_on_task
 
-    return world_mixture(stored.model, layout_frames(stored, task, what))
+    return mixture_on_task(stored.model, task, what)
 
 
 def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule: Schedule,

@@ -116,7 +116,7 @@ class Conditioner:
         mu = (hd * cm).sum(axis=1)  # (B, D, n)
         cm -= mu[:, None]
         d = self.d
-        b, k, n = h.shape
+        b, _, n = h.shape
         sigma = np.matmul(self.cond_cov_t, h).reshape(b, d, d, n)
         hs = hd * cm
         for i in range(d):

@@ -30,16 +30,16 @@ each frame's standardised columns with the plain EM's floor (``gmm.REG_COVAR`` t
 column's variance, added in every M-step to every frame covariance): that is the product's
 regularisation, every Lambda_p is finite, and it sits far below the demonstrated spread.
 
-Reused from :mod:`rlfd_cli.model.gmm`: the sufficient-statistics algebra (``_features``,
-``_log_gauss``'s expansion, the M-step with its floor), k-means++ seeding, the split and
-time-split starts' logic, the held-out score (``_conditional_logpdf``), the ``cv`` rule
-(:func:`forward_median_rule`) and BIC. As there, the fit on all demonstrations and the
-leave-one-demonstration-out fits run side by side as one batch (two processes), each from
-several starts. Two differences, both for speed (issue 13: 15 demonstrations in <= 3 s):
-the 4 frames' statistics go through one matrix product per EM step (:func:`joint_features`),
-and under ``cv`` K is swept only until the rule is decided (it looks LOOKAHEAD candidates
-ahead, so larger K cannot change its answer; the table then ends there). K rules as for the
-plain model:
+The EM is the one engine of :mod:`rlfd_cli.model.em` with P frames (the plain model is its
+one-frame case): the same sufficient-statistics algebra, floor, batch of the fit on all
+demonstrations and the leave-one-demonstration-out fits (two processes), seeds and sweep.
+Its starts differ (:data:`TP_STARTS`: a component's samples are split, so all frames split
+alike). With "dtw" alignment each held-out fold is fitted and scored on the times aligned
+without its demonstration, as in the plain fit. Held-out scores go through the one batched
+conditioning (:mod:`rlfd_cli.model.conditioning`), the K choice through
+:func:`rlfd_cli.model.gmm.choose`. Under ``cv`` K is swept only until the rule is decided
+(it looks LOOKAHEAD candidates ahead, so larger K cannot change its answer; the table then
+ends there). K rules as for the plain model:
 
 * ``cv``: each held-out demonstration is scored under the world mixture of *its own* layout
   (mean log N(x | mu(t), Sigma(t)) per sample, nats with positions in m);
@@ -57,6 +57,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -74,7 +75,8 @@ from rlfd_cli.model.pipeline import (
     prepare_fit,
 )
 from rlfd_cli.model.schedule import CONTROL_PERIOD, EndAnchor, Schedule, build_schedule
-from rlfd_cli.task.frames import TaskFrames, check_compatible
+from rlfd_cli.task.frames import TaskFrames, check_compatible, task_frames
+from rlfd_cli.task.model import Task
 
 #: How the frames' Gaussians are fused (stored with the model and shown to users).
 POOLING_TEXT = ("log-linear pooling, weights 1/P: Lambda = mean_p Lambda_p, "
@@ -153,6 +155,31 @@ def reproduce_schedule(model: TaskParameterisedGMM, frames: TaskFrames, *, t_end
     For the plain model's "blend" ends pass ``anchor=layout_anchor(model, frames)``."""
     return build_schedule(world_mixture(model, frames), t_end=t_end, f_max=f_max,
                           k_max=k_max, tau=tau, dt=dt, anchor=anchor)
+
+
+def layout_frames_of(model: TaskParameterisedGMM, task: Task, what: str) -> TaskFrames:
+    """The frames of ``task``, refused (ValueError naming ``what``) unless they are the
+    model's (same gaps in the same order)."""
+    frames = task_frames(task)
+    check_compatible(model.frame_names, frames, what)
+    return frames
+
+
+def mixture_on_task(model: TaskParameterisedGMM, task: Task, what: str) -> GaussianMixture:
+    """:func:`world_mixture` on a task's frames (ValueError naming ``what`` for other gaps)."""
+    return world_mixture(model, layout_frames_of(model, task, what))
+
+
+def schedule_on_task(model: TaskParameterisedGMM, task: Task, limits: Any, *, ends: str,
+                     blend_s: float, what: str) -> Schedule:
+    """The schedule ``model`` gives on ``task`` with ``limits`` (f_max N, k_max N/m, tau s):
+    the "blend" ends anchored on the layout (:func:`layout_anchor`). Raises ValueError
+    (naming ``what``) when the task's frames are not the model's."""
+    frames = layout_frames_of(model, task, what)
+    anchor = layout_anchor(model, frames, blend_s) if ends == "blend" else None
+    return reproduce_schedule(model, frames, t_end=model.t_end, f_max=limits.f_max,
+                              k_max=limits.k_max, tau=limits.tau, dt=CONTROL_PERIOD,
+                              anchor=anchor)
 
 
 def frame_end_statistics(times: list[NDArray], positions: list[NDArray],
@@ -297,7 +324,8 @@ def _fit_data(fit_sets: list[NDArray], demo_of: NDArray, frames: list[TaskFrames
 
 
 def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskFrames],
-              options: FitOptions) -> tuple[TaskParameterisedGMM, KSelection]:
+              options: FitOptions, *, prepared: FitSamples | None = None,
+              ) -> tuple[TaskParameterisedGMM, KSelection]:
     """Fit the task-parameterised GMM and choose K as ``fit_demonstrations`` does.
 
     times[j] (N_j,) s and positions[j] (N_j, 2) m of demonstration j, frames[j] the frames of
@@ -309,6 +337,8 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
     table's k_values, bic, cv_score, ... end at the last K fitted (the choice + LOOKAHEAD,
     said in ``rule``). Scores: ``cv_score`` in nats per sample with positions in m (as the
     plain fit); ``train_loglik`` per sample in world-standardised units (as the plain fit's).
+    ``prepared``: what ``prepare_fit(times, positions, options)`` gave, when the caller has
+    it already (the alignment then runs once).
     """
     if not (len(times) == len(positions) == len(frames)) or not times:
         raise ValueError("times, positions and frames must be non-empty lists of one length")
@@ -316,7 +346,8 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
         check_compatible(frames[0], f, f"the layout of demonstration {j}")
     if options.k_rule not in gm.K_RULES:
         raise ValueError(f"unknown K rule {options.k_rule!r}")
-    prepared = prepare_fit(times, positions, options)
+    if prepared is None:
+        prepared = prepare_fit(times, positions, options)
     samples, demo_of, scored = prepared.samples, prepared.groups, prepared.scored
     k_values = np.asarray(prepared.k_values, dtype=np.int64)
     n_frames = frames[0].n_frames

@@ -39,6 +39,7 @@ from rlfd_cli.files.session import SessionReader, add_check, add_run, read_sessi
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, task_from_text
 from rlfd_cli.geometry import evaluate_path
+from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import Schedule, schedule_digest
 from rlfd_cli.robot.loop import run_assisted
 from rlfd_cli.sim.montecarlo import (
@@ -445,7 +446,7 @@ def replay(session: Path, run_index: int, argv: list[str], *,
                                tuning=Tuning.from_attrs(attrs.get("tuning")),
                                tank=tank_from_attrs(attrs.get("tank")),
                                reference=checked_reference(attrs))
-        if model.tpgmm is not None and attrs.get("schedule_sha256") not in (
+        if of_stored(model).layout_dependent and attrs.get("schedule_sha256") not in (
                 None, schedule_digest(schedule)):
             raise InputError(f"--replay: {name} checked another schedule than the one "
                              f"{model.attrs.get('fit_id')} gives on its layout; replay "

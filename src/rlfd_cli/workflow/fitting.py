@@ -23,6 +23,7 @@ from rlfd_cli.files.session import (
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.tpgmm_store import write_tpgmm
 from rlfd_cli.model.alignment import AlignmentError, warp_range
+from rlfd_cli.model.interface import TaskParameterisedModel
 from rlfd_cli.model.pipeline import (
     BLEND_S,
     FitOptions,
@@ -255,7 +256,6 @@ def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
     """The TP-GMM over the demonstrations' frames and, as the FitResult, its world mixture and
     schedule reproduced on the session's /task. A layout whose frames differ from the
     session task's (other gaps) is an input error naming the demonstration."""
-    from rlfd_cli.files.tpgmm_store import StoredTPGMM, reproduce, world_on
     from rlfd_cli.task.frames import task_frames
 
     reference = task_frames(layouts.session_task)
@@ -271,16 +271,16 @@ def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
                 "gaps in the same order can share a model", path=session)
         frames.append(mine)
     times, positions = [tr.t for tr in trials], [tr.position for tr in trials]
+    prepared = prepare_fit(times, positions, options)
     try:
-        tp, selection = fit_tpgmm(times, positions, frames, options)
+        tp, selection = fit_tpgmm(times, positions, frames, options, prepared=prepared)
     except ValueError as exc:
         if isinstance(exc, TooFewSamplesError):
             raise
         raise InputError(f"--task-parameterised: {exc}", path=session) from None
-    stored = StoredTPGMM(tp, options.ends, BLEND_S, {})
-    world = world_on(stored, layouts.session_task, "the session's /task")
-    schedule = reproduce(stored, layouts.session_task, profile, what="the session's /task")
-    prepared = prepare_fit(times, positions, options)
+    fitted = TaskParameterisedModel(tp, options.ends, BLEND_S)
+    world = fitted.mixture_on(layouts.session_task)
+    schedule = fitted.schedule_on(layouts.session_task, profile, what="the session's /task")
     n_fit, ends = int(prepared.scored.sum()), prepared.ends
     if options.ends == "blend":
         anchor = layout_anchor(tp, reference, BLEND_S)

@@ -16,6 +16,7 @@ from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.layout_store import StoredLayout, layout_names, read_layout
 from rlfd_cli.files.session import SessionReader, StoredModel
 from rlfd_cli.files.task import LoadedTask
+from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import Schedule
 
 
@@ -38,16 +39,15 @@ def schedule_on(model: StoredModel, reader: SessionReader,
     if loaded is None:
         return LayoutSchedule(model.schedule, False, False)
     new = loaded.task != reader.task()
-    if model.tpgmm is None or not new:
+    fitted = of_stored(model)
+    if not fitted.layout_dependent or not new:
         return LayoutSchedule(model.schedule, False, new)
-    from rlfd_cli.files.tpgmm_store import reproduce
-
     if model.profile is None:
         raise IntegrityError("the model has no profile to take its limits from",
                              path=reader.path)
     try:
-        schedule = reproduce(model.tpgmm, loaded.task, model.profile,
-                             what=f"the task {loaded.source}")
+        schedule = fitted.schedule_on(loaded.task, model.profile,
+                                      what=f"the task {loaded.source}")
     except ValueError as exc:
         raise InputError(f"cannot reproduce model {model.attrs.get('fit_id')} on this "
                          f"layout: {exc}", path=loaded.source) from None

@@ -28,6 +28,7 @@ from rlfd_cli.files.session_store import utc_now
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.metrics import trajectory_metrics
+from rlfd_cli.model.interface import of_stored
 from rlfd_cli.report.check_figure import load_check
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
@@ -192,16 +193,14 @@ def model_on(model: StoredModel | None, layout: Task | None, session_task: Task 
     """The model as it assists on ``layout``: a task-parameterised model's schedule
     reproduced there (a trial on another layout is measured against that); otherwise the
     model as stored."""
-    if model is None or model.tpgmm is None or layout is None or layout == session_task \
-            or model.profile is None:
+    if model is None or layout is None or layout == session_task or model.profile is None \
+            or not of_stored(model).layout_dependent:
         return model
-    from rlfd_cli.files.tpgmm_store import reproduce
-
     key = layout.model_dump_json()  # one reproduction per layout (``cache``: per report)
     if key not in cache:
         try:
-            cache[key] = replace(model, schedule=reproduce(model.tpgmm, layout, model.profile,
-                                                           what=f"layout {layout.task_id}"))
+            cache[key] = replace(model, schedule=of_stored(model).schedule_on(
+                layout, model.profile, what=f"layout {layout.task_id}"))
         except ValueError:  # another game: judged against the stored schedule
             cache[key] = model
     return cache[key]

@@ -11,6 +11,7 @@ from typing import Any, TypeGuard
 import numpy as np
 
 from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, SessionReader, StoredModel
+from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import Schedule
 
 
@@ -129,10 +130,7 @@ def format_warps(doc: dict[str, Any]) -> list[str]:
 def model_kind(model: StoredModel) -> dict[str, Any]:
     """``kind`` (plain or task-parameterised) and, for the latter, its frames and the
     layouts (task ids) of the demonstrations it was fitted on."""
-    if model.tpgmm is None:
-        return {"kind": "plain", "frames": None}
-    return {"kind": "task-parameterised", "frames": list(model.tpgmm.frame_names),
-            "fitted_layouts": model.tpgmm.attrs.get("demonstration_layouts")}
+    return of_stored(model).describe()
 
 
 def _trial_entry(reader: SessionReader, kind: str, name: str,
@@ -237,7 +235,7 @@ def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
     if trials and model is None:
         out.append("no model yet (rlfd fit)")
     demo_layouts = [la for la in doc.get("layouts", []) if la["demonstrations"]]
-    if len(demo_layouts) > 1 and (model is None or model.tpgmm is None):
+    if len(demo_layouts) > 1 and (model is None or not of_stored(model).layout_dependent):
         out.append(f"demonstrations were made on {len(demo_layouts)} layouts: a plain model "
                    "fitted over all of them mixes layouts (fit the trials of one layout with "
                    "rlfd fit --trials, or all of them with rlfd fit --task-parameterised)")
