@@ -92,12 +92,16 @@ def _local_costs(queries: list[NDArray], templates: list[NDArray], band: float):
     m = np.array([r.shape[0] for r in templates])
     big_n, big_m = int(n.max()), int(m.max())
     d = np.full((big_m + _PAD, len(queries), big_n + _PAD), np.inf, dtype=np.float32)
+    outside: dict[tuple[int, int], NDArray[np.bool_]] = {}  # the band's mask per shape
     for b, (q, r) in enumerate(zip(queries, templates, strict=True)):
         cost = (np.einsum("jd,jd->j", r, r)[:, None] + np.einsum("id,id->i", q, q)[None]
                 - 2.0 * r @ q.T)  # (m_b, n_b)
-        rel = np.abs(np.arange(m[b])[:, None] / max(m[b] - 1, 1)
-                     - np.arange(n[b])[None] / max(n[b] - 1, 1))
-        cost[rel > band] = np.inf
+        shape = (int(m[b]), int(n[b]))
+        if shape not in outside:
+            rel = np.abs(np.arange(m[b])[:, None] / max(m[b] - 1, 1)
+                         - np.arange(n[b])[None] / max(n[b] - 1, 1))
+            outside[shape] = rel > band
+        cost[outside[shape]] = np.inf
         d[_PAD: _PAD + m[b], b, _PAD: _PAD + n[b]] = np.maximum(cost, 0.0)
     return d, n, m
 
@@ -126,15 +130,27 @@ def dtw_batch(queries: list[NDArray[np.float64]], templates: list[NDArray[np.flo
     cols, flat = d.shape[0], d.shape[1] * d.shape[2]
     df, d2f, gf = d.reshape(cols, flat), d2.reshape(cols, flat), g.reshape(cols, flat)
     s0, s1, s2, s3 = slice(3, flat), slice(2, flat - 1), slice(1, flat - 2), slice(0, flat - 3)
+    # Which step each cell came by (the first of equal candidates, as argmin), kept for the
+    # way back; the candidates are summed in the recurrence's order.
+    steps = np.zeros((cols, flat), dtype=np.int8)
+    cand = np.empty((len(_STEPS), flat - 3), dtype=np.float32)
+    better = np.empty(flat - 3, dtype=bool)
     for c in range(p + 1, cols):
         d0, g1 = df[c], gf[c - 1]
-        best = g1[s1] + d0[s0]
-        np.minimum(best, gf[c - 2][s1] + d2f[c - 1][s0], out=best)
-        np.minimum(best, gf[c - 3][s1] + d2f[c - 2][s0] + df[c - 1][s0], out=best)
-        np.minimum(best, g1[s2] + d2f[c][s1], out=best)
-        np.minimum(best, g1[s3] + d2f[c][s2] + d0[s1], out=best)
+        np.add(g1[s1], d0[s0], out=cand[0])
+        np.add(gf[c - 2][s1], d2f[c - 1][s0], out=cand[1])
+        np.add(gf[c - 3][s1], d2f[c - 2][s0], out=cand[2])
+        cand[2] += df[c - 1][s0]
+        np.add(g1[s2], d2f[c][s1], out=cand[3])
+        np.add(g1[s3], d2f[c][s2], out=cand[4])
+        cand[4] += d0[s1]
+        best, step = gf[c][s0], steps[c, 3:]
+        best[:] = cand[0]
+        for k in range(1, len(_STEPS)):  # strictly better only: ties keep the first step
+            np.less(cand[k], best, out=better)
+            np.copyto(step, k, where=better)
+            np.minimum(best, cand[k], out=best)
         best += d0[s0]
-        gf[c][s0] = best
     pairs = np.arange(len(queries))
     final = g[p + m - 1, pairs, p + n - 1]
     if not np.all(np.isfinite(final)):
@@ -142,38 +158,25 @@ def dtw_batch(queries: list[NDArray[np.float64]], templates: list[NDArray[np.flo
         raise AlignmentError(f"no time warp within the local pace limits {SLOPE_MIN:.2f}.."
                              f"{SLOPE_MAX:g}x and the band {band:g} aligns {n[bad]} samples "
                              f"with {m[bad]}")
-    # Back from (n - 1, m - 1), all pairs at once, recomputing which step each cell came by.
-    i, j = n - 1 + p, m - 1 + p
-    cells_b, cells_i, cells_j = [pairs], [i - p], [j - p]
-    active = (i > p) | (j > p)
-    while active.any():
-        b, ii, jj = pairs[active], i[active], j[active]
-        cand = np.stack([
-            g[jj - 1, b, ii - 1] + d[jj, b, ii],
-            g[jj - 2, b, ii - 1] + d2[jj - 1, b, ii],
-            g[jj - 3, b, ii - 1] + d2[jj - 2, b, ii] + d[jj - 1, b, ii],
-            g[jj - 1, b, ii - 2] + d2[jj, b, ii - 1],
-            g[jj - 1, b, ii - 3] + d2[jj, b, ii - 2] + d[jj, b, ii - 1],
-        ])
-        step = np.argmin(cand, axis=0)
-        for k, ((di, dj), cells) in enumerate(_STEPS):
-            mine = step == k
+    # Back from (n - 1, m - 1), pair by pair, by the steps recorded on the way.
+    steps3 = steps.reshape(d.shape)
+    rows_out, cols_out = [], []
+    for b in pairs:
+        i, j = int(n[b]) - 1 + p, int(m[b]) - 1 + p
+        column = steps3[:, b, :]
+        ci, cj = [i - p], [j - p]
+        while i > p or j > p:
+            (di, dj), cells = _STEPS[column[j, i]]
             for oi, oj, _ in cells[:-1]:  # the step's cells other than (i, j)
-                cells_b.append(b[mine])
-                cells_i.append(ii[mine] - oi - p)
-                cells_j.append(jj[mine] - oj - p)
-            i[b[mine]] -= di
-            j[b[mine]] -= dj
-        b_now = b
-        cells_b.append(b_now)
-        cells_i.append(i[b_now] - p)
-        cells_j.append(j[b_now] - p)
-        active = (i > p) | (j > p)
-    all_b, all_i, all_j = (np.concatenate(a) for a in (cells_b, cells_i, cells_j))
-    order = np.argsort(all_b, kind="stable")
-    split = np.cumsum(np.bincount(all_b, minlength=len(queries)))[:-1]
-    return Paths(np.split(all_i[order], split), np.split(all_j[order], split),
-                 final / (n + m))
+                ci.append(i - oi - p)
+                cj.append(j - oj - p)
+            i -= di
+            j -= dj
+            ci.append(i - p)
+            cj.append(j - p)
+        rows_out.append(np.array(ci, dtype=np.int64))
+        cols_out.append(np.array(cj, dtype=np.int64))
+    return Paths(rows_out, cols_out, final / (n + m))
 
 
 def resample(t: NDArray[np.float64], x: NDArray[np.float64], count: int) -> NDArray:

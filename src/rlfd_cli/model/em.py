@@ -136,20 +136,27 @@ def coefficients(p: Params) -> NDArray:
     return joint
 
 
-def log_components(phis: NDArray, p: Params) -> NDArray:
+def log_components(phis: NDArray, p: Params, out: NDArray | None = None) -> NDArray:
     """log pi_k + tempered log N (B, K, N) of joint features phis (N, J) shared by the batch
-    or (B, N, J) one set per fit."""
+    or (B, N, J) one set per fit (written into ``out`` when given)."""
     coef = coefficients(p)
     b, k, _ = coef.shape
+    n = phis.shape[-2]
+    if out is None:
+        out = np.empty((b, k, n))
     if phis.ndim == 3:
-        return np.matmul(coef, np.swapaxes(phis, 1, 2))
-    return (coef.reshape(b * k, -1) @ phis.T).reshape(b, k, phis.shape[0])
+        return np.matmul(coef, np.swapaxes(phis, 1, 2), out=out)
+    np.matmul(coef.reshape(b * k, -1), phis.T, out=out.reshape(b * k, n))
+    return out
 
 
-def e_step(phis: NDArray, p: Params, w: NDArray | None = None) -> tuple[NDArray, NDArray]:
+def e_step(phis: NDArray, p: Params, w: NDArray | None = None,
+           out: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Responsibilities (B, K, N), times the sample weights w (B, N) when given, and the
-    per-sample log-likelihood (B, N)."""
-    lp = log_components(phis, p)
+    per-sample log-likelihood (B, N). ``out``: a (B, K, N) buffer to write them into (the
+    EM loop reuses one, since on a busy machine fresh megabyte arrays cost more in page
+    faults than the arithmetic)."""
+    lp = log_components(phis, p, out)
     top = lp.max(axis=1, keepdims=True)
     lp -= top
     np.exp(lp, out=lp)
@@ -192,14 +199,17 @@ def em(phis: NDArray, w: NDArray, p: Params, max_iter: int,
     """EM on every fit of the batch until each converges (or max_iter); returns the
     parameters and the mean log-likelihood per (weighted) sample (B,) of the parameters
     returned."""
-    b = w.shape[0]
+    b, k = p.weights.shape
     n_frames, d = p.means.shape[2:]
     w_sum = w.sum(axis=1)
     ll = np.full(b, -np.inf)
     active = np.arange(b)
+    buffer = np.empty((b, k, phis.shape[-2]))
+    ph = phis
     for _ in range(max_iter):
-        ph = _rows(phis, active)
-        r, lse = e_step(ph, p.take(active), w[active])
+        if ph.shape[0] != active.size and phis.ndim == 3:  # fits converged: their rows go
+            ph = phis[active]
+        r, lse = e_step(ph, p.take(active), w[active], buffer[:active.size])
         new_ll = mean_loglik(w[active], lse)
         done = np.abs(new_ll - ll[active]) < tol
         ll[active] = new_ll
@@ -208,7 +218,7 @@ def em(phis: NDArray, w: NDArray, p: Params, max_iter: int,
         active = active[~done]
         if active.size == 0:
             break
-    _, lse = e_step(phis, p)
+    _, lse = e_step(phis, p, out=buffer)
     return p, mean_loglik(w, lse)
 
 
