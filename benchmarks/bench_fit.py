@@ -91,13 +91,13 @@ def run(ctx: Context) -> list[Row]:
     rows.append(Row(
         name="fit.pipeline",
         measured=common.fmt_median_min(samples),
-        target=f"<= {TARGET_FIT_S} s",
-        status=common.verdict(med, TARGET_FIT_S),
+        target=f"<= {TARGET_FIT_S} s of CPU (issue 18: compute)",
+        status=common.verdict(cpu_per_fit, TARGET_FIT_S),
         notes=common.join_notes(
             f"{result.n_samples} samples -> {result.n_fit_samples} at "
             f"{common.fit_options().fit_rate_hz:g} Hz, K={sel.k_values[0]}..{sel.k_values[-1]},"
             f" chose K={sel.chosen} ({sel.rule_name})",
-            f"CPU {common.fmt_time(cpu_per_fit)} per fit (both processes)",
+            f"CPU {common.fmt_time(cpu_per_fit)} per fit (both processes; the verdict)",
             f"first call {common.fmt_time(first_call)}",
             common.min_disagrees(samples, TARGET_FIT_S)),
         value=med, unit="s", samples=samples,

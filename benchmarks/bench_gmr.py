@@ -13,7 +13,7 @@ DESCRIPTION = "rlfd gmr() on 10,000 times (K=7) vs gmr.GMM.condition().to_mvn() 
 
 K = 7
 N_QUERIES = 10_000
-TARGET_S = 10e-3
+TARGET_S = 5e-3  # issue 20 item 3 (10 ms before the batched conditioning)
 TOLERANCE = 1e-9
 
 
