@@ -87,13 +87,13 @@ def heading(mu: NDArray[np.float64], dt: float, stationary_speed: float = STATIO
 
 def _rate_limit(x: NDArray[np.float64], step: float) -> NDArray[np.float64]:
     """x (n,) followed with at most ``step`` change per sample, in time order."""
-    out = np.empty_like(x)
-    out[0] = x[0]
-    previous = float(x[0])
-    for i in range(1, x.shape[0]):
-        previous += min(max(float(x[i]) - previous, -step), step)
-        out[i] = previous
-    return out
+    values = x.tolist()  # Python floats: the same doubles, without numpy's per-item cost
+    previous = values[0]
+    out = [previous]
+    for v in values[1:]:
+        previous += min(max(v - previous, -step), step)
+        out.append(previous)
+    return np.array(out, dtype=float)
 
 
 def limit_turn(theta: NDArray[np.float64], step: float = MAX_TURN_PER_TICK):
