@@ -33,6 +33,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.model.workspace import workspace
+
 #: Samples per second at which demonstrations are compared (Hz).
 ALIGN_RATE_HZ = 25.0
 #: Sakoe-Chiba band half-width on the normalised diagonal (share of the movement).
@@ -91,7 +93,8 @@ def _local_costs(queries: list[NDArray], templates: list[NDArray], band: float):
     n = np.array([q.shape[0] for q in queries])
     m = np.array([r.shape[0] for r in templates])
     big_n, big_m = int(n.max()), int(m.max())
-    d = np.full((big_m + _PAD, len(queries), big_n + _PAD), np.inf, dtype=np.float32)
+    d = workspace("dtw_d", (big_m + _PAD, len(queries), big_n + _PAD), np.float32)
+    d.fill(np.inf)
     outside: dict[tuple[int, int], NDArray[np.bool_]] = {}  # the band's mask per shape
     for b, (q, r) in enumerate(zip(queries, templates, strict=True)):
         cost = (np.einsum("jd,jd->j", r, r)[:, None] + np.einsum("id,id->i", q, q)[None]
@@ -120,9 +123,10 @@ def dtw_batch(queries: list[NDArray[np.float64]], templates: list[NDArray[np.flo
                             g(i-3, j-1) + 2 d(i-2, j) + d(i-1, j)),  g(0, 0) = 2 d(0, 0).
     """
     d, n, m = _local_costs(queries, templates, band)
-    d2 = 2.0 * d
+    d2 = np.multiply(d, 2.0, out=workspace("dtw_d2", d.shape, np.float32))
     p = _PAD
-    g = np.full_like(d, np.inf)
+    g = workspace("dtw_g", d.shape, np.float32)
+    g.fill(np.inf)
     g[p, :, p] = 2.0 * d[p, :, p]
     # Each column flattened over (pair, row): the 3 +inf pad rows before every pair's row 0
     # make a shift by 1..3 along the flat column a shift in the pair's own rows, and adding
@@ -132,7 +136,8 @@ def dtw_batch(queries: list[NDArray[np.float64]], templates: list[NDArray[np.flo
     s0, s1, s2, s3 = slice(3, flat), slice(2, flat - 1), slice(1, flat - 2), slice(0, flat - 3)
     # Which step each cell came by (the first of equal candidates, as argmin), kept for the
     # way back; the candidates are summed in the recurrence's order.
-    steps = np.zeros((cols, flat), dtype=np.int8)
+    steps = workspace("dtw_steps", (cols, flat), np.int8)
+    steps.fill(0)
     cand = np.empty((len(_STEPS), flat - 3), dtype=np.float32)
     better = np.empty(flat - 3, dtype=bool)
     for c in range(p + 1, cols):

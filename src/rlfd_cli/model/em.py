@@ -30,6 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.model.workspace import workspace
+
 #: Covariance floor added to the diagonal in standardised units (variance / column variance).
 #: For a 0.1 m spread of positions this is (0.1 mm)^2: below a rehabilitation robot's encoder
 #: resolution, so it never hides demonstrated variability, yet keeps every component invertible.
@@ -204,7 +206,7 @@ def em(phis: NDArray, w: NDArray, p: Params, max_iter: int,
     w_sum = w.sum(axis=1)
     ll = np.full(b, -np.inf)
     active = np.arange(b)
-    buffer = np.empty((b, k, phis.shape[-2]))
+    buffer = workspace("em_lp", (b, k, phis.shape[-2]), np.float64)
     ph = phis
     for _ in range(max_iter):
         if ph.shape[0] != active.size and phis.ndim == 3:  # fits converged: their rows go
