@@ -84,7 +84,6 @@ class Conditioner:
         """Where every component's density underflows even in logs (|z| > ~1e154), the
         component of weight > 0 nearest in its own standard deviations takes all the weight."""
         finite = np.isfinite(top[:, 0])  # (B, n)
-        h = np.zeros_like(log_p)
         with np.errstate(invalid="ignore"):
             p = np.exp(log_p - top)
         p /= p.sum(axis=1, keepdims=True)
