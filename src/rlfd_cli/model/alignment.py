@@ -276,7 +276,7 @@ def align(times: list[NDArray[np.float64]], positions: list[NDArray[np.float64]]
         iterations += 1
         pairs = [(k, d) for k in active for d in sets[k]]
         paths = dtw_batch([q[d] for _, d in pairs], [templates[k] for k, _ in pairs], band)
-        sums = {k: np.zeros((m[k], 2)) for k in active}
+        sums = {k: np.zeros((m[k], q[0].shape[1])) for k in active}
         counts = {k: np.zeros(m[k]) for k in active}
         cost = dict.fromkeys(active, 0.0)
         for p, (k, d) in enumerate(pairs):
