@@ -17,7 +17,7 @@ Both condition through the one batched conditioning (:mod:`rlfd_cli.model.condit
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, ClassVar, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -28,6 +28,9 @@ from rlfd_cli.model.pipeline import BLEND_S, FitOptions, fit_demonstrations
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.task.frames import TaskFrames
 from rlfd_cli.task.model import Task
+
+if TYPE_CHECKING:  # tpgmm is imported when a task-parameterised model is used
+    from rlfd_cli.model.tpgmm import TaskParameterisedGMM
 
 
 class Limits(Protocol):
@@ -124,7 +127,7 @@ class TaskParameterisedModel:
     """A TP-GMM, how its ends are made on a layout (``ends``, ``blend_s`` s) and the task id
     of each demonstration it was fitted on."""
 
-    tp: Any  # rlfd_cli.model.tpgmm.TaskParameterisedGMM
+    tp: TaskParameterisedGMM
     ends: str = "blend"
     blend_s: float = BLEND_S
     layouts: dict[str, str] | None = None
