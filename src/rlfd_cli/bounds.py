@@ -27,6 +27,8 @@ FORCE_TRIP_MAX = 1000.0
 #: At 1e7 N/m/s the stiffness may rise by the largest k_max (1e4 N/m) within one 1 ms tick:
 #: a higher limit never acts.
 RISE_LIMIT_MAX = 1e7
+#: The most mixture components any K rule may consider (``fit --k``, ``fit --k-range``).
+K_MAX = 40
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,7 @@ BOUNDS: dict[str, Bound] = {
     "assist --trials": Bound(int, 1, 1000, "1"),
     "practise --trials": Bound(int, 0, 100, "1"),
     "practise --probes": Bound(int, 0, 100, "1"),
-    "fit --k": Bound(int, 1, 40, "1"),
+    "fit --k": Bound(int, 1, K_MAX, "1"),
     "fit --fit-rate": Bound(float, 1.0, 10_000.0, "Hz"),
     "check --runs": Bound(int, 1, 100_000, "1"),
     "check --max-collision-probability": Bound(float, 0.0, 1.0, "1"),

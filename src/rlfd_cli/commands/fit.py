@@ -17,9 +17,7 @@ def _parse_k_range(text: str) -> tuple[int, int]:
         lo, hi = (int(part) for part in text.split(":"))
     except ValueError:
         raise InputError(f"--k-range: {text!r} is not LO:HI (e.g. 1:12)") from None
-    if not 1 <= lo <= hi <= 40:
-        raise InputError(f"--k-range: {text!r} must satisfy 1 <= LO <= HI <= 40")
-    return lo, hi
+    return lo, hi  # FitOptions checks the range
 
 
 def _names(option: str, text: str | None) -> list[str] | None:
@@ -145,13 +143,7 @@ def fit(
         selection_table,
     )
 
-    if time_alignment not in ("dtw", "raw", "normalised"):
-        raise InputError(f"--time-alignment: {time_alignment!r} is not dtw, raw or normalised")
-    if k_rule not in ("cv", "bic"):
-        raise InputError(f"--k-rule: {k_rule!r} is not cv or bic")
-    if ends not in ("blend", "pad", "none"):
-        raise InputError(f"--ends: {ends!r} is not blend, pad or none")
-    options = FitOptions(
+    options = FitOptions(  # refuses what the bounds table and the choices do (exit 2)
         k=k,
         k_range=_parse_k_range(k_range),
         k_rule=k_rule,

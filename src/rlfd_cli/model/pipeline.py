@@ -13,10 +13,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli import bounds
+from rlfd_cli.errors import InputError
 from rlfd_cli.model.alignment import Alignment, align
 from rlfd_cli.model.gmm import (
     K_RANGE_DEFAULT,
     K_RULE_DEFAULT,
+    K_RULES,
     GaussianMixture,
     KSelection,
     select_k,
@@ -38,6 +41,7 @@ TIME_ALIGNMENT_DEFAULT: TimeAlignment = "dtw"
 #: "pad" fits the demonstrated rest before the start and after the end as well; "blend"
 #: bends the GMR mean into the demonstrations' mean start and end; "none" is the plain GMR.
 EndsMethod = Literal["pad", "blend", "none"]
+ENDS_METHODS: tuple[str, ...] = ("blend", "pad", "none")
 ENDS_DEFAULT: EndsMethod = "blend"
 
 #: Rest (s) added before each trial's start and after the last trial's end by "pad".
@@ -68,6 +72,21 @@ class FitOptions:
     fit_rate_hz: float = FIT_RATE_HZ
     time_alignment: TimeAlignment = TIME_ALIGNMENT_DEFAULT
     ends: EndsMethod = ENDS_DEFAULT
+
+    def __post_init__(self) -> None:
+        """``rlfd fit``'s bounds and choices (:mod:`rlfd_cli.bounds`), for library callers
+        too: a value the CLI refuses is an InputError (exit 2) here, in the same words."""
+        bounds.check("fit", {"--k": self.k, "--seed": self.seed,
+                             "--fit-rate": self.fit_rate_hz})
+        for flag, value, allowed in (("--k-rule", self.k_rule, K_RULES),
+                                     ("--time-alignment", self.time_alignment, TIME_ALIGNMENTS),
+                                     ("--ends", self.ends, ENDS_METHODS)):
+            if value not in allowed:
+                words = ", ".join(allowed[:-1]) + " or " + allowed[-1]
+                raise InputError(f"{flag}: {value!r} is not {words}")
+        lo, hi = self.k_range
+        if not (isinstance(lo, int) and isinstance(hi, int) and 1 <= lo <= hi <= bounds.K_MAX):
+            raise InputError(f"--k-range: {lo}:{hi} must satisfy 1 <= LO <= HI <= {bounds.K_MAX}")
 
     def as_attrs(self) -> dict[str, object]:
         out = asdict(self)
