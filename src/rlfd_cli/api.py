@@ -22,6 +22,8 @@ _WHERE = {
     "read_session": "rlfd_cli.files.session:read_session",
     "SessionReader": "rlfd_cli.files.session:SessionReader",
     "Schedule": "rlfd_cli.model.schedule:Schedule",
+    "TrajectoryModel": "rlfd_cli.model.interface:TrajectoryModel",
+    "model_of": "rlfd_cli.model.interface:of_stored",
     # the workflow
     "record_simulated": "rlfd_cli.workflow.recording:record_simulated",
     "RecordedTrial": "rlfd_cli.workflow.recording:RecordedTrial",
@@ -57,11 +59,13 @@ __all__ = [
     "Schedule",
     "SessionReader",
     "TankSettings",
+    "TrajectoryModel",
     "assist_session",
     "check_session",
     "fit_session",
     "load_profile",
     "load_task",
+    "model_of",
     "read_session",
     "record_simulated",
     "session_report",
@@ -74,6 +78,8 @@ if TYPE_CHECKING:  # for type checkers and editors; at run time names load on fi
     from rlfd_cli.files.profile import LoadedProfile, load_profile
     from rlfd_cli.files.session import SessionReader, read_session
     from rlfd_cli.files.task import LoadedTask, load_task
+    from rlfd_cli.model.interface import TrajectoryModel
+    from rlfd_cli.model.interface import of_stored as model_of
     from rlfd_cli.model.pipeline import FitOptions
     from rlfd_cli.model.schedule import Schedule
     from rlfd_cli.report.pdf import write_pdf
