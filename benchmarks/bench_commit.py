@@ -75,7 +75,7 @@ def base_session(folder: Path) -> Path:
 
 def grow(base: Path, target: Path, runs: int) -> None:
     """``target``: ``base`` with its runs copied until it holds ``runs`` of them."""
-    from rlfd_cli.files.session_store import seal_all
+    from rlfd_cli.files.sealing import seal_all
 
     shutil.copyfile(base, target)
     with h5py.File(target, "r+") as h5:

@@ -107,7 +107,7 @@ def write_profile(path: Path, text: str = VALID_PROFILE) -> Path:
 PER_PROCESS_STATE = (
     ("rlfd_cli.diagnostics", "_seen"),  # warnings already printed once
     ("rlfd_cli.files.identity", "_INPUTS"),  # files this command reads
-    ("rlfd_cli.files.session_store", "_STRUCTURE_CHECKED"),  # files found self-contained
+    ("rlfd_cli.files.opening", "_STRUCTURE_CHECKED"),  # files found self-contained
     ("rlfd_cli.interrupts", "_WORKING_COPIES"),  # working copies to remove on Ctrl-C
     ("rlfd_cli.interrupts", "_COMMITTED"),  # what this command committed (the Ctrl-C note)
 )

@@ -29,15 +29,16 @@ from typing import Any
 
 import h5py
 
-from rlfd_cli.files.session import (
+from rlfd_cli.files.naming import trial_stem
+from rlfd_cli.files.session import read_session
+from rlfd_cli.files.spec import (
     ASSISTANCE,
     OPTIONAL_RUN_UNITS,
     RUN_UNITS,
     SCHEDULE_UNITS,
     TRIAL_GROUPS,
-    read_session,
-    trial_stem,
 )
+from rlfd_cli.files.verification import verify_session
 
 ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / "profiles" / "paper.yaml"
@@ -295,7 +296,7 @@ def read_state(path: Path) -> State:
     t/position(/force) of one length, every run its 8 datasets, every model gmm + schedule.
     """
     with read_session(path) as reader:
-        problems = reader.verify()
+        problems = verify_session(reader)
         assert problems == [], f"verify() of {path.name}: {problems}"
         assert reader.datasets_checked > 0
         h5 = reader.h5

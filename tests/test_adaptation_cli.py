@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
+from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.session import read_session
-from rlfd_cli.workflow.adapting import read_adaptation
+from rlfd_cli.files.verification import verify_session
 from sim_helpers import PAPER_PROFILE, SAMPLE_TASK
 
 
@@ -50,7 +51,7 @@ def test_adapt_stores_a_new_model_version_within_the_bounds(chain):
         learnt = reader.model("model_history/fit_001")
         record = read_adaptation(reader)
         audit = reader.audit()
-        assert reader.verify() == []
+        assert verify_session(reader) == []
     s_new, s_old = adapted.schedule, learnt.schedule
     for axis in ("t", "n"):
         k, k_learnt = getattr(s_new, f"k_{axis}"), getattr(s_old, f"k_{axis}")
@@ -71,7 +72,7 @@ def test_continue_from_copies_the_adapted_model_and_assist_uses_it(chain):
         runs = [reader.run(n) for n in reader.run_names()]
         record = read_adaptation(reader)
         assert len(reader.trial_names()) == 3  # demonstrations copied
-        assert reader.verify() == []
+        assert verify_session(reader) == []
     with read_session(folder / "s1.h5") as reader:
         s1_id = reader.attrs["session_id"]
         s1_k_n = reader.model().schedule.k_n
@@ -190,7 +191,7 @@ def test_practise_stores_the_learning_patient_and_the_next_session_resumes_it(ch
         assert reader.trial("alone_001", "unassisted").attrs["source"] == \
             "simulator:learning-patient-alone"
     with read_session(folder / "s4.h5") as reader:
-        assert reader.verify() == []
+        assert verify_session(reader) == []
         names = sorted(reader.h5["simulated_patient"])
         s4 = json.loads(reader.h5["simulated_patient/state_002"][()].decode())
         run = reader.run("run_001").arrays

@@ -56,7 +56,8 @@ import numpy as np
 import pytest
 
 from conftest import VALID_PROFILE, flip_byte
-from rlfd_cli.files.hdf5_data import STRING, array_digest, seal, text_digest
+from rlfd_cli.files.hdf5_data import STRING
+from rlfd_cli.files.sealing import array_digest, seal, text_digest
 
 pytestmark = pytest.mark.slow
 

@@ -42,7 +42,9 @@ import numpy as np
 import pytest
 
 import test_adversarial as adv
-from rlfd_cli.files.hdf5_data import STRING, array_digest, seal, text_digest
+from rlfd_cli.files.hdf5_data import STRING
+from rlfd_cli.files.sealing import array_digest, seal, text_digest
+from rlfd_cli.files.verification import verify_session
 from test_adversarial import NEW_CSV, Case, Outcome, _s, rewrite, set_attr
 
 pytestmark = pytest.mark.slow
@@ -518,7 +520,7 @@ def test_verify_reports_every_schedule_disagreement(tmp_path):
         h5["model/schedule"].attrs["k_max"] = 1e9
     reseal(base)
     with read_session(base, structure=False) as reader:
-        problems = reader.verify()
+        problems = verify_session(reader)
     text = " ".join(problems)
     for item in ("/model/schedule/dt", "/model/schedule/t", "/model/schedule/k_max"):
         assert item in text, problems

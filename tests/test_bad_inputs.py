@@ -104,7 +104,7 @@ def flip_dataset_byte(dataset: str) -> Callable[[Path], None]:
 def edit_audit(folder: Path) -> None:
     import json
 
-    from rlfd_cli.files.hdf5_data import text_digest
+    from rlfd_cli.files.sealing import text_digest
     with h5py.File(folder / "s.h5", "r+") as h5:
         log = h5["audit"]
         entry = json.loads(log[0].decode())

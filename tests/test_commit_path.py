@@ -29,8 +29,11 @@ from conftest import make_demos, run_cli, write_demo_csvs, write_profile
 from rlfd_cli.errors import StorageError
 from rlfd_cli.files import session_store
 from rlfd_cli.files.profile import load_profile
-from rlfd_cli.files.session import add_run, add_trial, read_session
-from rlfd_cli.files.session_store import SessionWriter, object_addresses
+from rlfd_cli.files.sealing import object_addresses
+from rlfd_cli.files.session import read_session
+from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.verification import verify_session
+from rlfd_cli.files.writer import add_run, add_trial
 from rlfd_cli.workflow.importing import import_csv_trials
 
 ARGV = ["rlfd", "test"]
@@ -71,22 +74,22 @@ def _copies(path: Path) -> list[str]:
 
 def _verifies(path: Path) -> None:
     with read_session(path) as reader:
-        assert reader.verify() == []
+        assert verify_session(reader) == []
 
 
 KILLED_WRITER = """\
 import os, signal, sys
 import numpy as np
-from rlfd_cli.files import session_store
-from rlfd_cli.files.session import add_run
+from rlfd_cli.files import kernel_copy
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.writer import add_run
 
 where = sys.argv[2]
 if where == "copy":  # the kernel copy has done part of the file
     def part(src, dst, left):
         os.copy_file_range(src, dst, max(1, left // 2))
         os.kill(os.getpid(), signal.SIGKILL)
-    session_store._copy_range = part
+    kernel_copy._copy_range = part
 n = 3000
 arrays = {k: np.ones((n, 2)) for k in ("position", "command", "target", "force", "deviation")}
 arrays.update(t=np.arange(n) * 1e-3, k_t=np.ones(n), k_n=np.ones(n))

@@ -36,6 +36,7 @@ from hardening_helpers import (
     wait_until,
 )
 from rlfd_cli.files.session import read_session
+from rlfd_cli.files.verification import verify_session
 
 pytestmark = pytest.mark.slow
 
@@ -156,7 +157,7 @@ def test_readers_during_a_write_see_only_complete_states(base: Path, tmp_path: P
             state = read_state(session)  # verify() clean, nothing partial, audit == commits
             reads.append((t0, time.monotonic(), state))
         # The open handle still reads its own snapshot, complete and verifiable.
-        assert held.verify() == []
+        assert verify_session(held) == []
         assert len(held.trial_names()) == held_trials
         assert len(held.audit()) == held_audit
         held.trials()

@@ -23,10 +23,13 @@ import h5py
 import pytest
 
 from rlfd_cli import interrupts
-from rlfd_cli.files import atomic, session_store
+from rlfd_cli.files import atomic, audit, kernel_copy, opening, sealing, session_store
 from rlfd_cli.files.session_store import SessionWriter
 
-TRACED = {session_store.__file__, atomic.__file__, interrupts.__file__}
+#: The commit path (session_store and what it was split into: the kernel copy, sealing, the
+#: audit log, opening), output files and the interrupt machinery.
+TRACED = {m.__file__ for m in (session_store, kernel_copy, sealing, audit, opening, atomic,
+                               interrupts)}
 
 
 class Injector:

@@ -22,7 +22,8 @@ import numpy as np
 import pytest
 
 from hardening_helpers import record_args, run, run_ok
-from rlfd_cli.files.hdf5_data import seal, set_json_attr
+from rlfd_cli.files.hdf5_data import set_json_attr
+from rlfd_cli.files.sealing import seal
 
 
 def _reseal(h5: h5py.File) -> None:
@@ -68,7 +69,7 @@ def clear_collided(group: h5py.Group) -> None:
     for key, value in attrs.items():
         if key != "sha256":
             group["collided"].attrs[key] = value
-    from rlfd_cli.files.hdf5_data import array_digest
+    from rlfd_cli.files.sealing import array_digest
 
     group["collided"].attrs["sha256"] = array_digest(data)
 

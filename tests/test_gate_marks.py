@@ -27,7 +27,7 @@ import pytest
 
 from hardening_helpers import lock_file, record_args, run, run_ok
 from rlfd_cli.errors import IntegrityError
-from rlfd_cli.files.hdf5_data import seal
+from rlfd_cli.files.sealing import seal
 from rlfd_cli.files.session_store import SessionWriter, _mark_of
 from rlfd_cli.files.verified_mark import file_state, write_lock_text
 

@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 
 from conftest import CORPUS, run_cli, snapshot
 from rlfd_cli.errors import InputError, IntegrityError
-from rlfd_cli.files.hdf5_data import seal, text_digest
 from rlfd_cli.files.profile import load_profile
+from rlfd_cli.files.sealing import seal, text_digest
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.task import load_task, task_from_text, task_yaml
+from rlfd_cli.files.verification import verify_session
 from rlfd_cli.geometry import evaluate_path, passage_normal
 from rlfd_cli.sim.scenarios import simulate_demonstration
 from rlfd_cli.task.model import Task
@@ -216,7 +217,7 @@ def test_trials_keep_the_layout_they_were_made_on(two_layouts):
         assert [(la.task_id, la.demonstrations, la.unassisted) for la in layouts] == [
             ("two-gaps", ("demo_001",), ()), ("two-gaps-v02", ("demo_002", "demo_003"), ()),
             ("two-gaps-v01", (), ("alone_001",))]
-        assert reader.verify() == []
+        assert verify_session(reader) == []
     doc = json.loads(run_cli("inspect", two_layouts, "--json").stdout)
     assert [(la["task_id"], len(la["demonstrations"])) for la in doc["layouts"]] == [
         ("two-gaps", 1), ("two-gaps-v02", 2), ("two-gaps-v01", 0)]
@@ -261,7 +262,7 @@ def _tampered(source: Path, tmp_path: Path, change) -> list[str]:
     with h5py.File(copy, "r+") as h5:
         change(h5)
     with read_session(copy, structure=False) as reader:
-        return reader.verify()
+        return verify_session(reader)
 
 
 def _rewrite_task(h5: h5py.File, where: str, text: str) -> None:
@@ -316,7 +317,7 @@ def test_older_sessions_read_every_trial_on_task(tmp_path):
         names = reader.trial_names()
         base = reader.task()
         assert all(reader.trial_task(n) == base for n in names)
-        assert reader.verify() == []
+        assert verify_session(reader) == []
     assert base is not None and base.gap_names == BASE.gap_names
     path = tmp_path / "v.yaml"
     path.write_text(task_yaml(make_variant(base, 1, 0).task))
@@ -328,11 +329,11 @@ def test_older_sessions_read_every_trial_on_task(tmp_path):
 
 def test_an_older_rlfd_refuses_a_multi_layout_session(two_layouts, monkeypatch):
     """What an rlfd that reads up to version 2 does with it: 'upgrade rlfd', exit 2."""
-    from rlfd_cli.files import session_store
+    from rlfd_cli.files import opening
 
-    monkeypatch.setattr(session_store, "FORMAT_VERSION", 2)
+    monkeypatch.setattr(opening, "FORMAT_VERSION", 2)
     with pytest.raises(InputError, match="format_version 3 was written by a newer rlfd"):
-        session_store.open_for_reading(two_layouts)
+        opening.open_for_reading(two_layouts)
 
 
 @pytest.mark.slow
@@ -345,7 +346,7 @@ def test_layouts_are_kept_by_continue_from(two_layouts, tmp_path):
     assert done.returncode == 0, done.stderr
     continue_session(tmp_path / "next.h5", session, ["test"])
     with read_session(tmp_path / "next.h5") as reader:
-        assert reader.attrs["format_version"] == 3 and reader.verify() == []
+        assert reader.attrs["format_version"] == 3 and verify_session(reader) == []
         assert [la.task_id for la in reader.layouts()] == ["two-gaps", "two-gaps-v02"]
 
 

@@ -166,7 +166,8 @@ def test_v1_corrupt_trial_is_named(v1):
 
 @pytest.mark.parametrize("version", [1, 2])
 def test_trial_stem_follows_the_version(tmp_path, version):
-    from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, trial_stem
+    from rlfd_cli.files.naming import trial_stem
+    from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 
     with h5py.File(tmp_path / "x.h5", "w") as h5:
         h5.attrs["format_version"] = version

@@ -23,19 +23,21 @@ from conftest import (
 )
 from rlfd_cli import __version__
 from rlfd_cli.errors import ExitCode, InputError, IntegrityError, SessionInUseError
-from rlfd_cli.files.hdf5_data import array_digest, text_digest
 from rlfd_cli.files.profile import load_profile
-from rlfd_cli.files.session import (
+from rlfd_cli.files.sealing import array_digest, text_digest
+from rlfd_cli.files.session import read_session
+from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.spec import (
+    CREATED_VERSION,
     DEMONSTRATIONS,
+    FORMAT,
+    FORMAT_VERSION,
     RUN_UNITS,
     SCHEDULE_UNITS,
-    add_run,
-    add_trial,
-    read_session,
-    write_model,
 )
-from rlfd_cli.files.session import write_profile as store_profile
-from rlfd_cli.files.session_store import CREATED_VERSION, FORMAT, FORMAT_VERSION, SessionWriter
+from rlfd_cli.files.verification import verify_session
+from rlfd_cli.files.writer import add_run, add_trial, write_model
+from rlfd_cli.files.writer import write_profile as store_profile
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.pipeline import FitOptions
 from rlfd_cli.model.schedule import build_schedule
@@ -141,7 +143,7 @@ def test_model_and_run_round_trip_exactly(session):
         for k, v in run_arrays.items():
             np.testing.assert_array_equal(stored.arrays[k], v)
         assert stored.attrs["mode"] == "patient" and bool(stored.attrs["success"]) is True
-        assert r.verify() == []
+        assert verify_session(r) == []
 
 
 def test_profile_snapshot_is_stored(session):
@@ -163,7 +165,7 @@ def test_flipped_trial_byte_is_detected(session, dataset):
             r.trials()
         assert str(info.value).split(": ", 1)[1].startswith(corrupt_message(dataset))
         assert str(session) in str(info.value)
-        problems = r.verify()
+        problems = verify_session(r)
     assert len(problems) == 1 and f"/{dataset}" in problems[0]
 
 
@@ -263,7 +265,7 @@ def test_edited_audit_entry_breaks_the_hash_chain(three_commits):
     with read_session(three_commits) as r:
         with pytest.raises(IntegrityError, match="audit entry 2 breaks the hash chain"):
             r.audit()
-        assert any("hash chain" in p for p in r.verify())
+        assert any("hash chain" in p for p in verify_session(r))
 
 
 def test_edited_audit_entry_without_new_checksum(three_commits):
@@ -365,7 +367,7 @@ def test_refit_keeps_the_previous_model(session):
         np.testing.assert_array_equal(old.schedule.k_n, m1.schedule.k_n)
         assert old.profile_yaml == m1.profile_yaml
         assert [e["action"] for e in r.audit()] == ["record", "fit", "fit"]
-        assert r.verify() == []
+        assert verify_session(r) == []
     third = fit_session(session, None, FitOptions(k=1), ["rlfd"])
     assert third.fit_id == "fit_003"
     with read_session(session) as r:

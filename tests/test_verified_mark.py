@@ -24,8 +24,9 @@ from conftest import VALID_PROFILE, flip_byte, run_cli
 from rlfd_cli import __version__
 from rlfd_cli.errors import IntegrityError
 from rlfd_cli.files import verified_mark
-from rlfd_cli.files.session import add_run
-from rlfd_cli.files.session_store import SessionWriter, seal_all
+from rlfd_cli.files.sealing import seal_all
+from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.writer import add_run
 
 SHORT_TASK = Path(__file__).parent / "corpus" / "sessions" / "v1_task.yaml"
 
@@ -214,7 +215,7 @@ def test_a_mark_is_for_one_version_and_fine_timestamps_only() -> None:
 
 
 def test_a_commit_never_reseals_an_object_damaged_before_it(tmp_path: Path) -> None:
-    from rlfd_cli.files.session_store import object_addresses, seal_changed
+    from rlfd_cli.files.sealing import object_addresses, seal_changed
 
     for damaged in (True, False):
         original = tmp_path / f"original_{damaged}.h5"

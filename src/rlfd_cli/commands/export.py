@@ -15,7 +15,7 @@ from rlfd_cli.errors import InputError, StorageError
 def export_file_name(kind: str, name: str) -> str:
     """``<name>.csv``; a version-1 trial name (``trial_<n>``, the same in both kinds) gets
     its kind as a prefix, so exports of different kinds never clash."""
-    from rlfd_cli.files.session import LEGACY_TRIAL_STEM, TRIAL_STEMS
+    from rlfd_cli.files.spec import LEGACY_TRIAL_STEM, TRIAL_STEMS
 
     if name.startswith(f"{LEGACY_TRIAL_STEM}_") and kind in TRIAL_STEMS:
         return f"{TRIAL_STEMS[kind]}-{name}.csv"
@@ -67,7 +67,8 @@ def export(
     from rlfd_cli.files.atomic import write_atomic
     from rlfd_cli.files.csv_trials import trial_csv_text
     from rlfd_cli.files.identity import check_outputs
-    from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, read_session
+    from rlfd_cli.files.session import read_session
+    from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 
     if unassisted and assisted:
         raise InputError("give at most one of --unassisted and --assisted")

@@ -35,12 +35,13 @@ def inspect(
     """
     from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.files.session import read_session
+    from rlfd_cli.files.verification import verify_session
     from rlfd_cli.workflow.summary import format_summary, session_summary
 
     if plot is not None and plot.is_dir():  # a figure must never replace the session
         check_outputs(plot.glob("*.png"), [session])
     with read_session(session, structure=not verify) as reader:
-        problems = reader.verify() if verify else []
+        problems = verify_session(reader) if verify else []
         checked = getattr(reader, "datasets_checked", 0)
         if len(problems) == 1:  # one problem: it is the error line
             raise IntegrityError("1 integrity problem(s) found: "

@@ -1,4 +1,5 @@
-"""What each stored attribute may hold: type and range, per kind of group.
+"""The rules an attribute's value may obey (type and range), and the check that applies a
+table of them; the tables, per kind of group, are in :mod:`rlfd_cli.files.spec`.
 
 Readers check a group's attributes against its schema before anyone uses them, so an odd but
 sealed value (a JSON attribute of the wrong type, an audit entry missing a field, f_max 1e308,
@@ -22,6 +23,20 @@ INDEX_MAX = 10**9
 COUNT_MAX = 10**9
 
 
+class Rule:
+    """A check of one value that can say what it accepts (the format document's rule)."""
+
+    def __init__(self, check: Callable[[Any], bool], text: str) -> None:
+        self._check = check
+        self.text = text
+
+    def __call__(self, value: Any) -> bool:
+        return self._check(value)
+
+    def __repr__(self) -> str:
+        return self.text
+
+
 def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
@@ -30,48 +45,52 @@ def _is_real(v: Any) -> bool:
     return isinstance(v, int | float) and not isinstance(v, bool)
 
 
-def text(v: Any) -> bool:
-    return isinstance(v, str)
+def _g(x: float) -> str:
+    if abs(x) >= 1e6 and float(x).is_integer() and x == 10 ** round(math.log10(abs(x))):
+        return f"10^{round(math.log10(abs(x)))}"
+    return f"{x:g}"
 
 
-def boolean(v: Any) -> bool:
-    return isinstance(v, bool)
+text = Rule(lambda v: isinstance(v, str), "text")
+boolean = Rule(lambda v: isinstance(v, bool), "bool")
 
 
-def integer(low: int, high: int) -> Check:
-    return lambda v: _is_int(v) and low <= v <= high
+def integer(low: int, high: int) -> Rule:
+    return Rule(lambda v: _is_int(v) and low <= v <= high,
+                f"int in [{_g(low)}, {'2^63 - 1' if high == 2**63 - 1 else _g(high)}]")
 
 
-def real(low: float, high: float, *, nan: bool = False) -> Check:
+def real(low: float, high: float, *, nan: bool = False) -> Rule:
     def check(v: Any) -> bool:
         if not _is_real(v):
             return False
         if math.isnan(v):
             return nan
         return low <= v <= high
-    return check
+    bounds = "> 0" if low == 1e-300 else f"in [{_g(low)}, {_g(high)}]"
+    return Rule(check, f"number {bounds}" + (" or NaN" if nan else ""))
 
 
-def one_of(*values: str) -> Check:
-    return lambda v: isinstance(v, str) and v in values
+def one_of(*values: str) -> Rule:
+    return Rule(lambda v: isinstance(v, str) and v in values,
+                "one of " + ", ".join(f"`{v}`" for v in values))
 
 
-def list_of(item: Check, length: int | None = None) -> Check:
-    return lambda v: (isinstance(v, list) and (length is None or len(v) == length)
-                      and all(item(x) for x in v))
+def list_of(item: Check, length: int | None = None) -> Rule:
+    return Rule(lambda v: (isinstance(v, list) and (length is None or len(v) == length)
+                           and all(item(x) for x in v)),
+                f"list of {length or ''}{' ' if length else ''}{getattr(item, 'text', '?')}")
 
 
-def dict_of(value: Check) -> Check:
-    return lambda v: isinstance(v, dict) and all(
-        isinstance(k, str) and value(x) for k, x in v.items())
+def dict_of(value: Check) -> Rule:
+    return Rule(lambda v: isinstance(v, dict) and all(
+        isinstance(k, str) and value(x) for k, x in v.items()),
+        f"object of {getattr(value, 'text', '?')}")
 
 
-def anything_json(v: Any) -> bool:
-    return isinstance(v, dict)
-
-
-def event(v: Any) -> bool:
-    return isinstance(v, dict) and isinstance(v.get("kind"), str)
+anything_json = Rule(lambda v: isinstance(v, dict), "JSON object")
+event = Rule(lambda v: isinstance(v, dict) and isinstance(v.get("kind"), str),
+             "object with a `kind`")
 
 
 POSITIVE = real(1e-300, 1e300)
@@ -80,13 +99,6 @@ INDEX = integer(0, INDEX_MAX)
 COUNT = integer(0, COUNT_MAX)
 DISTANCE = real(0.0, 1e6, nan=True)
 
-ROOT = {"session_id": text, "patient_id": text, "created_utc": text, "rlfd_version": text,
-        "audit_entries": COUNT, "audit_head_sha256": text}
-PROFILE = {"patient_id": text, "f_max": POSITIVE, "k_max": POSITIVE, "tau": POSITIVE,
-           "notes": text, "source": text, "units": anything_json}
-OUTCOME = {"success": boolean, "collisions": COUNT, "collisions_by_gap": dict_of(COUNT),
-           "passed": dict_of(boolean), "passed_in_order": boolean, "goal_reached": boolean,
-           "final_distance_m": DISTANCE, "left_workspace": boolean}
 #: A run over the robot link (docs/robot-link.md): stored as link_json. Units: ticks and the
 #: datagram counts are counts; max_period_s, the period_p*_s percentiles, late_threshold_s
 #: and timeout_s are s; late_ticks counts ticks whose period exceeded late_threshold_s.
@@ -97,47 +109,19 @@ LINK = {"backend": text, "ticks": COUNT, "late_ticks": COUNT, "late_threshold_s"
         "period_p999_s": real(0.0, 1e7)}
 
 
-def link_record(v: Any) -> bool:
-    """A link_json attribute: a dict whose listed keys hold valid values (see LINK)."""
+def _link_record(v: Any) -> bool:
     return isinstance(v, dict) and all(key not in v or _safe(check, v[key])
                                        for key, check in LINK.items())
+
+
+#: A link_json attribute: a dict whose listed keys hold valid values (see LINK).
+link_record = Rule(_link_record, "link record (LINK, docs/robot-link.md)")
 
 
 #: Why a run ended: the controller's checks, and the link's watchdog (rlfd_cli.robot.udp).
 STOP_REASONS = ("none", "force_trip", "force_missing", "command_outside_workspace",
                 "link_lost", "robot_estop", "robot_fault", "robot_watchdog",
                 "position_outside_workspace")
-TRIAL = {"stop_reason": one_of(*STOP_REASONS), "backend": text, "link": link_record,
-         "source": text, "recorded_utc": text, "n_samples": integer(2, 10**8),
-         "sample_rate_hz": real(1e-6, 1e7), "seed": SEED, "run_index": INDEX,
-         "task_id": text, "task_source": text, "person": anything_json, "robot": anything_json,
-         "source_sha256": text, "kind": text, "units": anything_json, **OUTCOME}
-RUN = {"mode": one_of("patient", "worst_case", "check_replay", "replay"),
-       "stop_reason": one_of(*STOP_REASONS), "backend": text, "link": link_record,
-       "stop_time_s": real(-1.0, 1e7), "safety_events": list_of(event),
-       "worst_case_force_tn": list_of(real(-1e4, 1e4), 2), "seed": SEED, "run_index": INDEX,
-       "fit_id": text, "task_id": text, "task_source": text, "f_max": POSITIVE,
-       "k_max": POSITIVE, "tau": POSITIVE, "hold_time_s": real(0.0, 1e6),
-       "limits": anything_json, "robot": anything_json, "person": anything_json,
-       "side_by_side": boolean, "recorded_utc": text, "layout": text,
-       # the controller's reference: {"kind": "clock"} or {"kind": "progress", its phase
-       # law: r_min, r_max (1), band_fraction (1), tau_phase_s (s), v_floor_m_per_s (m/s)}
-       "reference": anything_json,
-       "patient_pace": real(1e-3, 1e3),  # 1: x the demonstrated pace (rlfd assist)
-       **OUTCOME}
-RUN_REQUIRED = ("mode", "success", "stop_reason", "fit_id", "run_index")
-MODEL = {"fit_id": text, "created_utc": text}
-GMM = {"K": integer(1, 10**4), "bic_k": list_of(integer(1, 10**4)),
-       "bic": list_of(real(-math.inf, math.inf)), "k_rule": text, "columns": text,
-       "trials": list_of(text), "seed": SEED, "fit_rate_hz": POSITIVE,
-       "time_alignment": text, "k": integer(-1, 10**4), "k_range": list_of(integer(1, 10**4), 2),
-       "k_gain_fraction": real(0.0, 1.0), "t_end": real(0.0, 1e7),
-       "n_samples": COUNT, "n_fit_samples": COUNT, "t_canonical": real(0.0, 1e7)}
-GMM_REQUIRED = ("K", "bic_k", "bic", "k_rule")
-SCHEDULE = {"dt": POSITIVE, "f_max": POSITIVE, "k_max": POSITIVE, "tau": POSITIVE}
-AUDIT_ENTRY = {"seq": COUNT, "utc": text, "action": text, "summary": text,
-               "argv": list_of(text), "rlfd_version": text, "user": text, "host": text,
-               "pid": integer(0, 2**63 - 1), "details": anything_json, "prev_sha256": text}
 
 
 def check_attrs(attrs: dict[str, Any], schema: dict[str, Check], where: str, path: str,

@@ -1,5 +1,5 @@
-"""Checksummed HDF5: every dataset rlfd writes carries ``sha256`` and ``units``, and every
-group and dataset an ``attrs_sha256`` over its other attributes.
+"""Checksummed HDF5 datasets and attributes: every dataset rlfd writes carries ``sha256``
+and ``units``; every object is sealed (:mod:`rlfd_cli.files.sealing`).
 
 A dataset's checksum covers its dtype, its shape and its bytes in little-endian C order
 (strings: their UTF-8 bytes), so a bit flipped in the data, or in the metadata that says how
@@ -9,7 +9,6 @@ so a flipped k_max or f_max is detected too.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from typing import Any
 
@@ -18,66 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli.errors import IntegrityError
+from rlfd_cli.files.sealing import SEAL, array_digest, as_str, check_seal, plain, text_digest
 
 STRING = h5py.string_dtype("utf-8")
 COMPRESS_FROM = 1024  # elements
-
-
-SEAL = "attrs_sha256"
-
-
-def array_digest(array: NDArray) -> str:
-    """sha256 (hex) of a numeric array: its dtype and shape, then its little-endian C-order
-    bytes."""
-    array = np.asarray(array)
-    canonical = np.ascontiguousarray(array, dtype=array.dtype.newbyteorder("<"))
-    head = f"{canonical.dtype.str}|{canonical.shape}|".encode()
-    return hashlib.sha256(head + canonical.tobytes()).hexdigest()
-
-
-def _plain(value: Any) -> Any:
-    if isinstance(value, bytes):
-        return value.decode("utf-8", "replace")
-    if hasattr(value, "tolist"):
-        return value.tolist()
-    return value
-
-
-def attrs_digest(obj: h5py.HLObject) -> str:
-    """sha256 (hex) of an object's attributes other than the seal itself (names, values and
-    their types; floats exactly)."""
-    return _digest_of(dict(obj.attrs.items()))
-
-
-def _digest_of(raw: dict[str, Any]) -> str:
-    """:func:`attrs_digest` of attributes already read (``raw``: name -> value as h5py
-    reads it)."""
-    items = sorted((key, type(value).__name__, _plain(value))
-                   for key, value in raw.items() if key != SEAL)
-    return hashlib.sha256(json.dumps(items, default=repr).encode("utf-8")).hexdigest()
-
-
-def seal(obj: h5py.HLObject) -> None:
-    """Store the attribute seal of ``obj`` (done for every object at each commit)."""
-    obj.attrs[SEAL] = attrs_digest(obj)
-
-
-def check_seal(obj: h5py.HLObject, file_name: str) -> dict[str, Any]:
-    """Refuse an object whose attributes do not match their seal; return the attributes as
-    read (name -> value as h5py reads it, the seal included), so that they are read once."""
-    try:
-        raw = dict(obj.attrs.items())
-        actual = _digest_of(raw)
-    except Exception as exc:  # damaged attribute storage
-        raise IntegrityError(f"cannot read the attributes of {obj.name}: {exc}",
-                             path=file_name) from None
-    stored = raw.get(SEAL)
-    if stored is None:
-        raise IntegrityError(f"{obj.name} has no attribute checksum", path=file_name)
-    if _as_str(stored) != actual:
-        raise IntegrityError(f"checksum mismatch in the attributes of {obj.name}: metadata "
-                             "is corrupt", path=file_name)
-    return raw
 
 
 def printable(value: Any) -> Any:
@@ -95,11 +38,6 @@ def printable(value: Any) -> Any:
     if isinstance(value, dict):
         return {printable(k): printable(v) for k, v in value.items()}
     return value
-
-
-def text_digest(text: str) -> str:
-    """sha256 (hex) of a text's UTF-8 bytes."""
-    return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
 def write_array(group: h5py.Group, name: str, data: Any, units: str, **attrs: Any) -> None:
@@ -153,7 +91,7 @@ def read_array(group: h5py.Group, name: str, file_name: str, *, shape_tail: tupl
     expected = attrs.get("sha256")
     if expected is None:
         raise IntegrityError(f"{dataset.name} has no checksum", path=file_name)
-    if array_digest(array) != _as_str(expected):
+    if array_digest(array) != as_str(expected):
         raise IntegrityError(f"checksum mismatch in {dataset.name}: data is corrupt",
                              path=file_name)
     if ndim is not None and array.ndim != ndim:
@@ -176,10 +114,10 @@ def read_text(group: h5py.Group, name: str, file_name: str) -> str:
         value = dataset[()]
     except Exception as exc:
         raise IntegrityError(f"cannot read {dataset.name}: {exc}", path=file_name) from None
-    text = _as_str(value)
+    text = as_str(value)
     if not isinstance(text, str):
         raise IntegrityError(f"{dataset.name} is not text", path=file_name)
-    if text_digest(text) != _as_str(attrs.get("sha256", "")):
+    if text_digest(text) != as_str(attrs.get("sha256", "")):
         raise IntegrityError(f"checksum mismatch in {dataset.name}: data is corrupt",
                              path=file_name)
     return text
@@ -196,10 +134,6 @@ def check_object(item: h5py.HLObject, file_name: str, *, seal_only: bool = False
     read(item.parent, base, file_name)
 
 
-def _as_str(value: Any) -> Any:
-    return value.decode("utf-8") if isinstance(value, bytes) else value
-
-
 def attrs_dict(obj: h5py.HLObject, file_name: str = "",
                raw: dict[str, Any] | None = None) -> dict[str, Any]:
     """Attributes as plain Python values (JSON-encoded ones decoded; the seal left out).
@@ -208,7 +142,7 @@ def attrs_dict(obj: h5py.HLObject, file_name: str = "",
     for key, value in (obj.attrs.items() if raw is None else raw.items()):
         if key == SEAL:
             continue
-        value = _plain(value)
+        value = plain(value)
         if key.endswith("_json") and isinstance(value, str):
             try:
                 key, value = key[: -len("_json")], json.loads(value)
@@ -224,7 +158,7 @@ def require_attr(obj: h5py.HLObject, key: str, kind: type | tuple[type, ...],
     """An attribute that must exist and have a plain type (e.g. ``(int, float)``)."""
     if key not in obj.attrs:
         raise IntegrityError(f"{obj.name} has no attribute {key!r}", path=file_name)
-    value = _plain(obj.attrs[key])
+    value = plain(obj.attrs[key])
     if isinstance(value, bool) and bool not in (kind if isinstance(kind, tuple) else (kind,)):
         value = None
     if not isinstance(value, kind):
@@ -236,3 +170,12 @@ def require_attr(obj: h5py.HLObject, key: str, kind: type | tuple[type, ...],
 def set_json_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
     """Store a structured attribute as JSON text under ``<key>_json``."""
     obj.attrs[f"{key}_json"] = json.dumps(printable(value))
+
+
+def set_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
+    """Store an attribute: dicts, lists and None as JSON under ``<key>_json``, anything else
+    as itself (strings made storable as UTF-8)."""
+    if isinstance(value, dict | list) or value is None:
+        set_json_attr(obj, key, value)
+    else:
+        obj.attrs[key] = printable(value)

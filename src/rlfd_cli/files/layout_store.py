@@ -19,35 +19,33 @@ that model reproduces on the stored task.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import h5py
 import numpy as np
 
-from rlfd_cli.errors import IntegrityError
-from rlfd_cli.files import attr_schema as schema
-from rlfd_cli.files.hdf5_data import (
-    attrs_dict,
-    check_seal,
-    printable,
-    read_text,
-    write_text,
+from rlfd_cli.errors import IntegrityError, RlfdError
+from rlfd_cli.files.audit import utc_now
+from rlfd_cli.files.hdf5_data import attrs_dict, printable, read_text, write_text
+from rlfd_cli.files.naming import next_name, numbered_names
+from rlfd_cli.files.records import StoredModel
+from rlfd_cli.files.schedule_store import (
+    check_schedule,
+    read_schedule,
+    schedule_difference,
+    write_schedule,
 )
+from rlfd_cli.files.sealing import check_seal
+from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.spec import LAYOUT, LAYOUTS, MULTI_LAYOUT_VERSION, check_group_attrs
+from rlfd_cli.files.task import task_from_text
+from rlfd_cli.files.tpgmm_store import reproduce
+from rlfd_cli.files.writer import mark_multi_layout
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.task.model import Task
 
-if TYPE_CHECKING:
-    from rlfd_cli.files.session import SessionReader, StoredModel
-
-LAYOUTS = "layouts"
 REPRODUCED = "reproduced"
 MODEL_SCHEDULE = "model"
-LAYOUT_SCHEMA = {"fit_id": schema.text, "task_id": schema.text, "task_source": schema.text,
-                 "schedule_source": schema.one_of(REPRODUCED, MODEL_SCHEDULE),
-                 "created_utc": schema.text}
-#: Relative tolerance when a stored schedule must equal one recomputed from its model (the
-#: same code on another machine may round differently in the last bits, never more).
-REPRODUCTION_RTOL = 1e-7
 
 
 @dataclass(frozen=True)
@@ -66,36 +64,13 @@ class StoredLayout:
         return str(self.attrs["fit_id"])
 
 
-def schedule_difference(stored: Schedule, expected: Schedule) -> str | None:
-    """The first array of ``stored`` that differs from ``expected`` (None: they agree within
-    REPRODUCTION_RTOL of each array's largest magnitude)."""
-    from rlfd_cli.files.session import SCHEDULE_UNITS
-
-    for name in SCHEDULE_UNITS:
-        a, b = getattr(stored, name), getattr(expected, name)
-        if a.shape != b.shape:
-            return f"{name} has shape {a.shape}, the reproduction {b.shape}"
-        scale = float(np.max(np.abs(b))) if b.size else 0.0
-        if not np.allclose(a, b, rtol=REPRODUCTION_RTOL, atol=REPRODUCTION_RTOL * scale):
-            worst = float(np.max(np.abs(a - b)))
-            return f"{name} differs from the reproduction by up to {worst:.3g}"
-    for key in ("f_max", "k_max", "tau"):
-        if getattr(stored, key) != getattr(expected, key):
-            return f"{key} is {getattr(stored, key)!r}, the reproduction {getattr(expected, key)!r}"
-    return None
-
-
 def layout_names(h5: h5py.File) -> list[str]:
-    from rlfd_cli.files.session import numbered_names
-
     return numbered_names(h5[LAYOUTS], "layout") if LAYOUTS in h5 else []
 
 
 def find_layout(h5: h5py.File, fit_id: str, task: Task, path: str) -> str | None:
     """The stored layout of model ``fit_id`` on ``task`` (same validated task), if any: runs
     on a layout already used share its group."""
-    from rlfd_cli.files.task import task_from_text
-
     for name in layout_names(h5):
         group = h5[f"{LAYOUTS}/{name}"]
         if str(group.attrs.get("fit_id", "")) != fit_id:
@@ -110,9 +85,6 @@ def add_layout(h5: h5py.File, *, text: str, task: Task, source: str, fit_id: str
                schedule: Schedule | None) -> str:
     """Store a new /layouts/layout_<n> (the reproduced ``schedule``, or None for the model's
     own); returns its name. Never overwrites."""
-    from rlfd_cli.files.session import mark_multi_layout, next_name, write_schedule
-    from rlfd_cli.files.session_store import utc_now
-
     mark_multi_layout(h5)  # an older rlfd would take these runs for runs on /task
     parent = h5.require_group(LAYOUTS)
     name = next_name(parent, "layout")
@@ -126,6 +98,17 @@ def add_layout(h5: h5py.File, *, text: str, task: Task, source: str, fit_id: str
     if schedule is not None:
         write_schedule(group.create_group("schedule"), schedule)
     return name
+
+
+def layout_for(h5: h5py.File, *, text: str, task: Task, source: str, fit_id: str,
+               schedule: Schedule | None, path: str) -> str:
+    """The /layouts group of model ``fit_id`` on ``task``: the stored one (one group per
+    model and layout, never one per run), else a new one (:func:`add_layout`)."""
+    found = find_layout(h5, fit_id, task, path)
+    if found is not None:
+        return found
+    return add_layout(h5, text=text, task=task, source=source, fit_id=fit_id,
+                      schedule=schedule)
 
 
 def model_for_fit(reader: SessionReader, fit_id: str) -> StoredModel:
@@ -143,10 +126,6 @@ def read_layout(reader: SessionReader, name: str,
                 model: StoredModel | None = None) -> StoredLayout:
     """/layouts/<name>, with every check (see the module docstring). ``model``: the model
     with the layout's fit_id when the caller has it already."""
-    from rlfd_cli.files.session import check_schedule, read_schedule
-    from rlfd_cli.files.task import task_from_text
-    from rlfd_cli.files.tpgmm_store import reproduce
-
     path = reader.path
     try:
         group = reader.h5[f"{LAYOUTS}/{name}"]
@@ -157,7 +136,7 @@ def read_layout(reader: SessionReader, name: str,
     check_seal(group, path)
     attrs = attrs_dict(group, path)
     where = group.name
-    schema.check_attrs(attrs, LAYOUT_SCHEMA, where, path, ("fit_id", "schedule_source"))
+    check_group_attrs(LAYOUT, attrs, where, path)
     text = read_text(group, "task", path)
     try:
         task = task_from_text(text, f"{path}:{where}/task")
@@ -200,16 +179,12 @@ def read_layout(reader: SessionReader, name: str,
 def layout_problems(reader: SessionReader, runs: list[str] | None = None) -> list[str]:
     """Every stored layout that does not read, and every run (of ``runs``; None: all)
     naming a layout that is not stored or belongs to another model (empty when all read)."""
-    from rlfd_cli.errors import RlfdError
-
     problems: list[str] = []
     fits: dict[str, str] = {}
     try:
         names = layout_names(reader.h5)
     except Exception as exc:
         return [f"{reader.path}: cannot list /{LAYOUTS}: {exc}"]
-    from rlfd_cli.files.session import MULTI_LAYOUT_VERSION
-
     version = reader.attrs.get("format_version")
     if names and isinstance(version, int) and version < MULTI_LAYOUT_VERSION:
         problems.append(f"{reader.path}: holds runs on other layouts (/{LAYOUTS}) but its "

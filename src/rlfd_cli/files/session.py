@@ -1,39 +1,17 @@
-"""The session file's layout (format ``rlfd-session``, version 3): what is stored where.
+"""Reading a session (format ``rlfd-session``; its layout is :mod:`rlfd_cli.files.spec`,
+described in docs/session-format.md): every dataset read is checksum-verified, every group
+read has its seal checked, and stored values are checked for sense.
 
-Layout (all datasets carry ``units`` and ``sha256`` attributes; see docs/session-format.md)::
-
-    /                      attrs: format, format_version, session_id, patient_id,
-                                  created_utc, rlfd_version
-    /profile               yaml (text); attrs: patient_id, f_max [N], k_max [N/m], tau [s],
-                                  notes, source
-    /task                  yaml (text); attrs: task_id, source   (the session's first task)
-    /demonstrations/demo_<n> t (N,) s, position (N, 2) m, force (N, 2) N (when known),
-                           task_yaml (text, simulated trials: the layout it was made on)
-    /unassisted/alone_<n>    same, the patient alone (rlfd record --unassisted)
-                           (version 1 named both trial_<n>; see trial_stem)
-    /model                 the current model: gmm/ and schedule/ (see write_model)
-    /model_history/fit_<n> earlier models, moved here when re-fitted
-    /model/tpgmm           a task-parameterised model's per-frame GMM (files.tpgmm_store)
-    /assistance/<run>      closed-loop TNVIC runs (rlfd assist)
-    /layouts/layout_<n>    another layout runs were made on, with its schedule
-                           (files.layout_store)
-    /checks/<check>        Monte Carlo safety checks of a model (rlfd check): per-run
-                           arrays, the summary (attrs) and the fit_id it checked
-    /audit                 append-only JSON log, one entry per commit
-
-This module only reads and writes that layout; locking and atomic commits are in
-:mod:`rlfd_cli.files.session_store`.
+Writing is :mod:`rlfd_cli.files.writer` (what is stored) and
+:mod:`rlfd_cli.files.session_store` (locking and atomic commits); ``inspect --verify`` is
+:mod:`rlfd_cli.files.verification`.
 """
 
 from __future__ import annotations
 
-import contextlib
 import functools
-import json
-import re
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -42,328 +20,52 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli.errors import InputError, IntegrityError, RlfdError
-from rlfd_cli.files import attr_schema as schema
+from rlfd_cli.files.audit import read_audit
 from rlfd_cli.files.csv_trials import MIN_TIME_STEP
-from rlfd_cli.files.hdf5_data import (
-    attrs_dict,
-    check_seal,
-    printable,
-    read_array,
-    read_text,
-    set_json_attr,
-    write_array,
-    write_text,
+from rlfd_cli.files.hdf5_data import attrs_dict, read_array, read_text
+from rlfd_cli.files.naming import numbered_names, trial_stem
+from rlfd_cli.files.opening import open_for_reading
+from rlfd_cli.files.profile import Profile
+from rlfd_cli.files.records import Layout, RunRecord, StoredModel, TrialRecord
+from rlfd_cli.files.schedule_store import check_schedule, finite, read_schedule
+from rlfd_cli.files.sealing import check_seal, seal_subtree
+from rlfd_cli.files.spec import (
+    ASSISTANCE,
+    CHECKS,
+    DEMONSTRATIONS,
+    GMM,
+    LEGACY_TRIAL_STEM,
+    MODEL,
+    MULTI_LAYOUT_VERSION,
+    OPTIONAL_RUN_UNITS,
+    PROFILE,
+    ROOT,
+    RUN,
+    RUN_UNITS,
+    TPGMM,
+    TRIAL,
+    TRIAL_GROUPS,
+    TRIAL_STEMS,
+    TRIAL_TASK,
+    UNASSISTED,
+    WARPS,
+    Group,
+    check_group_attrs,
 )
-from rlfd_cli.files.profile import Profile, effective_floor
-from rlfd_cli.files.session_store import open_for_reading, read_audit, utc_now, verify_file
-from rlfd_cli.files.structure import structure_problems
+from rlfd_cli.files.task import task_from_text
+from rlfd_cli.files.tpgmm_store import read_tpgmm
 from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
-from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule, damping, stiffness
 from rlfd_cli.task.model import Task
 
-DEMONSTRATIONS = "demonstrations"
-UNASSISTED = "unassisted"
-ASSISTANCE = "assistance"
-TRIAL_GROUPS = (DEMONSTRATIONS, UNASSISTED)
-#: Trial names per kind from format version 2 on (demo_001, alone_001; runs are run_001).
-TRIAL_STEMS = {DEMONSTRATIONS: "demo", UNASSISTED: "alone"}
-#: Version 1 named both kinds trial_001, ...: still read, and used when appending to one.
-LEGACY_TRIAL_STEM = "trial"
 
-SCHEDULE_UNITS = {
-    "t": "s", "mu": "m", "sigma": "m^2", "theta": "rad", "sigma_t": "m", "sigma_n": "m",
-    "k_t": "N/m", "k_n": "N/m", "c_t": "N*s/m", "c_n": "N*s/m",
-}
-SCHEDULE_TAILS = {"mu": (2,), "sigma": (2, 2)}
-RUN_UNITS = {
-    "t": "s", "position": "m", "command": "m", "target": "m", "force": "N",
-    "deviation": "m", "k_t": "N/m", "k_n": "N/m",
-}
-RUN_TAILS = {"position": (2,), "command": (2,), "target": (2,), "force": (2,),
-             "deviation": (2,)}
-#: Run datasets stored only when the run has them (the energy tank's level per tick; the
-#: phase the progress reference read the schedule at per tick).
-OPTIONAL_RUN_UNITS = {"tank_energy": "J", "phase": "s"}
-CHECKS = "checks"
-#: The format version of a session holding trials on a layout other than /task's (several
-#: layouts of one game, rlfd record --task on a variant): an rlfd that reads only version 2
-#: would take every trial for one on /task and fit a plain model over mixed layouts.
-MULTI_LAYOUT_VERSION = 3
-#: Per-trial task snapshot (dataset in the trial's group).
-TRIAL_TASK = "task_yaml"
-_NUMBERED = re.compile(r"^(?P<stem>[a-z]+)_(?P<n>\d+)$")
-
-
-@dataclass(frozen=True)
-class TrialRecord:
-    """A stored trial: t (N,) s, position (N, 2) m, force (N, 2) N or None."""
-
-    name: str
-    kind: str
-    t: NDArray[np.float64]
-    position: NDArray[np.float64]
-    force: NDArray[np.float64] | None
-    attrs: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def duration(self) -> float:
-        return float(self.t[-1] - self.t[0])
-
-    @property
-    def sample_rate_hz(self) -> float:
-        return float(1.0 / np.median(np.diff(self.t)))
-
-
-@dataclass(frozen=True)
-class StoredModel:
-    """A fitted model as stored under /model (or /model_history/fit_<n>)."""
-
-    gmm: GaussianMixture
-    selection: KSelection
-    schedule: Schedule
-    attrs: dict[str, Any]
-    profile_yaml: str
-    #: The validated profile the model was fitted with: the one source of the limits the
-    #: controller enforces (the schedule was checked against it when read).
-    profile: Profile | None = None
-    #: The task-parameterised model (/model/tpgmm), when the fit was one; the GMM and the
-    #: schedule above are then its reproduction on the session's /task (checked when read).
-    tpgmm: Any = None
-
-
-@dataclass(frozen=True)
-class RunRecord:
-    """A stored assisted run: arrays by name (see RUN_UNITS) and its outcome attributes."""
-
-    name: str
-    arrays: dict[str, NDArray[np.float64]]
-    attrs: dict[str, Any]
-
-
-def numbered_names(group: h5py.Group | None, stem: str) -> list[str]:
-    """Members named ``<stem>_<n>``, in numeric order."""
-    if group is None:
-        return []
-    found = []
-    for name in group:
-        match = _NUMBERED.match(name)
-        if match and match["stem"] == stem:
-            found.append((int(match["n"]), name))
-    return [name for _, name in sorted(found)]
-
-
-def trial_stem(h5: h5py.File, kind: str) -> str:
-    """The stem of the trial names this file uses for ``kind``: ``trial`` in a version-1
-    session (so it keeps one naming), ``demo`` or ``alone`` otherwise."""
-    version = h5.attrs.get("format_version", 2)
-    return LEGACY_TRIAL_STEM if version == 1 else TRIAL_STEMS[kind]
-
-
-def next_name(group: h5py.Group, stem: str) -> str:
-    """The next unused ``<stem>_<nnn>``: numbers are never reused."""
-    names = numbered_names(group, stem)
-    last = int(_NUMBERED.match(names[-1])["n"]) if names else 0
-    stored = group.attrs.get(f"last_{stem}", 0)
-    if not isinstance(stored, int | np.integer) or isinstance(stored, bool | np.bool_):
-        raise IntegrityError(f"attribute last_{stem} of {group.name} is not a number")
-    counter = max(last, int(stored))
-    group.attrs[f"last_{stem}"] = counter + 1
-    return f"{stem}_{counter + 1:03d}"
-
-
-# -- writing ----------------------------------------------------------------------------------
-def write_profile(h5: h5py.File, profile: Profile, text: str, source: str) -> None:
-    """Store the profile snapshot the session uses (only when it has none yet)."""
-    group = h5.create_group("profile")
-    write_text(group, "yaml", text)
-    _profile_attrs(group, profile, source)
-
-
-def _profile_attrs(group: h5py.Group, profile: Profile, source: str) -> None:
-    group.attrs["patient_id"] = profile.patient_id
-    group.attrs["f_max"] = profile.f_max
-    group.attrs["k_max"] = profile.k_max
-    group.attrs["tau"] = profile.tau
-    group.attrs["notes"] = printable(profile.notes or "")
-    group.attrs["source"] = printable(source)
-    group.attrs["units_json"] = json.dumps({"f_max": "N", "k_max": "N/m", "tau": "s"})
-
-
-def write_task(h5: h5py.File, text: str, task_id: str, source: str) -> None:
-    """Store the task definition the simulated trials used (once)."""
-    group = h5.create_group("task")
-    write_text(group, "yaml", text)
-    group.attrs["task_id"] = printable(task_id)
-    group.attrs["source"] = printable(source)
-
-
-def add_trial(h5: h5py.File, kind: str, t: NDArray, position: NDArray,
-              force: NDArray | None, attrs: dict[str, Any], *,
-              task_text: str | None = None) -> str:
-    """Append a new trial under /<kind>/<stem>_<n> (:func:`trial_stem`); returns its name.
-    Never overwrites. ``task_text``: the YAML of the layout the trial was made on, stored
-    as its ``task_yaml`` (``attrs`` then carry its ``task_id``)."""
-    parent = h5.require_group(kind)
-    name = next_name(parent, trial_stem(h5, kind))
-    group = parent.create_group(name)
-    write_array(group, "t", t, "s")
-    write_array(group, "position", position, "m")
-    if force is not None:
-        write_array(group, "force", force, "N")
-    if task_text is not None:
-        write_text(group, TRIAL_TASK, task_text)
-    group.attrs["recorded_utc"] = utc_now()
-    group.attrs["n_samples"] = len(t)
-    group.attrs["sample_rate_hz"] = float(1.0 / np.median(np.diff(t)))
-    group.attrs["units_json"] = json.dumps({"t": "s", "position": "m", "force": "N"})
-    for key, value in attrs.items():
-        _set_attr(group, key, value)
-    return name
-
-
-def mark_multi_layout(h5: h5py.File) -> None:
-    """Record that the session now holds a trial on a layout other than /task's: raise its
-    format version to :data:`MULTI_LAYOUT_VERSION` (a version-1 session cannot hold one:
-    its callers refuse that first)."""
-    version = int(h5.attrs.get("format_version", 2))
-    if version == 1:
-        raise InputError("a version-1 session holds one layout; record other layouts in a "
-                         "new session")
-    if version < MULTI_LAYOUT_VERSION:
-        h5.attrs["format_version"] = MULTI_LAYOUT_VERSION
-
-
-@dataclass(frozen=True)
-class Layout:
-    """One layout of the session's game and the trials made on it (names in stored order)."""
-
-    task_id: str
-    task: Task
-    text: str
-    demonstrations: tuple[str, ...] = ()
-    unassisted: tuple[str, ...] = ()
-
-
-def write_model(h5: h5py.File, gmm: GaussianMixture, selection: KSelection,
-                schedule: Schedule, attrs: dict[str, Any], profile: Profile,
-                profile_text: str, profile_source: str) -> str:
-    """Store a new /model; an existing one moves to /model_history/fit_<n>. Returns fit id."""
-    history = h5.require_group("model_history")
-    if "model" in h5:
-        old_id = str(h5["model"].attrs["fit_id"])
-        h5.move("model", f"model_history/{old_id}")
-    fit_id = next_name(history, "fit")
-    model = h5.create_group("model")
-    model.attrs["fit_id"] = fit_id
-    model.attrs["created_utc"] = utc_now()
-    profile_group = model.create_group("profile")
-    write_text(profile_group, "yaml", profile_text)
-    _profile_attrs(profile_group, profile, profile_source)
-
-    g = model.create_group("gmm")
-    write_array(g, "weights", gmm.weights, "1")
-    write_array(g, "means", gmm.means, "s, m, m", columns="t,x1,x2")
-    write_array(g, "covariances", gmm.covariances, "s^2, s*m, m^2", columns="t,x1,x2")
-    g.attrs["K"] = gmm.n_components
-    g.attrs["columns"] = "t,x1,x2"
-    g.attrs["bic_k"] = selection.k_values
-    g.attrs["bic"] = selection.bic
-    g.attrs["k_rule"] = selection.rule
-    for key, value in attrs.items():  # the trials used, the seed and the fit options
-        _set_attr(g, key, value)
-
-    write_schedule(model.create_group("schedule"), schedule)
-    return fit_id
-
-
-#: /model/warps: one dataset per fitted demonstration, (k, 2) knots (t, tau) in s of its
-#: strictly increasing time warp (linear between knots; docs/session-format.md).
-WARPS = "warps"
-
-
-def write_warps(model: h5py.Group, warps: dict[str, tuple[NDArray, NDArray]],
-                t_canonical: float) -> None:
-    """Store each demonstration's warp knots (t from its first sample, canonical time tau),
-    both in s, under ``model``/warps, with the canonical duration (s) as an attribute."""
-    group = model.create_group(WARPS)
-    group.attrs["t_canonical"] = float(t_canonical)
-    for name, (t, tau) in warps.items():
-        write_array(group, name, np.column_stack([t, tau]), "s, s", columns="t,tau")
-
-
-def write_schedule(group: h5py.Group, schedule: Schedule) -> None:
-    """A schedule's datasets (:data:`SCHEDULE_UNITS`) and its dt [s], f_max [N],
-    k_max [N/m] and tau [s] attributes (/model/schedule, /layouts/<n>/schedule)."""
-    for name, units in SCHEDULE_UNITS.items():
-        write_array(group, name, getattr(schedule, name), units)
-    group.attrs["dt"] = schedule.dt
-    group.attrs["f_max"] = schedule.f_max
-    group.attrs["k_max"] = schedule.k_max
-    group.attrs["tau"] = schedule.tau
-
-
-def read_schedule(group: h5py.Group, path: str) -> tuple[Schedule, float]:
-    """A schedule group's arrays (checksummed, finite, equal lengths) and its dt (s); the
-    caller checks it against the model's profile (:func:`check_schedule`)."""
-    arrays = {name: _finite(read_array(group, name, path,
-                                       shape_tail=SCHEDULE_TAILS.get(name, ())),
-                            f"{group.name}/{name}", path)
-              for name in SCHEDULE_UNITS}
-    n = arrays["t"].shape[0]
-    if n < 1 or any(a.shape[0] != n for a in arrays.values()):
-        raise IntegrityError(f"{group.name}: datasets have different lengths", path=path)
-    attrs = attrs_dict(group, path)
-    schema.check_attrs(attrs, schema.SCHEDULE, group.name, path, ("dt", "f_max", "k_max", "tau"))
-    limits = {key: float(attrs[key]) for key in ("f_max", "k_max", "tau")}
-    return Schedule(**arrays, **limits), float(attrs["dt"])
-
-
-def read_back_model(h5: h5py.File, path: str | Path, where: str = "model") -> StoredModel:
-    """Read a model just written into an uncommitted copy, with every reader check (the
-    commit reseals anyway; sealing here lets the seal checks pass)."""
-    from rlfd_cli.files.session_store import seal_subtree
-
-    seal_subtree(h5[where])
-    return SessionReader(h5, path).model(where)
-
-
-def add_run(h5: h5py.File, arrays: dict[str, NDArray], attrs: dict[str, Any]) -> str:
-    """Append an assisted run under /assistance/run_<n>; returns its name."""
-    parent = h5.require_group(ASSISTANCE)
-    name = next_name(parent, "run")
-    group = parent.create_group(name)
-    for key, units in RUN_UNITS.items():
-        write_array(group, key, arrays[key], units)
-    for key, units in OPTIONAL_RUN_UNITS.items():
-        if key in arrays:
-            write_array(group, key, arrays[key], units)
-    group.attrs["recorded_utc"] = utc_now()
-    for key, value in attrs.items():
-        _set_attr(group, key, value)
-    return name
-
-
-def add_check(h5: h5py.File, arrays: dict[str, tuple[NDArray, str]],
-              attrs: dict[str, Any]) -> str:
-    """Append a safety check under /checks/check_<n>: ``arrays`` name -> (data, units);
-    returns its name."""
-    parent = h5.require_group(CHECKS)
-    name = next_name(parent, "check")
-    group = parent.create_group(name)
-    for key, (data, units) in arrays.items():
-        write_array(group, key, data, units)
-    group.attrs["recorded_utc"] = utc_now()
-    for key, value in attrs.items():
-        _set_attr(group, key, value)
-    return name
-
-
-def _set_attr(obj: h5py.HLObject, key: str, value: Any) -> None:
-    if isinstance(value, dict | list) or value is None:
-        set_json_attr(obj, key, value)
-    else:
-        obj.attrs[key] = printable(value)
+def _read(group: h5py.Group, kind: Group, name: str, path: str, *,
+          checked: bool = True) -> NDArray:
+    """Dataset ``name`` of ``group`` (a ``kind`` group), checksummed, with the trailing shape
+    and rank the spec gives it and (``checked``) finite."""
+    data = kind.dataset(name)
+    array = read_array(group, name, path, shape_tail=data.tail, ndim=data.ndim)
+    return finite(array, f"{group.name}/{name}", path) if checked else array
 
 
 # -- reading ----------------------------------------------------------------------------------
@@ -384,13 +86,6 @@ def _guarded(method: Callable[..., Any]) -> Callable[..., Any]:
 
     return wrapper
 
-
-def _finite(array: NDArray, what: str, path: str) -> NDArray:
-    if not np.isfinite(array).all():
-        raise IntegrityError(f"{what} holds NaN or infinite values", path=path)
-    return array
-
-
 class SessionReader:
     """Read access to an open session; every dataset read is checksum-verified, every group
     read has its attribute seal checked, and stored values are checked for sense."""
@@ -404,7 +99,7 @@ class SessionReader:
     @_guarded
     def attrs(self) -> dict[str, Any]:
         attrs = attrs_dict(self.h5, self.path)
-        schema.check_attrs(attrs, schema.ROOT, "/", self.path)
+        check_group_attrs(ROOT, attrs, "/", self.path)
         return attrs
 
     @_guarded
@@ -458,7 +153,7 @@ class SessionReader:
             return None
         task = self._parsed(text, f"{group.name}/{TRIAL_TASK}" if own else "/task/yaml")
         attrs = attrs_dict(group, self.path)
-        schema.check_attrs(attrs, schema.TRIAL, group.name, self.path)
+        check_group_attrs(TRIAL, attrs, group.name, self.path)
         stored = attrs.get("task_id")
         if stored is not None and stored != task.task_id:
             where = f"{group.name}/{TRIAL_TASK}" if own else "/task/yaml"
@@ -510,8 +205,6 @@ class SessionReader:
     def _parsed(self, text: str, where: str) -> Task:
         """``text`` validated as a task (cached per text); a stored task that does not
         validate is an integrity error naming ``where``."""
-        from rlfd_cli.files.task import task_from_text
-
         cache = self.__dict__.setdefault("_tasks", {})
         if text not in cache:
             try:
@@ -532,23 +225,29 @@ class SessionReader:
                 *numbered_names(group, TRIAL_STEMS[kind])]
 
     @_guarded
+    def trial_draws(self, kind: str = DEMONSTRATIONS) -> dict[str, tuple[Any, int]]:
+        """(seed, run_index) of each stored trial of ``kind``, as its attributes say (None
+        and -1 when absent): which draws of the simulator the session holds already."""
+        if kind not in self.h5:
+            return {}
+        group = self.h5[kind]
+        return {name: (group[name].attrs.get("seed"), int(group[name].attrs.get(
+            "run_index", -1))) for name in numbered_names(group, trial_stem(self.h5, kind))}
+
+    @_guarded
     def trial(self, name: str, kind: str = DEMONSTRATIONS) -> TrialRecord:
         group = self._group(f"{kind}/{name}")
         where = f"{group.name}"
-        t = _finite(read_array(group, "t", self.path, ndim=1), f"{where}/t", self.path)
-        position = _finite(read_array(group, "position", self.path, shape_tail=(2,), ndim=2),
-                           f"{where}/position", self.path)
-        force = None
-        if "force" in group:
-            force = _finite(read_array(group, "force", self.path, shape_tail=(2,), ndim=2),
-                            f"{where}/force", self.path)
+        t = _read(group, TRIAL, "t", self.path)
+        position = _read(group, TRIAL, "position", self.path)
+        force = _read(group, TRIAL, "force", self.path) if "force" in group else None
         if position.shape[0] != t.shape[0] or (force is not None and force.shape[0] != t.shape[0]):
             raise IntegrityError(f"{where}: datasets have different lengths", path=self.path)
         if t.shape[0] < 2 or not (np.diff(t) >= MIN_TIME_STEP).all():
             raise IntegrityError(f"{where}/t is not strictly increasing in steps of at least "
                                  f"{MIN_TIME_STEP:g} s", path=self.path)
         attrs = attrs_dict(group, self.path)
-        schema.check_attrs(attrs, schema.TRIAL, where, self.path)
+        check_group_attrs(TRIAL, attrs, where, self.path)
         if "n_samples" in attrs and attrs["n_samples"] != t.shape[0]:
             raise IntegrityError(f"attribute 'n_samples' of {where} says {attrs['n_samples']} "
                                  f"but {where}/t holds {t.shape[0]}", path=self.path)
@@ -570,8 +269,8 @@ class SessionReader:
         group = self._group(f"{where}/{WARPS}")
         out = {}
         for name in sorted(group):
-            knots = _finite(read_array(group, name, self.path, shape_tail=(2,)),
-                            f"{group.name}/{name}", self.path)
+            knots = finite(read_array(group, name, self.path, shape_tail=(2,)),
+                           f"{group.name}/{name}", self.path)
             if knots.shape[0] < 2 or (np.diff(knots, axis=0) <= 0).any():
                 raise IntegrityError(f"{group.name}/{name}: warp knots are not strictly "
                                      "increasing", path=self.path)
@@ -590,13 +289,10 @@ class SessionReader:
     def model(self, where: str = "model") -> StoredModel:
         group = self._group(where)
         g = self._group(f"{where}/gmm")
-        weights = _finite(read_array(g, "weights", self.path, ndim=1), f"{g.name}/weights",
-                          self.path)
+        weights = _read(g, GMM, "weights", self.path)
         k = weights.shape[0]
-        means = _finite(read_array(g, "means", self.path, shape_tail=(3,), ndim=2),
-                        f"{g.name}/means", self.path)
-        covariances = _finite(read_array(g, "covariances", self.path, shape_tail=(3, 3),
-                                         ndim=3), f"{g.name}/covariances", self.path)
+        means = _read(g, GMM, "means", self.path)
+        covariances = _read(g, GMM, "covariances", self.path)
         if means.shape[0] != k or covariances.shape[0] != k or k < 1:
             raise IntegrityError(f"{g.name}: weights, means, covariances disagree on K",
                                  path=self.path)
@@ -605,7 +301,7 @@ class SessionReader:
             raise IntegrityError(f"{g.name}: weights or time variances are not valid",
                                  path=self.path)
         gmm_attrs = attrs_dict(g, self.path)
-        schema.check_attrs(gmm_attrs, schema.GMM, g.name, self.path, schema.GMM_REQUIRED)
+        check_group_attrs(GMM, gmm_attrs, g.name, self.path)
         if len(gmm_attrs["bic_k"]) != len(gmm_attrs["bic"]) or not gmm_attrs["bic_k"]:
             raise IntegrityError(f"{g.name}: the BIC table has {len(gmm_attrs['bic_k'])} K "
                                  f"values but {len(gmm_attrs['bic'])} BIC values",
@@ -625,13 +321,12 @@ class SessionReader:
                              self.path)
         check_schedule(schedule, dt, profile, s.name, self.path, adapted="adaptation" in group)
         model_attrs = attrs_dict(group, self.path)
-        schema.check_attrs(model_attrs, schema.MODEL, group.name, self.path, ("fit_id",))
+        check_group_attrs(MODEL, model_attrs, group.name, self.path)
         gmm = GaussianMixture(weights, means, covariances)
         tpgmm = None
-        if "tpgmm" in group:  # its reproduction on /task must be the GMM and schedule above
-            from rlfd_cli.files.tpgmm_store import read_tpgmm
-
-            tpgmm = read_tpgmm(self, where, gmm, schedule, profile)
+        if TPGMM in group:  # its reproduction on /task must be the GMM and schedule above
+            tpgmm = read_tpgmm(self._group(f"{where}/{TPGMM}"), self.path, self.task_text(),
+                               where, gmm, schedule, profile)
         return StoredModel(gmm, selection, schedule, {**gmm_attrs, **model_attrs},
                            profile_text, profile, tpgmm)
 
@@ -653,13 +348,13 @@ class SessionReader:
     def _run_attrs(self, group: h5py.Group,
                    raw: dict[str, Any] | None = None) -> dict[str, Any]:
         attrs = attrs_dict(group, self.path, raw)
-        schema.check_attrs(attrs, schema.RUN, group.name, self.path, schema.RUN_REQUIRED)
+        check_group_attrs(RUN, attrs, group.name, self.path)
         return attrs
 
     @_guarded
     def run(self, name: str) -> RunRecord:
         group, raw = self._sealed_group(f"{ASSISTANCE}/{name}")  # attributes read once
-        arrays = {key: read_array(group, key, self.path, shape_tail=RUN_TAILS.get(key, ()))
+        arrays = {key: _read(group, RUN, key, self.path, checked=False)
                   for key in [*RUN_UNITS, *(k for k in OPTIONAL_RUN_UNITS if k in group)]}
         n = arrays["t"].shape[0]
         if any(a.shape[0] != n for a in arrays.values()):
@@ -689,32 +384,11 @@ class SessionReader:
     def audit(self) -> list[dict[str, Any]]:
         return read_audit(self.h5, self.path)
 
-    def verify(self) -> list[str]:
-        """Check every dataset's checksum, every attribute seal and the audit log, then read
-        every item as the commands do (:func:`rlfd_cli.files.validity.content_problems`);
-        return the problems found (empty when the file verifies)."""
-        from rlfd_cli.files.validity import content_problems, read_by_content_checks
-
-        # One pass over the data: the datasets the content checks read are checksummed
-        # there; the rest (and every seal, and the audit log) here.
-        structure = structure_problems(self.h5, self.path)
-        if structure:
-            return structure  # links or implausible sizes: nothing more may be read
-        problems = verify_file(self.h5, self.path, read_by_content_checks,
-                               structure_checked=True)
-        for problem in content_problems(self):
-            if problem not in problems:
-                problems.append(problem)
-        count = 0
-
-        def visit(name: str, item: Any) -> None:
-            nonlocal count
-            count += isinstance(item, h5py.Dataset) and name != "audit"
-
-        with contextlib.suppress(Exception):
-            self.h5.visititems(visit)
-        self.datasets_checked = count
-        return problems
+    @_guarded
+    def group_attrs(self, name: str) -> dict[str, Any]:
+        """The attributes of group ``name`` (its seal checked), as plain values."""
+        group, raw = self._sealed_group(name)
+        return attrs_dict(group, self.path, raw)
 
     def _group(self, name: str) -> h5py.Group:
         return self._sealed_group(name)[0]
@@ -731,76 +405,14 @@ class SessionReader:
             raise IntegrityError(f"/{name} is not a group", path=self.path)
         return item, check_seal(item, self.path)
 
-
-#: Relative tolerance when a stored value must equal one computed from others.
-SAME = 1e-9
-
-
 def _check_profile_attrs(profile: Profile, attrs: dict[str, Any], where: str,
                          path: str) -> None:
     """The attributes of a profile group must say what its (validated) YAML says."""
-    schema.check_attrs(attrs, schema.PROFILE, where, path)
+    check_group_attrs(PROFILE, attrs, where, path)
     for key in ("patient_id", "f_max", "k_max", "tau"):
         if key in attrs and attrs[key] != getattr(profile, key):
             raise IntegrityError(f"attribute {key!r} of {where} is {attrs[key]!r} but its "
                                  f"yaml says {getattr(profile, key)!r}", path=path)
-
-
-def check_schedule(schedule: Schedule, dt: float, profile: Profile, where: str,
-                   path: str, *, adapted: bool = False) -> None:
-    """A stored schedule must agree with the profile it was fitted with and with the real
-    control period: same f_max, k_max and tau; a 1 kHz grid from 0; stiffness
-    min(f_max / 3 sigma, k_max) (``adapted``, a model made by ``rlfd adapt``: at most that,
-    and not below the profile's k_floor) and damping tau k. Every disagreement is named in
-    one integrity error (a stored file cannot loosen the limits the controller enforces)."""
-    problems = schedule_problems(schedule, dt, profile, adapted=adapted)
-    if problems:
-        raise IntegrityError("; ".join(f"{where}/{p}" for p in problems), path=path)
-
-
-def schedule_problems(schedule: Schedule, dt: float, profile: Profile, *,
-                      adapted: bool = False) -> list[str]:
-    """What in ``schedule`` disagrees with ``profile`` and the control period (see above)."""
-    problems = []
-    for key in ("f_max", "k_max", "tau"):
-        stored, allowed = getattr(schedule, key), getattr(profile, key)
-        if not np.isclose(stored, allowed, rtol=SAME, atol=0.0):
-            problems.append(f"{key} is {stored!r} but the model's profile says {allowed!r}")
-    if not np.isclose(dt, CONTROL_PERIOD, rtol=SAME, atol=0.0):
-        problems.append(f"dt is {dt!r} s but the controller ticks every {CONTROL_PERIOD} s")
-    t = schedule.t
-    if t.ndim != 1 or t.shape[0] < 2:
-        return [*problems, "t must hold at least two ticks"]
-    step = np.diff(t)
-    if abs(t[0]) > 1e-12 or not np.allclose(step, CONTROL_PERIOD, rtol=1e-6, atol=0.0):
-        problems.append(f"t is not the control grid 0, {CONTROL_PERIOD}, ... s (spacing "
-                        f"{float(step.min())!r} to {float(step.max())!r} s)")
-    for axis in ("t", "n"):
-        sigma = getattr(schedule, f"sigma_{axis}")
-        if (sigma < 0).any():
-            problems.append(f"sigma_{axis} holds negative standard deviations")
-            continue
-        k = getattr(schedule, f"k_{axis}")
-        if (k <= 0).any() or (k > profile.k_max * (1 + SAME)).any():
-            problems.append(f"k_{axis} leaves (0, k_max = {profile.k_max!r} N/m]: it reaches "
-                            f"{float(k.max())!r} N/m")
-        else:
-            learnt = stiffness(sigma, profile.f_max, profile.k_max)
-            if not adapted and not np.allclose(k, learnt, rtol=1e-6, atol=0.0):
-                problems.append(f"k_{axis} is not min(f_max / 3 sigma, k_max) of the stored "
-                                f"sigma_{axis}")
-            elif adapted and (k > learnt * (1 + 1e-6)).any():
-                problems.append(f"k_{axis} of an adapted model rises above min(f_max / 3 "
-                                f"sigma, k_max) of the stored sigma_{axis}")
-            elif adapted and (k < np.minimum(effective_floor(profile), learnt)
-                              * (1 - 1e-6)).any():
-                problems.append(f"k_{axis} of an adapted model falls below the profile's "
-                                f"floor k_floor = {effective_floor(profile)!r} N/m")
-        c = getattr(schedule, f"c_{axis}")
-        if not np.allclose(c, damping(k, profile.tau), rtol=1e-6, atol=0.0):
-            problems.append(f"c_{axis} is not tau k of the stored stiffness")
-    return problems
-
 
 def _profile_from(group: h5py.Group, text: str, path: str) -> Profile:
     try:
@@ -808,7 +420,6 @@ def _profile_from(group: h5py.Group, text: str, path: str) -> Profile:
     except InputError as exc:
         first = str(exc).splitlines()[0]
         raise IntegrityError(f"the stored profile is invalid: {first}") from None
-
 
 @contextmanager
 def read_session(path: str | Path, *, structure: bool = True) -> Iterator[SessionReader]:
@@ -819,3 +430,9 @@ def read_session(path: str | Path, *, structure: bool = True) -> Iterator[Sessio
         yield SessionReader(h5, path)
     finally:
         h5.close()
+
+def read_back_model(h5: h5py.File, path: str | Path, where: str = "model") -> StoredModel:
+    """Read a model just written into an uncommitted copy, with every reader check (the
+    commit reseals anyway; sealing here lets the seal checks pass)."""
+    seal_subtree(h5[where])
+    return SessionReader(h5, path).model(where)

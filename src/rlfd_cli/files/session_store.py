@@ -34,22 +34,17 @@ from __future__ import annotations
 import contextlib
 import errno
 import fcntl
-import getpass
-import json
 import os
-import platform
 import re
 import shutil
 import stat
 import sys
 import uuid
 from collections.abc import Callable, Iterator
-from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
 import h5py
-import numpy as np
 
 from rlfd_cli import __version__, interrupts
 from rlfd_cli.errors import (
@@ -59,132 +54,20 @@ from rlfd_cli.errors import (
     SessionInUseError,
     StorageError,
 )
-from rlfd_cli.files.attr_schema import AUDIT_ENTRY, check_attrs
-from rlfd_cli.files.hdf5_data import (
-    SEAL,
-    STRING,
-    attrs_digest,
-    check_seal,
-    printable,
-    seal,
-    text_digest,
-)
-from rlfd_cli.files.identity import register_input
-from rlfd_cli.files.structure import check_structure, structure_problems
+from rlfd_cli.files.audit import append_audit, read_audit, utc_now
+from rlfd_cli.files.kernel_copy import CopyFile, copy_file, is_write_failure, storage_error
+from rlfd_cli.files.opening import open_for_reading, remember_structure
+from rlfd_cli.files.sealing import changed_names, check_seal, object_addresses, seal_changed
+from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.spec import CREATED_VERSION, FORMAT
+from rlfd_cli.files.structure import structure_problems
+from rlfd_cli.files.validity import added_problems
+from rlfd_cli.files.verification import verify_session
 from rlfd_cli.files.verified_mark import file_state, make_mark, matches, read_mark, write_lock_text
 
-FORMAT = "rlfd-session"
-#: The newest version this rlfd reads and writes. 3: some trial was made on a layout other
-#: than /task's (rlfd_cli.files.session.MULTI_LAYOUT_VERSION; a session becomes version 3
-#: when such a trial is recorded); 2: trials named per kind (demo_001, alone_001); 1:
-#: trial_001 in both groups (still read, and appended to in its own naming: see
-#: rlfd_cli.files.session.trial_stem).
-FORMAT_VERSION = 3
-#: The version of a new session: 2 until it holds trials on several layouts, so that an rlfd
-#: reading up to version 2 still reads every single-layout session.
-CREATED_VERSION = 2
-HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
-
-
-def utc_now() -> str:
-    """Current UTC time as ISO 8601 with a Z suffix, to the millisecond."""
-    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
-
-
-def _os_user() -> str:
-    try:
-        return getpass.getuser()
-    except Exception:  # no passwd entry (containers)
-        return f"uid:{os.getuid()}"
-
-
-def open_for_reading(path: str | Path, *, structure: bool = True) -> h5py.File:
-    """Open a session read-only after checking it is an rlfd session this version reads and,
-    unless ``structure`` is false (verify lists those problems itself), self-contained and of
-    plausible size (:mod:`rlfd_cli.files.structure`)."""
-    path = Path(path)
-    register_input(path)
-    if not path.exists():
-        raise InputError("session file not found", path=path)
-    if not path.is_file():
-        raise InputError("not a regular file (expected a session .h5 file)", path=path)
-    try:
-        with path.open("rb") as handle:
-            signature = handle.read(8)
-    except OSError as exc:
-        raise InputError(f"cannot read session file: {exc.strerror}", path=path) from None
-    if signature != HDF5_SIGNATURE:
-        what = "an empty file" if not signature else "not an HDF5 file"
-        raise InputError(f"not an rlfd session: {what}", path=path)
-    try:
-        h5 = h5py.File(path, "r", locking=False)
-    except OSError as exc:
-        raise IntegrityError(f"damaged HDF5 file (truncated or corrupt): {exc}",
-                             path=path) from None
-    try:
-        check_format(h5, path)
-        if structure and file_identity(h5) not in _STRUCTURE_CHECKED:
-            check_structure(h5, str(path))  # links, virtual datasets, sizes: before any read
-            _remember_structure(h5)
-    except BaseException:
-        h5.close()
-        raise
-    return h5
-
-
-#: Identities (:func:`file_identity`) of files this process found self-contained and of
-#: plausible size: a command opens its session several times, and the walk over every object
-#: costs seconds in a session of a thousand runs. A file changed in any way (even in place)
-#: has a new ctime, and a commit makes a new file (a new inode), so neither is taken for one
-#: already checked.
-_STRUCTURE_CHECKED: set[tuple[int, ...]] = set()
-
-
-def file_identity(h5: h5py.File) -> tuple[int, ...] | None:
-    """(device, inode, size, mtime, ctime) of the file ``h5`` has open (None if unknown)."""
-    try:
-        state = file_state(h5.id.get_vfd_handle())
-    except Exception:
-        return None
-    return None if state is None else tuple(state)
-
-
-def _remember_structure(h5: h5py.File) -> None:
-    identity = file_identity(h5)
-    if identity is not None:
-        _STRUCTURE_CHECKED.add(identity)
-
-
-def check_format(h5: h5py.File, path: Path) -> None:
-    """Refuse files of another format or of a newer format version."""
-    try:
-        attrs = dict(h5.attrs)
-    except Exception as exc:
-        raise IntegrityError(f"damaged HDF5 file: cannot read root attributes ({exc})",
-                             path=path) from None
-    fmt = attrs.get("format")
-    if isinstance(fmt, bytes):
-        fmt = fmt.decode("utf-8", "replace")
-    if fmt is None:
-        raise InputError("not an rlfd session: HDF5 file without a 'format' attribute", path=path)
-    if not isinstance(fmt, str):
-        raise InputError("not an rlfd session: its 'format' attribute is not text", path=path)
-    if fmt != FORMAT:
-        raise InputError(f"not an rlfd session: format is {fmt[:40]!r}, expected {FORMAT!r}",
-                         path=path)
-    version = attrs.get("format_version")
-    if not isinstance(version, int | np.integer) or isinstance(version, bool | np.bool_):
-        raise InputError("root attribute 'format_version' is missing or not an integer",
-                         path=path)
-    if int(version) < 1:
-        raise InputError(f"not an rlfd session: format_version {int(version)} (rlfd writes "
-                         f"1 to {FORMAT_VERSION})", path=path)
-    if int(version) > FORMAT_VERSION:
-        raise InputError(
-            f"format_version {int(version)} was written by a newer rlfd; this rlfd "
-            f"{__version__} reads up to {FORMAT_VERSION}: upgrade rlfd", path=path)
-    check_seal(h5, str(path))
-
+#: The writable working copy :meth:`SessionWriter.change` yields: what the writers of
+#: :mod:`rlfd_cli.files.writer` and the stores take (callers outside files/ never use h5py).
+SessionFile = h5py.File
 
 #: The lock descriptors this process holds, with their writers. A forked child (a batch
 #: worker) closes its inherited copies at once (:func:`_drop_locks_in_child`): an flock
@@ -193,7 +76,6 @@ def check_format(h5: h5py.File, path: Path) -> None:
 #: LOCK_UN or closing the last copy does), and the child's writer forgets the descriptor so
 #: that it never unlocks it. (Descriptors are close-on-exec as well: os.open's default.)
 _HELD_LOCKS: dict[int, SessionWriter] = {}
-
 
 def _drop_locks_in_child() -> None:
     for fd, writer in list(_HELD_LOCKS.items()):
@@ -313,8 +195,6 @@ class SessionWriter:
         """
         if self._verified:
             return
-        from rlfd_cli.files.session import SessionReader
-
         h5 = open_for_reading(self.path, structure=False)  # verify() checks the structure
         try:
             state = _mark_of(h5, file_state(h5.id.get_vfd_handle()))
@@ -325,13 +205,13 @@ class SessionWriter:
                             or _extended_problems(h5, str(self.given)))
                 self.checked = "marked"
             else:  # the same checks as inspect --verify: checksums, seals, audit, every item
-                problems = SessionReader(h5, str(self.given)).verify()
+                problems = verify_session(SessionReader(h5, str(self.given)))
                 self.checked = "full"
                 if not problems and state == _mark_of(h5, file_state(
                         h5.id.get_vfd_handle())):  # unchanged while it was read
                     self._set_mark(state)
             if not problems:
-                _remember_structure(h5)
+                remember_structure(h5)
         finally:
             h5.close()
         if not problems:
@@ -406,7 +286,7 @@ class SessionWriter:
                     try:
                         yield h5
                         interrupts.check()  # a Ctrl-C Python dropped still stops the commit
-                        _append_audit(h5, action, summary() if callable(summary) else summary,
+                        append_audit(h5, action, summary() if callable(summary) else summary,
                                       self.argv,
                                       (details() if callable(details) else details) or {})
                         after = object_addresses(h5)  # sealing moves no object
@@ -439,9 +319,9 @@ class SessionWriter:
                         raise type(exc)(str(exc), path=self.given) from None
                     raise
                 except (OSError, RuntimeError) as exc:
-                    if not _is_write_failure(exc):
+                    if not is_write_failure(exc):
                         raise
-                    raise _storage_error(exc, self.given) from None
+                    raise storage_error(exc, self.given) from None
             finally:
                 if h5 is not None:
                     with contextlib.suppress(Exception):
@@ -452,7 +332,6 @@ class SessionWriter:
                     with contextlib.suppress(OSError):
                         temp.unlink()
 
-
 @interrupts.defer_inside
 def _rename_into_place(temp: Path, path: Path, what: str) -> None:
     """The commit (a rename), and its note for an interrupt message, as one step: a Ctrl-C
@@ -460,176 +339,12 @@ def _rename_into_place(temp: Path, path: Path, what: str) -> None:
     os.replace(temp, path)
     interrupts.committed(what)
 
-
-def copy_file(source: Path, target: Path) -> tuple[list[int] | None, list[int] | None]:
-    """Copy ``source`` to a new file ``target`` inside the kernel (``copy_file_range``: a
-    reflink where the file system shares blocks, else an in-kernel copy; ``sendfile`` where
-    that is unavailable), never through this process's memory. ``target`` is not fsynced
-    here: the commit fsyncs it once, after HDF5 has closed it. Returns the source's
-    :func:`file_state` before and after the copy (the caller refuses a source that changed)."""
-    with source.open("rb") as src:
-        before = file_state(src.fileno())
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(target)  # a copy of an earlier failed change of this process
-        fd = os.open(target, os.O_WRONLY | os.O_CREAT | os.O_EXCL | os.O_NOFOLLOW, 0o600)
-        try:
-            size = os.fstat(src.fileno()).st_size
-            done = 0
-            copy: Callable[[int, int, int], int] = _copy_range
-            while done < size:
-                try:
-                    n = copy(src.fileno(), fd, size - done)
-                except OSError as exc:
-                    if copy is _copy_range and exc.errno in _NO_COPY_RANGE:
-                        copy = _send  # e.g. across file systems on old kernels, or FUSE
-                        continue
-                    raise
-                if n == 0:
-                    raise OSError(errno.EIO, f"{source} shrank while it was copied")
-                done += n
-        finally:
-            os.close(fd)
-        return before, file_state(src.fileno())
-
-
-_NO_COPY_RANGE = {errno.ENOSYS, errno.EXDEV, errno.EINVAL, errno.EOPNOTSUPP, errno.ENOTSUP}
-_COPY_STEP = 1 << 30  # bytes per system call
-
-
-def _copy_range(src: int, dst: int, left: int) -> int:
-    return os.copy_file_range(src, dst, min(left, _COPY_STEP))
-
-
-def _send(src: int, dst: int, left: int) -> int:
-    return os.sendfile(dst, src, None, min(left, _COPY_STEP))
-
-
-class CopyFile:
-    """The working copy as a file object for h5py's ``fileobj`` driver: reads and writes go
-    straight to the file with ``pread``/``pwrite`` (nothing is held in memory), and a write
-    that fails (a full disk, a file size limit) is recorded instead of reported to HDF5,
-    which misbehaves after a failed write (it can crash at exit). The copy is discarded in
-    that case: :meth:`finish` or :meth:`raise_write_failure` raises the recorded error."""
-
-    def __init__(self, path: Path, *, create: bool = False) -> None:
-        flags = os.O_RDWR | os.O_NOFOLLOW | (os.O_CREAT | os.O_EXCL if create else 0)
-        self.fd: int | None = os.open(path, flags, 0o644)
-        self.pos = 0
-        self.size = os.fstat(self.fd).st_size
-        self.failure: OSError | None = None
-
-    def _fd(self) -> int:
-        if self.fd is None:
-            raise ValueError("the working copy is closed")
-        return self.fd
-
-    def readinto(self, target: Any) -> int:
-        with memoryview(target) as view:
-            n = os.preadv(self._fd(), [view.cast("B")], self.pos)
-        self.pos += n
-        return n
-
-    def read(self, size: int = -1) -> bytes:
-        size = max(0, self.size - self.pos) if size is None or size < 0 else size
-        data = os.pread(self._fd(), size, self.pos)
-        self.pos += len(data)
-        return data
-
-    def write(self, chunk: Any) -> int:
-        with memoryview(chunk) as view:
-            data = view.cast("B")
-            n = data.nbytes
-            if self.failure is None:
-                try:
-                    done = 0
-                    while done < n:
-                        done += os.pwrite(self._fd(), data[done:], self.pos + done)
-                except OSError as exc:
-                    self.failure = exc
-        self.pos += n
-        self.size = max(self.size, self.pos)
-        return n
-
-    def seek(self, offset: int, whence: int = 0) -> int:
-        base = {0: 0, 1: self.pos, 2: self.size}[whence]
-        self.pos = max(0, base + offset)
-        return self.pos
-
-    def tell(self) -> int:
-        return self.pos
-
-    def truncate(self, size: int | None = None) -> int:
-        size = self.pos if size is None else size
-        if self.failure is None:
-            try:
-                os.ftruncate(self._fd(), size)
-            except OSError as exc:
-                self.failure = exc
-        self.size = size
-        return size
-
-    def flush(self) -> None:
-        pass
-
-    def readable(self) -> bool:
-        return True
-
-    def writable(self) -> bool:
-        return True
-
-    def seekable(self) -> bool:
-        return True
-
-    def raise_write_failure(self) -> None:
-        if self.failure is not None:
-            raise self.failure
-
-    def finish(self) -> None:
-        """Raise the first failed write, else make the copy durable (fsync)."""
-        self.raise_write_failure()
-        os.fsync(self._fd())
-
-    def close(self) -> None:
-        if self.fd is not None:
-            os.close(self.fd)
-            self.fd = None
-
-
-for _method in ("readinto", "read", "write", "seek", "tell", "truncate", "flush"):
-    interrupts.defer_inside(getattr(CopyFile, _method))  # HDF5's C code calls these
-
-
-def _is_write_failure(exc: BaseException) -> bool:
-    """An OSError, or one of the RuntimeErrors h5py raises when HDF5 cannot write."""
-    if isinstance(exc, OSError):
-        return True
-    text = str(exc)
-    return any(hint in text for hint in ("Unable to", "HDF5", "Can't", "flush", "write"))
-
-
-def _storage_error(exc: OSError | RuntimeError, path: Path) -> StorageError:
-    code = getattr(exc, "errno", None)
-    text = str(exc)
-    if code in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) or any(
-            hint in text for hint in ("No space", "File too large", "write failed")):
-        reason = "disk full (or file size limit reached)"
-    elif code in (errno.EACCES, errno.EPERM):
-        reason = "permission denied"
-    elif code == errno.EROFS:
-        reason = "read-only file system"
-    else:
-        reason = getattr(exc, "strerror", None) or text.splitlines()[0][:200]
-    return StorageError(f"cannot write the session: {reason}; the session is unchanged",
-                        path=path)
-
-
 def _read_holder(fd: int) -> str:
     with contextlib.suppress(OSError):
         text = os.pread(fd, 256, 0).decode("utf-8", "replace").strip()
         if text:
             return f" ({text.split(':', 1)[0]})"
     return ""
-
 
 def _initialise(h5: h5py.File, patient_id: str) -> None:
     h5.attrs["format"] = FORMAT
@@ -639,176 +354,11 @@ def _initialise(h5: h5py.File, patient_id: str) -> None:
     h5.attrs["created_utc"] = utc_now()
     h5.attrs["rlfd_version"] = __version__
 
-
-def _append_audit(h5: h5py.File, action: str, summary: str, argv: list[str],
-                  details: dict[str, Any]) -> None:
-    if "audit" not in h5:
-        log = h5.create_dataset("audit", shape=(0,), maxshape=(None,), dtype=STRING,
-                                chunks=(64,))
-        log.attrs["sha256"] = text_digest("")
-        previous = ""
-    else:
-        log = h5["audit"]
-        previous = text_digest(_as_text(log[-1])) if log.shape[0] else ""
-    entry = {
-        "seq": int(log.shape[0]),
-        "utc": utc_now(),
-        "action": action,
-        "summary": summary,
-        "argv": argv,
-        "rlfd_version": __version__,
-        "user": _os_user(),
-        "host": platform.node(),
-        "pid": os.getpid(),
-        "details": details,
-        "prev_sha256": previous,
-    }
-    line = json.dumps(printable(entry), sort_keys=True)  # file names need not be UTF-8
-    log.resize((log.shape[0] + 1,))
-    log[-1] = line
-    log.attrs["sha256"] = text_digest("\n".join(_as_text(x) for x in log[()]))
-    h5.attrs["audit_entries"] = int(log.shape[0])  # sealed with the root: the log cannot
-    h5.attrs["audit_head_sha256"] = text_digest(line)  # be cut or its last entry swapped
-
-
-def _as_text(value: Any) -> str:
-    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
-
-
-def read_audit(h5: h5py.File, file_name: str) -> list[dict[str, Any]]:
-    """The audit entries, verified: checksum, hash chain (append-only), and the entry count
-    and last entry recorded in the (sealed) root attributes."""
-    expected_entries = h5.attrs.get("audit_entries", 0)
-    if not isinstance(expected_entries, int | np.integer) or isinstance(
-            expected_entries, bool | np.bool_) or not 0 <= expected_entries <= 10**9:
-        raise IntegrityError("root attribute 'audit_entries' is not a count", path=file_name)
-    expected_entries = int(expected_entries)
-    if "audit" not in h5:
-        if expected_entries:
-            raise IntegrityError(f"/audit is missing ({expected_entries} entries recorded)",
-                                 path=file_name)
-        return []
-    try:
-        log = h5["audit"]
-        if not isinstance(log, h5py.Dataset) or log.ndim != 1 or log.dtype.kind != "O":
-            raise IntegrityError("/audit is not a list of text entries", path=file_name)
-        lines = [_as_text(x) for x in log[()]]
-        expected = h5["audit"].attrs.get("sha256")
-    except Exception as exc:
-        raise IntegrityError(f"cannot read /audit: {exc}", path=file_name) from None
-    if text_digest("\n".join(lines)) != _as_text(expected):
-        raise IntegrityError("checksum mismatch in /audit: audit log is corrupt", path=file_name)
-    entries = []
-    previous = ""
-    for seq, line in enumerate(lines):
-        try:
-            entry = json.loads(line)
-        except json.JSONDecodeError:
-            raise IntegrityError(f"audit entry {seq} is not JSON", path=file_name) from None
-        if not isinstance(entry, dict):
-            raise IntegrityError(f"audit entry {seq} is not a JSON object", path=file_name)
-        check_attrs(entry, AUDIT_ENTRY, f"audit entry {seq}", file_name, tuple(AUDIT_ENTRY))
-        if entry.get("seq") != seq or entry.get("prev_sha256") != previous:
-            raise IntegrityError(f"audit entry {seq} breaks the hash chain (log was edited)",
-                                 path=file_name)
-        previous = text_digest(line)
-        entries.append(entry)
-    if len(lines) != expected_entries or (lines and previous != _as_text(
-            h5.attrs.get("audit_head_sha256", ""))):
-        raise IntegrityError(f"/audit has {len(lines)} entries but the session recorded "
-                             f"{expected_entries} (or its last entry changed)", path=file_name)
-    return entries
-
-
-def seal_all(h5: h5py.File) -> None:
-    """Seal the attributes of every object (the root, groups, datasets)."""
-    seal(h5)
-    h5.visititems(lambda _, item: seal(item))
-
-
-def object_addresses(h5: h5py.File) -> dict[str, int]:
-    """Every object below the root by name (a hard link's path), with its address in the
-    file: one C-level walk over the groups' link tables, which reads no object header."""
-    found: dict[str, int] = {}
-    hard = h5py.h5l.TYPE_HARD
-
-    def visit(name: bytes, info: Any) -> None:
-        if info.type == hard:  # for other links, info.u is not an address
-            found[name.decode("utf-8", "surrogateescape")] = int(info.u)
-
-    h5.id.links.visit(visit, info=True)
-    return found
-
-
-def changed_names(before: dict[str, int], after: dict[str, int]) -> set[str]:
-    """Names of the objects a change created or moved (a name whose address is new), from
-    :func:`object_addresses` of the copy before and after the change."""
-    return {name for name, addr in after.items() if before.get(name) != addr}
-
-
-def seal_changed(h5: h5py.File, before: dict[str, int] | None = None,
-                 original: Path | None = None, *,
-                 after: dict[str, int] | None = None) -> int:
-    """Seal what a change touched before it is committed; return the number of seals
-    written. ``before`` is :func:`object_addresses` of the copy before the change (None:
-    check every object, as :func:`seal_all` does, writing only seals that are wrong).
-    ``original``, the session the copy was made from: an object that was already committed
-    and whose seal is now wrong is checked there first, so a commit never reseals an object
-    whose attributes were damaged before it (it would hide the damage). ``after``:
-    :func:`object_addresses` of the copy now, when the caller has it.
-
-    A session is append-only (docs/session-format.md, writing rules): committed objects are
-    never deleted or edited, except that a group's counters (``last_run``, ...) advance when
-    a member is added to it, and the root's and ``/audit``'s attributes change with every
-    audit entry. So the objects whose attributes a change can alter are the objects it
-    created or moved (a name whose address is new), the groups above them, the root and
-    ``/audit``: only these are resealed (a seal already right is not written again), and a
-    commit costs what it adds, not a walk of every attribute in the session."""
-    written = 0
-    committed = {addr: name for name, addr in (before or {}).items()}
-    source: h5py.File | None = None
-
-    def reseal(item: Any, old_name: str | None = None) -> None:
-        """``old_name``: the object's name in ``original`` when it was committed there."""
-        nonlocal written, source
-        digest = attrs_digest(item)
-        stored = item.attrs.get(SEAL)
-        if (stored.decode("utf-8", "replace") if isinstance(stored, bytes) else stored) \
-                == digest:
-            return
-        if original is not None and old_name is not None:
-            if source is None:
-                source = h5py.File(original, "r", locking=False)
-            check_seal(source[old_name], str(original))  # damaged before this change: refuse
-        item.attrs[SEAL] = digest
-        written += 1
-
-    try:
-        if before is None:
-            reseal(h5)
-            h5.visititems(lambda _, item: reseal(item))
-            return written
-        after = object_addresses(h5) if after is None else after
-        touched = changed_names(before, after)
-        parents = {name.rsplit("/", k)[0] for name in touched
-                   for k in range(1, name.count("/") + 1)}
-        for name in sorted(touched | parents | ({"audit"} & after.keys())):
-            reseal(h5[name], committed.get(after[name]))
-        reseal(h5, "/")
-        return written
-    finally:
-        if source is not None:
-            source.close()
-
-
 def check_added(h5: h5py.File, names: set[str], file_name: str) -> None:
     """Read back ``names``, what a change created or moved, with the readers' checks (seals,
     checksums, every item it belongs to: :func:`rlfd_cli.files.validity.added_problems`),
     before it is committed: a writer never commits what a reader would refuse. Raises
     IntegrityError (exit 4) naming the first problem."""
-    from rlfd_cli.files.session import SessionReader
-    from rlfd_cli.files.validity import added_problems
-
     problems = added_problems(SessionReader(h5, file_name), names)
     if problems:
         first = problems[0].removeprefix(f"{file_name}: ")
@@ -816,12 +366,10 @@ def check_added(h5: h5py.File, names: set[str], file_name: str) -> None:
                              "was written (this is a fault in rlfd: please report it)",
                              path=file_name)
 
-
 def _mark_of(h5: h5py.File, state: list[int] | None) -> dict | None:
     """The mark (:mod:`rlfd_cli.files.verified_mark`) of the file ``h5`` in ``state``."""
     return make_mark(state, h5.attrs.get("audit_entries", 0),
                      h5.attrs.get("audit_head_sha256", ""))
-
 
 def _extended_problems(h5: h5py.File, file_name: str) -> list[str]:
     """What a commit extends without reading it, checked when the file state is one rlfd
@@ -840,54 +388,6 @@ def _extended_problems(h5: h5py.File, file_name: str) -> list[str]:
         problems.append(f"{file_name}: damaged HDF5 structure: {exc}")
     return problems
 
-
-def seal_subtree(group: h5py.Group) -> None:
-    """Seal ``group`` and everything below it (e.g. a model just written, before it is read
-    back with every reader check)."""
-    seal(group)
-    group.visititems(lambda _, item: seal(item))
-
-
-def verify_file(h5: h5py.File, file_name: str,
-                read_later: Callable[[str], bool] | None = None, *,
-                structure_checked: bool = False) -> list[str]:
-    """Every problem found: dataset checksums, attribute seals, the audit log. Empty if the
-    file verifies. Datasets for which ``read_later(name)`` is true are left to the caller,
-    which reads them with the reader's checks (their seal and checksum). With
-    ``structure_checked`` the caller has already found no structure problems."""
-    from rlfd_cli.files.hdf5_data import check_object
-
-    problems: list[str] = [] if structure_checked else structure_problems(h5, file_name)
-    if problems:  # reading would follow links or allocate what the file only declares
-        return problems
-
-    def visit(name: str, item: Any) -> None:
-        try:
-            if isinstance(item, h5py.Dataset) and read_later and read_later(name):
-                return  # read_array checks its seal and its checksum there
-            check_object(item, file_name, seal_only=name == "audit")  # read_audit: the rest
-        except IntegrityError as exc:
-            problems.append(str(exc))
-
-    try:
-        check_seal(h5, file_name)
-    except IntegrityError as exc:
-        problems.append(str(exc))
-    try:
-        h5.visititems(visit)
-    except Exception as exc:  # damaged object headers or B-trees
-        if interrupts.caused_by_ctrl_c(exc):  # a Ctrl-C, not damage
-            raise KeyboardInterrupt from None
-        problems.append(f"{file_name}: damaged HDF5 structure: {exc}")
-    try:
-        read_audit(h5, file_name)
-    except IntegrityError as exc:
-        problems.append(str(exc))
-    except Exception as exc:
-        problems.append(f"{file_name}: cannot read /audit: {exc}")
-    return problems
-
-
 def _real_session_path(path: Path) -> Path:
     """Where to write: through a symbolic link to its target (so the link stays a link);
     a dangling link or a loop is refused."""
@@ -899,7 +399,6 @@ def _real_session_path(path: Path) -> Path:
         raise InputError("is a symbolic link that leads nowhere (dangling or a loop)",
                          path=path) from None
     return target
-
 
 def _fsync_dir(path: Path) -> None:
     with contextlib.suppress(OSError):

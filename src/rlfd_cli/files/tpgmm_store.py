@@ -21,36 +21,35 @@ read, a few tens of ms): a stored file cannot change the schedule without the mo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import h5py
 import numpy as np
 
 from rlfd_cli.errors import IntegrityError
-from rlfd_cli.files import attr_schema as schema
 from rlfd_cli.files.hdf5_data import attrs_dict, read_array, set_json_attr, write_array
-from rlfd_cli.files.layout_store import REPRODUCTION_RTOL, schedule_difference
+from rlfd_cli.files.profile import Profile
+from rlfd_cli.files.schedule_store import REPRODUCTION_RTOL, schedule_difference
+from rlfd_cli.files.spec import TPGMM, TPGMM_GROUP, check_group_attrs
+from rlfd_cli.files.task import task_from_text
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule
-from rlfd_cli.model.tpgmm import FrameEnds, TaskParameterisedGMM
+from rlfd_cli.model.tpgmm import (
+    POOLING_TEXT,
+    FrameEnds,
+    TaskParameterisedGMM,
+    layout_anchor,
+    reproduce_schedule,
+    world_mixture,
+)
+from rlfd_cli.task.frames import (
+    FRAMES_VERSION,
+    TaskFrames,
+    check_compatible,
+    frames_description,
+    task_frames,
+)
 from rlfd_cli.task.model import Task
-
-if TYPE_CHECKING:
-    from rlfd_cli.files.profile import Profile
-    from rlfd_cli.files.session import SessionReader
-
-TPGMM = "tpgmm"
-TPGMM_DATASETS = ("weights", "means", "covariances")
-FRAME_UNITS = "s, frame units (m; a gap frame's y2 in opening widths)"
-TPGMM_SCHEMA = {"K": schema.integer(1, 10**4), "P": schema.integer(3, 100),
-                "columns": schema.text, "frame_names": schema.list_of(schema.text),
-                "frames": schema.anything_json, "frames_version": schema.integer(0, 10**6),
-                "fusion": schema.text, "t_end": schema.real(1e-3, 1e7),
-                "ends": schema.one_of("blend", "pad", "none"),
-                "blend_s": schema.real(1e-6, 1e3), "frame_ends": schema.anything_json,
-                "demonstration_layouts": schema.dict_of(schema.text)}
-TPGMM_REQUIRED = ("K", "P", "frame_names", "frames_version", "t_end", "ends", "blend_s",
-                  "frame_ends")
 
 
 @dataclass(frozen=True)
@@ -70,16 +69,13 @@ class StoredTPGMM:
 def write_tpgmm(model_group: h5py.Group, tp: TaskParameterisedGMM, *, ends: str,
                 blend_s: float, layouts: dict[str, str]) -> None:
     """Store ``tp`` as ``<model_group>/tpgmm`` (``layouts``: task id per demonstration)."""
-    from rlfd_cli.model.tpgmm import POOLING_TEXT
-    from rlfd_cli.task.frames import FRAMES_VERSION, frames_description
-
     if tp.ends is None:
         raise ValueError("a task-parameterised model to store needs its frame ends")
     g = model_group.create_group(TPGMM)
-    write_array(g, "weights", tp.weights, "1")
-    write_array(g, "means", tp.means, FRAME_UNITS, columns="t,y1,y2")
-    write_array(g, "covariances", tp.covariances, f"squares and products of: {FRAME_UNITS}",
-                columns="t,y1,y2")
+    for name, data in (("weights", tp.weights), ("means", tp.means),
+                       ("covariances", tp.covariances)):
+        extra = {} if name == "weights" else {"columns": "t,y1,y2"}
+        write_array(g, name, data, TPGMM_GROUP.unit(name), **extra)
     g.attrs["K"] = tp.n_components
     g.attrs["P"] = tp.n_frames
     g.attrs["columns"] = "t,y1,y2"
@@ -95,15 +91,13 @@ def write_tpgmm(model_group: h5py.Group, tp: TaskParameterisedGMM, *, ends: str,
         "end_in_frame": [float(v) for v in tp.ends.end_in_frame],
         "start_at_rest": bool(tp.ends.start_at_rest), "end_at_rest": bool(tp.ends.end_at_rest)})
     set_json_attr(g, "demonstration_layouts", dict(layouts))
-    set_json_attr(g, "units", {"weights": "1", "means": FRAME_UNITS, "t_end": "s",
+    set_json_attr(g, "units", {"weights": "1", "means": TPGMM_GROUP.unit("means"), "t_end": "s",
                                "blend_s": "s", "frame_ends": "frame units (m)"})
 
 
 def reproduce(stored: StoredTPGMM, task: Task, profile: Profile, *, what: str) -> Schedule:
     """The schedule ``stored`` gives on ``task`` with the limits of ``profile``. Raises
     ValueError (naming ``what``) when the task's frames are not the model's."""
-    from rlfd_cli.model.tpgmm import layout_anchor, reproduce_schedule
-
     frames = layout_frames(stored, task, what)
     anchor = layout_anchor(stored.model, frames, stored.blend_s) if stored.ends == "blend" \
         else None
@@ -112,31 +106,23 @@ def reproduce(stored: StoredTPGMM, task: Task, profile: Profile, *, what: str) -
                               dt=CONTROL_PERIOD, anchor=anchor)
 
 
-def layout_frames(stored: StoredTPGMM, task: Task, what: str):
+def layout_frames(stored: StoredTPGMM, task: Task, what: str) -> TaskFrames:
     """The frames of ``task``, refused (ValueError naming ``what``) unless they are the
     model's (same gaps in the same order)."""
-    from rlfd_cli.task.frames import check_compatible, task_frames
-
     frames = task_frames(task)
     check_compatible(stored.frame_names, frames, what)
     return frames
 
 
 def world_on(stored: StoredTPGMM, task: Task, what: str) -> GaussianMixture:
-    from rlfd_cli.model.tpgmm import world_mixture
-
     return world_mixture(stored.model, layout_frames(stored, task, what))
 
 
-def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule: Schedule,
-               profile: Profile) -> StoredTPGMM:
-    """``<where>/tpgmm`` with every check (module docstring), given the model's GMM and
-    schedule as read."""
-    from rlfd_cli.files.task import task_from_text
-    from rlfd_cli.task.frames import FRAMES_VERSION
-
-    path = reader.path
-    g = reader._group(f"{where}/{TPGMM}")
+def read_tpgmm(g: h5py.Group, path: str, text: str | None, where: str, gmm: GaussianMixture,
+               schedule: Schedule, profile: Profile) -> StoredTPGMM:
+    """``<where>/tpgmm`` (the group ``g``, its seal checked) with every check (module
+    docstring), given the model's GMM and schedule as read and the session's /task
+    (``text``, None when it has none)."""
     name = g.name
     weights = read_array(g, "weights", path, ndim=1)
     means = read_array(g, "means", path, ndim=3)
@@ -156,7 +142,7 @@ def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule
         raise IntegrityError(f"{name}/covariances are not symmetric positive definite",
                              path=path)
     attrs = attrs_dict(g, path)
-    schema.check_attrs(attrs, TPGMM_SCHEMA, name, path, TPGMM_REQUIRED)
+    check_group_attrs(TPGMM_GROUP, attrs, name, path)
     if attrs["K"] != k or attrs["P"] != p or len(attrs["frame_names"]) != p:
         raise IntegrityError(f"{name}: attributes K, P, frame_names say {attrs['K']}, "
                              f"{attrs['P']}, {len(attrs['frame_names'])} but the arrays hold "
@@ -169,7 +155,6 @@ def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule
     stored = StoredTPGMM(TaskParameterisedGMM(weights, means, covs, tuple(attrs["frame_names"]),
                                               float(attrs["t_end"]), ends),
                          str(attrs["ends"]), float(attrs["blend_s"]), attrs)
-    text = reader.task_text()
     if text is None:
         raise IntegrityError(f"{name} needs the session's /task, which is missing", path=path)
     try:

@@ -8,51 +8,27 @@ Every commit reads back what it added with the same checks (:func:`added_problem
 
 from __future__ import annotations
 
-import re
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import h5py
+import numpy as np
 
 from rlfd_cli.errors import RlfdError
-
-if TYPE_CHECKING:
-    from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.hdf5_data import check_object
+from rlfd_cli.files.layout_store import layout_problems
+from rlfd_cli.files.sealing import check_seal
+from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.spec import ASSISTANCE, CHECKS, CONTENT_READ, LAYOUTS, TRIAL_GROUPS
+from rlfd_cli.files.structure import dataset_problem
+from rlfd_cli.files.task import task_from_text
 
 
 def read_by_content_checks(name: str) -> bool:
     """True for a dataset (path without the leading /) that :func:`content_problems` reads,
-    and so checksums; verify then leaves its checksum to that pass."""
-    return _READ.fullmatch(name) is not None
-
-
-def _read_pattern() -> re.Pattern[str]:
-    from rlfd_cli.files.session import RUN_UNITS, SCHEDULE_UNITS
-    from rlfd_cli.files.tpgmm_store import TPGMM_DATASETS
-
-    model = r"(model|model_history/fit_\d+)"
-    return re.compile("|".join([
-        r"(profile|task)/yaml",
-        r"(demonstrations/(trial|demo)|unassisted/(trial|alone))_\d+/(t|position|force|"
-        r"task_yaml)",
-        model + r"/gmm/(weights|means|covariances)",
-        model + r"/profile/yaml",
-        model + "/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
-        model + "/tpgmm/(" + "|".join(TPGMM_DATASETS) + ")",
-        r"layouts/layout_\d+/task",
-        r"layouts/layout_\d+/schedule/(" + "|".join(SCHEDULE_UNITS) + ")",
-        r"assistance/run_\d+/(" + "|".join(RUN_UNITS) + ")",
-    ]))
-
-
-class _Lazy:
-    def fullmatch(self, name: str) -> re.Match[str] | None:
-        global _READ
-        _READ = _read_pattern()
-        return _READ.fullmatch(name)
-
-
-_READ: Any = _Lazy()
+    and so checksums (:func:`rlfd_cli.files.spec.content_pattern`); verify then leaves its
+    checksum to that pass."""
+    return CONTENT_READ.fullmatch(name) is not None
 
 
 def content_problems(reader: SessionReader, only: set[str] | None = None) -> list[str]:
@@ -60,8 +36,6 @@ def content_problems(reader: SessionReader, only: set[str] | None = None) -> lis
     (object names without the leading /), just the profile, task, trials, models and runs
     named there, with the rules that bind them to the rest (the root, the model's patient,
     the layouts, the audit log): what :func:`added_problems` reads back after a change."""
-    from rlfd_cli.files.session import ASSISTANCE, TRIAL_GROUPS
-
     problems: list[str] = []
 
     def wanted(name: str) -> bool:
@@ -110,15 +84,13 @@ def content_problems(reader: SessionReader, only: set[str] | None = None) -> lis
             if wanted(f"{ASSISTANCE}/{name}")]
     for name in runs:
         attempt(lambda n=name: reader.run(n))
-    from rlfd_cli.files.layout_store import LAYOUTS, layout_problems
-
     if only is None or runs or any(name.startswith(f"{LAYOUTS}/") for name in only):
         for problem in layout_problems(reader, None if only is None else runs):
             if problem not in problems:
                 problems.append(problem)
-    if only is None or any(name.startswith("checks/") for name in only):
+    if only is None or any(name.startswith(f"{CHECKS}/") for name in only):
         for name in attempt(reader.check_names) or []:
-            if only is None or f"checks/{name}" in only:
+            if only is None or f"{CHECKS}/{name}" in only:
                 for problem in attempt(lambda n=name: check_problems(reader, n)) or []:
                     if problem not in problems:
                         problems.append(problem)
@@ -148,8 +120,6 @@ def check_problems(reader: SessionReader, name: str) -> list[str]:
     (``collided``, ``run_index``) and ``max_collision_probability``, its attributes with its
     summary (runs, collisions, passed, the settings it tested). Each problem names both
     places. Verify lists them; the safety gate refuses such a check (exit 4)."""
-    import numpy as np
-
     where = f"{reader.path}: /checks/{name}"
     attrs = reader.check_attrs(name)
     arrays = reader.check_arrays(name, ["run_index", "collided", "clearance"])
@@ -166,8 +136,6 @@ def check_problems(reader: SessionReader, name: str) -> list[str]:
         differ("attribute runs", attrs.get("runs"), "the length of its run_index dataset", n)
     text = attrs.get("task_yaml")
     if isinstance(text, str) and text:
-        from rlfd_cli.files.task import task_from_text
-
         task = task_from_text(text, f"{where}/task_yaml")
     else:
         task = reader.task()
@@ -209,9 +177,6 @@ def added_problems(reader: SessionReader, names: set[str]) -> list[str]:
     """What verify would find in the objects ``names`` (a change's new or moved objects,
     without the leading /): their layout and sizes, seals and checksums, and the checks of
     the items they belong to (:func:`content_problems` with ``only``)."""
-    from rlfd_cli.files.hdf5_data import check_object, check_seal
-    from rlfd_cli.files.structure import dataset_problem
-
     h5, path = reader.h5, reader.path
     problems: list[str] = []
     for item in (h5, h5.get("audit")):  # changed by every commit

@@ -13,7 +13,7 @@ from typing import Any
 import matplotlib.pyplot as plt
 import numpy as np
 
-from rlfd_cli.files.session import RunRecord
+from rlfd_cli.files.records import RunRecord
 from rlfd_cli.report.figures import (
     MM,
     PathStyle,

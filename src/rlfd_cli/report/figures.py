@@ -25,7 +25,8 @@ from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
 from rlfd_cli.errors import StorageError
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.files.identity import refuse_if_input
-from rlfd_cli.files.session import SessionReader, TrialRecord
+from rlfd_cli.files.records import TrialRecord
+from rlfd_cli.files.session import SessionReader
 from rlfd_cli.geometry import passage_normal, wall_contact, wall_direction, wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule

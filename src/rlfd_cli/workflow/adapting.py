@@ -22,21 +22,18 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, IntegrityError
-from rlfd_cli.files.hdf5_data import attrs_dict, check_seal, read_array, write_array
+from rlfd_cli.files.adaptation_store import read_adaptation, write_adaptation
+from rlfd_cli.files.opening import open_for_reading
 from rlfd_cli.files.profile import Profile, effective_floor
-from rlfd_cli.files.session import (
-    MULTI_LAYOUT_VERSION,
-    SessionReader,
-    StoredModel,
-    read_session,
-    write_model,
-)
-from rlfd_cli.files.session_store import SessionWriter, open_for_reading
+from rlfd_cli.files.records import StoredModel
+from rlfd_cli.files.session import SessionReader, read_session
+from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.verification import verify_session
+from rlfd_cli.files.writer import copy_session_parts, write_model
 from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.model.adaptation import (
     AdaptationLaw,
@@ -46,36 +43,13 @@ from rlfd_cli.model.adaptation import (
     window_centres,
 )
 
-ADAPTATION = "adaptation"
 _GMM_OWN = {"K", "columns", "bic_k", "bic", "k_rule", "fit_id", "created_utc"}
-
-
-@dataclass(frozen=True)
-class StoredAdaptation:
-    """/model/adaptation as read: arrays by name and attributes."""
-
-    arrays: dict[str, np.ndarray]
-    attrs: dict[str, Any]
-
-
-def read_adaptation(reader: SessionReader, where: str = "model") -> StoredAdaptation | None:
-    """The adaptation record of a stored model, or None for a model as fitted."""
-    name = f"{where}/{ADAPTATION}"
-    if name not in reader.h5:
-        return None
-    group = reader.h5[name]
-    check_seal(group, reader.path)
-    arrays = {key: read_array(group, key, reader.path, ndim=1) for key in group}
-    for key in ("k_t_learnt", "k_n_learnt", "scale_t", "scale_n", "window_centre_s"):
-        if key not in arrays or not np.isfinite(arrays[key]).all():
-            raise IntegrityError(f"/{name}/{key} is missing or not finite", path=reader.path)
-    return StoredAdaptation(arrays, attrs_dict(group, reader.path))
 
 
 def _model_profile(reader: SessionReader, model: StoredModel) -> tuple[Profile, str, str]:
     text = model.profile_yaml
     profile = validate_text(Profile, text, f"{reader.path}:/model/profile/yaml", what="profile")
-    source = str(attrs_dict(reader.h5["model/profile"], reader.path).get("source", ""))
+    source = str(reader.group_attrs("model/profile").get("source", ""))
     return profile, text, source
 
 
@@ -141,8 +115,8 @@ def adapt_session(session: Path, law: AdaptationLaw, argv: list[str]) -> AdaptRe
                                  "run rlfd assist first", path=session)
             previous = read_adaptation(reader)
             profile, text, source = _model_profile(reader, model)
-            gmm_attrs = {k: v for k, v in attrs_dict(reader.h5["model/gmm"], reader.path)
-                         .items() if k not in _GMM_OWN}
+            gmm_attrs = {k: v for k, v in reader.group_attrs("model/gmm").items()
+                         if k not in _GMM_OWN}
             session_id = reader.attrs.get("session_id")
         schedule = model.schedule
         if previous is None:
@@ -172,37 +146,16 @@ def adapt_session(session: Path, law: AdaptationLaw, argv: list[str]) -> AdaptRe
         with writer.change("adapt", f"{fit_id} adapted: {reason}", details=details) as h5:
             new_id = write_model(h5, model.gmm, model.selection, adapted, gmm_attrs, profile,
                                  text, source)
-            _write_adaptation(h5["model"], step, k_t_learnt, k_n_learnt, {
+            write_adaptation(h5, {
+                "window_centre_s": step.centres, "z_t": step.z_t, "z_n": step.z_n,
+                "previous_scale_t": step.previous_t, "previous_scale_n": step.previous_n,
+                "scale_t": step.scale_t, "scale_n": step.scale_n,
+                "k_t_learnt": k_t_learnt, "k_n_learnt": k_n_learnt}, {
                 "base_fit_id": base_fit_id, "adapted_from_fit_id": fit_id,
                 "session_id": session_id, "k_floor_n_per_m": floor,
                 "success_rate": success, "target_success": law.target_success,
-                "n_runs": len(names), "reason": reason}, names, law)
+                "n_runs": len(names), "reason": reason}, names, law.as_attrs())
     return AdaptResult(str(session), fit_id, new_id, base_fit_id, step, reason, names)
-
-
-def _write_adaptation(model: h5py.Group, step: AdaptationStep, k_t_learnt: np.ndarray,
-                      k_n_learnt: np.ndarray, attrs: dict[str, Any], runs: list[str],
-                      law: AdaptationLaw) -> None:
-    group = model.create_group(ADAPTATION)
-    write_array(group, "window_centre_s", step.centres, "s")
-    for key in ("z_t", "z_n", "previous_t", "previous_n", "scale_t", "scale_n"):
-        name = key.replace("previous_", "previous_scale_")
-        write_array(group, name, np.nan_to_num(getattr(step, key), nan=-1.0), "1")
-    write_array(group, "k_t_learnt", k_t_learnt, "N/m")
-    write_array(group, "k_n_learnt", k_n_learnt, "N/m")
-    for key, value in attrs.items():
-        group.attrs[key] = value
-    group.attrs["runs_json"] = _json(runs)
-    group.attrs["law_json"] = _json(law.as_attrs())
-    group.attrs["units_json"] = _json({"window_centre_s": "s", "k_t_learnt": "N/m",
-                                       "k_n_learnt": "N/m", "k_floor_n_per_m": "N/m",
-                                       "z_t": "1 (|error| / 3 sigma; -1: no data)"})
-
-
-def _json(value: Any) -> str:
-    import json
-
-    return json.dumps(value)
 
 
 def adaptation_summary(reader: SessionReader) -> dict[str, Any] | None:
@@ -256,7 +209,7 @@ def continue_session(new: Path, previous: Path, argv: list[str]) -> dict[str, An
     if new.resolve() == previous.resolve():
         raise InputError("--continue-from names the session itself", path=new)
     with read_session(previous) as reader:
-        problems = reader.verify()
+        problems = verify_session(reader)
         if problems:
             raise IntegrityError(f"does not verify ({problems[0]}): nothing was written",
                                  path=previous)
@@ -277,15 +230,9 @@ def continue_session(new: Path, previous: Path, argv: list[str]) -> dict[str, An
             "record", summary, patient_id=patient, details=details) as h5:
         source = open_for_reading(previous)
         try:
-            for name in COPIED:
-                if name in source:
-                    source.copy(source[name], h5, name=name)
+            copy_session_parts(h5, source, COPIED, session_id=session_id,
+                               previous=str(previous), version=int(source_version))
         finally:
             source.close()
-        if int(source_version) >= MULTI_LAYOUT_VERSION:  # copied trials on several layouts
-            h5.attrs["format_version"] = MULTI_LAYOUT_VERSION
-        h5.attrs["continued_from_session_id"] = session_id
-        h5.attrs["continued_from_file"] = str(previous)
-        h5["model"].attrs["continued_from_session_id"] = session_id
     return {"session": str(new), "patient_id": patient, "continued_from": str(previous),
             "continued_from_session_id": session_id, "fit_id": fit_id, "adapted": adapted}

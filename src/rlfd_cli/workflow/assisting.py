@@ -26,9 +26,10 @@ from rlfd_cli.control.tnvic import ControlTable, control_table
 from rlfd_cli.control.tuning import apply_tuning
 from rlfd_cli.errors import InputError, RunStoppedError, StorageError
 from rlfd_cli.files.profile import Profile
-from rlfd_cli.files.session import add_run, read_session
+from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.files.writer import add_run
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import rotation, schedule_digest
 from rlfd_cli.robot.loop import AssistLog

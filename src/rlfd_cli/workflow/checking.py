@@ -35,9 +35,10 @@ from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, Safety
 from rlfd_cli.control.tnvic import ControlTable, control_table
 from rlfd_cli.control.tuning import TUNE_LADDER, Tuning, apply_tuning
 from rlfd_cli.errors import InputError, PartialFailureError
-from rlfd_cli.files.session import SessionReader, add_check, add_run, read_session
+from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.files.writer import add_check, add_run
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import Schedule, schedule_digest
 from rlfd_cli.robot.loop import run_assisted
@@ -281,35 +282,35 @@ def envelope(res: ChunkResult, task: Task, bin_m: float = 1e-3) -> tuple[np.ndar
     return counts.astype(np.int32), [a1, b1, a2, b2]
 
 
-def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str, tuple]:
-    """The datasets of /checks/<check> (name -> (data, units))."""
+def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The datasets of /checks/<check> by name (their units: rlfd_cli.files.spec.CHECK)."""
     out = run_outcomes(res, task)
     counts, _ = envelope(res, task)
     worst = [int(np.searchsorted(res.indices, w["run_index"])) for w in doc["worst"]]
     p = res.pushes
-    arrays: dict[str, tuple] = {
-        "run_index": (np.array(res.indices), "1"),
-        "clearance": (res.clearance, "m"),
-        "passage_step": (res.passage, "1"),
-        "final_distance": (res.final_distance, "m"),
-        "collided": (out["collided"], "1"),
-        "success": (out["success"], "1"),
-        "deviation_sigma": (res.dev_sigma, "1"),
-        "deviation_sigma_below_k_max": (res.dev_sigma_free, "1"),
-        "mean_k": (res.mean_k, "N/m"),
-        "rms_deviation": (res.rms_dev, "m"),
-        "rms_path_deviation": (res.rms_path_dev, "m"),
-        "push_kind": (np.array([PUSH_KINDS.index(x.kind) for x in p]), "1"),
-        "push_frame": (np.array([FRAMES.index(x.frame) for x in p]), "1"),
-        "push_magnitude": (np.array([x.magnitude for x in p]), "N"),
-        "push_direction": (np.array([x.direction for x in p]), "rad"),
-        "push_freq": (np.array([x.freq_hz for x in p]), "Hz"),
-        "push_onset": (np.array([x.onset_s for x in p]), "s"),
-        "envelope_counts": (counts, "1"),
-        "worst_paths": (res.paths[:, worst, :].transpose(1, 0, 2).astype(np.float64), "m"),
+    arrays: dict[str, np.ndarray] = {
+        "run_index": np.array(res.indices),
+        "clearance": res.clearance,
+        "passage_step": res.passage,
+        "final_distance": res.final_distance,
+        "collided": out["collided"],
+        "success": out["success"],
+        "deviation_sigma": res.dev_sigma,
+        "deviation_sigma_below_k_max": res.dev_sigma_free,
+        "mean_k": res.mean_k,
+        "rms_deviation": res.rms_dev,
+        "rms_path_deviation": res.rms_path_dev,
+        "push_kind": np.array([PUSH_KINDS.index(x.kind) for x in p]),
+        "push_frame": np.array([FRAMES.index(x.frame) for x in p]),
+        "push_magnitude": np.array([x.magnitude for x in p]),
+        "push_direction": np.array([x.direction for x in p]),
+        "push_freq": np.array([x.freq_hz for x in p]),
+        "push_onset": np.array([x.onset_s for x in p]),
+        "envelope_counts": counts,
+        "worst_paths": res.paths[:, worst, :].transpose(1, 0, 2).astype(np.float64),
     }
     for key, values in res.audit.items():
-        arrays[f"energy_{key[:-2]}"] = (values, "J")
+        arrays[f"energy_{key[:-2]}"] = values
     return arrays
 
 

@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from rlfd_cli.files.session import RunRecord, TrialRecord
+from rlfd_cli.files.records import RunRecord, TrialRecord
 
 SIMULATED_BACKEND = "simulator"
 

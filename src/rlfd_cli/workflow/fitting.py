@@ -11,17 +11,11 @@ from rlfd_cli import console
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.csv_trials import MAX_ABS_POSITION
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import (
-    DEMONSTRATIONS,
-    SessionReader,
-    read_back_model,
-    read_session,
-    write_model,
-    write_profile,
-    write_warps,
-)
+from rlfd_cli.files.session import SessionReader, read_back_model, read_session
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.spec import DEMONSTRATIONS
 from rlfd_cli.files.tpgmm_store import write_tpgmm
+from rlfd_cli.files.writer import write_model, write_profile, write_warps
 from rlfd_cli.model.alignment import AlignmentError, warp_range
 from rlfd_cli.model.pipeline import (
     BLEND_S,

@@ -17,9 +17,10 @@ import numpy as np
 
 from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
+from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.hdf5_data import printable
-from rlfd_cli.files.session import UNASSISTED, SessionReader, read_session
-from rlfd_cli.workflow.adapting import read_adaptation
+from rlfd_cli.files.session import SessionReader, read_session
+from rlfd_cli.files.spec import UNASSISTED
 
 
 def expand(paths: Iterable[Path]) -> list[Path]:
@@ -242,7 +243,7 @@ def visit_measures(path: Path) -> dict[str, Any]:
     """One earlier visit as the progress section needs it: the history row (assistance,
     outcomes), the reaching measures of its assisted patient runs and patient-alone trials
     (per run, for the MDC) and its dose."""
-    from rlfd_cli.files.session import UNASSISTED as ALONE
+    from rlfd_cli.files.spec import UNASSISTED as ALONE
     from rlfd_cli.metrics import trajectory_metrics
 
     row = session_entry(path)

@@ -12,14 +12,15 @@ from rlfd_cli import console
 from rlfd_cli.errors import InputError
 from rlfd_cli.files.csv_trials import Trial, data_line, read_trial_csv
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import DEMONSTRATIONS, add_trial, read_session
+from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.spec import DEMONSTRATIONS
 from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.files.writer import add_trial, ensure_profile, ensure_task
 from rlfd_cli.task.model import Task
-from rlfd_cli.workflow.recording import check_task_matches, ensure_task
+from rlfd_cli.workflow.recording import check_task_matches
 from rlfd_cli.workflow.sessions import (
     check_profile_matches,
-    ensure_profile,
     patient_for_new_session,
 )
 

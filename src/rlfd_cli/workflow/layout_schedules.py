@@ -10,12 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
-import h5py
-
 from rlfd_cli.errors import InputError, IntegrityError
-from rlfd_cli.files.layout_store import StoredLayout, layout_names, read_layout
-from rlfd_cli.files.session import SessionReader, StoredModel
+from rlfd_cli.files.layout_store import StoredLayout, layout_for, layout_names, read_layout
+from rlfd_cli.files.records import StoredModel
+from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.session_store import SessionFile
 from rlfd_cli.files.task import LoadedTask
+from rlfd_cli.files.tpgmm_store import reproduce
 from rlfd_cli.model.schedule import Schedule
 
 
@@ -40,8 +41,6 @@ def schedule_on(model: StoredModel, reader: SessionReader,
     new = loaded.task != reader.task()
     if model.tpgmm is None or not new:
         return LayoutSchedule(model.schedule, False, new)
-    from rlfd_cli.files.tpgmm_store import reproduce
-
     if model.profile is None:
         raise IntegrityError("the model has no profile to take its limits from",
                              path=reader.path)
@@ -54,20 +53,15 @@ def schedule_on(model: StoredModel, reader: SessionReader,
     return LayoutSchedule(schedule, True, True)
 
 
-def layout_for_runs(h5: h5py.File, on_layout: LayoutSchedule, loaded: LoadedTask | None,
+def layout_for_runs(h5: SessionFile, on_layout: LayoutSchedule, loaded: LoadedTask | None,
                     fit_id: str, session: Path) -> str | None:
     """The /layouts group the runs of one command name (reused when the model already ran
     on the layout: one group per model and layout, never one per run); None on /task."""
     if loaded is None or not on_layout.new_layout:
         return None
-    from rlfd_cli.files.layout_store import add_layout, find_layout
-
-    found = find_layout(h5, fit_id, loaded.task, str(session))
-    if found is not None:
-        return found
-    return add_layout(h5, text=loaded.text, task=loaded.task, source=loaded.source,
-                      fit_id=fit_id, schedule=on_layout.schedule if on_layout.reproduced
-                      else None)
+    return layout_for(h5, text=loaded.text, task=loaded.task, source=loaded.source,
+                      fit_id=fit_id, path=str(session),
+                      schedule=on_layout.schedule if on_layout.reproduced else None)
 
 
 PLAIN_MODEL_NOTE = ("model {fit_id} is a plain model: --task runs its schedule, learnt on "

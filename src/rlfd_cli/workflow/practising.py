@@ -11,24 +11,23 @@ same patient. A state from another session first gets the between-session forget
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from rlfd_cli.console import warn
 from rlfd_cli.control.phase import DEFAULT_REFERENCE, phase_law, reference_attrs
 from rlfd_cli.control.tnvic import control_table
 from rlfd_cli.control.tuning import apply_tuning
-from rlfd_cli.errors import CheckFailedError, InputError, IntegrityError
-from rlfd_cli.files.hdf5_data import check_seal, read_text, write_text
-from rlfd_cli.files.session import UNASSISTED, add_run, add_trial, next_name, numbered_names
+from rlfd_cli.errors import CheckFailedError, InputError
+from rlfd_cli.files.patient_store import add_state, latest_state
 from rlfd_cli.files.session import read_session as open_session
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.spec import UNASSISTED
 from rlfd_cli.files.task import task_from_text
+from rlfd_cli.files.writer import add_run, add_trial
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import schedule_digest
 from rlfd_cli.sim.learning_patient import (
@@ -47,8 +46,6 @@ from rlfd_cli.workflow import gate
 from rlfd_cli.workflow.assisting import AssistOptions, run_arrays, run_events, safety_limits
 from rlfd_cli.workflow.outcomes import outcome_attrs
 
-GROUP = "simulated_patient"
-
 
 @dataclass(frozen=True)
 class PractiseResult:
@@ -59,23 +56,6 @@ class PractiseResult:
     probes: list[dict[str, Any]]
     state: dict[str, Any]
     resumed: bool
-
-
-def latest_state(h5: h5py.File, path: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """(state JSON, parameters JSON) of the newest /simulated_patient/state_<n>, or None."""
-    if GROUP not in h5:
-        return None
-    group = h5[GROUP]
-    check_seal(group, path)
-    names = numbered_names(group, "state")
-    if not names:
-        return None
-    try:
-        doc = json.loads(read_text(group, names[-1], path))
-        return doc["after"], doc["parameters"]
-    except (ValueError, KeyError, TypeError):
-        raise IntegrityError(f"/{GROUP}/{names[-1]} is not a learning-patient state",
-                             path=path) from None
 
 
 def practise_session(session: Path, trials: int, probes: int, seed: int,
@@ -94,7 +74,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 raise InputError("the session has no task (imported from CSV): the "
                                  "simulated patient needs one", path=session)
             task = task_from_text(task_text, f"{session}:/task/yaml")
-            stored = latest_state(reader.h5, str(session))
+            stored = latest_state(reader)
             session_id = str(reader.attrs.get("session_id"))
             first_run = len(reader.run_names())
             first_probe = len(reader.trial_names(UNASSISTED))
@@ -192,12 +172,10 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 name = add_trial(h5, UNASSISTED, log.t, log.position, log.force, attrs)
                 out_probes.append({"name": name, "success": bool(attrs["success"]),
                                    "collisions": int(attrs["collisions"])})
-            group = h5.require_group(GROUP)
-            write_text(group, next_name(group, "state"), json.dumps(
-                {"before": before, "after": state.to_json(),
-                 "parameters": learning.as_attrs(), "session_id": session_id,
-                 "runs": [r["name"] for r in out_runs],
-                 "probes": [p["name"] for p in out_probes]}))
+            add_state(h5, {"before": before, "after": state.to_json(),
+                           "parameters": learning.as_attrs(), "session_id": session_id,
+                           "runs": [r["name"] for r in out_runs],
+                           "probes": [p["name"] for p in out_probes]})
     return PractiseResult(out_runs, out_probes, state.to_json(), stored is not None)
 
 

@@ -11,23 +11,19 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
-
 from rlfd_cli.console import warn
 from rlfd_cli.errors import InputError, RunStoppedError
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import (
-    DEMONSTRATIONS,
-    UNASSISTED,
-    add_trial,
-    mark_multi_layout,
-    numbered_names,
-    read_session,
-    trial_stem,
-    write_task,
-)
+from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.files.writer import (
+    add_trial,
+    ensure_profile,
+    ensure_task,
+    mark_multi_layout,
+)
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.sim.people import DemonstrationStyle, PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
@@ -35,7 +31,6 @@ from rlfd_cli.sim.scenarios import simulate_demonstration, simulate_unassisted
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.sessions import (
     check_profile_matches,
-    ensure_profile,
     patient_for_new_session,
 )
 
@@ -95,11 +90,6 @@ def check_layout(session: Path, loaded: LoadedTask) -> bool:
         raise InputError(f"{session} is a version-1 session, which holds one layout; record "
                          "other layouts in a new session", path=loaded.source)
     return True
-
-
-def ensure_task(h5: h5py.File, loaded: LoadedTask) -> None:
-    if "task" not in h5:
-        write_task(h5, loaded.text, loaded.task.task_id, loaded.source)
 
 
 def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedTask, *,
@@ -204,10 +194,8 @@ def _same_seed(session: Path, kind: str, seed: int, trials: int) -> list[str]:
     if not session.exists():
         return []
     with read_session(session) as reader:
-        names = numbered_names(reader.h5.get(kind), trial_stem(reader.h5, kind))
-        group = reader.h5.get(kind)
-        return [n for n in names if group[n].attrs.get("seed") == seed
-                and 0 <= int(group[n].attrs.get("run_index", -1)) < trials]
+        drawn = reader.trial_draws(kind)
+    return [n for n, (s, index) in drawn.items() if s == seed and 0 <= int(index) < trials]
 
 
 def _stored_f_max(session: Path) -> float:

@@ -14,17 +14,11 @@ from typing import Any
 import numpy as np
 
 from rlfd_cli import __version__
+from rlfd_cli.files.audit import utc_now
 from rlfd_cli.files.layout_store import StoredLayout
-from rlfd_cli.files.session import (
-    DEMONSTRATIONS,
-    UNASSISTED,
-    RunRecord,
-    SessionReader,
-    StoredModel,
-    TrialRecord,
-    read_session,
-)
-from rlfd_cli.files.session_store import utc_now
+from rlfd_cli.files.records import RunRecord, StoredModel, TrialRecord
+from rlfd_cli.files.session import SessionReader, read_session
+from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.metrics import trajectory_metrics

@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import h5py
-
 from rlfd_cli import console
-from rlfd_cli.errors import InputError, IntegrityError
+from rlfd_cli.errors import InputError
 from rlfd_cli.files.profile import LoadedProfile
-from rlfd_cli.files.session import read_session, write_profile
+from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
 
 
@@ -24,17 +22,6 @@ def check_profile_matches(writer: SessionWriter, loaded: LoadedProfile | None) -
     if stored != loaded.profile:
         console.warn(f"{loaded.source} differs from the profile stored in {writer.path}; the "
                      "session keeps its own (use `rlfd fit --profile` to fit with new values)")
-
-
-def ensure_profile(h5: h5py.File, loaded: LoadedProfile | None, path: str) -> None:
-    """Write the profile snapshot into a new session; a new session needs ``--profile``."""
-    if "profile" in h5:
-        return
-    if "audit" in h5:  # an existing session without its profile snapshot
-        raise IntegrityError("has no /profile (the profile snapshot is missing)", path=path)
-    if loaded is None:
-        raise InputError("a new session needs --profile PROFILE.yaml", path=path)
-    write_profile(h5, loaded.profile, loaded.text, loaded.source)
 
 
 def patient_for_new_session(writer: SessionWriter, loaded: LoadedProfile | None) -> str | None:

@@ -10,7 +10,9 @@ from typing import Any, TypeGuard
 
 import numpy as np
 
-from rlfd_cli.files.session import DEMONSTRATIONS, UNASSISTED, SessionReader, StoredModel
+from rlfd_cli.files.records import StoredModel
+from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 from rlfd_cli.model.schedule import Schedule
 
 
