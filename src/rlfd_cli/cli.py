@@ -26,6 +26,7 @@ from rlfd_cli.commands import (
     fit,
     history,
     inspect,
+    key,
     layouts,
     note,
     practise,
@@ -114,6 +115,13 @@ profile_app = typer.Typer(help="Check patient profiles (F_max, k_max, tau).",
                           no_args_is_help=True)
 profile_app.command("validate", epilog=epilog("profile validate"))(profile.validate)
 app.add_typer(profile_app, name="profile")
+key_app = typer.Typer(help="This installation's seal key (HMAC-SHA256 seals). " + key.KEY_HELP,
+                      no_args_is_help=True)
+#: Not in EXAMPLES: those run as a test, and these change the user's configuration.
+for _name, _function in (("init", key.init), ("show", key.show), ("seal", key.seal)):
+    key_app.command(_name, epilog=f"\b\nExample:\n  rlfd key {_name}"
+                    + (" S.h5" if _name == "seal" else ""))(_function)
+app.add_typer(key_app, name="key")
 for _name, _function in (("record", record.record), ("fit", fit.fit),
                          ("inspect", inspect.inspect), ("assist", assist.assist),
                          ("check", check.check),

@@ -11,10 +11,12 @@ behaviour).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import os
 import secrets
 import stat
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,11 +46,25 @@ def key_path() -> Path:
 
 
 _CACHE: dict[tuple, SealKey] = {}
+#: Set inside :func:`plain_seals` (rlfd key seal checks a session's plain seals first).
+_PLAIN = [False]
+
+
+@contextlib.contextmanager
+def plain_seals() -> Iterator[None]:
+    """Within the block, seals are made and checked as plain sha256 whatever key exists."""
+    _PLAIN[0] = True
+    try:
+        yield
+    finally:
+        _PLAIN[0] = False
 
 
 def active_key() -> SealKey | None:
     """The installation's key, or None when there is no key file. A key file that others
     may read or write, or that holds no key, is refused (InputError naming it)."""
+    if _PLAIN[0]:
+        return None
     path = key_path()
     try:
         st = os.stat(path)

@@ -185,7 +185,7 @@ class SessionWriter:
     def exists(self) -> bool:
         return self.path.exists()
 
-    def verify_once(self) -> None:
+    def verify_once(self, *, full: bool = False) -> None:
         """Check the existing file before the first change; later changes build on commits
         this writer made itself under the lock.
 
@@ -198,7 +198,7 @@ class SessionWriter:
         h5 = open_for_reading(self.path, structure=False)  # verify() checks the structure
         try:
             state = _mark_of(h5, file_state(h5.id.get_vfd_handle()))
-            if matches(self._mark, state):
+            if not full and matches(self._mark, state):
                 # links, storage and sizes first (what stops hangs and huge allocations),
                 # then what a commit extends
                 problems = (structure_problems(h5, str(self.given))
@@ -245,14 +245,15 @@ class SessionWriter:
     def change(self, action: str, summary: str | Callable[[], str], *,
                patient_id: str | None = None,
                details: dict[str, Any] | Callable[[], dict[str, Any]] | None = None,
-               ) -> Iterator[h5py.File]:
+               reseal_all: bool = False) -> Iterator[h5py.File]:
         """Yield a writable copy of the session; on normal exit commit it atomically.
 
         ``patient_id`` is required when the session does not exist yet (it is created).
         ``summary`` and ``details`` may be functions, called at commit time (when what the
         change did is known).
         On any exception, including KeyboardInterrupt, the copy is discarded and the session
-        stays exactly as it was.
+        stays exactly as it was. ``reseal_all``: reseal every object, not only what the change
+        touched (rlfd key seal, after a full check of the plain seals).
         """
         if self._lock_fd is None:
             raise RuntimeError("SessionWriter must be entered before change()")
@@ -290,7 +291,10 @@ class SessionWriter:
                                       self.argv,
                                       (details() if callable(details) else details) or {})
                         after = object_addresses(h5)  # sealing moves no object
-                        seal_changed(h5, before, original, after=after)
+                        if reseal_all:
+                            seal_changed(h5)
+                        else:
+                            seal_changed(h5, before, original, after=after)
                         check_added(h5, changed_names(before, after), str(self.given))
                         audit = (h5.attrs.get("audit_entries"), h5.attrs.get("audit_head_sha256"))
                         h5.close()
