@@ -41,7 +41,12 @@ def key_path() -> Path:
     given = os.environ.get(ENV)
     if given:
         return Path(given)
-    config = os.environ.get("XDG_CONFIG_HOME") or str(Path.home() / ".config")
+    config = os.environ.get("XDG_CONFIG_HOME")
+    if not config:
+        try:
+            config = str(Path.home() / ".config")
+        except (RuntimeError, KeyError):  # no home folder known: the key must be named
+            return Path("/nonexistent/rlfd-seal-key (set RLFD_SEAL_KEY_FILE)")
     return Path(config) / "rlfd" / "seal.key"
 
 

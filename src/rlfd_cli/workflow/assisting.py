@@ -110,7 +110,7 @@ def read_index(log: AssistLog, table: ControlTable) -> np.ndarray:
 
 
 def run_arrays(log: AssistLog, table: ControlTable) -> dict[str, np.ndarray]:
-    """The datasets of /assistance/<run> from a closed-loop log (see files.session): target,
+    """The datasets of /assistance/<run> from a closed-loop log (files.spec.RUN): target,
     deviation frame and stiffness at the index each tick read; with the energy tank the
     applied k_t, k_n and the tank level (tank_energy, J) per tick; on the progress
     reference the phase (s) per tick."""
