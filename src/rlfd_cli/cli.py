@@ -118,9 +118,9 @@ app.add_typer(profile_app, name="profile")
 key_app = typer.Typer(help="This installation's seal key (HMAC-SHA256 seals). " + key.KEY_HELP,
                       no_args_is_help=True)
 #: Not in EXAMPLES: those run as a test, and these change the user's configuration.
-for _name, _function in (("init", key.init), ("show", key.show), ("seal", key.seal)):
-    key_app.command(_name, epilog=f"\b\nExample:\n  rlfd key {_name}"
-                    + (" S.h5" if _name == "seal" else ""))(_function)
+key_app.command("init", epilog="\b\nExample:\n  rlfd key init")(key.init)
+key_app.command("show", epilog="\b\nExample:\n  rlfd key show")(key.show)
+key_app.command("seal", epilog="\b\nExample:\n  rlfd key seal S.h5")(key.seal)
 app.add_typer(key_app, name="key")
 for _name, _function in (("record", record.record), ("fit", fit.fit),
                          ("inspect", inspect.inspect), ("assist", assist.assist),

@@ -1,13 +1,10 @@
 """``/layouts/layout_<n>``: the layout (task) assisted runs were made on, and its schedule.
 
 ``rlfd assist SESSION --task NEW.yaml`` stores one group per (model, layout) it used, not one
-per run, and every run made there carries a ``layout`` attribute naming it::
-
-    /layouts/layout_<n>     task (YAML text); attrs: fit_id, task_id, task_source,
-                            schedule_source ("reproduced" or "model"), created_utc
-    /layouts/layout_<n>/schedule   only when schedule_source is "reproduced": the schedule
-                            reproduced for the layout from the task-parameterised model
-                            (the datasets and attributes of /model/schedule)
+per run, and every run made there carries a ``layout`` attribute naming it (the group's
+datasets and attributes: :data:`rlfd_cli.files.spec.LAYOUT`; a ``schedule`` group, only
+when schedule_source is "reproduced", holds the schedule the task-parameterised model
+reproduces for the layout, as /model/schedule).
 
 A plain model's runs on another layout use /model/schedule unchanged (``schedule_source``
 ``model``): only the layout is stored. Readers refuse a group whose task does not validate,
@@ -37,15 +34,19 @@ from rlfd_cli.files.schedule_store import (
 )
 from rlfd_cli.files.sealing import check_seal
 from rlfd_cli.files.session import SessionReader
-from rlfd_cli.files.spec import LAYOUT, LAYOUTS, MULTI_LAYOUT_VERSION, check_group_attrs
+from rlfd_cli.files.spec import (
+    LAYOUT,
+    LAYOUTS,
+    MODEL_SCHEDULE,
+    MULTI_LAYOUT_VERSION,
+    REPRODUCED,
+    check_group_attrs,
+)
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.files.tpgmm_store import reproduce
 from rlfd_cli.files.writer import mark_multi_layout
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.task.model import Task
-
-REPRODUCED = "reproduced"
-MODEL_SCHEDULE = "model"
 
 
 @dataclass(frozen=True)

@@ -67,6 +67,9 @@ WARPS = "warps"
 TPGMM = "tpgmm"
 ADAPTATION = "adaptation"
 SIMULATED_PATIENT = "simulated_patient"
+#: A layout's schedule_source: its own reproduced schedule, or the (plain) model's.
+REPRODUCED = "reproduced"
+MODEL_SCHEDULE = "model"
 
 
 @dataclass(frozen=True)
@@ -362,7 +365,7 @@ RUN = Group("run", "/assistance/run_<n>", (r"assistance/run_\d+",),
 LAYOUT = Group("layout", "/layouts/layout_<n>", (r"layouts/layout_\d+",),
                "another layout runs were made on (rules: files.layout_store)", (
     Attr("fit_id", text, "str", doc="the model", required=True), _t("task_id"),
-    _t("task_source"), Attr("schedule_source", one_of("reproduced", "model"), "str",
+    _t("task_source"), Attr("schedule_source", one_of(REPRODUCED, MODEL_SCHEDULE), "str",
                             required=True), _t("created_utc"),
 ), (Data("task", "() text", "", "the task YAML as it was read", text=True),))
 

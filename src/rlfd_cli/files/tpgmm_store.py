@@ -1,16 +1,8 @@
 """``/model/tpgmm``: a task-parameterised model (``rlfd fit --task-parameterised``).
 
 Stored beside /model/gmm and /model/schedule, which then hold its reproduction on the
-session's /task (so every reader of a plain model reads it unchanged)::
-
-    /model/tpgmm   weights (K,) 1; means (K, P, 3) and covariances (K, P, 3, 3) per frame,
-                   columns t, y1, y2 (s and frame units: m, except a gap frame's y2 in
-                   opening widths); attrs: K, P, columns, frame_names_json, frames_json
-                   (how the frames are built), frames_version, fusion, t_end [s], ends
-                   (the --ends method), blend_s [s], frame_ends_json (the demonstrated
-                   mean start in the start frame and end in the goal frame, frame units,
-                   and whether they rest there: what the end anchor on a layout needs),
-                   demonstration_layouts_json (task id per demonstration), units_json
+session's /task (so every reader of a plain model reads it unchanged). Its datasets and
+attributes are :data:`rlfd_cli.files.spec.TPGMM_GROUP`.
 
 A reader refuses a /model/tpgmm that is not well formed (shapes, weights summing to 1,
 symmetric positive-definite covariances, a frame definition this rlfd knows) and a

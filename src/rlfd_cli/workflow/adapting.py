@@ -10,10 +10,8 @@ session.
   copied, so ``rlfd assist`` on the new session applies the adapted assistance.
 * :func:`adaptation_summary` is what ``inspect`` and the report show.
 
-``/model/adaptation`` (only in adapted models): datasets window_centre_s (m,) s; z_t, z_n,
-previous_scale_t, previous_scale_n, scale_t, scale_n (m,) 1; k_t_learnt, k_n_learnt (n,) N/m
-(the fitted stiffness, the upper bound); attributes base_fit_id, adapted_from_fit_id,
-k_floor_n_per_m, success_rate, target_success, n_runs, runs_json, law_json, reason.
+``/model/adaptation`` (only in adapted models) is laid out in
+:data:`rlfd_cli.files.spec.ADAPTATION_GROUP` and stored by :mod:`rlfd_cli.files.adaptation_store`.
 """
 
 from __future__ import annotations
