@@ -82,7 +82,9 @@ def _edit(session: Path, name: str, key: SealKey | None) -> None:
             obj.attrs[SEAL] = digest_of(dict(obj.attrs.items()), key)
 
 
-EDITED = ["/", "profile", "demonstrations/demo_001/position"]
+#: One object of each kind (the root, a group, a dataset's data); the fast tier tries one.
+EDITED = ["profile", *(pytest.param(n, marks=pytest.mark.slow)
+                       for n in ("/", "demonstrations/demo_001/position"))]
 
 
 @pytest.mark.parametrize("name", EDITED)
@@ -123,7 +125,8 @@ def test_a_keyed_session_without_the_key_is_refused(keyed: Path, tmp_path: Path,
         assert "sealed with a key" in done.stderr and "has none" in done.stderr
 
 
-@pytest.mark.parametrize("mode", [0o640, 0o604, 0o644, 0o660])
+@pytest.mark.parametrize("mode", [0o644, *(pytest.param(m, marks=pytest.mark.slow)
+                                           for m in (0o640, 0o604, 0o660))])
 def test_a_key_file_others_may_read_or_write_is_refused(keyed: Path, key_file: Path,
                                                         mode: int) -> None:
     os.chmod(key_file, mode)
