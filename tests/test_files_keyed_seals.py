@@ -185,3 +185,18 @@ def test_without_a_key_seals_are_plain_as_before(tmp_path: Path,
     assert _verify(session).returncode == ExitCode.INTEGRITY  # an accident: caught
     _edit(session, "profile", None)
     assert _verify(session).returncode == 0  # resealed on purpose: not caught
+
+
+def test_key_show_names_the_file_and_id_never_the_key(tmp_path: Path,
+                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    path = tmp_path / "k" / "seal.key"
+    monkeypatch.setenv(ENV, str(path))
+    none = run_cli("key", "show", "--json")
+    assert none.returncode == 0 and json.loads(none.stdout) == {"key_file": str(path),
+                                                                "key_id": None}
+    assert run_cli("key", "init").returncode == 0
+    shown = run_cli("key", "show")
+    secret = path.read_text().strip()
+    assert shown.returncode == 0 and str(path) in shown.stdout
+    assert hashlib.sha256(bytes.fromhex(secret)).hexdigest()[:16] in shown.stdout
+    assert secret not in shown.stdout
