@@ -25,22 +25,15 @@ from rlfd_cli.files.schedule_store import REPRODUCTION_RTOL, schedule_difference
 from rlfd_cli.files.spec import TPGMM, TPGMM_GROUP, check_group_attrs
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.model.gmm import GaussianMixture
-from rlfd_cli.model.schedule import CONTROL_PERIOD, Schedule
+from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.model.tpgmm import (
     POOLING_TEXT,
     FrameEnds,
     TaskParameterisedGMM,
-    layout_anchor,
-    reproduce_schedule,
-    world_mixture,
+    mixture_on_task,
+    schedule_on_task,
 )
-from rlfd_cli.task.frames import (
-    FRAMES_VERSION,
-    TaskFrames,
-    check_compatible,
-    frames_description,
-    task_frames,
-)
+from rlfd_cli.task.frames import FRAMES_VERSION, frames_description
 from rlfd_cli.task.model import Task
 
 
@@ -88,26 +81,15 @@ def write_tpgmm(model_group: h5py.Group, tp: TaskParameterisedGMM, *, ends: str,
 
 
 def reproduce(stored: StoredTPGMM, task: Task, profile: Profile, *, what: str) -> Schedule:
-    """The schedule ``stored`` gives on ``task`` with the limits of ``profile``. Raises
-    ValueError (naming ``what``) when the task's frames are not the model's."""
-    frames = layout_frames(stored, task, what)
-    anchor = layout_anchor(stored.model, frames, stored.blend_s) if stored.ends == "blend" \
-        else None
-    return reproduce_schedule(stored.model, frames, t_end=stored.model.t_end,
-                              f_max=profile.f_max, k_max=profile.k_max, tau=profile.tau,
-                              dt=CONTROL_PERIOD, anchor=anchor)
-
-
-def layout_frames(stored: StoredTPGMM, task: Task, what: str) -> TaskFrames:
-    """The frames of ``task``, refused (ValueError naming ``what``) unless they are the
-    model's (same gaps in the same order)."""
-    frames = task_frames(task)
-    check_compatible(stored.frame_names, frames, what)
-    return frames
+    """The schedule ``stored`` gives on ``task`` with the limits of ``profile``
+    (:func:`rlfd_cli.model.tpgmm.schedule_on_task`). Raises ValueError (naming ``what``) when
+    the task's frames are not the model's."""
+    return schedule_on_task(stored.model, task, profile, ends=stored.ends,
+                            blend_s=stored.blend_s, what=what)
 
 
 def world_on(stored: StoredTPGMM, task: Task, what: str) -> GaussianMixture:
-    return world_mixture(stored.model, layout_frames(stored, task, what))
+    return mixture_on_task(stored.model, task, what)
 
 
 def read_tpgmm(g: h5py.Group, path: str, text: str | None, where: str, gmm: GaussianMixture,
