@@ -68,14 +68,14 @@ def test_the_table_draws_every_cell_as_text_at_its_column(tmp_path):
 
 # -- where the data came from: runs over the robot link are not "always simulated" -------------
 def _trial(source: str, **attrs):
-    from rlfd_cli.files.session import TrialRecord
+    from rlfd_cli.files.records import TrialRecord
 
     return TrialRecord("demo_001", "demonstrations", np.zeros(2), np.zeros((2, 2)), None,
                        {"source": source, **attrs})
 
 
 def _run(**attrs):
-    from rlfd_cli.files.session import RunRecord
+    from rlfd_cli.files.records import RunRecord
 
     return RunRecord("run_001", {}, attrs)
 

@@ -1,16 +1,8 @@
 """``/model/tpgmm``: a task-parameterised model (``rlfd fit --task-parameterised``).
 
 Stored beside /model/gmm and /model/schedule, which then hold its reproduction on the
-session's /task (so every reader of a plain model reads it unchanged)::
-
-    /model/tpgmm   weights (K,) 1; means (K, P, 3) and covariances (K, P, 3, 3) per frame,
-                   columns t, y1, y2 (s and frame units: m, except a gap frame's y2 in
-                   opening widths); attrs: K, P, columns, frame_names_json, frames_json
-                   (how the frames are built), frames_version, fusion, t_end [s], ends
-                   (the --ends method), blend_s [s], frame_ends_json (the demonstrated
-                   mean start in the start frame and end in the goal frame, frame units,
-                   and whether they rest there: what the end anchor on a layout needs),
-                   demonstration_layouts_json (task id per demonstration), units_json
+session's /task (so every reader of a plain model reads it unchanged). Its datasets and
+attributes are :data:`rlfd_cli.files.spec.TPGMM_GROUP`.
 
 A reader refuses a /model/tpgmm that is not well formed (shapes, weights summing to 1,
 symmetric positive-definite covariances, a frame definition this rlfd knows) and a
@@ -21,36 +13,28 @@ read, a few tens of ms): a stored file cannot change the schedule without the mo
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import h5py
 import numpy as np
 
 from rlfd_cli.errors import IntegrityError
-from rlfd_cli.files import attr_schema as schema
 from rlfd_cli.files.hdf5_data import attrs_dict, read_array, set_json_attr, write_array
-from rlfd_cli.files.layout_store import REPRODUCTION_RTOL, schedule_difference
+from rlfd_cli.files.profile import Profile
+from rlfd_cli.files.schedule_store import REPRODUCTION_RTOL, schedule_difference
+from rlfd_cli.files.spec import TPGMM, TPGMM_GROUP, check_group_attrs
+from rlfd_cli.files.task import task_from_text
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
-from rlfd_cli.model.tpgmm import FrameEnds, TaskParameterisedGMM
+from rlfd_cli.model.tpgmm import (
+    POOLING_TEXT,
+    FrameEnds,
+    TaskParameterisedGMM,
+    mixture_on_task,
+    schedule_on_task,
+)
+from rlfd_cli.task.frames import FRAMES_VERSION, frames_description
 from rlfd_cli.task.model import Task
-
-if TYPE_CHECKING:
-    from rlfd_cli.files.profile import Profile
-    from rlfd_cli.files.session import SessionReader
-
-TPGMM = "tpgmm"
-TPGMM_DATASETS = ("weights", "means", "covariances")
-FRAME_UNITS = "s, frame units (m; a gap frame's y2 in opening widths)"
-TPGMM_SCHEMA = {"K": schema.integer(1, 10**4), "P": schema.integer(3, 100),
-                "columns": schema.text, "frame_names": schema.list_of(schema.text),
-                "frames": schema.anything_json, "frames_version": schema.integer(0, 10**6),
-                "fusion": schema.text, "t_end": schema.real(1e-3, 1e7),
-                "ends": schema.one_of("blend", "pad", "none"),
-                "blend_s": schema.real(1e-6, 1e3), "frame_ends": schema.anything_json,
-                "demonstration_layouts": schema.dict_of(schema.text)}
-TPGMM_REQUIRED = ("K", "P", "frame_names", "frames_version", "t_end", "ends", "blend_s",
-                  "frame_ends")
 
 
 @dataclass(frozen=True)
@@ -70,16 +54,13 @@ class StoredTPGMM:
 def write_tpgmm(model_group: h5py.Group, tp: TaskParameterisedGMM, *, ends: str,
                 blend_s: float, layouts: dict[str, str]) -> None:
     """Store ``tp`` as ``<model_group>/tpgmm`` (``layouts``: task id per demonstration)."""
-    from rlfd_cli.model.tpgmm import POOLING_TEXT
-    from rlfd_cli.task.frames import FRAMES_VERSION, frames_description
-
     if tp.ends is None:
         raise ValueError("a task-parameterised model to store needs its frame ends")
     g = model_group.create_group(TPGMM)
-    write_array(g, "weights", tp.weights, "1")
-    write_array(g, "means", tp.means, FRAME_UNITS, columns="t,y1,y2")
-    write_array(g, "covariances", tp.covariances, f"squares and products of: {FRAME_UNITS}",
-                columns="t,y1,y2")
+    for name, data in (("weights", tp.weights), ("means", tp.means),
+                       ("covariances", tp.covariances)):
+        extra = {} if name == "weights" else {"columns": "t,y1,y2"}
+        write_array(g, name, data, TPGMM_GROUP.unit(name), **extra)
     g.attrs["K"] = tp.n_components
     g.attrs["P"] = tp.n_frames
     g.attrs["columns"] = "t,y1,y2"
@@ -95,7 +76,7 @@ def write_tpgmm(model_group: h5py.Group, tp: TaskParameterisedGMM, *, ends: str,
         "end_in_frame": [float(v) for v in tp.ends.end_in_frame],
         "start_at_rest": bool(tp.ends.start_at_rest), "end_at_rest": bool(tp.ends.end_at_rest)})
     set_json_attr(g, "demonstration_layouts", dict(layouts))
-    set_json_attr(g, "units", {"weights": "1", "means": FRAME_UNITS, "t_end": "s",
+    set_json_attr(g, "units", {"weights": "1", "means": TPGMM_GROUP.unit("means"), "t_end": "s",
                                "blend_s": "s", "frame_ends": "frame units (m)"})
 
 
@@ -103,27 +84,19 @@ def reproduce(stored: StoredTPGMM, task: Task, profile: Profile, *, what: str) -
     """The schedule ``stored`` gives on ``task`` with the limits of ``profile``
     (:func:`rlfd_cli.model.tpgmm.schedule_on_task`). Raises ValueError (naming ``what``) when
     the task's frames are not the model's."""
-    from rlfd_cli.model.tpgmm import schedule_on_task
-
     return schedule_on_task(stored.model, task, profile, ends=stored.ends,
                             blend_s=stored.blend_s, what=what)
 
 
 def world_on(stored: StoredTPGMM, task: Task, what: str) -> GaussianMixture:
-    from rlfd_cli.model.tpgmm import mixture_on_task
-
     return mixture_on_task(stored.model, task, what)
 
 
-def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule: Schedule,
-               profile: Profile) -> StoredTPGMM:
-    """``<where>/tpgmm`` with every check (module docstring), given the model's GMM and
-    schedule as read."""
-    from rlfd_cli.files.task import task_from_text
-    from rlfd_cli.task.frames import FRAMES_VERSION
-
-    path = reader.path
-    g = reader._group(f"{where}/{TPGMM}")
+def read_tpgmm(g: h5py.Group, path: str, text: str | None, where: str, gmm: GaussianMixture,
+               schedule: Schedule, profile: Profile) -> StoredTPGMM:
+    """``<where>/tpgmm`` (the group ``g``, its seal checked) with every check (module
+    docstring), given the model's GMM and schedule as read and the session's /task
+    (``text``, None when it has none)."""
     name = g.name
     weights = read_array(g, "weights", path, ndim=1)
     means = read_array(g, "means", path, ndim=3)
@@ -143,7 +116,7 @@ def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule
         raise IntegrityError(f"{name}/covariances are not symmetric positive definite",
                              path=path)
     attrs = attrs_dict(g, path)
-    schema.check_attrs(attrs, TPGMM_SCHEMA, name, path, TPGMM_REQUIRED)
+    check_group_attrs(TPGMM_GROUP, attrs, name, path)
     if attrs["K"] != k or attrs["P"] != p or len(attrs["frame_names"]) != p:
         raise IntegrityError(f"{name}: attributes K, P, frame_names say {attrs['K']}, "
                              f"{attrs['P']}, {len(attrs['frame_names'])} but the arrays hold "
@@ -156,7 +129,6 @@ def read_tpgmm(reader: SessionReader, where: str, gmm: GaussianMixture, schedule
     stored = StoredTPGMM(TaskParameterisedGMM(weights, means, covs, tuple(attrs["frame_names"]),
                                               float(attrs["t_end"]), ends),
                          str(attrs["ends"]), float(attrs["blend_s"]), attrs)
-    text = reader.task_text()
     if text is None:
         raise IntegrityError(f"{name} needs the session's /task, which is missing", path=path)
     try:

@@ -21,7 +21,7 @@ from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
 
-from rlfd_cli.files.session import TrialRecord
+from rlfd_cli.files.records import TrialRecord
 from rlfd_cli.geometry import passage_normal, wall_contact, wall_direction, wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule

@@ -19,13 +19,8 @@ from rlfd_cli.errors import InputError, StorageError
 from rlfd_cli.files.atomic import write_atomic
 from rlfd_cli.files.csv_trials import trial_csv_text
 from rlfd_cli.files.identity import check_outputs
-from rlfd_cli.files.session import (
-    DEMONSTRATIONS,
-    LEGACY_TRIAL_STEM,
-    TRIAL_STEMS,
-    UNASSISTED,
-    read_session,
-)
+from rlfd_cli.files.session import read_session
+from rlfd_cli.files.spec import DEMONSTRATIONS, LEGACY_TRIAL_STEM, TRIAL_STEMS, UNASSISTED
 from rlfd_cli.task.model import Task
 
 #: The file of reaching measures an export writes beside the CSVs (no trial is so named).

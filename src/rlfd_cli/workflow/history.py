@@ -17,9 +17,11 @@ import numpy as np
 
 from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
+from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.hdf5_data import printable
-from rlfd_cli.files.session import UNASSISTED, RunRecord, SessionReader, read_session
-from rlfd_cli.workflow.adapting import read_adaptation
+from rlfd_cli.files.records import RunRecord
+from rlfd_cli.files.session import SessionReader, read_session
+from rlfd_cli.files.spec import UNASSISTED
 
 
 def expand(paths: Iterable[Path]) -> list[Path]:
@@ -249,7 +251,7 @@ def visit_measures(path: Path) -> dict[str, Any]:
     outcomes), the reaching measures of its assisted patient runs and patient-alone trials
     (per run, for the MDC, computed as the report computes them) and its dose. Each run is
     read once."""
-    from rlfd_cli.files.session import UNASSISTED as ALONE
+    from rlfd_cli.files.spec import UNASSISTED as ALONE
     from rlfd_cli.workflow.reporting import movement_metrics
 
     groups: dict[str, list[dict[str, Any]]] = {"assisted": [], "unassisted": []}
