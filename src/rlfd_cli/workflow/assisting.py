@@ -19,7 +19,6 @@ from rlfd_cli.control.phase import (
     REFERENCES,
     phase_law,
     read_indices,
-    reference_attrs,
 )
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
@@ -30,18 +29,17 @@ from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, task_from_text
 from rlfd_cli.files.writer import add_run
-from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import rotation, schedule_digest
 from rlfd_cli.robot.loop import AssistLog
 from rlfd_cli.robot.runs import assisted_over_link
 from rlfd_cli.sim.people import PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
-from rlfd_cli.sim.scenarios import HOLD_TIME, WORST_CASE_SIGNS, run_ticks, simulate_assisted
+from rlfd_cli.sim.scenarios import WORST_CASE_SIGNS, run_ticks, simulate_assisted
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow import gate
 from rlfd_cli.workflow.layout_schedules import PLAIN_MODEL_NOTE, layout_for_runs, schedule_on
 from rlfd_cli.workflow.memory import budget_bytes, describe
-from rlfd_cli.workflow.outcomes import outcome_attrs
+from rlfd_cli.workflow.outcomes import person_run_attrs, run_attrs
 
 
 @dataclass(frozen=True)
@@ -234,30 +232,17 @@ def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: 
                style: PatientStyle, params: RobotParameters,
                side_by_side: bool) -> tuple[dict[str, Any], str, int]:
     """The attributes of one stored run, its label and its number of safety events."""
-    outcome = evaluate_path(log.position, task) if log.t.shape[0] else None
     events = run_events(log, table, limits)
-    attrs: dict[str, Any] = {
-        "mode": mode, "seed": options.seed, "run_index": index, "fit_id": fit_id,
-        "task_source": task_source, "task_id": task.task_id, "stop_reason": log.stop_reason,
-        "stop_time_s": -1.0 if log.stop_time is None else log.stop_time,
-        "f_max": profile.f_max, "k_max": profile.k_max, "tau": profile.tau,
-        "hold_time_s": HOLD_TIME, "limits": limits.as_attrs(), "safety_events": events,
-        "robot": params.as_attrs(),
-        "person": style.as_attrs() if force is None else {"constant_force_tn": force},
-        "side_by_side": side_by_side,
-        "energy": run_energy(log, table),
-        "tank": (options.tank or TankSettings()).as_attrs(),
-        "reference": reference_attrs(table.phase),
-    }
-    if force is None:
-        attrs["patient_pace"] = style.pace
-    if force is not None:
-        attrs["worst_case_force_tn"] = list(force)
-    attrs.update(outcome_attrs(outcome) if outcome else {
-        "success": False, "collisions": 0, "goal_reached": False,
-        "final_distance_m": float("nan")})
-    if log.stop_reason != "none":
-        attrs["success"] = False
+    person = style.as_attrs() if force is None else {"constant_force_tn": force}
+    pace_or_push = ({"patient_pace": style.pace} if force is None
+                    else {"worst_case_force_tn": list(force)})
+    attrs = run_attrs(
+        log, table, limits, task, mode=mode, seed=options.seed, run_index=index,
+        fit_id=fit_id, task_source=task_source,
+        **person_run_attrs(log, profile.f_max, profile.k_max, profile.tau, events, params,
+                           person, side_by_side),
+        energy=run_energy(log, table), tank=(options.tank or TankSettings()).as_attrs(),
+        **pace_or_push)
     label = (f"F_T={force[0]:+.2f} N, F_N={force[1]:+.2f} N" if force is not None
              else f"patient seed {options.seed} run {index}")
     return attrs, label, len(events)

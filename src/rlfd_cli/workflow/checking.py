@@ -56,7 +56,7 @@ from rlfd_cli.sim.robot import RobotParameters, simulated_robot
 from rlfd_cli.sim.scenarios import logged_state
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.layout_schedules import layout_for_runs, schedule_on
-from rlfd_cli.workflow.outcomes import outcome_attrs
+from rlfd_cli.workflow.outcomes import run_attrs
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
 #: hundred runs, so one batch per worker; 600 runs x 12000 ticks x ~14 series ~ 0.8 GB.
@@ -457,20 +457,18 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         arrays = _replay_arrays(log, setup.table)
         row = int(np.searchsorted(recorded["run_index"], run_index))
         checked = {g: float(recorded["clearance"][row, j]) for j, g in enumerate(task.gap_names)}
-        run_attrs: dict[str, Any] = {
-            "mode": "check_replay", "seed": options.seed, "run_index": run_index,
-            "fit_id": model.attrs.get("fit_id"), "task_source": task_source,
-            "task_id": task.task_id, "check": name, "push": push.as_dict(),
-            "stop_reason": log.stop_reason, "limits": setup.limits.as_attrs(),
-            "tuning": setup.tuning.as_attrs(), "tank": setup.tank.as_attrs(),
-            "reference": reference_attrs(setup.table.phase), **outcome_attrs(outcome)}
+        attrs_of_run = run_attrs(
+            log, setup.table, setup.limits, task, mode="check_replay", seed=options.seed,
+            run_index=run_index, fit_id=model.attrs.get("fit_id"), task_source=task_source,
+            check=name, push=push.as_dict(), tuning=setup.tuning.as_attrs(),
+            tank=setup.tank.as_attrs())
         with writer.change("assist", f"replay of run {run_index} of {name}: "
                            f"{push.describe()}") as h5:
             layout = layout_for_runs(h5, on_layout, task_override,
                                      str(model.attrs.get("fit_id")), session)
             if layout is not None:  # replayed on another layout: the run names it
-                run_attrs["layout"] = layout
-            run_name = add_run(h5, arrays, run_attrs)
+                attrs_of_run["layout"] = layout
+            run_name = add_run(h5, arrays, attrs_of_run)
     return {"run": run_name, "check": name, "run_index": run_index, "push": push.as_dict(),
             "description": push.describe(), "collisions": outcome.collisions,
             "goal_reached": outcome.goal_reached, "min_clearance_m": outcome.min_clearance,

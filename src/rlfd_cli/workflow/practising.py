@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from rlfd_cli.console import warn
-from rlfd_cli.control.phase import DEFAULT_REFERENCE, phase_law, reference_attrs
+from rlfd_cli.control.phase import DEFAULT_REFERENCE, phase_law
 from rlfd_cli.control.tnvic import control_table
 from rlfd_cli.control.tuning import apply_tuning
 from rlfd_cli.errors import CheckFailedError, InputError
@@ -41,10 +41,10 @@ from rlfd_cli.sim.learning_patient import (
 from rlfd_cli.sim.people import tremor
 from rlfd_cli.sim.practice import practise_alone, practise_assisted
 from rlfd_cli.sim.robot import RobotParameters, sensor_noise
-from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng, run_ticks
+from rlfd_cli.sim.scenarios import run_rng, run_ticks
 from rlfd_cli.workflow import gate
 from rlfd_cli.workflow.assisting import AssistOptions, run_arrays, run_events, safety_limits
-from rlfd_cli.workflow.outcomes import outcome_attrs
+from rlfd_cli.workflow.outcomes import outcome_attrs, person_run_attrs, run_attrs
 
 
 @dataclass(frozen=True)
@@ -120,26 +120,16 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                                     (noise[0][:, None], noise[1][:, None]),
                                     np.array([style.arm_stiffness]),
                                     np.array([style.arm_damping]), schedule.f_max, params)[0]
-            r = log.t.shape[0]
-            outcome = outcome_attrs(evaluate_path(log.position, task)) if r else {
-                "success": False, "collisions": 0, "goal_reached": False,
-                "final_distance_m": float("nan")}
-            if log.stop_reason != "none":
-                outcome["success"] = False
             person = {"model": "learning-patient", "effort": state.effort,
                       "tremor_amplitude": state.tremor_amplitude, "trials_before": state.trials}
-            runs.append((log, {
-                "mode": "patient", "seed": seed, "run_index": index,
-                "fit_id": model.attrs.get("fit_id"), "task_source": "session:/task",
-                "task_id": task.task_id, "stop_reason": log.stop_reason,
-                "stop_time_s": -1.0 if log.stop_time is None else log.stop_time,
-                "f_max": schedule.f_max, "k_max": schedule.k_max, "tau": schedule.tau,
-                "hold_time_s": HOLD_TIME, "limits": limits.as_attrs(),
-                "safety_events": run_events(log, table, limits), "robot": params.as_attrs(),
-                "person": person, "side_by_side": False, **decision.attrs(),
+            runs.append((log, run_attrs(
+                log, table, limits, task, mode="patient", seed=seed, run_index=index,
+                fit_id=model.attrs.get("fit_id"), task_source="session:/task",
+                **person_run_attrs(log, schedule.f_max, schedule.k_max, schedule.tau,
+                                   run_events(log, table, limits), params, person, False),
+                **decision.attrs(),
                 **({"stiffness_floor_factor": settings.floor_factor}
-                   if settings.floor_factor else {}),
-                "reference": reference_attrs(table.phase), **outcome}))
+                   if settings.floor_factor else {}))))
             state = _learn(state, learning, t, pos, log.position, reference, session_id)
         for q in range(probes):
             rng = np.random.default_rng([int(seed), first_probe + q, 1])
