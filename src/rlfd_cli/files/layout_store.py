@@ -43,8 +43,8 @@ from rlfd_cli.files.spec import (
     check_group_attrs,
 )
 from rlfd_cli.files.task import task_from_text
-from rlfd_cli.files.tpgmm_store import reproduce
 from rlfd_cli.files.writer import mark_multi_layout
+from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.task.model import Task
 
@@ -147,15 +147,16 @@ def read_layout(reader: SessionReader, name: str,
     if model is None or str(model.attrs.get("fit_id")) != attrs["fit_id"]:
         model = model_for_fit(reader, str(attrs["fit_id"]))
     schedule = None
+    kind = of_stored(model)  # what kind of model, behind the one interface
     if attrs["schedule_source"] == MODEL_SCHEDULE:
-        if model.tpgmm is not None:
+        if kind.layout_dependent:
             raise IntegrityError(f"{where}: model {attrs['fit_id']} is task-parameterised, "
                                  "so its layouts must hold the reproduced schedule", path=path)
         if "schedule" in group:
             raise IntegrityError(f"{where} holds a schedule but says its runs used the "
                                  "model's", path=path)
     else:
-        if model.tpgmm is None:
+        if not kind.layout_dependent:
             raise IntegrityError(f"{where}: model {attrs['fit_id']} is not task-parameterised "
                                  "and cannot reproduce a schedule", path=path)
         if "schedule" not in group or not isinstance(group["schedule"], h5py.Group):
@@ -166,7 +167,7 @@ def read_layout(reader: SessionReader, name: str,
             raise IntegrityError(f"model {attrs['fit_id']} has no profile", path=path)
         check_schedule(schedule, dt, model.profile, f"{where}/schedule", path)
         try:
-            expected = reproduce(model.tpgmm, task, model.profile, what=f"{where}/task")
+            expected = kind.schedule_on(task, model.profile, what=f"{where}/task")
         except (ValueError, np.linalg.LinAlgError) as exc:
             raise IntegrityError(f"model {attrs['fit_id']} cannot be reproduced on "
                                  f"{where}/task: {exc}", path=path) from None
