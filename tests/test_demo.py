@@ -48,6 +48,7 @@ def demo(tmp_path_factory) -> SimpleNamespace:
         stored["K"] = int(h5["model/gmm"].attrs["K"])
         stored["k_t"] = h5["model/schedule/k_t"][()]
         stored["k_n"] = h5["model/schedule/k_n"][()]
+        stored["checks"] = [dict(g.attrs) for _, g in sorted(h5["checks"].items())]
     return SimpleNamespace(folder=folder, stdout=done.stdout, stderr=done.stderr,
                            stored=stored)
 
@@ -109,6 +110,21 @@ def test_demo_summary_numbers_match_the_session(demo):
         f_t, f_n = json.loads(a["worst_case_force_tn_json"])
         expected.append((f"{f_t:+.2f}", f"{f_n:+.2f}", str(int(a["collisions"]))))
     assert found == expected
+
+
+def test_demo_checks_the_model_as_learnt_without_tuning(demo):
+    """Issue 18: the demo's check is ``rlfd check`` with its defaults (the learnt settings,
+    no --tune ladder) and its verdict is the stored one."""
+    (check,) = demo.stored["checks"]
+    assert json.loads(text_attr(check["tuning_json"])) == {
+        "stiffness_rise_limit_n_per_m_s": None, "floor_factor": None}
+    assert not bool(check["tuned"])
+    m = re.fullmatch(r"(passed|FAILED) as learnt \(no tuning\): (\d+) collision\(s\) in "
+                     r"(\d+) runs", line(demo.stdout, "safety check"))
+    assert m, line(demo.stdout, "safety check")
+    assert (m[1] == "passed") == bool(check["passed"])
+    assert int(m[3]) == int(check["runs"]) == 300
+    assert "tune" not in demo.stderr.lower()
 
 
 def test_demo_report_matches_the_session(demo):

@@ -34,8 +34,9 @@ def demo(
     """Run the whole workflow on the bundled defaults.
 
     With the bundled profile (the paper's f_max 10 N, k_max 1800 N/m, tau 0.15 s) and the
-    two-gap task: 5 simulated demonstrations and 3 trials of the patient alone, fit, 3
-    assisted runs and the worst-case test, then the report. Everything goes into --out; an
+    two-gap task: 5 simulated demonstrations and 3 trials of the patient alone, fit, the
+    safety check of the model as learnt (rlfd check, 300 runs, no --tune), 3 assisted runs
+    and the worst-case test, then the report. Everything goes into --out; an
     existing session there is never touched.
     """
     import time
@@ -43,7 +44,7 @@ def demo(
     from rlfd_cli.workflow.demo import ASSISTED, run_demo
 
     started = time.perf_counter()
-    console.note(f"rlfd demo: simulated data in {out}/ (takes about 15 s, most of it the "
+    console.note(f"rlfd demo: simulated data in {out}/ (takes about 15-30 s, most of it the "
                  "safety check)")
     result = run_demo(out, seed, console.COMMAND_LINE, say=console.note)
     total = time.perf_counter() - started
@@ -73,6 +74,8 @@ def demo(
         f"  model            K = {s['K']}; stiffness k_t {s['k_t_range_n_per_m'][0]:.0f}-"
         f"{s['k_t_range_n_per_m'][1]:.0f} N/m, k_n {s['k_n_range_n_per_m'][0]:.0f}-"
         f"{s['k_n_range_n_per_m'][1]:.0f} N/m",
+        f"  safety check     {'passed' if s['check_passed'] else 'FAILED'} as learnt (no "
+        f"tuning): {s['check_collisions']} collision(s) in {s['check_runs']} runs",
         f"  assisted         {s['assisted_successful']} of {ASSISTED} runs reached B with no "
         "collision",
         f"  worst case       collisions per direction (F_T, F_N): {worst}",

@@ -22,9 +22,9 @@ from rlfd_cli.workflow.recording import record_simulated
 
 DEMONSTRATIONS = 5
 UNASSISTED = 3
-#: Monte Carlo runs of the demo's safety check (rlfd check --tune: the learnt settings
-#: first, stiffer ones only if those fail): a few seconds on the bundled task; a clinical
-#: check uses rlfd check's default of 1000.
+#: Monte Carlo runs of the demo's safety check (``rlfd check`` with its defaults: the model
+#: as learnt, no tuning): a few seconds on the bundled task; a clinical check uses rlfd
+#: check's default of 1000.
 CHECK_RUNS = 300
 ASSISTED = 3
 
@@ -66,8 +66,8 @@ def _quiet(text: str) -> None:
 
 def run_demo(folder: Path, seed: int, argv: list[str],
              say: Callable[[str], None] = _quiet) -> DemoResult:
-    """Record, fit, check (tuning the safety settings), assist (with the worst-case test)
-    and report, all under ``folder``.
+    """Record, fit, check the model as learnt (``rlfd check``, no ``--tune``), assist (with
+    the worst-case test) and report, all under ``folder``.
     ``say`` receives one line as each step starts and one as it ends (the CLI prints them
     to stderr as they come)."""
     try:
@@ -104,17 +104,16 @@ def run_demo(folder: Path, seed: int, argv: list[str],
     t0 = begin("fitting the model (GMM, GMR) and the stiffness schedule")
     fitted = fit_session(session, None, FitOptions(seed=seed), argv)
     done("fit", t0, f"K = {fitted.result.gmm.n_components}")
-    t0 = begin(f"checking the model's safety: {CHECK_RUNS} simulated pushes and patients, "
-               "tuning the safety settings if needed")
-    check = check_session(session, CheckOptions(runs=CHECK_RUNS, seed=seed), argv, tune=True)
-    tune = check.doc["tune"]
-    done("check", t0, f"{'passed' if tune['found'] else 'FAILED'} with "
-         f"{tune['after']['description']}: {check.doc['collisions']} collision(s) in "
-         f"{CHECK_RUNS} runs")
+    t0 = begin(f"checking the model's safety as learnt: {CHECK_RUNS} simulated pushes and "
+               "patients")
+    check = check_session(session, CheckOptions(runs=CHECK_RUNS, seed=seed), argv)
+    passed = bool(check.doc["passed"])
+    done("check", t0, f"{'passed' if passed else 'FAILED'} as learnt: "
+         f"{check.doc['collisions']} collision(s) in {CHECK_RUNS} runs")
     t0 = begin(f"assisting the simulated patient, {ASSISTED} runs")
-    # The safety gate runs the check's tuned settings; a demo whose check found none still
-    # shows the workflow, unchecked (said, and recorded with every run).
-    unchecked = not tune["found"]
+    # A demo whose check failed still shows the workflow, unchecked (said, and recorded
+    # with every run); the failed check is on page 1 of the report.
+    unchecked = not passed
     assisted = assist_session(session, AssistOptions(trials=ASSISTED, seed=seed,
                                                      unchecked=unchecked), argv)
     done("assist", t0, f"{sum(r.success for r in assisted)} of {len(assisted)} reached B "
@@ -138,8 +137,9 @@ def run_demo(folder: Path, seed: int, argv: list[str],
         "K": fitted.result.gmm.n_components,
         "k_t_range_n_per_m": [float(schedule.k_t.min()), float(schedule.k_t.max())],
         "k_n_range_n_per_m": [float(schedule.k_n.min()), float(schedule.k_n.max())],
-        "check_passed": bool(tune["found"]),
-        "check_settings": tune["after"]["description"],
+        "check_passed": passed,
+        "check_collisions": int(check.doc["collisions"]),
+        "check_runs": CHECK_RUNS,
         "assisted": len(assisted),
         "assisted_successful": sum(r.success for r in assisted),
         "worst_case_collisions": [r.collisions for r in worst],
