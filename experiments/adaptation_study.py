@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from rlfd_cli.control.phase import DEFAULT_REFERENCE, REFERENCES, phase_law
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, SafetyLimits
 from rlfd_cli.control.tnvic import control_table
 from rlfd_cli.files.profile import load_profile
@@ -52,7 +53,7 @@ from rlfd_cli.sim.learning_patient import (
 from rlfd_cli.sim.people import PatientStyle, tremor
 from rlfd_cli.sim.practice import practise_alone, practise_assisted, tunnel_force
 from rlfd_cli.sim.robot import RobotParameters, sensor_noise
-from rlfd_cli.sim.scenarios import HOLD_TIME
+from rlfd_cli.sim.scenarios import run_ticks
 from rlfd_cli.workflow.fitting import fit_session
 from rlfd_cli.workflow.recording import record_simulated
 
@@ -97,8 +98,8 @@ class Study:
         self.limits = SafetyLimits(k_max=s.k_max, force_trip=FORCE_TRIP_FACTOR * s.f_max,
                                    workspace=(tuple(self.task.workspace.x1),
                                               tuple(self.task.workspace.x2)))
-        self.table = control_table(s, self.limits)
-        self.n = s.t.shape[0] + round(HOLD_TIME / ROBOT.dt)
+        self.table = control_table(s, self.limits, phase_law(args.reference))
+        self.n = run_ticks(self.table, ROBOT)
         self.t = np.arange(self.n) * ROBOT.dt
         idx = np.minimum(np.arange(self.n), s.t.shape[0] - 1)
         self.reference = s.mu[idx]
@@ -154,7 +155,8 @@ class Study:
             log = logs[b]
             r = log.t.shape[0]
             outcome = evaluate_path(log.position, self.task) if r else None
-            force = tunnel_force(log.position, self.table, k_t[:, b], k_n[:, b])
+            read = log.extra["j"].astype(np.intp) if "j" in log.extra else None
+            force = tunnel_force(log.position, self.table, k_t[:, b], k_n[:, b], read)
             vel_h = np.gradient(log.position, log.t, axis=0) if r > 2 else np.zeros((r, 2))
             work = float(np.sum(np.maximum(np.sum(force * vel_h, axis=1), 0.0)) * ROBOT.dt)
             self.states[arm][p] = after_trial(self.states[arm][p], self.params[p], log.t,
@@ -351,7 +353,8 @@ def run_study(args: argparse.Namespace, base: LearningParameters, out: Path,
     write_figure(means, out / "progress.png", f"{label}: {args.patients} patients x "
                  f"{args.sessions} sessions ({args.practice} practice + {args.probes} probe "
                  "trials each)")
-    result = {"label": label, "parameters": asdict(base), "law": study.law.as_attrs(),
+    result = {"label": label, "reference": args.reference, "parameters": asdict(base),
+              "law": study.law.as_attrs(),
               "k_floor_n_per_m": study.k_floor, "summary": summary(means)}
     (out / "summary.json").write_text(json.dumps(result, indent=2) + "\n")
     return result
@@ -384,6 +387,9 @@ def main() -> None:
                         help="run every variant of SENSITIVITY (each in its own subfolder)")
     parser.add_argument("--variants", default=",".join(SENSITIVITY),
                         help="with --sensitivity: comma-separated variant labels to run")
+    parser.add_argument("--reference", choices=REFERENCES, default=DEFAULT_REFERENCE,
+                        help="where the controller reads the schedule (rlfd practise "
+                        "--reference); the adaptation law's errors are from mu(t) either way")
     parser.add_argument("--resume", action="store_true", help="continue from state.json")
     args = parser.parse_args()
     base = LearningParameters()

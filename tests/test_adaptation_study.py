@@ -27,9 +27,10 @@ def study_module():
     return module
 
 
-def args(out: Path, sessions: int, resume: bool = False) -> argparse.Namespace:
+def args(out: Path, sessions: int, resume: bool = False,
+         reference: str = "progress") -> argparse.Namespace:
     return argparse.Namespace(out=out, patients=2, sessions=sessions, practice=1, probes=1,
-                              seed=5, demo_seed=1, resume=resume)
+                              seed=5, demo_seed=1, resume=resume, reference=reference)
 
 
 def rows(path: Path) -> list[dict[str, str]]:
@@ -60,3 +61,16 @@ def test_a_resumed_study_gives_the_same_rows_as_one_run(study_module, tmp_path):
     assert (whole / "progress.png").stat().st_size > 1000
     state = json.loads((whole / "state.json").read_text())
     assert state["next_session"] == 2 and len(state["states"]["adaptive"]) == 2
+
+
+@pytest.mark.parametrize("reference", ["clock", "progress"])
+def test_the_study_runs_on_either_reference_and_says_which(study_module, tmp_path, reference):
+    """--reference: the controller reads the schedule at the clock or at the hand's phase;
+    the fixed arm's mean robot force is the tunnel's force at the index each tick read."""
+    out = tmp_path / reference
+    result = study_module.run_study(args(out, 1, reference=reference),
+                                    study_module.LearningParameters(), out, reference)
+    assert result["reference"] == reference
+    assert json.loads((out / "summary.json").read_text())["reference"] == reference
+    fixed = [r for r in rows(out / "sessions.csv") if r["arm"] == "fixed"]
+    assert len(fixed) == 1 and float(fixed[0]["robot_force_n"]) > 0.0

@@ -89,11 +89,13 @@ def practise_alone(start: Any, plan_pos: FloatArray, plan_vel: FloatArray, shake
 
 
 def tunnel_force(position: FloatArray, table: ControlTable, k_t: FloatArray,
-                 k_n: FloatArray) -> FloatArray:
+                 k_n: FloatArray, index: NDArray[np.intp] | None = None) -> FloatArray:
     """The assistance the tunnel exerts, F = -R^T diag(k_t, k_n) R (x - mu) (r, 2) N, for a
-    run's positions (r, 2) m with its own k_t, k_n (n,) N/m (held after the schedule's end)."""
+    run's positions (r, 2) m with its own k_t, k_n (n,) N/m (held after the schedule's end),
+    read at the clock's tick or at ``index`` (r,), the table index each tick read (the
+    progress reference's logged phase)."""
     r = position.shape[0]
-    idx = np.minimum(np.arange(r), table.t.shape[0] - 1)
+    idx = np.minimum(np.arange(r) if index is None else index, table.t.shape[0] - 1)
     c, s = np.cos(table.theta[idx]), np.sin(table.theta[idx])
     d = position - table.mu[idx]
     e_t = c * d[:, 0] + s * d[:, 1]
