@@ -7,11 +7,15 @@ the totals. Usage (from the repository root):
 
     python experiments/paper_findings.py [--demo-seeds 5] [--patients 20] [--rise-limit 2000]
         [--task sample_data/task_two_gaps.yaml] [--k-rule cv|bic] [--tune-runs N]
+        [--check-runs N] [--references progress,clock]
 
 ``--k-rule`` chooses K as ``rlfd fit --k-rule`` does (cv: held-out demonstrations, the
 default; bic: the paper's). With ``--tune-runs N`` each model first goes through
 ``rlfd check --tune`` with N runs (seed 0), and the assisted and worst-case runs use the
 settings it found, as ``rlfd assist`` does after a passing check: the whole rlfd workflow.
+With ``--check-runs N`` each model goes through ``rlfd check`` as learnt (N runs, seed 0, no
+tuning). ``--references`` lists the controller references (``--reference`` of assist and
+check) run side by side on the same demonstrations and fits: one table per reference.
 
 The task decides the handle: the sample task's is a 5 mm-radius disc between 1 mm walls;
 collisions and the smallest clearance to each wall (mm) are computed for the disc.
@@ -65,7 +69,9 @@ def min_clearance(summaries) -> dict[str, float]:
 
 
 def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_file: Path,
-             k_rule: str = "cv", tune_runs: int = 0) -> dict:
+             k_rule: str = "cv", tune_runs: int = 0, check_runs: int = 0,
+             references: tuple[str, ...] = ("progress",)) -> dict[str, dict]:
+    """Record and fit once; then, per reference, check and assist. {reference: row}."""
     profile = load_profile(ROOT / "profiles" / "paper.yaml")
     task = load_task(task_file)
     session = folder / f"seed{seed}.h5"
@@ -74,38 +80,51 @@ def one_seed(seed: int, patients: int, rise_limit: float, folder: Path, task_fil
                              argv=argv)
     record_simulated(session, profile, task, trials=5, seed=seed, unassisted=False, argv=argv)
     fitted = fit_session(session, None, FitOptions(k_rule=k_rule), argv)
-    tuned = None
-    if tune_runs:
-        outcome = check_session(session, CheckOptions(runs=tune_runs), argv, tune=True)
-        tune = outcome.doc["tune"]
-        tuned = (f"{tune['after']['description']} "
-                 f"({'passes' if tune['found'] else 'none passes'})")
-    # unchecked: the findings are about the model as learnt; with a passing check (tune
-    # runs) the safety gate runs its settings all the same
-    assisted = assist_session(session, AssistOptions(trials=patients, seed=seed,
-                                                     unchecked=True), argv)
-    worst = assist_session(session, AssistOptions(seed=seed, worst_case=True, unchecked=True),
-                           argv)
-    limited = assist_session(session, AssistOptions(seed=seed, worst_case=True, unchecked=True,
-                                                    stiffness_rise_limit=rise_limit), argv)
     with read_session(session) as reader:
         schedule = reader.model().schedule
     gaps = stiffness_at_gaps(schedule, task.task)
-    return {
-        "seed": seed, "K": fitted.result.gmm.n_components, "tuned": tuned,
-        "alone_success": sum(a.success for a in alone), "alone_n": len(alone),
-        "alone_collisions": sum(a.collisions for a in alone),
-        "alone_missed_b": sum(a.final_distance > task.task.goal.tolerance for a in alone),
-        "assisted_success": sum(r.success for r in assisted), "assisted_n": len(assisted),
-        "assisted_collisions": sum(r.collisions for r in assisted),
-        "k_gaps": gaps, "k_wide": wide_stiffness(schedule, task.task),
-        "worst_collisions": [r.collisions for r in worst],
-        "worst_goal": [r.goal_reached for r in worst],
-        "limited_collisions": [r.collisions for r in limited],
-        "limited_goal": [r.goal_reached for r in limited],
-        "assisted_clearance": min_clearance(assisted), "worst_clearance": min_clearance(worst),
-        "assisted_colliding": sum(r.collisions > 0 for r in assisted),
-    }
+    rows = {}
+    for reference in references:
+        tuned = checked = None
+        if check_runs:
+            outcome = check_session(session, CheckOptions(runs=check_runs, reference=reference),
+                                    argv)
+            checked = (int(outcome.doc["collisions"]), check_runs,
+                       float(outcome.doc.get("goal_rate", float("nan"))))
+        if tune_runs:
+            outcome = check_session(session, CheckOptions(runs=tune_runs, reference=reference),
+                                    argv, tune=True)
+            tune = outcome.doc["tune"]
+            tuned = (f"{tune['after']['description']} "
+                     f"({'passes' if tune['found'] else 'none passes'})")
+        # unchecked: the findings are about the model as learnt; with a passing check (tune
+        # runs) the safety gate runs its settings all the same
+        assisted = assist_session(session, AssistOptions(trials=patients, seed=seed,
+                                                         unchecked=True, reference=reference),
+                                  argv)
+        worst = assist_session(session, AssistOptions(seed=seed, worst_case=True,
+                                                      unchecked=True, reference=reference), argv)
+        limited = assist_session(session, AssistOptions(seed=seed, worst_case=True,
+                                                        unchecked=True, reference=reference,
+                                                        stiffness_rise_limit=rise_limit), argv)
+        rows[reference] = {
+            "seed": seed, "K": fitted.result.gmm.n_components, "tuned": tuned,
+            "checked": checked,
+            "alone_success": sum(a.success for a in alone), "alone_n": len(alone),
+            "alone_collisions": sum(a.collisions for a in alone),
+            "alone_missed_b": sum(a.final_distance > task.task.goal.tolerance for a in alone),
+            "assisted_success": sum(r.success for r in assisted), "assisted_n": len(assisted),
+            "assisted_collisions": sum(r.collisions for r in assisted),
+            "k_gaps": gaps, "k_wide": wide_stiffness(schedule, task.task),
+            "worst_collisions": [r.collisions for r in worst],
+            "worst_goal": [r.goal_reached for r in worst],
+            "limited_collisions": [r.collisions for r in limited],
+            "limited_goal": [r.goal_reached for r in limited],
+            "assisted_clearance": min_clearance(assisted),
+            "worst_clearance": min_clearance(worst),
+            "assisted_colliding": sum(r.collisions > 0 for r in assisted),
+        }
+    return rows
 
 
 def main() -> None:
@@ -117,12 +136,24 @@ def main() -> None:
     parser.add_argument("--k-rule", choices=("cv", "bic"), default="cv")
     parser.add_argument("--tune-runs", type=int, default=0,
                         help="runs of rlfd check --tune per model before assisting (0: off)")
+    parser.add_argument("--check-runs", type=int, default=0,
+                        help="runs of rlfd check as learnt per model and reference (0: off)")
+    parser.add_argument("--references", default="progress,clock",
+                        help="comma-separated --reference values, side by side")
     args = parser.parse_args()
-    rows = []
+    references = tuple(r.strip() for r in args.references.split(",") if r.strip())
+    per_seed = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in range(args.demo_seeds):
-            rows.append(one_seed(seed, args.patients, args.rise_limit, Path(tmp), args.task,
-                                 args.k_rule, args.tune_runs))
+            per_seed.append(one_seed(seed, args.patients, args.rise_limit, Path(tmp), args.task,
+                                     args.k_rule, args.tune_runs, args.check_runs, references))
+    for reference in references:
+        print(f"\n=== --reference {reference} ===")
+        report([row[reference] for row in per_seed], args)
+
+
+def report(rows: list[dict], args: argparse.Namespace) -> None:
+    """Print one reference's table and totals."""
     print(f"{'seed':>4} {'K':>2} | alone: ok coll missB | assisted ok/n coll | "
           f"k_t C/D/wide [N/m]  | k_n C/D/wide [N/m]  | worst coll (goal) | "
           f"rise-limited {args.rise_limit:g} N/m/s")
@@ -151,6 +182,10 @@ def main() -> None:
     print(f"worst case collisions: {sum(sum(r['worst_collisions']) for r in rows)}/"
           f"{4 * len(rows)} runs without the rise limit, "
           f"{sum(sum(r['limited_collisions']) for r in rows)}/{4 * len(rows)} with it")
+    if args.check_runs:
+        print("rlfd check as learnt per model (collisions/runs, goal rate): " + " | ".join(
+            f"seed {r['seed']}: {r['checked'][0]}/{r['checked'][1]}, {r['checked'][2]:.1%}"
+            for r in rows))
     if args.tune_runs:
         print("rlfd check --tune per model: " + " | ".join(
             f"seed {r['seed']}: {r['tuned']}" for r in rows))
@@ -159,8 +194,8 @@ def main() -> None:
           f"{task.wall_thickness * 1000:g} mm; assisted runs with a collision: "
           f"{sum(r['assisted_colliding'] for r in rows)}/{n_assisted}")
     for key, title in (("assisted_clearance", "assisted"), ("worst_clearance", "worst case")):
-        per_seed = [" ".join(f"{g} {v * 1000:+.1f}" for g, v in r[key].items()) for r in rows]
-        print(f"smallest clearance [mm], {title}, per model: {' | '.join(per_seed)}")
+        per_model = [" ".join(f"{g} {v * 1000:+.1f}" for g, v in r[key].items()) for r in rows]
+        print(f"smallest clearance [mm], {title}, per model: {' | '.join(per_model)}")
 
 
 if __name__ == "__main__":
