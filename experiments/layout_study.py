@@ -23,7 +23,7 @@ family's ranges) are held out only, never demonstrated. Usage (from the reposito
 
     python experiments/layout_study.py [--layouts sample_data/layouts]
         [--outside docs/layout-study/outside] [--demos-per-layout 3] [--train-layouts 4]
-        [--patients 20] [--seed 0] [--tune-runs 0] [--json OUT.json]
+        [--patients 20] [--seed 0] [--tune-runs 0] [--clock-too] [--json OUT.json]
 
 Deterministic given the seeds (demonstrations, patients, fits and checks are all seeded).
 """
@@ -38,12 +38,13 @@ import shutil
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from rlfd_cli.control.phase import CLOCK
 from rlfd_cli.files.profile import LoadedProfile, load_profile
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.task import LoadedTask, load_task
@@ -170,6 +171,7 @@ class Settings:
     k_rule: str = "cv"
     k: int | None = None  # fixed K (rlfd fit --k); None: chosen by k_rule
     check_workers: int = 2
+    clock_too: bool = False  # also assist with --reference clock (mode "clock")
 
     @property
     def n_demos(self) -> int:
@@ -215,6 +217,10 @@ def assist_arm(session: Path, held_out: LoadedTask, settings: Settings) -> dict[
         "mean_passing": mean_passing(on_layout.schedule.mu, held_out.task),
         "runs_passing": runs_passing(paths, held_out.task),
         "as_learnt": run_outcomes(runs)}
+    if settings.clock_too:
+        clock = assist_session(session, replace(options, reference=CLOCK), ARGV,
+                               task_override=held_out)
+        result["clock"] = run_outcomes(clock)
     if settings.tune_runs:
         outcome = check_session(tuned_copy, CheckOptions(runs=settings.tune_runs,
                                                          seed=settings.seed,
@@ -330,7 +336,8 @@ def run_study(family: list[LoadedTask], outside: list[LoadedTask], original: Loa
 def totals(rows: list[dict[str, Any]], settings: Settings) -> dict[str, Any]:
     """Per arm and mode, over the family's layouts, the outside ones and all."""
     out: dict[str, Any] = {}
-    modes = ["as_learnt", *(["tuned"] if settings.tune_runs else [])]
+    modes = ["as_learnt", *(["clock"] if settings.clock_too else []),
+             *(["tuned"] if settings.tune_runs else [])]
     groups = {"family": [r for r in rows if not r["outside_family"]],
               "outside": [r for r in rows if r["outside_family"]], "all": rows}
     for group, members in groups.items():
@@ -372,7 +379,8 @@ def _runs(m: dict[str, float | None]) -> str:
 
 def table(study: dict[str, Any]) -> str:
     settings = study["settings"]
-    modes = ["as_learnt", *(["tuned"] if settings["tune_runs"] else [])]
+    modes = ["as_learnt", *(["clock"] if settings.get("clock_too") else []),
+             *(["tuned"] if settings["tune_runs"] else [])]
     lines = [f"{'layout':<18} {'arm':<10} {'K':>2} | " + " | ".join(
         f"{mode:<9} ok/n  touch epis atB" for mode in modes) +
         " | mean at wall: offset/margin mm | runs: median offset mm"
@@ -434,6 +442,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tune-runs", type=int, default=0,
                         help="runs of rlfd check --tune --task L per arm and layout (0: off)")
     parser.add_argument("--k-rule", choices=("cv", "bic"), default="cv")
+    parser.add_argument("--clock-too", action="store_true",
+                        help="also assist every arm with --reference clock (mode 'clock'; "
+                        "as_learnt is the default reference)")
     parser.add_argument("--only", nargs="*", default=None,
                         help="task ids of the layouts to hold out (default: all)")
     parser.add_argument("--json", type=Path, default=None, help="write everything measured")
@@ -441,7 +452,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.demos_per_layout < 1 or args.train_layouts < 1 or args.patients < 1:
         parser.error("--demos-per-layout, --train-layouts and --patients must be >= 1")
     settings = Settings(args.demos_per_layout, args.train_layouts, args.patients, args.seed,
-                        args.tune_runs, args.k_rule)
+                        args.tune_runs, args.k_rule, clock_too=args.clock_too)
     family = load_folder(args.layouts)
     original = load_task(args.original or args.layouts / "two-gaps.yaml")
     outside = load_folder(args.outside) if args.outside.is_dir() else []

@@ -60,7 +60,7 @@ def test_offsets_and_range_of_a_layout_against_the_demonstrated_ones(study):
 def test_a_tiny_study_has_every_arm_with_sane_numbers(study):
     family = [load_task(LAYOUTS / f) for f in ("two-gaps.yaml", "two-gaps-v01.yaml")]
     settings = study.Settings(demos_per_layout=2, train_layouts=1, patients=1, seed=3,
-                              tune_runs=0, k_rule="bic", k=2)
+                              tune_runs=0, k_rule="bic", k=2, clock_too=True)
     result = study.run_study(family, [], family[0], load_profile(ROOT / "profiles" /
                                                                  "paper.yaml"),
                              settings, only={"two-gaps-v01"}, log=io.StringIO())
@@ -74,9 +74,12 @@ def test_a_tiny_study_has_every_arm_with_sane_numbers(study):
         runs = arm["as_learnt"]
         assert runs["n"] == 1 and 0 <= runs["success"] <= 1 and 0 <= runs["touching"] <= 1
         assert runs["success"] + runs["touching"] <= 1
+        clock = arm["clock"]  # --clock-too: the same patient on the paper's clock reference
+        assert clock["n"] == 1 and clock["success"] + clock["touching"] <= 1
         assert arm["K"] == 2
         for passing in arm["mean_passing"].values():
             assert passing is None or (math.isfinite(passing["offset_mm"])
                                        and abs(passing["offset_mm"]) < 300)
     assert result["totals"]["family"]["tpgmm"]["as_learnt"]["n"] == 1
+    assert result["totals"]["family"]["tpgmm"]["clock"]["n"] == 1
     assert "two-gaps-v01" in study.table(result)
