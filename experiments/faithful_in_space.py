@@ -3,8 +3,10 @@
 The sets are tests/paced_demos.py's (true curve and normal spread known: paces 0.7-1.4x,
 every other demonstration stops for 0.3-1.0 s, a pinch of 1.35 mm true spread). For each
 shape, seed and number of demonstrations, ``fit_demonstrations`` runs as ``rlfd fit`` does
-(default alignment, default K rule) over K = 1..12 (the default range) and over 1..KMAX; per
-fit: K, the largest distance of the mean path from the true curve (target <= 2 mm) and
+(default alignment, default K rule) over K = 1..12 (the default range) and, when that choice
+is within the rule's look-ahead of the top (K >= 11: below, only the scores up to K + 2
+decide, so a wider range gives the same K), over 1..KMAX; per fit: K, the largest distance
+of the mean path from the true curve (target <= 2 mm) and
 sigma_n where the mean passes the pinch over the true spread (target <= 1.5x). The profile
 is the paper's (f_max 10 N, k_max 1800 N/m, tau 0.15 s). Usage (from the repository root):
 
@@ -41,9 +43,15 @@ def main() -> None:
             for seed in args.seeds:
                 demos = paced_demos.make(n, shape=shape, seed=seed)
                 cells = []
+                chosen, ok = 0, False
                 for k_range in ranges:
+                    if k_range != K_RANGE_DEFAULT and chosen < K_RANGE_DEFAULT[1] - 1:
+                        met[k_range] += ok  # the same fit: the wider range cannot change K
+                        cells.append(f"K 1..{args.kmax}: the same")
+                        continue
                     fit = fit_demonstrations(demos.times, demos.positions, **PROFILE,
                                              options=FitOptions(k_range=k_range))
+                    chosen = fit.gmm.n_components
                     dist, ratio = paced_demos.fidelity(fit.schedule, demos)
                     ok = dist <= 2e-3 and ratio <= 1.5
                     met[k_range] += ok

@@ -6,7 +6,11 @@ CLI, in a temporary session: ``rlfd record S.h5 --profile profiles/paper.yaml --
 --trials N --seed S``, ``rlfd fit S.h5`` (defaults: DTW alignment, the held-out K rule) and
 ``rlfd check S.h5 --runs R --reference REF`` with every other setting at its default (no
 ``--tune``). Prints per layout: K, collisions / runs with the Wilson 95% interval, the goal
-rate, the smallest clearance at the 0th percentile (p0, mm) and the gap where runs collided.
+rate, the smallest clearance at the 0th percentile (p0, mm), the gap where runs collided, and
+each gap's capacity margin: half its opening less the handle's reach (radius + half the wall)
+less f_max / k_max, the static deviation of a full push at the stiffest setting the profile
+allows (mm; below 0 no stiffness within k_max keeps a full normal push on the centre line
+off that wall, whatever the model).
 Usage (from the repository root):
 
     python experiments/layouts_as_learnt.py [--layouts sample_data/layouts] [--trials 5]
@@ -35,6 +39,11 @@ ROOT = Path(__file__).resolve().parents[1]
 ARGV = ["experiments/layouts_as_learnt.py"]
 
 
+def capacity_margin(task, f_max: float, k_max: float) -> dict[str, float]:
+    """Per gap: width / 2 - reach - f_max / k_max (m); see the module docstring."""
+    return {g.name: g.width / 2 - task.reach - f_max / k_max for g in task.gaps}
+
+
 def one_layout(path: Path, folder: Path, trials: int, seed: int, runs: int,
                references: tuple[str, ...]) -> dict[str, Any]:
     """Record, fit and check one layout; {layout, K, demos_ok, checks: {reference: ...}}."""
@@ -46,7 +55,11 @@ def one_layout(path: Path, folder: Path, trials: int, seed: int, runs: int,
     fitted = fit_session(session, None, FitOptions(), ARGV)
     row: dict[str, Any] = {"layout": path.stem, "K": fitted.result.gmm.n_components,
                            "demos_ok": sum(d.success for d in demos), "demos": len(demos),
-                           "checks": {}}
+                           "checks": {},
+                           "capacity_margin_mm": {
+                               g: 1e3 * v for g, v in capacity_margin(
+                                   task.task, profile.profile.f_max,
+                                   profile.profile.k_max).items()}}
     for reference in references:
         doc = check_session(session, CheckOptions(runs=runs, reference=reference), ARGV).doc
         row["checks"][reference] = {
@@ -92,8 +105,9 @@ def main() -> None:
             cells.append(f"{c['collisions']:>3}/{c['runs']} [{100 * c['ci95'][0]:.2f}%, "
                          f"{100 * c['ci95'][1]:.2f}%] {100 * c['goal_rate']:5.1f}% {p0} "
                          f"{c['per_gap']}")
+        margin = " ".join(f"{g} {v:+.2f}" for g, v in r["capacity_margin_mm"].items())
         print(f"{r['layout']:<14} {r['K']:>2} {r['demos_ok']}/{r['demos']}   | "
-              + " | ".join(cells))
+              + " | ".join(cells) + f" | capacity margin mm: {margin}")
     for ref in references:
         bad = [r["layout"] for r in rows if r["checks"][ref]["collisions"] > 3
                or r["checks"][ref]["goal_rate"] < 0.9]
