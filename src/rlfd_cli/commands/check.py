@@ -129,7 +129,13 @@ def check(
         console.out(f"{session}: {doc['check']}")
         console.out(format_check(doc))
     if not doc["passed"]:
-        step = ("record more demonstrations (rlfd record), fit again and check again" if tune
+        from rlfd_cli.control.tuning import capacity_problems
+
+        setup = outcome.setup
+        beyond = capacity_problems(setup.task, setup.schedule.f_max, setup.schedule.k_max)
+        step = (beyond[0] if beyond
+                else "record more demonstrations (rlfd record), fit again and check again"
+                if tune
                 else f"try rlfd check {session} --tune (safer settings, smallest change first), "
                 "or record more demonstrations and fit again")
         raise CheckFailedError(

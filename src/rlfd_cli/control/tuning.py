@@ -75,6 +75,25 @@ def path_clearance(schedule: Schedule, task: Any) -> NDArray[np.float64]:
     return distance - task.reach
 
 
+def capacity_margins(task: Any, f_max: float, k_max: float) -> dict[str, float]:
+    """Per gap name: half its opening, less the reach (handle radius + half the wall), less
+    the static deflection f_max / k_max of the stiffest spring allowed (m). Below zero no
+    schedule within k_max holds a full f_max push off that wall, even from the centre of the
+    opening: neither the learnt stiffness nor any tuning (whose floor is capped at k_max too)
+    can pass a check whose pushes reach f_max there."""
+    return {gap.name: gap.width / 2 - task.reach - f_max / k_max for gap in task.gaps}
+
+
+def capacity_problems(task: Any, f_max: float, k_max: float) -> list[str]:
+    """One sentence per gap whose :func:`capacity_margins` is below zero (empty: none)."""
+    return [f"gap {name}: a full {f_max:g} N push deflects the handle {1e3 * f_max / k_max:.2f}"
+            f" mm even at k_max = {k_max:g} N/m, {-1e3 * margin:.2f} mm more than its clear "
+            "half-opening, so no stiffness schedule can keep it off that wall; only a higher "
+            "k_max or a lower f_max (the patient's profile), a smaller handle or a wider gap "
+            "can" for name, margin in capacity_margins(task, f_max, k_max).items()
+            if margin < 0]
+
+
 def apply_floor(schedule: Schedule, task: Any, floor_factor: float) -> Schedule:
     """The schedule with k >= gamma f_max / c(t) on both axes, capped at k_max, c = tau k."""
     clearance = np.maximum(path_clearance(schedule, task), 1e-6)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from rlfd_cli import console
+from rlfd_cli.control.tuning import capacity_problems
 from rlfd_cli.errors import InputError, IntegrityError
 from rlfd_cli.files.csv_trials import MAX_ABS_POSITION
 from rlfd_cli.files.profile import LoadedProfile
@@ -108,6 +109,7 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
             keep = choose_trials(all_names, include, exclude, session)
             trials = [tr for tr in reader.trials(DEMONSTRATIONS) if tr.name in keep]
             stored, stored_text, stored_attrs = reader.profile()
+            home = reader.task()  # the session's /task (None in sessions imported without one)
             replaced = (str(reader.h5["model"].attrs.get("fit_id", "model"))
                         if reader.has_model() else None)
             layouts = demonstration_layouts(reader, [tr.name for tr in trials], session) \
@@ -136,6 +138,9 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                 f"patient_id: profile is for {profile.profile.patient_id!r} but the session "
                 f"belongs to {stored.patient_id!r}", path=profile.source)
         chosen = profile.profile if profile else stored
+        if home is not None:  # a limit of the prescription, not of the fit: said before a check
+            notes += [f"{problem} (expect rlfd check to fail there)"
+                      for problem in capacity_problems(home, chosen.f_max, chosen.k_max)]
         text = profile.text if profile else stored_text
         source = profile.source if profile else f"session:{stored_attrs.get('source', '')}"
         tp = None
