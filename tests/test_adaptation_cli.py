@@ -14,6 +14,8 @@ from rlfd_cli.files.session import read_session
 from rlfd_cli.workflow.adapting import read_adaptation
 from sim_helpers import PAPER_PROFILE, SAMPLE_TASK
 
+pytestmark = pytest.mark.slow  # the module's session chain is a record/fit/assist/adapt workflow
+
 
 def ok(*args, cwd):
     proc = run_cli(*args, cwd=cwd, timeout=300)

@@ -79,6 +79,7 @@ COMMANDS = {"assist": ["assist", "s.h5", "--trials", "1", "--unchecked"],
             "record": ["record", "s.h5", "--from-csv", "new.csv"]}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", [fifo_link, huge_dataset], ids=lambda f: f.__name__)
 @pytest.mark.parametrize("command", list(COMMANDS))
 def test_a_forged_mark_does_not_skip_the_structure_checks(tmp_path, fitted, damage, command):

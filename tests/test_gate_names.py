@@ -20,6 +20,7 @@ SAMPLE = ROOT / "sample_data" / "session.h5"
 ODD = os.fsdecode(b"b\xff\xfe.h5")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("argv", [["report", ODD, "--out", "out", "--json-only"],
                                   ["history", ODD, "s.h5"],
                                   ["export", ODD, "--out", "csv"],
@@ -34,6 +35,7 @@ def test_non_utf8_names_are_read_like_any_other(tmp_path, argv):
     assert "internal error" not in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 def test_history_lists_the_readable_sessions_and_names_each_bad_one(tmp_path):
     shutil.copyfile(SAMPLE, tmp_path / "good.h5")
     (tmp_path / "junk.h5").write_text("not a session")

@@ -64,6 +64,7 @@ def _open_files(pid: int) -> set[str]:
     return names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGKILL],
                          ids=lambda s: signal.Signals(s).name)
 def test_check_workers_die_with_their_parent_and_hold_no_lock(tmp_path, fitted, sig):

@@ -35,6 +35,7 @@ def _run(path: Path, name: str):
     return record.attrs, record.arrays
 
 
+@pytest.mark.slow
 def test_assist_stores_reference_pace_and_phase(session: Path) -> None:
     fast = assist_session(session, AssistOptions(trials=1, reference="progress",
                                                  patient_pace=1.3, unchecked=True), ["test"])
@@ -56,6 +57,7 @@ def test_assist_stores_reference_pace_and_phase(session: Path) -> None:
     assert arrays["t"].shape[0] >= arrays_c["t"].shape[0]
 
 
+@pytest.mark.slow
 def test_a_check_counts_only_for_its_reference(session: Path) -> None:
     out = check_session(session, CheckOptions(runs=4, reference="clock", workers=1,
                                               max_collision_probability=1.0), ["test"])
@@ -103,6 +105,7 @@ def test_bad_options_on_the_command_line_exit_2(session: Path, args) -> None:
     assert session.read_bytes() == before  # nothing written
 
 
+@pytest.mark.slow
 def test_practise_runs_on_the_reference_it_is_given(session: Path) -> None:
     from rlfd_cli.workflow.practising import practise_session
 

@@ -8,11 +8,14 @@ from pathlib import Path
 
 import h5py
 import numpy as np
+import pytest
 
 from conftest import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
+
+pytestmark = pytest.mark.slow  # each test runs a command twice on two copies of the sample
 
 
 def _runs(path: Path) -> list[tuple[dict, np.ndarray, np.ndarray]]:

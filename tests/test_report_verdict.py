@@ -42,6 +42,7 @@ def session(tmp_path: Path) -> Path:
     return target
 
 
+@pytest.mark.slow
 def test_page_one_says_the_check_was_not_run(session: Path, tmp_path: Path) -> None:
     pages, doc = _report(session, tmp_path / "out")
     first = pages[0]
@@ -53,6 +54,7 @@ def test_page_one_says_the_check_was_not_run(session: Path, tmp_path: Path) -> N
     assert first.index("SAFETY CHECK") < first.index("What the runs and trials did")
 
 
+@pytest.mark.slow
 def test_page_one_says_the_check_failed_with_its_numbers(session: Path, tmp_path: Path,
                                                          ) -> None:
     # The sample's model passes as learnt with its 5 mm handle; with a 10.5 mm handle on the
@@ -76,6 +78,7 @@ def test_page_one_says_the_check_failed_with_its_numbers(session: Path, tmp_path
     assert doc["safety_check"]["collisions"] == k
 
 
+@pytest.mark.slow
 def test_page_one_says_the_check_passed(session: Path, tmp_path: Path) -> None:
     code, check = _check(session, "--max-collision-probability", "1")
     assert code == 0 and check["passed"] is True

@@ -18,6 +18,8 @@ from conftest import run_cli
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
 
+pytestmark = pytest.mark.slow  # two visits, each assisted and reported
+
 
 @pytest.fixture(scope="module")
 def visits(tmp_path_factory) -> dict[str, Path]:

@@ -383,6 +383,7 @@ def assert_logged_commands_safe(log: AssistLog, start, lim: SafetyLimits, dt: fl
 
 
 # -- 1. stiffness never above k_max -----------------------------------------------------------
+@pytest.mark.slow
 @budget(300, 3000)
 @given(case=schedules(), rise=st.one_of(st.none(), log_uniform(1.0, 1e7)),
        extra=st.integers(0, 1500))
@@ -414,6 +415,7 @@ def test_applied_and_stored_stiffness_never_exceed_k_max(case, rise, extra):
 
 
 # -- 2. the controller alone: speed limit, finite commands, fail-safe checks ------------------
+@pytest.mark.slow
 @budget(200)
 @given(data=st.data())
 def test_controller_alone_limits_speed_and_never_reports_a_bad_command_ok(data):
@@ -454,6 +456,7 @@ def test_controller_alone_limits_speed_and_never_reports_a_bad_command_ok(data):
 
 
 # -- 3. the closed loop, one run (ideal robot): what reaches the robot, and the stops ---------
+@pytest.mark.slow
 @budget(200)
 @given(data=st.data())
 def test_scalar_closed_loop_commands_are_safe_and_stops_recorded(data):
@@ -607,6 +610,7 @@ def _bucket(mask, value, limit) -> str:
 
 
 # -- 6. scalar and batch controllers agree ----------------------------------------------------
+@pytest.mark.slow
 @budget(200)
 @given(data=st.data())
 def test_scalar_and_batch_controllers_agree(data):

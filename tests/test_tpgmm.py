@@ -236,7 +236,8 @@ def test_one_layout_em_is_the_plain_em():
                                    atol=1e-5 * np.abs(expect_c).max())
 
 
-@pytest.mark.parametrize("k,seed", [(4, 0), (6, 1), (None, 4)])
+@pytest.mark.parametrize("k,seed", [(4, 0), (6, 1),
+                                    pytest.param(None, 4, marks=pytest.mark.slow)])
 def test_single_layout_reproduction_equals_the_plain_model(k, seed):
     task = layout()
     times, positions, frames = demos_on([task], 5, seed=seed)
@@ -315,6 +316,7 @@ def test_rotating_and_translating_everything_rotates_and_translates_the_reproduc
     np.testing.assert_allclose(b.theta, a.theta + th, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_generalises_to_a_gap_moved_between_the_demonstrated_ones():
     times, positions, frames = demos_on(moved_layouts(), 4, seed=3)
     model, _ = tp.fit_tpgmm(times, positions, frames, FitOptions(k=6))
@@ -356,6 +358,7 @@ def test_a_resized_gap_moves_the_passage_with_the_opening():
     assert 0.004 < offsets[0] < offsets[1] < offsets[2] < 0.05 / 3
 
 
+@pytest.mark.slow
 def test_cv_rule_scores_held_out_demonstrations_on_their_own_layout_and_stops_early():
     times, positions, frames = demos_on(moved_layouts(), 2, seed=6, duration=4.0,
                                         noise=0.003, lateral=0.006)

@@ -285,6 +285,7 @@ def test_single_layout_tpgmm_reproduces_the_plain_model(tmp_path: Path) -> None:
 
 
 # -- report ----------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_report_draws_fig8_on_each_layout_used(assisted: Path, tmp_path: Path) -> None:
     from pdf_tools import pdf_text
 
@@ -301,6 +302,7 @@ def test_report_draws_fig8_on_each_layout_used(assisted: Path, tmp_path: Path) -
     assert "4 of the 6 demonstrations were made on" in " ".join(text.split())
 
 
+@pytest.mark.slow
 def test_plain_fit_over_several_layouts_says_what_it_averages(fitted: Path,
                                                                tmp_path: Path) -> None:
     path = copy(fitted, tmp_path)
