@@ -2,8 +2,8 @@
 
 Issue "Hardening", part 2. Complements ``test_bad_inputs.py`` (cases repeating one of its
 inputs say so in ``overlaps`` and are not counted as new). Every case builds its own folder
-(from one real session made by ``rlfd record/fit/assist``), runs one ``python -m rlfd_cli``
-subprocess there and, for a refused input, requires:
+(from one real session made by ``rlfd record/fit/assist``), runs the CLI there in one
+process of its own and, for a refused input, requires:
 
 * the documented exit code (2 invalid input, 4 integrity, 5 I/O failure; ``rlfd report``
   reports a session it cannot read with 6, listing the error on stdout);
@@ -11,8 +11,9 @@ subprocess there and, for a refused input, requires:
   the file and what is wrong; no traceback, no "internal error", no raw Python exception name;
 * no file in the folder changed or created: bytes, mtime, mode, symlinks (writers' lock files
   ``.<session>.lock`` are the documented exception);
-* bounded time and memory: each subprocess runs under ``RLIMIT_AS`` = 1.5 GiB with a timeout
-  (60 s; 5 s for the three small inputs that were seen to hang); durations and peak RSS are kept.
+* bounded time and memory: each process runs under ``RLIMIT_AS`` (1.5 GiB for a fresh one)
+  with a timeout (60 s; 5 s for the three small inputs that were seen to hang); durations and
+  peak RSS are kept.
 
 Some cases need the OS to refuse things: permission cases run the CLI without
 CAP_DAC_OVERRIDE/CAP_DAC_READ_SEARCH/CAP_FOWNER when the tests run as root (so mode bits apply
@@ -24,14 +25,18 @@ UTF-8 BOM (what Excel on Windows writes), scientific notation and explicit signs
 another order or upper case; profiles with a BOM or CRLF. Those check that the stored data are
 right. Cases that reveal a bug are strict xfails whose reason says expected vs actual.
 
-All subprocesses run from one module fixture in a small thread pool; the 10-million-row CSV
-is a separate ``slow`` test (still run by default) on a session-scoped generated file.
+Each case's process is forked from the test process (:func:`run_forked`: its own pid, session,
+limits and descriptors, the state of a fresh ``python -m rlfd_cli``, but no interpreter start-up
+and imports, which cost about a second each), one after the other from one module fixture;
+the 10-million-row CSV, whose peak RSS is judged, is a separate test on a session-scoped
+generated file, run as ``python -m rlfd_cli`` itself (:func:`run_limited`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import gzip
 import hashlib
 import os
@@ -47,7 +52,6 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -55,7 +59,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import VALID_PROFILE, flip_byte
+from conftest import VALID_PROFILE, _import_all, flip_byte
 from rlfd_cli.files.hdf5_data import STRING, array_digest, seal, text_digest
 
 pytestmark = pytest.mark.slow
@@ -69,7 +73,6 @@ TIMEOUT = 60.0  # s, default bound of one CLI run
 QUICK = 10.0  # s, bound where the input is small (FIFOs, sparse files)
 HANG = 5.0  # s, bound for the small inputs seen to hang (strict xfails)
 MAX_LINE = 400  # characters: longer message lines are not "short"
-WORKERS = 3
 IS_ROOT = os.geteuid() == 0
 
 MiB = 2**20
@@ -102,9 +105,10 @@ class Result:
     timed_out: bool
 
 
-def _preexec(fsize: int | None, drop_caps: bool) -> Callable[[], None]:
+def _preexec(fsize: int | None, drop_caps: bool,
+             as_limit: int = AS_LIMIT) -> Callable[[], None]:
     hard = resource.getrlimit(resource.RLIMIT_AS)[1]
-    limit = AS_LIMIT if hard == resource.RLIM_INFINITY else min(AS_LIMIT, hard)
+    limit = as_limit if hard == resource.RLIM_INFINITY else min(as_limit, hard)
 
     def preexec() -> None:  # runs in the child between fork and exec: keep it minimal
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
@@ -179,6 +183,106 @@ def run_limited(
         usage.ru_maxrss / 1024,
         timed_out,
     )
+
+
+#: A fresh ``python -m rlfd_cli inspect --verify`` peaks at about 190 MB of address space
+#: here; a forked child starts with this process's, so it gets the headroom a fresh one has.
+FORK_HEADROOM = AS_LIMIT - 256 * MiB
+
+
+@functools.cache
+def _fresh_stdio(env: tuple[tuple[str, str], ...]) -> list[tuple[str, str]]:
+    """(encoding, errors) of stdin, stdout and stderr of a fresh interpreter on pipes."""
+    done = subprocess.run(
+        [sys.executable, "-c", "import sys; print(*(f'{s.encoding} {s.errors}' for s in "
+         "(sys.stdin, sys.stdout, sys.stderr)), sep='\\n')"],
+        env=dict(env), capture_output=True, text=True, stdin=subprocess.PIPE, check=True)
+    return [tuple(line.split()) for line in done.stdout.splitlines()]
+
+
+def _child(argv: list[str], cwd: Path, fsize: int | None, drop_caps: bool,
+           env: dict[str, str], out: Path, err: Path) -> int:
+    """In a forked child: become what ``python -m rlfd_cli ARGV`` would be (own session, stdin
+    empty, stdout/stderr to files, the environment ``env``, the limits), then run the CLI."""
+    import io
+
+    from conftest import _as_fresh_process
+    from rlfd_cli import cli
+
+    os.setsid()
+    os.dup2(os.open(os.devnull, os.O_RDONLY), 0)
+    os.dup2(os.open(out, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644), 1)
+    os.dup2(os.open(err, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644), 2)
+    sys.stdin, sys.stdout, sys.stderr = (
+        io.TextIOWrapper(io.FileIO(fd, "r" if fd == 0 else "w", closefd=False),
+                         encoding=encoding, errors=errors, line_buffering=fd == 2)
+        for fd, (encoding, errors) in enumerate(_fresh_stdio(tuple(sorted(env.items())))))
+    os.environ.clear()
+    os.environ.update(env)
+    vsz = int(Path("/proc/self/statm").read_text().split()[0]) * resource.getpagesize()
+    _preexec(fsize, drop_caps, as_limit=vsz + FORK_HEADROOM)()
+    with _as_fresh_process(argv, cwd):
+        code = cli.invoke(argv)
+        import gc
+
+        gc.collect()  # what a real exit would finalise prints its "Exception ignored" now
+    sys.stdout.flush()
+    sys.stderr.flush()
+    return code
+
+
+def run_forked(
+    argv: list[str],
+    cwd: Path,
+    *,
+    timeout: float = TIMEOUT,
+    fsize: int | None = None,
+    drop_caps: bool = False,
+    env_extra: dict[str, str] | None = None,
+) -> Result:
+    """:func:`run_limited` without the interpreter's start-up and imports: the CLI runs in a
+    child forked from this process (its own pid, session, limits and file descriptors, what
+    a fresh process has of rlfd's state), killed after ``timeout`` s. Only call it with no
+    other thread of this process at work (a fork copies just the calling thread)."""
+    env = {k: v for k, v in os.environ.items() if k != "RLFD_DEBUG"}
+    env["MPLBACKEND"] = "Agg"
+    env.update(env_extra or {})
+    out, err = cwd.parent / f".{cwd.name}.stdout", cwd.parent / f".{cwd.name}.stderr"
+    _fresh_stdio(tuple(sorted(env.items())))
+    _import_all()  # what the child's fresh-process reset walks, imported once out here
+    sys.stdout.flush()
+    sys.stderr.flush()
+    start = time.monotonic()
+    pid = os.fork()
+    if pid == 0:  # the child never returns into pytest
+        code = 1
+        try:
+            code = _child(argv, cwd, fsize, drop_caps, env, out, err)
+        except BaseException:  # anything at all: printed on the child's stderr, exit 1
+            import traceback
+
+            with contextlib.suppress(BaseException):
+                traceback.print_exc()
+                sys.stderr.flush()
+        finally:
+            os._exit(code)
+    timed_out = False
+    while True:
+        done, status, usage = os.wait4(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() - start > timeout:
+            timed_out = True
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(pid, signal.SIGKILL)
+            done, status, usage = os.wait4(pid, 0)
+            break
+        time.sleep(0.002)
+    seconds = time.monotonic() - start
+    texts = [path.read_bytes().decode("utf-8", "replace") if path.exists() else ""
+             for path in (out, err)]
+    return Result(os.waitstatus_to_exitcode(status), texts[0], texts[1], seconds,
+                  usage.ru_maxrss / 1024, timed_out)
 
 
 # -- folder state: bytes, mtime, mode, symlinks --------------------------------------------------
@@ -267,7 +371,7 @@ class Case:
     drop_caps: bool = False
     overlaps: str | None = None  # id of the test_bad_inputs.py case with the same input
     xfail: str | None = None
-    heavy: bool = False  # started first in the pool
+    heavy: bool = False  # a long run (kept for the record; the corpus runs one by one)
     env: dict[str, str] = field(default_factory=dict)  # extra environment of the CLI run
 
 
@@ -1989,7 +2093,7 @@ def make_base_session(folder: Path) -> Path:
         ["assist", "--unchecked", "s.h5", "--trials", "1"],
     ]
     for argv in steps:
-        result = run_limited(argv, folder)
+        result = run_forked(argv, folder)
         # assist exits 9 when a run touched a wall (the run is stored all the same)
         assert result.returncode in ((0, 9) if argv[0] == "assist" else (0,)), \
             (argv, result.stderr)
@@ -2020,7 +2124,9 @@ def run_case(case: Case, root: Path, base: Path) -> Outcome:
     if case.prepare:
         case.prepare(folder)
     before = tree_state(folder)
-    result = run_limited(
+    # Capabilities are dropped from the bounding set, which only an exec applies.
+    runner = run_limited if case.drop_caps else run_forked
+    result = runner(
         case.argv,
         folder,
         timeout=case.timeout,
@@ -2037,11 +2143,8 @@ def outcomes(tmp_path_factory):
     try:
         base = make_base_session(root / "_base")
         cases = [c for c in CASES if CAN_ENFORCE_PERMISSIONS or not c.drop_caps]
-        cases.sort(key=lambda c: not c.heavy)  # the slow ones first, the rest fill in
-        with ThreadPoolExecutor(max_workers=WORKERS) as pool:
-            futures = {c.id: pool.submit(run_case, c, root, base) for c in cases}
-            done = {cid: future.result() for cid, future in futures.items()}
-        yield done
+        # one after the other: each run is a child forked from this process (run_forked)
+        yield {c.id: run_case(c, root, base) for c in cases}
     finally:
         _writable_again(root)
 

@@ -1,7 +1,7 @@
 """Adversarial suite, round 2 (issue 12): the classes the first round's suites missed.
 
 Uses the machinery of ``test_adversarial.py`` (each case in its own folder, one CLI
-subprocess under RLIMIT_AS and a timeout, the whole folder compared before and after, short
+process under RLIMIT_AS and a timeout, the whole folder compared before and after, short
 one-line messages, no raw exception names). The classes:
 
 1. an output is the same file as an input (by name, symlink or hard link): exit 2, nothing
@@ -34,7 +34,6 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import h5py
@@ -476,9 +475,8 @@ CASES = CLASS1 + CLASS2 + CLASS3 + CLASS4 + CLASS5 + CLASS7
 def outcomes(tmp_path_factory):
     root = tmp_path_factory.mktemp("adversarial2")
     base = adv.make_base_session(root / "_base")
-    with ThreadPoolExecutor(max_workers=adv.WORKERS) as pool:
-        futures = {c.id: pool.submit(adv.run_case, c, root, base) for c in CASES}
-        yield {cid: future.result() for cid, future in futures.items()}
+    # one after the other: each run is a child forked from this process (adv.run_forked)
+    yield {c.id: adv.run_case(c, root, base) for c in CASES}
 
 
 @pytest.mark.parametrize("case", [pytest.param(c, id=c.id) for c in CASES])
