@@ -379,8 +379,8 @@ def no_source_paths(folder: Path, out: Outcome) -> None:
 def export_round_trips(folder: Path, out: Outcome) -> None:
     """Exported epoch-clock times import back bit for bit (into a new session)."""
     assert out.result.returncode == 0, out.result.stderr
-    again = adv.run_limited(["record", "again.h5", "--profile", str(adv.PAPER_PROFILE),
-                             "--from-csv", "csv/demo_001.csv"], folder)
+    again = adv.run_forked(["record", "again.h5", "--profile", str(adv.PAPER_PROFILE),
+                            "--from-csv", "csv/demo_001.csv"], folder)
     assert again.returncode == 0, again.stderr
     with h5py.File(folder / "e.h5", "r") as a, h5py.File(folder / "again.h5", "r") as b:
         for key in ("t", "position"):
@@ -391,8 +391,8 @@ def export_round_trips(folder: Path, out: Outcome) -> None:
 
 
 def record_epoch(folder: Path) -> None:
-    done = adv.run_limited(["record", "e.h5", "--profile", str(adv.PAPER_PROFILE),
-                            "--from-csv", "epoch.csv"], folder)
+    done = adv.run_forked(["record", "e.h5", "--profile", str(adv.PAPER_PROFILE),
+                           "--from-csv", "epoch.csv"], folder)
     assert done.returncode == 0, done.stderr
 
 
@@ -668,12 +668,12 @@ def test_stale_temporary_report_is_removed(tmp_path):
     stale.write_bytes(b"%PDF-1.4 half a report")
     other = out / ".s.pdf.1.tmp"  # pid 1 is alive: somebody else's copy is kept
     other.write_bytes(b"x")
-    done = adv.run_limited(["report", str(base), "--out", "out"], tmp_path)
+    done = adv.run_forked(["report", str(base), "--out", "out"], tmp_path)
     assert done.returncode == 0, done.stderr
     assert not stale.exists() and other.exists()
     assert (out / "s.pdf").stat().st_size > 1000
     stale.write_bytes(b"%PDF-1.4 half a report")  # a --json-only run removes it too
-    done = adv.run_limited(["report", str(base), "--out", "out", "--json-only"], tmp_path)
+    done = adv.run_forked(["report", str(base), "--out", "out", "--json-only"], tmp_path)
     assert done.returncode == 0, done.stderr
     assert not stale.exists()
 
@@ -688,7 +688,7 @@ def test_hard_linked_session_is_refused_for_writing(tmp_path, command):
     argv = {"assist": ["assist", "--unchecked", "twin.h5", "--trials", "1"],
             "record": ["record", "twin.h5", "--from-csv", "new.csv"],
             "fit": ["fit", "twin.h5", "--k", "2"]}[command]
-    done = adv.run_limited(argv, tmp_path / "b")
+    done = adv.run_forked(argv, tmp_path / "b")
     assert done.returncode == 2, done.stderr
     assert "hard links" in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert adv.tree_state(tmp_path / "b") == before
