@@ -35,10 +35,12 @@ from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, Safety
 from rlfd_cli.control.tnvic import ControlTable, control_table
 from rlfd_cli.control.tuning import TUNE_LADDER, Tuning, apply_tuning
 from rlfd_cli.errors import InputError, PartialFailureError
-from rlfd_cli.files.session import SessionReader, add_check, add_run, read_session
+from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, task_from_text
+from rlfd_cli.files.writer import add_check, add_run
 from rlfd_cli.geometry import evaluate_path
+from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import Schedule, schedule_digest
 from rlfd_cli.robot.loop import run_assisted
 from rlfd_cli.sim.montecarlo import (
@@ -54,7 +56,7 @@ from rlfd_cli.sim.robot import RobotParameters, simulated_robot
 from rlfd_cli.sim.scenarios import logged_state
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.layout_schedules import layout_for_runs, schedule_on
-from rlfd_cli.workflow.outcomes import outcome_attrs
+from rlfd_cli.workflow.outcomes import run_attrs
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
 #: hundred runs, so one batch per worker; 600 runs x 12000 ticks x ~14 series ~ 0.8 GB.
@@ -281,35 +283,35 @@ def envelope(res: ChunkResult, task: Task, bin_m: float = 1e-3) -> tuple[np.ndar
     return counts.astype(np.int32), [a1, b1, a2, b2]
 
 
-def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str, tuple]:
-    """The datasets of /checks/<check> (name -> (data, units))."""
+def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The datasets of /checks/<check> by name (their units: rlfd_cli.files.spec.CHECK)."""
     out = run_outcomes(res, task)
     counts, _ = envelope(res, task)
     worst = [int(np.searchsorted(res.indices, w["run_index"])) for w in doc["worst"]]
     p = res.pushes
-    arrays: dict[str, tuple] = {
-        "run_index": (np.array(res.indices), "1"),
-        "clearance": (res.clearance, "m"),
-        "passage_step": (res.passage, "1"),
-        "final_distance": (res.final_distance, "m"),
-        "collided": (out["collided"], "1"),
-        "success": (out["success"], "1"),
-        "deviation_sigma": (res.dev_sigma, "1"),
-        "deviation_sigma_below_k_max": (res.dev_sigma_free, "1"),
-        "mean_k": (res.mean_k, "N/m"),
-        "rms_deviation": (res.rms_dev, "m"),
-        "rms_path_deviation": (res.rms_path_dev, "m"),
-        "push_kind": (np.array([PUSH_KINDS.index(x.kind) for x in p]), "1"),
-        "push_frame": (np.array([FRAMES.index(x.frame) for x in p]), "1"),
-        "push_magnitude": (np.array([x.magnitude for x in p]), "N"),
-        "push_direction": (np.array([x.direction for x in p]), "rad"),
-        "push_freq": (np.array([x.freq_hz for x in p]), "Hz"),
-        "push_onset": (np.array([x.onset_s for x in p]), "s"),
-        "envelope_counts": (counts, "1"),
-        "worst_paths": (res.paths[:, worst, :].transpose(1, 0, 2).astype(np.float64), "m"),
+    arrays: dict[str, np.ndarray] = {
+        "run_index": np.array(res.indices),
+        "clearance": res.clearance,
+        "passage_step": res.passage,
+        "final_distance": res.final_distance,
+        "collided": out["collided"],
+        "success": out["success"],
+        "deviation_sigma": res.dev_sigma,
+        "deviation_sigma_below_k_max": res.dev_sigma_free,
+        "mean_k": res.mean_k,
+        "rms_deviation": res.rms_dev,
+        "rms_path_deviation": res.rms_path_dev,
+        "push_kind": np.array([PUSH_KINDS.index(x.kind) for x in p]),
+        "push_frame": np.array([FRAMES.index(x.frame) for x in p]),
+        "push_magnitude": np.array([x.magnitude for x in p]),
+        "push_direction": np.array([x.direction for x in p]),
+        "push_freq": np.array([x.freq_hz for x in p]),
+        "push_onset": np.array([x.onset_s for x in p]),
+        "envelope_counts": counts,
+        "worst_paths": res.paths[:, worst, :].transpose(1, 0, 2).astype(np.float64),
     }
     for key, values in res.audit.items():
-        arrays[f"energy_{key[:-2]}"] = (values, "J")
+        arrays[f"energy_{key[:-2]}"] = values
     return arrays
 
 
@@ -445,7 +447,7 @@ def replay(session: Path, run_index: int, argv: list[str], *,
                                tuning=Tuning.from_attrs(attrs.get("tuning")),
                                tank=tank_from_attrs(attrs.get("tank")),
                                reference=checked_reference(attrs))
-        if model.tpgmm is not None and attrs.get("schedule_sha256") not in (
+        if of_stored(model).layout_dependent and attrs.get("schedule_sha256") not in (
                 None, schedule_digest(schedule)):
             raise InputError(f"--replay: {name} checked another schedule than the one "
                              f"{model.attrs.get('fit_id')} gives on its layout; replay "
@@ -455,20 +457,18 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         arrays = _replay_arrays(log, setup.table)
         row = int(np.searchsorted(recorded["run_index"], run_index))
         checked = {g: float(recorded["clearance"][row, j]) for j, g in enumerate(task.gap_names)}
-        run_attrs: dict[str, Any] = {
-            "mode": "check_replay", "seed": options.seed, "run_index": run_index,
-            "fit_id": model.attrs.get("fit_id"), "task_source": task_source,
-            "task_id": task.task_id, "check": name, "push": push.as_dict(),
-            "stop_reason": log.stop_reason, "limits": setup.limits.as_attrs(),
-            "tuning": setup.tuning.as_attrs(), "tank": setup.tank.as_attrs(),
-            "reference": reference_attrs(setup.table.phase), **outcome_attrs(outcome)}
+        attrs_of_run = run_attrs(
+            log, setup.table, setup.limits, task, mode="check_replay", seed=options.seed,
+            run_index=run_index, fit_id=model.attrs.get("fit_id"), task_source=task_source,
+            check=name, push=push.as_dict(), tuning=setup.tuning.as_attrs(),
+            tank=setup.tank.as_attrs())
         with writer.change("assist", f"replay of run {run_index} of {name}: "
                            f"{push.describe()}") as h5:
             layout = layout_for_runs(h5, on_layout, task_override,
                                      str(model.attrs.get("fit_id")), session)
             if layout is not None:  # replayed on another layout: the run names it
-                run_attrs["layout"] = layout
-            run_name = add_run(h5, arrays, run_attrs)
+                attrs_of_run["layout"] = layout
+            run_name = add_run(h5, arrays, attrs_of_run)
     return {"run": run_name, "check": name, "run_index": run_index, "push": push.as_dict(),
             "description": push.describe(), "collisions": outcome.collisions,
             "goal_reached": outcome.goal_reached, "min_clearance_m": outcome.min_clearance,

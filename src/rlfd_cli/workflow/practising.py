@@ -11,24 +11,23 @@ same patient. A state from another session first gets the between-session forget
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import h5py
 import numpy as np
 
 from rlfd_cli.console import warn
-from rlfd_cli.control.phase import DEFAULT_REFERENCE, phase_law, reference_attrs
+from rlfd_cli.control.phase import DEFAULT_REFERENCE, phase_law
 from rlfd_cli.control.tnvic import control_table
 from rlfd_cli.control.tuning import apply_tuning
-from rlfd_cli.errors import CheckFailedError, InputError, IntegrityError
-from rlfd_cli.files.hdf5_data import check_seal, read_text, write_text
-from rlfd_cli.files.session import UNASSISTED, add_run, add_trial, next_name, numbered_names
+from rlfd_cli.errors import CheckFailedError, InputError
+from rlfd_cli.files.patient_store import add_state, latest_state
 from rlfd_cli.files.session import read_session as open_session
 from rlfd_cli.files.session_store import SessionWriter
+from rlfd_cli.files.spec import UNASSISTED
 from rlfd_cli.files.task import task_from_text
+from rlfd_cli.files.writer import add_run, add_trial
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.schedule import schedule_digest
 from rlfd_cli.sim.learning_patient import (
@@ -42,12 +41,10 @@ from rlfd_cli.sim.learning_patient import (
 from rlfd_cli.sim.people import tremor
 from rlfd_cli.sim.practice import practise_alone, practise_assisted
 from rlfd_cli.sim.robot import RobotParameters, sensor_noise
-from rlfd_cli.sim.scenarios import HOLD_TIME, run_rng, run_ticks
+from rlfd_cli.sim.scenarios import run_rng, run_ticks
 from rlfd_cli.workflow import gate
 from rlfd_cli.workflow.assisting import AssistOptions, run_arrays, run_events, safety_limits
-from rlfd_cli.workflow.outcomes import outcome_attrs
-
-GROUP = "simulated_patient"
+from rlfd_cli.workflow.outcomes import outcome_attrs, person_run_attrs, run_attrs
 
 
 @dataclass(frozen=True)
@@ -59,23 +56,6 @@ class PractiseResult:
     probes: list[dict[str, Any]]
     state: dict[str, Any]
     resumed: bool
-
-
-def latest_state(h5: h5py.File, path: str) -> tuple[dict[str, Any], dict[str, Any]] | None:
-    """(state JSON, parameters JSON) of the newest /simulated_patient/state_<n>, or None."""
-    if GROUP not in h5:
-        return None
-    group = h5[GROUP]
-    check_seal(group, path)
-    names = numbered_names(group, "state")
-    if not names:
-        return None
-    try:
-        doc = json.loads(read_text(group, names[-1], path))
-        return doc["after"], doc["parameters"]
-    except (ValueError, KeyError, TypeError):
-        raise IntegrityError(f"/{GROUP}/{names[-1]} is not a learning-patient state",
-                             path=path) from None
 
 
 def practise_session(session: Path, trials: int, probes: int, seed: int,
@@ -94,7 +74,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 raise InputError("the session has no task (imported from CSV): the "
                                  "simulated patient needs one", path=session)
             task = task_from_text(task_text, f"{session}:/task/yaml")
-            stored = latest_state(reader.h5, str(session))
+            stored = latest_state(reader)
             session_id = str(reader.attrs.get("session_id"))
             first_run = len(reader.run_names())
             first_probe = len(reader.trial_names(UNASSISTED))
@@ -140,26 +120,16 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                                     (noise[0][:, None], noise[1][:, None]),
                                     np.array([style.arm_stiffness]),
                                     np.array([style.arm_damping]), schedule.f_max, params)[0]
-            r = log.t.shape[0]
-            outcome = outcome_attrs(evaluate_path(log.position, task)) if r else {
-                "success": False, "collisions": 0, "goal_reached": False,
-                "final_distance_m": float("nan")}
-            if log.stop_reason != "none":
-                outcome["success"] = False
             person = {"model": "learning-patient", "effort": state.effort,
                       "tremor_amplitude": state.tremor_amplitude, "trials_before": state.trials}
-            runs.append((log, {
-                "mode": "patient", "seed": seed, "run_index": index,
-                "fit_id": model.attrs.get("fit_id"), "task_source": "session:/task",
-                "task_id": task.task_id, "stop_reason": log.stop_reason,
-                "stop_time_s": -1.0 if log.stop_time is None else log.stop_time,
-                "f_max": schedule.f_max, "k_max": schedule.k_max, "tau": schedule.tau,
-                "hold_time_s": HOLD_TIME, "limits": limits.as_attrs(),
-                "safety_events": run_events(log, table, limits), "robot": params.as_attrs(),
-                "person": person, "side_by_side": False, **decision.attrs(),
+            runs.append((log, run_attrs(
+                log, table, limits, task, mode="patient", seed=seed, run_index=index,
+                fit_id=model.attrs.get("fit_id"), task_source="session:/task",
+                **person_run_attrs(log, schedule.f_max, schedule.k_max, schedule.tau,
+                                   run_events(log, table, limits), params, person, False),
+                **decision.attrs(),
                 **({"stiffness_floor_factor": settings.floor_factor}
-                   if settings.floor_factor else {}),
-                "reference": reference_attrs(table.phase), **outcome}))
+                   if settings.floor_factor else {}))))
             state = _learn(state, learning, t, pos, log.position, reference, session_id)
         for q in range(probes):
             rng = np.random.default_rng([int(seed), first_probe + q, 1])
@@ -192,12 +162,10 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 name = add_trial(h5, UNASSISTED, log.t, log.position, log.force, attrs)
                 out_probes.append({"name": name, "success": bool(attrs["success"]),
                                    "collisions": int(attrs["collisions"])})
-            group = h5.require_group(GROUP)
-            write_text(group, next_name(group, "state"), json.dumps(
-                {"before": before, "after": state.to_json(),
-                 "parameters": learning.as_attrs(), "session_id": session_id,
-                 "runs": [r["name"] for r in out_runs],
-                 "probes": [p["name"] for p in out_probes]}))
+            add_state(h5, {"before": before, "after": state.to_json(),
+                           "parameters": learning.as_attrs(), "session_id": session_id,
+                           "runs": [r["name"] for r in out_runs],
+                           "probes": [p["name"] for p in out_probes]})
     return PractiseResult(out_runs, out_probes, state.to_json(), stored is not None)
 
 
