@@ -22,6 +22,7 @@ from rlfd_cli.files.identity import check_outputs
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.spec import DEMONSTRATIONS, LEGACY_TRIAL_STEM, TRIAL_STEMS, UNASSISTED
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow.movement import movement_metrics
 
 #: The file of reaching measures an export writes beside the CSVs (no trial is so named).
 MEASURES_FILE = "measures-{kind}.csv"
@@ -73,7 +74,6 @@ def measures_row(item: Item) -> dict[str, Any]:
     """The reaching measures (REACHING keys, SI) of one exported movement, as the report
     computes them (its goal B when the task is known, else the last sample)."""
     from rlfd_cli.workflow.history import REACHING
-    from rlfd_cli.workflow.reporting import movement_metrics
 
     metrics = movement_metrics(item.t, item.position, item.force, item.task, None)
     return {key: metrics.get(key) for key, *_ in REACHING}

@@ -22,6 +22,7 @@ from rlfd_cli.files.hdf5_data import printable
 from rlfd_cli.files.records import RunRecord
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.spec import UNASSISTED
+from rlfd_cli.workflow.movement import movement_metrics
 
 
 def expand(paths: Iterable[Path]) -> list[Path]:
@@ -252,7 +253,6 @@ def visit_measures(path: Path) -> dict[str, Any]:
     (per run, for the MDC, computed as the report computes them) and its dose. Each run is
     read once."""
     from rlfd_cli.files.spec import UNASSISTED as ALONE
-    from rlfd_cli.workflow.reporting import movement_metrics
 
     groups: dict[str, list[dict[str, Any]]] = {"assisted": [], "unassisted": []}
     with read_session(path) as reader:

@@ -21,13 +21,13 @@ from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
-from rlfd_cli.metrics import trajectory_metrics
 from rlfd_cli.model.interface import of_stored
 from rlfd_cli.report.check_figure import load_check
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
 from rlfd_cli.workflow.history import dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
+from rlfd_cli.workflow.movement import movement_metrics
 from rlfd_cli.workflow.outcomes import outcome_attrs
 from rlfd_cli.workflow.summary import model_summary
 
@@ -100,24 +100,6 @@ class ReportData:
                  if self.demo_tasks.get(tr.name) == layout.task]
         return replace(self, model=model, task=layout.task, demonstrations=demos,
                        layout_name=name)
-
-
-def movement_metrics(t: np.ndarray, position: np.ndarray, force: np.ndarray | None,
-                     task: Task | None, model: StoredModel | None, k_t=None,
-                     k_n=None) -> dict:
-    """Every metric of one trial or run (metrics.trajectory_metrics) as the report and
-    ``rlfd export`` compute it: from A to B of ``task`` (else its first and last sample),
-    against ``model``'s schedule when given; {} for fewer than 2 samples."""
-    if t.shape[0] < 2:
-        return {}
-    start = np.asarray(task.start) if task else position[0]
-    goal = np.asarray(task.goal.position) if task else position[-1]
-    schedule = model.schedule if model else None
-    return trajectory_metrics(
-        t - t[0], position, force, start=start, goal=goal,
-        grid_t=None if schedule is None else schedule.t,
-        mu=None if schedule is None else schedule.mu,
-        sigma=None if schedule is None else schedule.sigma, k_t=k_t, k_n=k_n)
 
 
 def _trial_entry(trial: TrialRecord, task: Task | None, model: StoredModel | None) -> dict:
