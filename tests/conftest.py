@@ -22,6 +22,11 @@ from pathlib import Path
 import numpy as np
 
 CORPUS = Path(__file__).parent / "corpus"
+#: The suite never meets a seal key installed on this machine (``rlfd key init`` under the
+#: user's config folder): sessions are plain-sealed unless a test names its own key file
+#: (tests/test_files_keyed_seals.py). A path that does not exist; children inherit it.
+os.environ["RLFD_SEAL_KEY_FILE"] = os.path.join(
+    os.environ.get("TMPDIR", "/tmp"), f"rlfd-tests-{os.getpid()}-no-key", "seal.key")
 
 #: Via points (m) of the synthetic reaching movement: a gentle S through a planar workspace.
 VIA_POINTS = np.array([[0.00, 0.00], [0.08, 0.06], [0.16, 0.02], [0.24, 0.07], [0.30, 0.05]])

@@ -38,19 +38,28 @@ def _spin(seconds: float) -> None:
         pass
 
 
+#: Set by the callback as its last act: a Ctrl-C raised inside it would leave this empty.
+REACHED_THE_END: list[bool] = []
+
+
 @interrupts.defer_inside
 def _callback_hdf5_would_make() -> str:
     os.kill(os.getpid(), signal.SIGINT)
     _spin(0.05)  # the handler runs here, inside the callback: it must not raise
+    REACHED_THE_END.append(True)  # still inside: the deferral covers this line and the return
     return "returned"
 
 
 def test_ctrl_c_inside_a_registered_callback_is_raised_after_it_returns(handlers) -> None:
-    assert _callback_hdf5_would_make() == "returned"
-    assert interrupts.pressed
+    """The retry timer (5 ms) may raise as soon as the callback has returned, so everything
+    after the call is inside pytest.raises (a Ctrl-C escaping the test would stop the run)."""
+    REACHED_THE_END.clear()
     started = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
-        _spin(2.0)  # rlfd's own code: the retry timer raises it here
+        _callback_hdf5_would_make()
+        _spin(2.0)  # rlfd's own code: the retry timer raises it here at the latest
+    assert REACHED_THE_END == [True]  # not raised inside the callback
+    assert interrupts.pressed
     assert time.monotonic() - started < 1.0
 
 

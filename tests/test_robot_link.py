@@ -411,13 +411,24 @@ def test_robot_faults_end_the_run_with_a_protective_stop_and_keep_it(sessions, c
 
 @pytest.mark.parametrize("how", ["kill", "sigstop"])
 @pytest.mark.slow  # starts an emulator process: seconds in real time
-def test_emulator_killed_or_stopped_is_a_link_loss(sessions, capsys, how):
+def test_emulator_killed_or_stopped_is_a_link_loss(sessions, capsys, monkeypatch, how):
     import threading
 
     _, linked = sessions
+    started = threading.Event()  # set when rlfd starts the run on the robot
+    real_start = UdpRobot.start
+
+    def start_and_tell(self, *args, **kwargs):
+        real_start(self, *args, **kwargs)
+        started.set()
+
+    monkeypatch.setattr(UdpRobot, "start", start_and_tell)
     with emulator() as (proc, url):
         def strike() -> None:
-            time.sleep(3.0)  # well into the run (start-up included)
+            # well into the run, however long rlfd took to get there (a fixed delay from the
+            # command's start struck before the run on a loaded machine)
+            started.wait(60.0)
+            time.sleep(1.0)
             proc.send_signal(signal.SIGKILL if how == "kill" else signal.SIGSTOP)
 
         threading.Thread(target=strike, daemon=True).start()
