@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any, cast
 
 import typer
 
@@ -132,7 +132,7 @@ def fit(
     A previous model is kept under /model_history.
     """
     from rlfd_cli.files.profile import load_profile
-    from rlfd_cli.model.pipeline import FitOptions
+    from rlfd_cli.model.pipeline import EndsMethod, FitOptions, TimeAlignment
     from rlfd_cli.workflow.fitting import fit_session
     from rlfd_cli.workflow.summary import (
         format_bic,
@@ -149,16 +149,16 @@ def fit(
         k_rule=k_rule,
         seed=seed,
         fit_rate_hz=fit_rate,
-        time_alignment=time_alignment,
-        ends=ends,
-    )  # type: ignore[arg-type]
+        time_alignment=cast("TimeAlignment", time_alignment),  # checked by FitOptions
+        ends=cast("EndsMethod", ends),
+    )
     loaded = load_profile(profile) if profile is not None else None
     report = fit_session(session, loaded, options, console.COMMAND_LINE,
                          include=_names("--trials", trials), exclude=_names("--exclude", exclude),
                          task_parameterised=task_parameterised)
     result = report.result
     sel = result.selection
-    doc = {
+    doc: dict[str, Any] = {
         "session": str(session),
         "fit_id": report.fit_id,
         "K": result.gmm.n_components,

@@ -19,32 +19,15 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
-from rlfd_cli.files.session import SessionReader
-from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.report.figures import MM, plot_task
 from rlfd_cli.report.verdict import allowed_phrase
 from rlfd_cli.task.model import Task
 
 WORST_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
-
-
-def load_check(reader: SessionReader) -> dict[str, Any] | None:
-    """The latest check of a session for the report: summary (attrs), envelope counts
-    (nx1, nx2), its extent [x1_lo, x1_hi, x2_lo, x2_hi] m, worst paths (W, m, 2) m; or None."""
-    names = reader.check_names()
-    if not names:
-        return None
-    attrs = reader.check_attrs(names[-1])
-    arrays = reader.check_arrays(names[-1], ["envelope_counts", "worst_paths"])
-    text = attrs.get("task_yaml")  # the layout the check ran on (None: the session's /task)
-    task = task_from_text(text, f"{reader.path}:/checks/{names[-1]}") if text else None
-    return {"name": names[-1], "summary": {"fit_id": attrs.get("fit_id"),
-                                           "task_id": attrs.get("task_id"),
-                                           **(attrs.get("summary") or {})},
-            "extent_m": attrs.get("envelope_extent_m"), "task": task, **arrays}
 
 
 def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list[float],
@@ -90,6 +73,7 @@ def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list
 def _points_per_mm(ax: Axes) -> float:
     """Line width (points) of 1 mm in data units, for drawing the reach band to scale."""
     fig = ax.get_figure()
+    assert isinstance(fig, Figure)  # the report's axes sit on a page's figure
     x0, x1 = ax.get_xlim()
     width_in = ax.get_position().width * fig.get_figwidth()
     return width_in * 72.0 / max(x1 - x0, 1e-9)

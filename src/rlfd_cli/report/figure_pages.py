@@ -23,7 +23,6 @@ from rlfd_cli.report.figures import (
     plot_paths,
     run_styles,
     task_legend_handles,
-    thin,
 )
 from rlfd_cli.report.schedule_figures import (
     corners,
@@ -33,6 +32,7 @@ from rlfd_cli.report.schedule_figures import (
     plot_sigma_and_stiffness,
     slow_peak,
 )
+from rlfd_cli.workflow.drawn import thin
 from rlfd_cli.workflow.reporting import ReportData
 
 PAGE = (11.69, 8.27)  # A4 landscape, inches
@@ -94,7 +94,9 @@ def demonstration_page(data: ReportData) -> plt.Figure:
 
 
 def schedule_page(data: ReportData) -> plt.Figure:
-    schedule = data.model.schedule
+    model = data.model
+    assert model is not None  # the page is drawn only for a session with a model
+    schedule = model.schedule
     fig = plt.figure(figsize=PAGE)
     fig.suptitle("Fig. 8 - What was learnt: the mean path, its variability, the stiffness",
                  fontsize=13, weight="bold")
@@ -107,7 +109,7 @@ def schedule_page(data: ReportData) -> plt.Figure:
         x = 0.52 + col * 0.25
         top = fig.add_axes((x, 0.63, 0.21, 0.25))
         bottom = fig.add_axes((x, 0.31, 0.21, 0.29), sharex=top)
-        fit = str(data.model.attrs.get("fit_id"))
+        fit = str(model.attrs.get("fit_id"))
         applied = [a for a in data.applied
                    if a["fit_id"] == fit and a["layout"] == data.layout_name]
         plot_sigma_and_stiffness(top, bottom, schedule, axis, title, applied)
@@ -164,8 +166,11 @@ def runs_to_draw(rms: list[float | None], cap: int = MAX_DRAWN_RUNS) -> list[int
     n = len(rms)
     if n <= cap:
         return list(range(n))
-    order = sorted(range(n), key=lambda i: (rms[i] is None or not np.isfinite(rms[i]),
-                                            rms[i] if rms[i] is not None else 0.0))
+    def last_if_unknown(i: int) -> tuple[bool, float]:
+        value = rms[i]
+        return (True, 0.0) if value is None or not np.isfinite(value) else (False, value)
+
+    order = sorted(range(n), key=last_if_unknown)
     picked = {order[round(k)] for k in np.linspace(0, n - 1, cap - 1)}
     median = median_index(rms)
     picked.add(order[(n - 1) // 2] if median is None else median)
@@ -177,6 +182,7 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     """Fig. 9: paths (many runs in one style, the median by RMS deviation marked), normal
     force and normal velocity. ``rms`` maps run name to its RMS deviation (m). At most
     MAX_DRAWN_RUNS runs are drawn (runs_to_draw); every run's collisions are marked."""
+    assert data.model is not None  # the page is drawn only for a session with a model
     schedule = data.model.schedule
     fig = plt.figure(figsize=PAGE)
     fig.suptitle(f"Fig. 9 - Assisted runs ({len(runs)}): paths, normal force and normal "
@@ -194,11 +200,12 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     handles = plot_paths(ax, [r.arrays["position"] for r in runs], styles, data.task,
                          "(a) Assisted paths", mean=schedule.mu, collisions=collisions)
     _legend_below(ax, handles)
-    if median is not None and len(runs) >= 7:
+    median_rms = None if median is None else rms.get(runs[median].name)
+    if median_rms is not None and len(runs) >= 7:
         drawn = ("" if len(runs) == total else f" Drawn: {len(runs)} of {total} runs, "
                  "spread from the least to the most deviating; collisions of all runs.")
         fig.text(0.05, 0.035, f"Median run: the run with the median RMS deviation from the "
-                 f"mean path ({rms[runs[median].name] * MM:.1f} mm).{drawn}", fontsize=8)
+                 f"mean path ({median_rms * MM:.1f} mm).{drawn}", fontsize=8)
     ax_f = fig.add_axes((0.50, 0.61, 0.46, 0.27))
     ax_v = fig.add_axes((0.50, 0.26, 0.46, 0.27), sharex=ax_f)
     measured = []  # (t, F_N, v_N) at full rate, for the caption's numbers

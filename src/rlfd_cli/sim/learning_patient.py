@@ -84,7 +84,7 @@ class LearningState:
     tremor_amplitude: float = STYLE.tremor_amplitude
     trials: int = 0
     sessions: int = 0
-    history: list[dict[str, float]] = field(default_factory=list)
+    history: list[dict[str, Any]] = field(default_factory=list)  # per trial; JSON values
 
     @classmethod
     def fresh(cls, t_ref: float, params: LearningParameters,

@@ -266,6 +266,13 @@ class Task(BaseModel):
         return self.handle_radius + 0.5 * self.wall_thickness
 
     @property
+    def workspace_bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((x1_min, x1_max), (x2_min, x2_max)) of the workspace, m, as the safety layer
+        takes them."""
+        (a, b), (c, d) = self.workspace.x1, self.workspace.x2
+        return (float(a), float(b)), (float(c), float(d))
+
+    @property
     def start_array(self) -> NDArray[np.float64]:
         """A, shape (2,), m."""
         return np.array(self.start, dtype=float)

@@ -96,7 +96,7 @@ def safety_limits(options: AssistOptions, k_max: float, f_max: float, task: Task
     speed = options.max_speed if options.max_speed is not None else MAX_SPEED_DEFAULT
     return SafetyLimits(k_max=k_max, max_speed=speed,
                         stiffness_rise_limit=options.stiffness_rise_limit, force_trip=trip,
-                        workspace=(tuple(task.workspace.x1), tuple(task.workspace.x2)))
+                        workspace=task.workspace_bounds)
 
 
 def read_index(log: AssistLog, table: ControlTable) -> np.ndarray:

@@ -192,7 +192,9 @@ def _step(pool: list[_Worker], jobs: Sequence[tuple], pending: deque, results: l
                 pass  # the worker died: handled below
         if worker.conn in ready or worker.process.sentinel in ready:
             worker.process.join(timeout=5)
-            results[worker.job] = WorkerDied(worker.job, worker.process.exitcode)
+            job = worker.job
+            assert job is not None  # only workers with a job are waited on
+            results[job] = WorkerDied(job, worker.process.exitcode)
             worker.job = None
             with contextlib.suppress(OSError):
                 worker.conn.close()

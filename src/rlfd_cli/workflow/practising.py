@@ -132,18 +132,18 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
         for q in range(probes):
             rng = np.random.default_rng([int(seed), q, 1])  # probe q of this command
             pos, vel, shake, noise, style = _draw(task, state, rng, t, params)
-            log = practise_alone(task.start, pos[:, None], vel[:, None], shake[:, None],
-                                 (noise[0][:, None], noise[1][:, None]),
-                                 np.array([style.arm_stiffness]),
-                                 np.array([style.arm_damping]), schedule.f_max, params)[0]
-            outcome = outcome_attrs(evaluate_path(log.position, task))
-            probe_trials.append((log, {
+            alone = practise_alone(task.start, pos[:, None], vel[:, None], shake[:, None],
+                                   (noise[0][:, None], noise[1][:, None]),
+                                   np.array([style.arm_stiffness]),
+                                   np.array([style.arm_damping]), schedule.f_max, params)[0]
+            outcome = outcome_attrs(evaluate_path(alone.position, task))
+            probe_trials.append((alone, {
                 "source": "simulator:learning-patient-alone", "kind": "unassisted",
                 "seed": seed, "run_index": q, "task_id": task.task_id,
                 "person": {"model": "learning-patient", "effort": state.effort,
                            "tremor_amplitude": state.tremor_amplitude},
                 "robot": params.as_attrs(), **outcome}))
-            state = _learn(state, learning, t, pos, log.position, reference, session_id)
+            state = _learn(state, learning, t, pos, alone.position, reference, session_id)
         done = sum(bool(a["success"]) for _, a in runs)
         summary = (f"learning patient: {len(runs)} assisted run(s), {done} successful; "
                    f"{len(probe_trials)} probe(s) alone (seed {seed}); effort "
@@ -156,8 +156,8 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 out_runs.append({"name": name, "success": bool(attrs["success"]),
                                  "collisions": int(attrs["collisions"]),
                                  "stop_reason": attrs["stop_reason"]})
-            for log, attrs in probe_trials:
-                name = add_trial(h5, UNASSISTED, log.t, log.position, log.force, attrs)
+            for probe, attrs in probe_trials:
+                name = add_trial(h5, UNASSISTED, probe.t, probe.position, probe.force, attrs)
                 out_probes.append({"name": name, "success": bool(attrs["success"]),
                                    "collisions": int(attrs["collisions"])})
             add_state(h5, {"before": before, "after": state.to_json(),
