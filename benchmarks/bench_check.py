@@ -33,7 +33,8 @@ def _setup():
 
 
 def run(ctx: Context) -> list[Row]:
-    from rlfd_cli.workflow.checking import replay_one, run_monte_carlo
+    from rlfd_cli.workflow.check_replay import replay_one
+    from rlfd_cli.workflow.checking import run_monte_carlo
 
     setup = _setup()
     runs = ctx.repeats(N_RUNS, 20)

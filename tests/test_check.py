@@ -20,7 +20,8 @@ from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.sim.montecarlo import first_passages, simulate_chunk
 from rlfd_cli.sim.pushes import DIAGONALS, PATIENT_SHARE, Push, draw_push, push_force
 from rlfd_cli.sim.scenarios import run_rng
-from rlfd_cli.workflow.checking import CheckOptions, make_setup, replay_one, wilson
+from rlfd_cli.workflow.check_replay import replay_one
+from rlfd_cli.workflow.checking import CheckOptions, make_setup, wilson
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE = ROOT / "sample_data" / "session.h5"

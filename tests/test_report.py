@@ -830,7 +830,7 @@ def test_cohort_names_tell_apart_files_of_the_same_name():
 
 def test_collisions_are_marked_where_the_path_met_the_wall():
     from rlfd_cli.files.task import load_task
-    from rlfd_cli.report.figures import collision_points
+    from rlfd_cli.workflow.drawn import collision_points
 
     task = load_task(ROOT / "sample_data" / "task_two_gaps.yaml").task
     gap = task.gaps[0]

@@ -88,12 +88,12 @@ def check(
     from rlfd_cli.control.energy import TankSettings
     from rlfd_cli.control.tuning import Tuning
     from rlfd_cli.errors import CheckFailedError
+    from rlfd_cli.workflow.check_replay import replay as replay_run
     from rlfd_cli.workflow.checking import (
         CheckOptions,
         check_session,
         default_workers,
     )
-    from rlfd_cli.workflow.checking import replay as replay_run
 
     loaded_task = None
     if task is not None:

@@ -41,7 +41,7 @@ def demo(
     """
     import time
 
-    from rlfd_cli.workflow.demo import ASSISTED, run_demo
+    from rlfd_cli.demo import ASSISTED, run_demo
 
     started = time.perf_counter()
     console.note(f"rlfd demo: simulated data in {out}/ (takes about 15-30 s, most of it the "

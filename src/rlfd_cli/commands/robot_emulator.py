@@ -69,8 +69,8 @@ def robot_emulator(
     from rlfd_cli.errors import InputError
     from rlfd_cli.files.profile import load_profile
     from rlfd_cli.files.task import load_task
-    from rlfd_cli.robot.emulator import Emulator, Faults, robot_factory
     from rlfd_cli.robot.timing import set_realtime
+    from rlfd_cli.sim.emulator import Emulator, Faults, robot_factory
 
     if person not in ("patient", "therapist"):
         raise InputError(f"--person: {person!r} is not patient or therapist")

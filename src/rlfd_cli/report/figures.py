@@ -22,13 +22,13 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
 
 from rlfd_cli.files.records import TrialRecord
-from rlfd_cli.geometry import passage_normal, wall_contact, wall_direction, wall_pieces
+from rlfd_cli.geometry import passage_normal, wall_direction, wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow.drawn import collision_points, thin
 
 MM = 1000.0  # figures show positions in mm for readability; axis labels say so
-MAX_LINE_POINTS = 1500  # 1 kHz trajectories are drawn thinned to this: same picture, faster
 DEMO_COLOUR = "0.25"
 BAND_COLOUR = "tab:blue"  # Fig. 8: the learnt mean and its band
 TARGET_COLOUR = "tab:red"  # the GMR mean as the robot's target (Figs 9, 10); no run is red
@@ -43,15 +43,6 @@ RUN_COLOURS = ("tab:blue", "tab:orange", "tab:brown", "tab:cyan", "tab:pink", "t
 MANY_RUNS = 7  # from this many runs on, runs are drawn in one style with the median marked
 CORNER_TURN_DEG = 30.0  # a turn of the mean path by at least this much is a "corner"
 CORNER_RATE = 1.0  # rad/s: heading rate above which the mean path is turning
-
-
-def thin(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Every k-th row of each array (same k) so that at most MAX_LINE_POINTS remain, keeping
-    the last row: for drawing only."""
-    n = arrays[0].shape[0]
-    step = max(1, -(-n // MAX_LINE_POINTS))
-    idx = np.r_[np.arange(0, n, step), n - 1] if n else np.arange(0)
-    return tuple(a[idx] for a in arrays)
 
 
 def _ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float, **kwargs) -> Ellipse:
@@ -139,21 +130,6 @@ def task_legend_handles(task: Task | None) -> list:
 
 
 # -- collisions -------------------------------------------------------------------------------
-def collision_points(path: np.ndarray, task: Task | None) -> np.ndarray:
-    """Where each collision episode began (m, shape (k, 2)): the first sample in contact
-    with a wall, or the start of a step through one (see rlfd_cli.geometry)."""
-    if task is None or path.shape[0] < 2:
-        return np.empty((0, 2))
-    found: list[np.ndarray] = []
-    for gap in task.gaps:
-        touching, steps = wall_contact(path, gap, task.handle_radius)
-        flag = touching.copy()
-        flag[:-1] |= steps
-        starts = np.flatnonzero(flag & ~np.r_[False, flag[:-1]])
-        found.extend(path[i] for i in starts)
-    return np.array(found).reshape(-1, 2)
-
-
 #: Collisions closer than this (m) share one marker, which then says how many it stands for.
 COLLISION_CLUSTER_M = 0.004
 

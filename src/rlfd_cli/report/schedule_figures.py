@@ -21,9 +21,9 @@ from rlfd_cli.report.figures import (
     SIGMA_COLOUR,
     STIFFNESS_COLOUR,
     WALL_COLOUR,
-    thin,
 )
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow.drawn import thin
 
 
 # -- Fig. 8b-c: sigma and stiffness -----------------------------------------------------------

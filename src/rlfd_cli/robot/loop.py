@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.control.energy import TankSettings
 from rlfd_cli.control.safety import STOP_NONE
-from rlfd_cli.control.tnvic import stop_reason
+from rlfd_cli.control.tnvic import ControlTable, stop_reason
 from rlfd_cli.robot.interface import Controller, ProtectiveStopError, RobotBackend
 
 #: Channels the loop logs itself (the rest are controller attributes): measured position x
@@ -254,3 +255,12 @@ def run_paths_batch(robot: RobotBackend, controller: Controller, n_ticks: int, b
         for array in (x1s, x2s, *logs.values()):
             array[:] = np.where(after, np.take_along_axis(array, last, axis=0), array)
     return BatchPaths(x1s, x2s, logs, logged, out.reasons)
+
+
+def logged_state(table: ControlTable, tank: TankSettings | None) -> tuple[str, ...]:
+    """Controller attributes an assisted run logs per tick: with the energy tank the applied
+    stiffness (k_t, k_n, k_tn N/m, in the frame of the tick's index) and the tank level (J);
+    on the progress reference the table index each tick read (``j``)."""
+    state: tuple[str, ...] = ("k_t", "k_n", "k_tn", "tank") if tank is not None and \
+        tank.enabled else ()
+    return state + (("j",) if table.phase is not None else ())

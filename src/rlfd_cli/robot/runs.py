@@ -13,7 +13,13 @@ from typing import Any
 from rlfd_cli.control.energy import TankSettings, make_controller
 from rlfd_cli.control.safety import SafetyLimits
 from rlfd_cli.control.tnvic import ControlTable
-from rlfd_cli.robot.loop import AssistLog, TrialLog, record_transparent, run_assisted
+from rlfd_cli.robot.loop import (
+    AssistLog,
+    TrialLog,
+    logged_state,
+    record_transparent,
+    run_assisted,
+)
 from rlfd_cli.robot.protocol import parse_address
 from rlfd_cli.robot.timing import steady
 from rlfd_cli.robot.udp import LINK_STOPS, LinkError, UdpRobot
@@ -65,8 +71,6 @@ def assisted_over_link(address: str, table: ControlTable, limits: SafetyLimits,
                        n_ticks: int) -> LinkedRuns:
     """Assisted runs ``indices`` on the robot at ``address``; a stop of the link or the robot
     (:data:`~rlfd_cli.robot.udp.LINK_STOPS`) ends the session."""
-    from rlfd_cli.sim.scenarios import logged_state
-
     state = logged_state(table, tank)  # the tank's stiffness and level, the phase index
 
     def one_run(robot: UdpRobot) -> AssistLog:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from rlfd_cli.robot import protocol as p
+from rlfd_cli.sim.scenarios import demonstration_robot, patient_robot
 
 #: The emulator's command watchdog (s): the link timeout rlfd uses, docs/robot-link.md.
 SILENCE_S = 0.05
@@ -253,7 +254,6 @@ def robot_factory(person: str, task: Any, f_max: float, seed: int) -> Any:
     ``index`` of ``seed`` held by the patient (``person="patient"``, as ``rlfd assist`` and
     ``practise`` simulate it) or by the therapist with the patient (``"therapist"``, as
     ``rlfd record`` simulates a demonstration)."""
-    from rlfd_cli.sim.scenarios import demonstration_robot, patient_robot
 
     def make(index: int, n_ticks: int) -> Any:
         if person == "therapist":

@@ -20,11 +20,11 @@ from rlfd_cli.control.energy import TankSettings, energy_audit, make_controller
 from rlfd_cli.control.safety import SafetyLimits
 from rlfd_cli.control.tnvic import ControlTable
 from rlfd_cli.geometry import min_clearance_batch, wall_direction
-from rlfd_cli.robot.loop import BatchPaths, run_paths_batch
+from rlfd_cli.robot.loop import BatchPaths, logged_state, run_paths_batch
 from rlfd_cli.sim.people import ImpedanceHand, PatientStyle, patient_intention
 from rlfd_cli.sim.pushes import Push, draw_push, push_force, push_tremor
 from rlfd_cli.sim.robot import RobotParameters, sensor_noise, simulated_robot
-from rlfd_cli.sim.scenarios import logged_state, run_rng, run_ticks, start_position
+from rlfd_cli.sim.scenarios import run_rng, run_ticks, start_position
 from rlfd_cli.tickmath import ArrayOps
 
 FloatArray = NDArray[np.float64]

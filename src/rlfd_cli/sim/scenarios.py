@@ -17,6 +17,7 @@ from rlfd_cli.control.tnvic import ControlTable
 from rlfd_cli.robot.loop import (
     AssistLog,
     TrialLog,
+    logged_state,
     record_transparent,
     run_assisted,
     run_assisted_batch,
@@ -127,13 +128,6 @@ def run_ticks(table: ControlTable, params: RobotParameters = ROBOT) -> int:
     return table.t.shape[0] + table.run_ticks_extra + round(HOLD_TIME / params.dt)
 
 
-def logged_state(table: ControlTable, tank: TankSettings | None) -> tuple[str, ...]:
-    """Controller attributes an assisted run logs per tick: with the energy tank the applied
-    stiffness (k_t, k_n, k_tn N/m, in the frame of the tick's index) and the tank level (J);
-    on the progress reference the table index each tick read (``j``)."""
-    state: tuple[str, ...] = ("k_t", "k_n", "k_tn", "tank") if tank is not None and \
-        tank.enabled else ()
-    return state + (("j",) if table.phase is not None else ())
 def patient_robot(task: Any, f_max: float, seed: int, index: int, n_ticks: int,
                   style: PatientStyle = PATIENT, params: RobotParameters = ROBOT
                   ) -> SimulatedRobot:

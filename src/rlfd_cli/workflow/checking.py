@@ -23,10 +23,9 @@ from typing import Any
 import numpy as np
 
 from rlfd_cli import bounds
-from rlfd_cli.control.energy import TankSettings, kronander_billard, make_controller
+from rlfd_cli.control.energy import TankSettings, kronander_billard
 from rlfd_cli.control.phase import (
     DEFAULT_REFERENCE,
-    checked_reference,
     phase_law,
     rate_bounds,
     reference_attrs,
@@ -38,25 +37,16 @@ from rlfd_cli.errors import InputError, PartialFailureError
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.task import LoadedTask, task_from_text
-from rlfd_cli.files.writer import add_check, add_run
-from rlfd_cli.geometry import evaluate_path
-from rlfd_cli.model.interface import of_stored
+from rlfd_cli.files.writer import add_check
 from rlfd_cli.model.schedule import Schedule, schedule_digest
-from rlfd_cli.robot.loop import run_assisted
 from rlfd_cli.sim.montecarlo import (
     ChunkResult,
-    hand_inputs,
-    n_ticks,
-    scenario_inputs,
     simulate_chunk,
 )
-from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
 from rlfd_cli.sim.pushes import KINDS, Push
-from rlfd_cli.sim.robot import RobotParameters, simulated_robot
-from rlfd_cli.sim.scenarios import logged_state
+from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.task.model import Task
-from rlfd_cli.workflow.layout_schedules import layout_for_runs, schedule_on
-from rlfd_cli.workflow.outcomes import run_attrs
+from rlfd_cli.workflow.layout_schedules import schedule_on
 
 #: Runs per side-by-side batch: numpy's per-call cost (~1 us) dominates a tick up to a few
 #: hundred runs, so one batch per worker; 600 runs x 12000 ticks x ~14 series ~ 0.8 GB.
@@ -129,7 +119,7 @@ def make_setup(schedule: Schedule, task: Task, options: CheckOptions) -> Setup:
     limits = SafetyLimits(k_max=schedule.k_max, max_speed=options.max_speed,
                           stiffness_rise_limit=options.tuning.stiffness_rise_limit,
                           force_trip=trip,
-                          workspace=(tuple(task.workspace.x1), tuple(task.workspace.x2)))
+                          workspace=task.workspace_bounds)
     return Setup(tuned, control_table(tuned, limits, phase_law(options.reference)), limits,
                  task, options.tank, options.tuning, options.reference)
 
@@ -315,7 +305,8 @@ def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str,
     return arrays
 
 
-def _load(reader: SessionReader, session: Path, task_override: LoadedTask | None):
+def load_for_check(reader: SessionReader, session: Path,
+                   task_override: LoadedTask | None):
     model = reader.fitted_model()
     if task_override is not None:
         return model, task_override.task, task_override.source, task_override.text
@@ -343,7 +334,7 @@ def check_session(session: Path, options: CheckOptions, argv: list[str], *, tune
     """Run the check (and with ``tune`` the search), store it under /checks, return it."""
     with SessionWriter(session, argv, must_exist=True) as writer:
         with read_session(session) as reader:
-            model, task, task_source, task_text = _load(reader, session, task_override)
+            model, task, task_source, task_text = load_for_check(reader, session, task_override)
             # On another layout a task-parameterised model's schedule is reproduced for it:
             # the check then covers (and its digest names) that schedule.
             schedule = schedule_on(model, reader, task_override).schedule
@@ -415,95 +406,9 @@ def tank_from_attrs(attrs: dict[str, Any] | None) -> TankSettings:
                         float(attrs.get("t_min_j", 1e-3)))
 
 
-def replay(session: Path, run_index: int, argv: list[str], *,
-           task_override: LoadedTask | None = None) -> dict[str, Any]:
-    """Simulate run ``run_index`` of the latest check again, alone (the one-run path), with
-    the check's seed and settings; store it as an assisted run (mode ``check_replay``) and
-    return its outcome next to what the check recorded."""
-    with SessionWriter(session, argv, must_exist=True) as writer:
-        with read_session(session) as reader:
-            model, task, task_source, _ = _load(reader, session, task_override)
-            found = latest_check(reader)
-            if found is None:
-                raise InputError("the session has no check to replay: run rlfd check first",
-                                 path=session)
-            name, attrs = found
-            if task_override is None and attrs.get("task_yaml"):
-                task = task_from_text(attrs["task_yaml"], f"{session}:/checks/{name}")
-                task_source = str(attrs.get("task_source", task_source))
-                task_override = LoadedTask(task, attrs["task_yaml"],
-                                           f"{session}:/checks/{name}")
-            on_layout = schedule_on(model, reader, task_override)
-            schedule = on_layout.schedule
-            recorded = reader.check_arrays(name, ["run_index", "clearance"])
-        runs = int(attrs.get("runs", 0))
-        if not 0 <= run_index < runs:
-            raise InputError(f"--replay: run {run_index} is not in {name} (runs 0 to "
-                             f"{runs - 1})", path=session)
-        if attrs.get("fit_id") != model.attrs.get("fit_id"):
-            raise InputError(f"--replay: {name} checked {attrs.get('fit_id')}, but the current "
-                             f"model is {model.attrs.get('fit_id')}", path=session)
-        options = CheckOptions(runs=runs, seed=int(attrs["seed"]),
-                               tuning=Tuning.from_attrs(attrs.get("tuning")),
-                               tank=tank_from_attrs(attrs.get("tank")),
-                               reference=checked_reference(attrs))
-        if of_stored(model).layout_dependent and attrs.get("schedule_sha256") not in (
-                None, schedule_digest(schedule)):
-            raise InputError(f"--replay: {name} checked another schedule than the one "
-                             f"{model.attrs.get('fit_id')} gives on its layout; replay "
-                             "with the task it checked (--task)", path=session)
-        setup = make_setup(schedule, task, options)
-        push, log, outcome = replay_one(setup, options.seed, run_index)
-        arrays = _replay_arrays(log, setup.table)
-        row = int(np.searchsorted(recorded["run_index"], run_index))
-        checked = {g: float(recorded["clearance"][row, j]) for j, g in enumerate(task.gap_names)}
-        attrs_of_run = run_attrs(
-            log, setup.table, setup.limits, task, mode="check_replay", seed=options.seed,
-            run_index=run_index, fit_id=model.attrs.get("fit_id"), task_source=task_source,
-            check=name, push=push.as_dict(), tuning=setup.tuning.as_attrs(),
-            tank=setup.tank.as_attrs())
-        with writer.change("assist", f"replay of run {run_index} of {name}: "
-                           f"{push.describe()}") as h5:
-            layout = layout_for_runs(h5, on_layout, task_override,
-                                     str(model.attrs.get("fit_id")), session)
-            if layout is not None:  # replayed on another layout: the run names it
-                attrs_of_run["layout"] = layout
-            run_name = add_run(h5, arrays, attrs_of_run)
-    return {"run": run_name, "check": name, "run_index": run_index, "push": push.as_dict(),
-            "description": push.describe(), "collisions": outcome.collisions,
-            "goal_reached": outcome.goal_reached, "min_clearance_m": outcome.min_clearance,
-            "check_min_clearance_m": checked}
-
-
-def replay_one(setup: Setup, seed: int, index: int):
-    """Run ``index`` of a check alone on the one-run (float) path: (push, log, outcome)."""
-    s = setup.schedule
-    style, params = PatientStyle(), RobotParameters()
-    push, person, noise, start = scenario_inputs(setup.table, setup.task, s.f_max, seed,
-                                                 index, style, params)
-    n = n_ticks(setup.table, params)
-    series = [np.asarray(c).tolist() for c in hand_inputs(person, push, n)]
-    patient = push.kind == "patient"
-    hand = ImpedanceHand(tuple(series[:4]), tuple(series[4:]),
-                         style.arm_stiffness if patient else 0.0,
-                         style.arm_damping if patient else 0.0, s.f_max)
-    robot = simulated_robot(params, hand, start, noise)
-    controller = make_controller(setup.table, setup.limits, setup.tank)
-    log = run_assisted(robot, controller, n_ticks(setup.table, params),
-                       logged_state(setup.table, setup.tank))
-    return push, log, evaluate_path(log.position, setup.task)
-
-
-def _replay_arrays(log: Any, table: ControlTable) -> dict[str, np.ndarray]:
-    from rlfd_cli.workflow.assisting import run_arrays
-
-    return run_arrays(log, table)
-
-
 def default_workers() -> int:
     """Both cores (or as many as there are, up to 2: the batch path is memory-bound)."""
     return max(1, min(2, os.cpu_count() or 1))
 
 
-__all__ = ["CheckOptions", "CheckOutcome", "Push", "check_session", "replay",
-           "wilson"]
+__all__ = ["CheckOptions", "CheckOutcome", "Push", "check_session", "wilson"]

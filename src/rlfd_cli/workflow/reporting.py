@@ -22,9 +22,9 @@ from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.interface import of_stored
-from rlfd_cli.report.check_figure import load_check
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
+from rlfd_cli.workflow.drawn import collision_points, thin
 from rlfd_cli.workflow.history import dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.movement import movement_metrics
@@ -52,11 +52,25 @@ CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "
 DRAWN_RUN_ARRAYS = ("t", "position", "force")
 
 
+def load_check(reader: SessionReader) -> dict[str, Any] | None:
+    """The latest check of a session for the report: summary (attrs), envelope counts
+    (nx1, nx2), its extent [x1_lo, x1_hi, x2_lo, x2_hi] m, worst paths (W, m, 2) m; or None."""
+    names = reader.check_names()
+    if not names:
+        return None
+    attrs = reader.check_attrs(names[-1])
+    arrays = reader.check_arrays(names[-1], ["envelope_counts", "worst_paths"])
+    text = attrs.get("task_yaml")  # the layout the check ran on (None: the session's /task)
+    task = task_from_text(text, f"{reader.path}:/checks/{names[-1]}") if text else None
+    return {"name": names[-1], "summary": {"fit_id": attrs.get("fit_id"),
+                                           "task_id": attrs.get("task_id"),
+                                           **(attrs.get("summary") or {})},
+            "extent_m": attrs.get("envelope_extent_m"), "task": task, **arrays}
+
+
 def drawn_run(run: RunRecord, task: Task | None) -> RunRecord:
     """``run`` with only the thinned DRAWN_RUN_ARRAYS and ``collision_points`` (k, 2) m, the
     start of each wall contact found on the full-rate path."""
-    from rlfd_cli.report.figures import collision_points, thin
-
     arrays = dict(zip(DRAWN_RUN_ARRAYS, thin(*(run.arrays[k] for k in DRAWN_RUN_ARRAYS)),
                       strict=True))
     arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}  # no view of the full
@@ -122,8 +136,6 @@ def _run_entry(run: RunRecord, task: Task | None, model: StoredModel | None) -> 
 def _keep_applied(applied: list[dict[str, Any]], run: RunRecord) -> None:
     """Add the stiffness ``run`` applied to ``applied`` when no run of the same model,
     limits, floor and layout is there yet (thinned: a few per report, never one per run)."""
-    from rlfd_cli.report.figures import thin
-
     a = run.attrs
     limits = a.get("limits") or {}
     key = (str(a.get("fit_id")), str(sorted(limits.items())), a.get("stiffness_floor_factor"),
