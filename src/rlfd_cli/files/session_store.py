@@ -77,6 +77,21 @@ SessionFile = h5py.File
 #: that it never unlocks it. (Descriptors are close-on-exec as well: os.open's default.)
 _HELD_LOCKS: dict[int, SessionWriter] = {}
 
+def mount_points(mountinfo: str = "/proc/self/mountinfo") -> set[str]:
+    """The mount points this process sees (Linux; empty where there is no mountinfo)."""
+    try:
+        with open(mountinfo, encoding="utf-8", errors="surrogateescape") as f:
+            lines = f.read().splitlines()
+    except OSError:
+        return set()
+    out = set()
+    for line in lines:
+        fields = line.split(" ")
+        if len(fields) > 4:  # field 5: the mount point, with space, tab, newline, \ escaped
+            out.add(re.sub(r"\\([0-7]{3})", lambda m: chr(int(m.group(1), 8)), fields[4]))
+    return out
+
+
 def _drop_locks_in_child() -> None:
     for fd, writer in list(_HELD_LOCKS.items()):
         with contextlib.suppress(OSError):
@@ -140,6 +155,7 @@ class SessionWriter:
         self._lock_fd = fd
         _HELD_LOCKS[fd] = self
         self._refuse_hard_links()
+        self._refuse_mount_point()
         self._mark = read_mark(fd)  # kept: it names the file state last checked in full
         self._holder = f"pid {os.getpid()}: {' '.join(self.argv)[:200]}"
         write_lock_text(fd, self._holder, self._mark)
@@ -164,6 +180,18 @@ class SessionWriter:
                 "cannot lock or update it safely through any of them: make it one file "
                 "(cp it to a new name, then use that) and try again; nothing was written",
                 path=self.given)
+
+    def _refuse_mount_point(self) -> None:
+        """A session reached as a file bind mount is a second name for another file: the two
+        names would be locked apart, and a commit (a rename onto a mount point) fails with
+        EBUSY. Refuse it at once (exit 2). A bind-mounted folder is fine: its lock file is
+        the same file under both names."""
+        if str(self.path.resolve()) in mount_points():
+            self.__exit__()
+            raise InputError(
+                "the session file is a mount point (a bind mount of another file); rlfd "
+                "cannot lock or replace it through this name: use the file's own path; "
+                "nothing was written", path=self.given)
 
     def __exit__(self, *exc_info: object) -> None:
         if self._lock_fd is not None:
