@@ -170,3 +170,36 @@ def test_fit_with_other_limits_replaces_the_profile(tmp_path, fitted):
     doc = json.loads(run_ok("inspect", "s.h5", "--verify", "--json", cwd=tmp_path).stdout)
     assert doc["profile"]["k_max"] == 1500.0, doc["profile"]
     assert "/profile replaced" in doc["audit"][-1]["summary"]
+
+
+def _raise_profile_k_max(h5: h5py.File, value: float) -> None:
+    """The patient's /profile raised as well, so the two copies agree with each other."""
+    from rlfd_cli.files.hdf5_data import write_text
+
+    group = h5["profile"]
+    text = group["yaml"][()].decode() if isinstance(group["yaml"][()], bytes) \
+        else str(group["yaml"][()])
+    del group["yaml"]
+    write_text(group, "yaml", text.replace("k_max: 1800.0", f"k_max: {value}"))
+    group.attrs["k_max"] = value
+    _reseal(h5)
+
+
+@pytest.mark.slow
+def test_both_copies_raised_together_disagree_with_the_audits_record_of_the_fit(
+        tmp_path, fitted):
+    """The third copy: the fit's audit entry records the limits it fitted with, and the audit
+    is a hash chain (editing an entry breaks it), so raising /profile and /model/profile
+    together is still exit 4, naming the audit entry."""
+    session = tmp_path / "s.h5"
+    session.write_bytes(fitted.read_bytes())
+    with h5py.File(session, "r+") as h5:
+        _raise_model_k_max(h5, 5000.0)
+        _raise_profile_k_max(h5, 5000.0)
+    verify = run("inspect", "s.h5", "--verify", cwd=tmp_path)
+    text = verify.stdout + verify.stderr
+    assert verify.returncode == 4, text
+    assert "/model/profile k_max is 5000 N/m but audit entry" in text, text
+    assert "recorded 1800 N/m" in text, text
+    done = run("assist", "s.h5", "--trials", "1", "--unchecked", cwd=tmp_path)
+    assert done.returncode == 4 and "audit entry" in done.stderr, done.stderr

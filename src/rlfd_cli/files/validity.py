@@ -65,6 +65,7 @@ def content_problems(reader: SessionReader, only: set[str] | None = None) -> lis
                 is not None
     if tasks_read and (only is None or trials_changed):  # one game, one layout per task_id,
         attempt(reader.layouts)  # the version that says so
+    current = None  # the current model as read (for the audit's record of its fit)
     wheres = (["model"] if attempt(reader.has_model) else []) + (
         attempt(reader.model_history) or [])
     for where in filter(wanted, wheres):
@@ -77,6 +78,7 @@ def content_problems(reader: SessionReader, only: set[str] | None = None) -> lis
                             f"{model.profile.patient_id!r}, the session for "
                             f"{profile[0].patient_id!r}")
         elif where == "model" and model is not None and profile is not None:
+            current = model
             found = limits_problem(reader.path, model.profile, profile[0])
             if found:
                 problems.append(found)
@@ -94,7 +96,11 @@ def content_problems(reader: SessionReader, only: set[str] | None = None) -> lis
                 for problem in attempt(lambda n=name: check_problems(reader, n)) or []:
                     if problem not in problems:
                         problems.append(problem)
-    attempt(reader.audit)
+    audit = attempt(reader.audit)
+    if audit and current is not None:
+        found = audit_limits_problem(reader.path, audit, current)
+        if found and found not in problems:
+            problems.append(found)
     return problems
 
 
@@ -112,6 +118,26 @@ def limits_problem(path: str, model_profile: Any, session_profile: Any) -> str |
         if a != b:
             return (f"{path}: /model/profile {key} is {a:g} {unit} but /profile {key} is "
                     f"{b:g} {unit} (the patient's limits)")
+    return None
+
+
+def audit_limits_problem(path: str, audit: list[dict[str, Any]], model: Any) -> str | None:
+    """Where the audit's record of the fit that made the current model (the profile's limits
+    it was fitted with, in the fit entry's details) disagrees with /model/profile, naming
+    both places; None when they agree or the fit recorded no limits (sessions before it)."""
+    fit_id = model.attrs.get("fit_id")
+    for entry in reversed(audit):
+        details = entry.get("details") or {}
+        if entry.get("action") != "fit" or details.get("fit_id") != fit_id:
+            continue
+        recorded = details.get("profile") or {}
+        for key, unit in LIMITS:
+            if key in recorded and model.profile is not None \
+                    and recorded[key] != getattr(model.profile, key):
+                return (f"{path}: /model/profile {key} is {getattr(model.profile, key):g} "
+                        f"{unit} but audit entry {entry.get('seq')} (the fit of {fit_id}) "
+                        f"recorded {recorded[key]:g} {unit}")
+        return None
     return None
 
 

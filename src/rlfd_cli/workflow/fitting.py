@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -196,12 +197,15 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
             getattr(chosen, key) != getattr(stored, key) for key in ("f_max", "k_max", "tau"))
         if new_limits:
             summary += "; /profile replaced with it"
-        with writer.change("fit", summary, details={"trials": names}) as h5:
+        made: dict[str, Any] = {}  # the audit's record of this fit, known at commit time
+        with writer.change("fit", summary, details=lambda: {"trials": names, **made}) as h5:
             if new_limits:
                 del h5["profile"]
                 write_profile(h5, chosen, text, source)
             fit_id = write_model(h5, result.gmm, result.selection, result.schedule, attrs,
                                  chosen, text, source)
+            made.update(fit_id=fit_id, profile={"source": source, "f_max": chosen.f_max,
+                                                "k_max": chosen.k_max, "tau": chosen.tau})
             if result.alignment is not None:
                 write_warps(h5["model"], {n: (w.t, w.tau) for n, w in
                                           zip(names, result.alignment.warps, strict=True)},
