@@ -159,9 +159,23 @@ def _module_containers() -> list[tuple[set | list | dict, set | list | dict]]:
     return out
 
 
+def _same(value: set | list | dict, saved: set | list | dict) -> bool:
+    """Whether a container still holds what it held, item by item by identity (its items may
+    be numpy arrays, e.g. the model's scratch arrays, which ``==`` would compare by element)."""
+    if isinstance(value, set):
+        return value == saved
+    if len(value) != len(saved):
+        return False
+    if isinstance(value, dict):
+        assert isinstance(saved, dict)
+        return all(key in saved and saved[key] is item for key, item in value.items())
+    assert isinstance(saved, list)
+    return all(a is b for a, b in zip(value, saved, strict=True))
+
+
 def _restore(containers: list[tuple[set | list | dict, set | list | dict]]) -> None:
     for value, saved in containers:
-        if value == saved:
+        if _same(value, saved):
             continue
         value.clear()
         if isinstance(value, list):

@@ -204,7 +204,7 @@ CASES: list[Case] = [
              ["bad.csv:8:", "4 values but the header has 3 columns"]),
     csv_case("csv-millimetres", csv_text(rows=[f"{i / 100!r},{12.0 * i!r},{35.0!r}"
                                                for i in range(12)]),
-             ["bad.csv:13:", "column x1", "millimetres"]),
+             ["bad.csv:13:", "column x1", "give --units with --task", "in mm x1 spans"]),
     csv_case("csv-non-utf8", csv_text().encode().replace(b"0.05,", b"0.05\xa0,"),
              ["bad.csv:7:", "UTF-8"]),
     Case("csv-missing-file", ["record", "new.h5", "--profile", "profile.yaml", "--from-csv",

@@ -217,7 +217,8 @@ def test_tune_walks_the_ladder_and_records_what_passed(session: Path) -> None:
 
 def test_help_states_the_units() -> None:
     flat = " ".join(run_cli("check", "--help").stdout.split())
-    for fragment in ("[N]", "[m]", "[J]", "[N/m/s]", "Exit 0 when it passes, 8"):
+    for fragment in ("[N]", "(m in --json and the session, shown in mm)", "[J]", "[N/m/s]",
+                     "Exit 0 when it passes, 8"):
         assert fragment in flat
 
 

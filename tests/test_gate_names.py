@@ -69,7 +69,9 @@ def test_an_export_that_fails_midway_leaves_no_files(tmp_path, monkeypatch, caps
                 raise failure
         real(path, data)
 
-    monkeypatch.setattr(atomic, "write_atomic", fail_second)
+    from rlfd_cli.workflow import exporting
+
+    monkeypatch.setattr(exporting, "write_atomic", fail_second)  # where the export writes
     code = run_in_process(["export", str(SAMPLE), "--out", str(tmp_path / "csv")])
     assert code in (5, 130), capsys.readouterr().err
     assert len(calls) == 2
