@@ -47,7 +47,7 @@ CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "
 
 #: The arrays of a run that the report's figures draw (Figs. 9 and 10: paths, normal force
 #: and velocity); a report keeps only these of each run once its metrics are computed,
-#: thinned to what a figure draws (report.figures.thin), so its memory does not grow with
+#: thinned to what a figure draws (workflow.drawn.thin), so its memory does not grow with
 #: the runs' length, and where it collided, found at full rate.
 DRAWN_RUN_ARRAYS = ("t", "position", "force")
 
