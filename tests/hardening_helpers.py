@@ -97,6 +97,35 @@ def record_args(session: str, trials: int, *, profile: bool = True) -> list[str]
     return [*out, "--task", str(TASK), "--trials", str(trials), "--seed", str(SEED)]
 
 
+def two_demo_fit(folder: Path) -> Path:
+    """``folder/s.h5``: two recorded demonstrations and ``fit --k 2`` (the gate suites' base)."""
+    run_ok(*record_args("s.h5", 2), cwd=folder)
+    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
+    return folder / "s.h5"
+
+
+def children(pid: int) -> set[int]:
+    """The pids whose parent is ``pid`` (from /proc)."""
+    found = set()
+    for name in os.listdir("/proc"):
+        if name.isdigit():
+            try:
+                stat = Path(f"/proc/{name}/stat").read_text()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                found.add(int(name))
+    return found
+
+
+def alive(pid: int) -> bool:
+    """Whether ``pid`` exists and is not a zombie."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
 def temp_copy(session: Path, pid: int) -> Path:
     """The writer's working copy (session_store.SessionWriter.change)."""
     return session.with_name(f".{session.name}.{pid}.tmp")

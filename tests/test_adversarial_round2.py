@@ -41,6 +41,7 @@ import numpy as np
 import pytest
 
 import test_adversarial as adv
+from hardening_helpers import alive, children
 from rlfd_cli.files.hdf5_data import STRING
 from rlfd_cli.files.sealing import array_digest, seal, text_digest
 from rlfd_cli.files.verification import verify_session
@@ -607,26 +608,6 @@ def _worker_temp(out: Path, parent: int, timeout: float = 120) -> tuple[str, int
     raise AssertionError("no worker started a report")
 
 
-def _children(pid: int) -> set[int]:
-    found = set()
-    for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                stat = Path(f"/proc/{name}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                found.add(int(name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 def test_killed_worker_fails_only_its_session(tmp_path):
     batch = _batch(tmp_path, 4)
     proc = _start_report(tmp_path, "batch", "--out", "out", "--workers", "2")
@@ -650,14 +631,14 @@ def test_workers_exit_with_their_parent(tmp_path, sig):
     _batch(tmp_path, 4)
     proc = _start_report(tmp_path, "batch", "--out", "out", "--workers", "2")
     _worker_temp(tmp_path / "out", proc.pid)
-    workers = _children(proc.pid)
+    workers = children(proc.pid)
     assert len(workers) >= 2, workers
     proc.send_signal(sig)
     proc.communicate(timeout=60)  # returns once nobody holds its pipes any more
     deadline = time.monotonic() + 10
-    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+    while time.monotonic() < deadline and any(alive(w) for w in workers):
         time.sleep(0.05)
-    assert not [w for w in workers if _alive(w)], "workers outlived their parent"
+    assert not [w for w in workers if alive(w)], "workers outlived their parent"
 
 
 def test_stale_temporary_report_is_removed(tmp_path):

@@ -21,7 +21,7 @@ import h5py
 import numpy as np
 import pytest
 
-from hardening_helpers import record_args, run, run_ok
+from hardening_helpers import record_args, run, run_ok, two_demo_fit
 from rlfd_cli.files.hdf5_data import set_json_attr
 from rlfd_cli.files.sealing import seal
 
@@ -116,10 +116,7 @@ def test_a_check_that_disagrees_with_itself_is_exit_4(tmp_path, failed, edit, fr
 # -- the limits: the current model's copy against the patient's /profile ---------------------
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("fitted")
-    run_ok(*record_args("s.h5", 2), cwd=folder)
-    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
-    return folder / "s.h5"
+    return two_demo_fit(tmp_path_factory.mktemp("fitted"))
 
 
 def _raise_model_k_max(h5: h5py.File, value: float) -> None:

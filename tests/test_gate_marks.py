@@ -25,7 +25,7 @@ import h5py
 import numpy as np
 import pytest
 
-from hardening_helpers import lock_file, record_args, run, run_ok
+from hardening_helpers import lock_file, run, two_demo_fit
 from rlfd_cli.errors import IntegrityError
 from rlfd_cli.files.sealing import seal
 from rlfd_cli.files.session_store import SessionWriter, _mark_of
@@ -37,10 +37,7 @@ NEW_CSV = "t,x1,x2,f1,f2\n" + "".join(f"{i * 0.001:.3f},{i * 1e-4:.4f},0.0,0,0\n
 
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("fitted")
-    run_ok(*record_args("s.h5", 2), cwd=folder)
-    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
-    return folder / "s.h5"
+    return two_demo_fit(tmp_path_factory.mktemp("fitted"))
 
 
 def _reseal(h5: h5py.File) -> None:

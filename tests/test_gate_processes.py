@@ -21,36 +21,13 @@ from pathlib import Path
 
 import pytest
 
+from hardening_helpers import alive, children, cli_env, lock_file, two_demo_fit
 from hardening_helpers import cli as cli_argv
-from hardening_helpers import cli_env, lock_file, record_args, run_ok
 
 
 @pytest.fixture(scope="module")
 def fitted(tmp_path_factory) -> Path:
-    folder = tmp_path_factory.mktemp("fitted")
-    run_ok(*record_args("s.h5", 2), cwd=folder)
-    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
-    return folder / "s.h5"
-
-
-def _children(pid: int) -> set[int]:
-    found = set()
-    for name in os.listdir("/proc"):
-        if name.isdigit():
-            try:
-                stat = Path(f"/proc/{name}/stat").read_text()
-            except OSError:
-                continue
-            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
-                found.add(int(name))
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
+    return two_demo_fit(tmp_path_factory.mktemp("fitted"))
 
 
 def _open_files(pid: int) -> set[str]:
@@ -77,7 +54,7 @@ def test_check_workers_die_with_their_parent_and_hold_no_lock(tmp_path, fitted, 
         deadline = time.monotonic() + 120
         workers: set[int] = set()
         while time.monotonic() < deadline and len(workers) < 2:
-            workers = {w for w in _children(proc.pid) if _alive(w)}
+            workers = {w for w in children(proc.pid) if alive(w)}
             time.sleep(0.02)
         assert len(workers) >= 2, "the check started no workers"
         time.sleep(0.3)  # the workers are simulating
@@ -88,9 +65,9 @@ def test_check_workers_die_with_their_parent_and_hold_no_lock(tmp_path, fitted, 
         proc.send_signal(sig)
         proc.wait(timeout=30)
         died = time.monotonic()
-        while time.monotonic() < died + 1.0 and any(_alive(w) for w in workers):
+        while time.monotonic() < died + 1.0 and any(alive(w) for w in workers):
             time.sleep(0.01)
-        assert not [w for w in workers if _alive(w)], \
+        assert not [w for w in workers if alive(w)], \
             f"workers outlived their parent ({signal.Signals(sig).name}) by more than 1 s"
         with open(lock_file(session), "rb") as handle:  # the next writer gets the lock
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
