@@ -81,3 +81,41 @@ def test_h5pys_own_frames_count_as_inside_h5py(tmp_path) -> None:
         h5.visititems(lambda name, item: seen.append(interrupts.unsafe(sys._getframe())))
     assert seen == [True]
     assert not interrupts.unsafe(sys._getframe())
+
+
+def _raised_within(seconds: float) -> bool:
+    """Whether a KeyboardInterrupt arrives while spinning in rlfd-free code for ``seconds``."""
+    try:
+        _spin(seconds)
+    except KeyboardInterrupt:
+        return True
+    return False
+
+
+def test_one_ctrl_c_is_raised_once(handlers) -> None:
+    """A Ctrl-C deferred inside a callback arms the retry timer; when a writer's check raises
+    it first, the timer must not raise it a second time later (CI met that second raise
+    while the command was already exiting with "interrupted", a traceback after the
+    message)."""
+    with pytest.raises(KeyboardInterrupt):
+        _callback_hdf5_would_make()  # arms the 5 ms retry timer
+        interrupts.check()  # the commit's check raises it first
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)
+    assert not _raised_within(0.1)
+
+
+def test_after_finish_no_ctrl_c_raises(handlers) -> None:
+    """Once the command is over, neither a pending press (its retry timer armed) nor a new
+    Ctrl-C raises; install() arms the handling again for the next command."""
+    interrupts.pressed = True
+    signal.setitimer(signal.ITIMER_REAL, interrupts.RETRY_S)
+    interrupts.finish()
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    os.kill(os.getpid(), signal.SIGINT)
+    assert not _raised_within(0.05)
+    interrupts._on_retry(signal.SIGALRM, None)  # a timer already due when finish() ran
+    interrupts._on_sigint(signal.SIGINT, None)
+    interrupts.install()
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+        _spin(1.0)

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import os
-import signal
 import sys
 import traceback
 from typing import Annotated
@@ -205,8 +204,11 @@ def build_command():
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point: run the CLI and exit with the documented code."""
-    code = invoke(sys.argv[1:] if argv is None else list(argv))
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # finished: a late Ctrl-C must not disturb exit
+    try:
+        code = invoke(sys.argv[1:] if argv is None else list(argv))
+    except KeyboardInterrupt:  # a Ctrl-C in the instant between the command's end and finish()
+        interrupts.finish()
+        code = _interrupted()
     if code == ExitCode.INTERRUPTED:
         # CPython re-raises SIGINT at exit once a KeyboardInterrupt escaped an exec() (even
         # one rlfd caught); leave without that finalisation so the exit status is 130.
@@ -224,7 +226,10 @@ def invoke(args: list[str]) -> int:
 
     interrupts.install()
     diagnostics.install(debug=debug)  # warnings and library logs: one clean line each
-    return run(args, debug=debug)
+    try:
+        return run(args, debug=debug)
+    finally:
+        interrupts.finish()  # over: a late Ctrl-C (or a retry timer) must not disturb the exit
 
 
 def run(args: list[str], *, debug: bool = False) -> int:
@@ -271,6 +276,7 @@ def run(args: list[str], *, debug: bool = False) -> int:
 
 
 def _interrupted() -> int:
+    interrupts.finish()  # stopping: a second Ctrl-C must not cut the message short
     sys.stderr.write(f"\ninterrupted: stopped cleanly; {interrupts.kept_note()}, "
                      "nothing half-written\n")
     return int(ExitCode.INTERRUPTED)

@@ -33,6 +33,8 @@ from types import CodeType, FrameType
 from typing import Any
 
 pressed = False
+#: Set by :func:`finish` once the command is over: a later Ctrl-C raises nothing.
+_finished = False
 RETRY_S = 0.005
 #: Working copies (temporary files) of writers now running: removed before any Ctrl-C is
 #: raised (module docstring).
@@ -62,7 +64,10 @@ def _remove_working_copies() -> None:
 
 
 def _raise() -> None:
-    """Raise the Ctrl-C, once no working copy is left."""
+    """Raise the Ctrl-C, once no working copy is left; the retry timer is cancelled first, so
+    one Ctrl-C is raised once (a timer left armed would raise it again after the command had
+    already stopped for it)."""
+    signal.setitimer(signal.ITIMER_REAL, 0)
     _remove_working_copies()
     raise KeyboardInterrupt
 
@@ -123,6 +128,8 @@ def unsafe(frame: FrameType | None) -> bool:
 
 def _on_sigint(signum: int, frame: FrameType | None) -> None:
     global pressed
+    if _finished:
+        return
     pressed = True
     if unsafe(frame):
         signal.setitimer(signal.ITIMER_REAL, RETRY_S)  # _on_retry raises it outside h5py
@@ -131,7 +138,7 @@ def _on_sigint(signum: int, frame: FrameType | None) -> None:
 
 
 def _on_retry(signum: int, frame: FrameType | None) -> None:
-    if not pressed:
+    if _finished or not pressed:
         return
     if unsafe(frame):
         signal.setitimer(signal.ITIMER_REAL, RETRY_S)
@@ -146,9 +153,21 @@ def _unraisable(info: Any) -> None:
 
 
 def install() -> None:
+    global _finished
+    _finished = False
     signal.signal(signal.SIGINT, _on_sigint)
     signal.signal(signal.SIGALRM, _on_retry)
     sys.unraisablehook = _unraisable
+
+
+def finish() -> None:
+    """The command is over (finished or stopped): a later Ctrl-C is ignored and the retry
+    timer cancelled, so nothing raises while the exit code and messages go out. The flag is
+    set first: from then on neither handler raises, whatever is still pending."""
+    global _finished
+    _finished = True
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.setitimer(signal.ITIMER_REAL, 0)
 
 
 def check() -> None:
