@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 CORPUS = Path(__file__).parent / "corpus"
 #: The suite never meets a seal key installed on this machine (``rlfd key init`` under the
@@ -313,3 +314,13 @@ def corrupt_message(dataset: str) -> tuple[str, ...]:
     """The IntegrityError texts a damaged dataset may give: checksum mismatch for raw data,
     or a read failure when the damage breaks a compressed chunk."""
     return (f"checksum mismatch in /{dataset}", f"cannot read /{dataset}")
+
+
+@pytest.fixture(scope="session")
+def adversarial_base(tmp_path_factory) -> Path:
+    """The adversarial corpora's shared session (adversarial_helpers.make_base_session: two
+    simulated demonstrations, a fit, one assisted run), made once per test process. Cases and
+    tests work on copies (adversarial_helpers.copy_base); nothing writes to this one."""
+    from adversarial_helpers import make_base_session
+
+    return make_base_session(tmp_path_factory.mktemp("adversarial-base") / "base")

@@ -1,7 +1,7 @@
 """Issue 19, class "option overflows": one bounds table, the same refusal from the CLI and the
 library.
 
-The earlier suites tried a few values on a few options (test_adversarial_round2.option_case);
+The earlier suites tried a few values on a few options (test_adversarial_inputs.option_case);
 ``check --seed`` and ``practise --seed`` had no upper bound and ``check
 --stiffness-rise-limit`` no finiteness check, because each command wrote its own bounds. Here
 every numeric option of every command (walked from the click tree, so a new option is covered

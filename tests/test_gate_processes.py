@@ -4,7 +4,7 @@ Class "workers outlive their parent": every batch command forks through one pool
 (:mod:`rlfd_cli.workflow.batch_pool`); here ``rlfd check`` (which had its own pool) is killed
 by each of SIGTERM, SIGHUP and SIGKILL while its workers simulate. Each worker must be gone
 within 1 s of its parent's death, no worker may hold the lock file open at any time, and the
-next writer must get the lock. The earlier suites (tests/test_adversarial_round2.py) killed
+next writer must get the lock. The earlier suites (tests/test_adversarial_processes.py) killed
 ``rlfd report`` only, whose pool already did this; ``check`` used another pool and no lock
 was ever looked for in a worker.
 """

@@ -14,13 +14,13 @@ import h5py
 import numpy as np
 import pytest
 
+from adversarial_helpers import put_array, reseal_open
 from conftest import make_demos, run_cli, snapshot, write_demo_csvs, write_profile
 from rlfd_cli.control.phase import read_indices
 from rlfd_cli.files.layout_store import read_layout
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.task import load_task
 from rlfd_cli.files.tpgmm_store import reproduce
-from test_adversarial_round2 import put_array, reseal_open
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUTS = ROOT / "sample_data" / "layouts"
