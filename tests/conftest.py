@@ -5,12 +5,15 @@ writers, CLI runners (in-process, and in a real process) and a directory snapsho
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import functools
 import hashlib
 import importlib
+import json
 import logging
 import os
 import pkgutil
+import shutil
 import signal
 import subprocess
 import sys
@@ -324,3 +327,54 @@ def adversarial_base(tmp_path_factory) -> Path:
     from adversarial_helpers import make_base_session
 
     return make_base_session(tmp_path_factory.mktemp("adversarial-base") / "base")
+
+
+#: Command lines :class:`SharedRuns` runs once -> the output folder each makes in its cwd.
+SHARED_OUTPUTS = {("demo", "--out", "rlfd-demo"): "rlfd-demo"}
+
+
+class SharedRuns:
+    """``rlfd ARGS`` for command lines whose run depends on nothing in their folder and writes
+    only its own output folder there (the demo: it reads its bundled defaults), run once per
+    test run and shared by every xdist worker: the first caller runs it in-process (as
+    :func:`run_cli`) in a fresh folder under a lock, and every caller gets that run's exit code,
+    stdout and stderr and a copy of the output folder in its own ``cwd``. Any other command
+    line, or a ``cwd`` that already holds the output folder, is run as :func:`run_cli` runs it.
+    """
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    def __call__(self, *args: str | os.PathLike, cwd: Path) -> subprocess.CompletedProcess:
+        argv = [str(a) for a in args]
+        out = SHARED_OUTPUTS.get(tuple(argv))
+        if out is None or (cwd / out).exists():
+            return run_cli(*argv, cwd=cwd)
+        folder, record = self.run_once(argv)
+        code, stdout, stderr = json.loads(record.read_text("utf-8"))
+        if (folder / out).exists():
+            shutil.copytree(folder / out, cwd / out, symlinks=True)
+        return subprocess.CompletedProcess(["rlfd", *argv], code, stdout, stderr)
+
+    def run_once(self, argv: list[str]) -> tuple[Path, Path]:
+        """(the folder the one run ran in, the JSON record of its exit code and output)."""
+        key = hashlib.sha256("\0".join(argv).encode()).hexdigest()[:16]
+        folder, record = self.root / key, self.root / f"{key}.json"
+        with (self.root / f"{key}.lock").open("w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)  # another worker may be running it: wait
+            if not record.exists():
+                folder.mkdir()
+                done = run_cli(*argv, cwd=folder)
+                record.write_text(json.dumps([done.returncode, done.stdout, done.stderr]),
+                                  "utf-8")
+        return folder, record
+
+
+@pytest.fixture(scope="session")
+def shared_runs(tmp_path_factory) -> SharedRuns:
+    """:class:`SharedRuns` in a folder all workers of this test run share (the parent of
+    each worker's base temporary folder under xdist)."""
+    base = tmp_path_factory.getbasetemp()
+    root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "shared-runs"
+    root.mkdir(exist_ok=True)
+    return SharedRuns(root)

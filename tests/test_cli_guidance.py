@@ -80,10 +80,11 @@ def test_quiet_and_verbose_before_or_after_the_subcommand(tmp_path):
 
 # -- the examples of --help run as written --------------------------------------------------------
 @pytest.mark.slow
-def test_every_help_example_runs_on_the_bundled_files(tmp_path):
+def test_every_help_example_runs_on_the_bundled_files(tmp_path, shared_runs):
     """In a fresh folder holding the repository's profiles/ and sample_data/ (read-only
     links), every example line of every command, in the order cli.EXAMPLES lists them,
-    split as a shell splits it (the lines use no other shell feature)."""
+    split as a shell splits it (the lines use no other shell feature). The demo's line is
+    the README's too: it runs once for both (conftest.SharedRuns)."""
     from rlfd_cli.cli import EXAMPLES
 
     for name in ("profiles", "sample_data"):
@@ -95,7 +96,7 @@ def test_every_help_example_runs_on_the_bundled_files(tmp_path):
             assert line in shown[command], (command, line)
             words = shlex.split(line)
             assert words[0] == "rlfd" and not set(line) & set("|&;<>$`*?"), line
-            done = run_cli(*words[1:], cwd=tmp_path)
+            done = shared_runs(*words[1:], cwd=tmp_path)
             assert done.returncode == 0, (line, done.stderr[-2000:])
     assert {p: p.stat().st_mtime_ns for p in (ROOT / "sample_data").iterdir()} == before
     assert (tmp_path / "reports" / "S.pdf").is_file()

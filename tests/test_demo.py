@@ -1,5 +1,7 @@
 """``rlfd demo``: the whole workflow on the bundled defaults, run once through the command
-line; what it prints is checked against what it stored."""
+line; what it prints is checked against what it stored. The run is the --help and README
+example as written, ``rlfd demo --out rlfd-demo`` (seed 0), shared with those tests
+(conftest.SharedRuns)."""
 
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from pdf_tools import pdf_page_texts
 
 pytestmark = pytest.mark.slow
 
-SEED = 3
+SEED = 3  # of the runs other than the shared one
+EXAMPLE = ("demo", "--out", "rlfd-demo")
 
 
 def bundled(name: str) -> str:
@@ -36,10 +39,15 @@ def line(stdout: str, label: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def demo(tmp_path_factory) -> SimpleNamespace:
-    folder = tmp_path_factory.mktemp("demo") / "out"
-    done = run_cli("demo", "--out", folder, "--seed", SEED, timeout=300)
-    assert done.returncode == 0, done.stderr
+def demo(shared_runs) -> SimpleNamespace:
+    """The shared run: ``folder`` where it wrote (read only here), ``shown`` that folder as
+    the command line named it (relative to ``cwd``, as the demo prints it)."""
+    cwd, record = shared_runs.run_once(list(EXAMPLE))
+    code, stdout, stderr = json.loads(record.read_text("utf-8"))
+    assert code == 0, stderr
+    done = SimpleNamespace(stdout=stdout, stderr=stderr)
+    shown = Path(EXAMPLE[2])
+    folder = cwd / shown
     stored: dict = {}
     with h5py.File(folder / "session.h5", "r") as h5:
         for kind in ("demonstrations", "unassisted"):
@@ -49,8 +57,8 @@ def demo(tmp_path_factory) -> SimpleNamespace:
         stored["k_t"] = h5["model/schedule/k_t"][()]
         stored["k_n"] = h5["model/schedule/k_n"][()]
         stored["checks"] = [dict(g.attrs) for _, g in sorted(h5["checks"].items())]
-    return SimpleNamespace(folder=folder, stdout=done.stdout, stderr=done.stderr,
-                           stored=stored)
+    return SimpleNamespace(folder=folder, shown=shown, cwd=cwd, stdout=done.stdout,
+                           stderr=done.stderr, stored=stored)
 
 
 def test_demo_creates_everything_in_its_folder(demo):
@@ -63,13 +71,13 @@ def test_demo_creates_everything_in_its_folder(demo):
 
 def test_demo_prints_where_everything_went(demo):
     out = demo.stdout
-    assert out.splitlines()[0] == f"rlfd demo (seed {SEED}) in {demo.folder}/"
-    assert line(out, "session") == str(demo.folder / "session.h5")
-    assert line(out, "report") == str(demo.folder / "session.pdf")
-    assert line(out, "metrics") == str(demo.folder / "session.json")
-    assert f"Next: rlfd inspect {demo.folder / 'session.h5'}" in out
+    assert out.splitlines()[0] == f"rlfd demo (seed 0) in {demo.shown}/"
+    assert line(out, "session") == str(demo.shown / "session.h5")
+    assert line(out, "report") == str(demo.shown / "session.pdf")
+    assert line(out, "metrics") == str(demo.shown / "session.json")
+    assert f"Next: rlfd inspect {demo.shown / 'session.h5'}" in out
     for path in ("session", "report", "metrics"):
-        assert Path(line(out, path)).is_file()
+        assert (demo.cwd / line(out, path)).is_file()
     steps = dict(re.findall(r"(record|fit|assist|report) (\d+\.\d) s", line(out, "time")))
     assert set(steps) == {"record", "fit", "assist", "report"}
 
@@ -129,7 +137,7 @@ def test_demo_checks_the_model_as_learnt_without_tuning(demo):
 
 def test_demo_report_matches_the_session(demo):
     doc = json.loads((demo.folder / "session.json").read_text("utf-8"))
-    assert doc["session"]["file"] == str(demo.folder / "session.h5")
+    assert doc["session"]["file"] == str(demo.shown / "session.h5")
     assert [len(doc[k]) for k in ("demonstrations", "unassisted", "assisted", "worst_case")] \
         == [5, 3, 3, 4]
     assert doc["model"]["K"] == demo.stored["K"]
@@ -169,7 +177,7 @@ def test_demo_prints_each_step_to_stderr_and_says_what_to_open_first(demo):
     assert "checking the model's safety" in steps[3][1]
     assert "writing the report" in steps[-1][1]
     assert len(re.findall(r"^      .+ \(\d+\.\d s\)$", demo.stderr, re.MULTILINE)) == 7
-    assert f"Open first: {demo.folder / 'session.pdf'} (page 1 is the verdict" in demo.stdout
+    assert f"Open first: {demo.shown / 'session.pdf'} (page 1 is the verdict" in demo.stdout
     total = float(re.match(r"(\d+\.\d) s in all", line(demo.stdout, "time"))[1])
     parts = [float(x) for x in re.findall(r"(?:record|fit|check|assist|report) (\d+\.\d) s",
                                           line(demo.stdout, "time"))]

@@ -6,8 +6,9 @@ example ````; GitHub still highlights them as sh). They are read from the markdo
 a doc edit is tested as it is written. Each block runs in a fresh folder holding *copies* of
 profiles/, sample_data/ and docs/examples/ (so the tracked files cannot change, and that is
 checked), one command after another, in-process (``conftest.run_cli``) except a
-background ``&`` command, which gets its own process. The blocks use a small shell subset,
-and anything else fails the test rather than being skipped:
+background ``&`` command, which gets its own process. A command line that --help shows
+too (the demo's) runs once for both tests (``conftest.SharedRuns``). The blocks use a small
+shell subset, and anything else fails the test rather than being skipped:
 
 - ``NAME=value`` and ``$NAME``/``${NAME}``; ``for X in a b c; do`` ... ``done``;
 - ``cp SRC DST`` and ``mkdir -p DIR``; ``cmd1 && cmd2``; a trailing ``\\`` continues a line;
@@ -25,6 +26,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -113,8 +115,10 @@ def allowed_codes(comment: str) -> set[int]:
 class Shell:
     """Runs an example block's commands in ``cwd`` (the subset the module docstring lists)."""
 
-    def __init__(self, cwd: Path, block: Block) -> None:
+    def __init__(self, cwd: Path, block: Block,
+                 runner: Callable[..., subprocess.CompletedProcess] | None = None) -> None:
         self.cwd, self.block, self.names = cwd, block, {}
+        self.runner = runner or run_cli
         self.background: list[subprocess.Popen] = []
         self.ran: list[str] = []
 
@@ -172,7 +176,7 @@ class Shell:
         if background:
             self.start(words[1:], where)
             return
-        done = run_cli(*words[1:], cwd=self.cwd)
+        done = self.runner(*words[1:], cwd=self.cwd)
         assert done.returncode in allowed_codes(comment), (
             where, done.returncode, done.stdout[-1500:], done.stderr[-2500:])
 
@@ -223,11 +227,11 @@ def _params():
 
 # -- every example runs ----------------------------------------------------------------------------
 @pytest.mark.parametrize("block", _params())
-def test_the_example_block_runs_as_written(block, tmp_path):
+def test_the_example_block_runs_as_written(block, tmp_path, shared_runs):
     for folder in EXAMPLE_FILES:
         shutil.copytree(ROOT / folder, tmp_path / folder)
     before = tracked_snapshot()
-    shell = Shell(tmp_path, block)
+    shell = Shell(tmp_path, block, shared_runs)
     try:
         shell.run_block()
     finally:
