@@ -378,3 +378,31 @@ def shared_runs(tmp_path_factory) -> SharedRuns:
     root = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / "shared-runs"
     root.mkdir(exist_ok=True)
     return SharedRuns(root)
+
+
+# -- the order the workers get the files in ---------------------------------------------------
+#: Seconds each test file took, summed over its tests' setup, call and teardown (written by
+#: ``RLFD_WRITE_FILE_SECONDS=1 pytest``, which measures the run it is part of). The files are
+#: handed to the xdist workers longest first, so that no long file starts last while the
+#: other worker has nothing left to do (with --dist loadfile a file runs wholly on one worker;
+#: pyproject's addopts turns off xdist's own reordering by test count). A file the table does
+#: not know comes last; a stale table costs only balance, never a test.
+FILE_SECONDS = Path(__file__).with_name("file_seconds.json")
+_seconds_seen: dict[str, float] = {}
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    known = json.loads(FILE_SECONDS.read_text("utf-8")) if FILE_SECONDS.exists() else {}
+    items.sort(key=lambda item: -known.get(item.path.name, 0.0))  # stable: files stay whole
+
+
+def pytest_runtest_logreport(report) -> None:
+    name = report.nodeid.split("::", 1)[0].rsplit("/", 1)[-1]
+    _seconds_seen[name] = _seconds_seen.get(name, 0.0) + report.duration
+
+
+def pytest_sessionfinish(session) -> None:
+    if os.environ.get("RLFD_WRITE_FILE_SECONDS") != "1" or hasattr(session.config, "workerinput"):
+        return  # only the controller (or a run without xdist) has every file's reports
+    table = {k: round(v, 1) for k, v in sorted(_seconds_seen.items(), key=lambda kv: -kv[1])}
+    FILE_SECONDS.write_text(json.dumps(table, indent=0) + "\n", "utf-8")
