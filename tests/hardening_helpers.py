@@ -2,7 +2,8 @@
 
 * running ``python -m rlfd_cli`` as a child process and signalling it at chosen moments
   (a time, the k-th appearance of the writer's ``.<name>.<pid>.tmp`` copy, or the k-th
-  disappearance of that copy, i.e. just after the k-th commit's rename);
+  disappearance of that copy, i.e. just after the k-th commit's rename); :func:`run_here`
+  runs it in this process instead, for what needs no real process (the gate suites);
 * :func:`read_state`: everything a session visibly holds, read through the public reader,
   with ``verify()`` required clean and every trial, run and model required complete;
 * :func:`check_transition`: what a (possibly interrupted) command may have done to a
@@ -29,6 +30,7 @@ from typing import Any
 
 import h5py
 
+from conftest import run_cli
 from rlfd_cli.files.naming import trial_stem
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.spec import (
@@ -90,6 +92,20 @@ def run_ok(*args: str | os.PathLike, cwd: Path) -> subprocess.CompletedProcess:
     return done
 
 
+def run_here(*args: str | os.PathLike, cwd: Path) -> subprocess.CompletedProcess:
+    """``rlfd ARGS`` in this process, as a fresh ``python -m rlfd_cli`` would run it
+    (conftest.run_cli), for the suites that need no real process: no start-up, no imports,
+    the same exit code and output (tests/test_cli_harness.py). No timeout: nothing run this
+    way may block (a FIFO input needs :func:`run`)."""
+    return run_cli(*args, cwd=cwd)
+
+
+def run_here_ok(*args: str | os.PathLike, cwd: Path) -> subprocess.CompletedProcess:
+    done = run_here(*args, cwd=cwd)
+    assert done.returncode == 0, (args, done.returncode, done.stderr)
+    return done
+
+
 def record_args(session: str, trials: int, *, profile: bool = True) -> list[str]:
     out = ["record", session]
     if profile:
@@ -98,9 +114,10 @@ def record_args(session: str, trials: int, *, profile: bool = True) -> list[str]
 
 
 def two_demo_fit(folder: Path) -> Path:
-    """``folder/s.h5``: two recorded demonstrations and ``fit --k 2`` (the gate suites' base)."""
-    run_ok(*record_args("s.h5", 2), cwd=folder)
-    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
+    """``folder/s.h5``: two recorded demonstrations and ``fit --k 2`` (the gate suites' base;
+    run in this process)."""
+    run_here_ok(*record_args("s.h5", 2), cwd=folder)
+    run_here_ok("fit", "s.h5", "--k", "2", cwd=folder)
     return folder / "s.h5"
 
 

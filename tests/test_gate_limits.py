@@ -21,7 +21,7 @@ import h5py
 import numpy as np
 import pytest
 
-from hardening_helpers import record_args, run, run_ok, two_demo_fit
+from hardening_helpers import record_args, run_here, run_here_ok, two_demo_fit
 from rlfd_cli.files.hdf5_data import set_json_attr
 from rlfd_cli.files.sealing import seal
 
@@ -35,9 +35,9 @@ def _reseal(h5: h5py.File) -> None:
 def failed(tmp_path_factory) -> Path:
     """A fitted session whose check failed (collisions above 0 of 8 runs allowed)."""
     folder = tmp_path_factory.mktemp("failed")
-    run_ok(*record_args("s.h5", 2), cwd=folder)
-    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
-    done = run("check", "s.h5", "--runs", "8", cwd=folder)
+    run_here_ok(*record_args("s.h5", 2), cwd=folder)
+    run_here_ok("fit", "s.h5", "--k", "2", cwd=folder)
+    done = run_here("check", "s.h5", "--runs", "8", cwd=folder)
     assert done.returncode == 8, done.stderr
     return folder / "s.h5"
 
@@ -102,12 +102,12 @@ def test_a_check_that_disagrees_with_itself_is_exit_4(tmp_path, failed, edit, fr
     with h5py.File(session, "r+") as h5:
         edit(h5["checks/check_001"])
         _reseal(h5)
-    verify = run("inspect", "s.h5", "--verify", cwd=tmp_path)
+    verify = run_here("inspect", "s.h5", "--verify", cwd=tmp_path)
     assert verify.returncode == 4, verify.stdout + verify.stderr
     text = verify.stdout + verify.stderr
     assert "/checks/check_001" in text and all(f in text for f in fragments), text
     before = session.read_bytes()
-    assist = run("assist", "s.h5", "--trials", "1", cwd=tmp_path)
+    assist = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
     assert assist.returncode == 4, assist.stderr
     assert "/checks/check_001" in assist.stderr and "Traceback" not in assist.stderr
     assert session.read_bytes() == before
@@ -143,13 +143,13 @@ def test_model_limits_that_disagree_with_the_profile_are_exit_4(tmp_path, fitted
     session.write_bytes(fitted.read_bytes())
     with h5py.File(session, "r+") as h5:
         _raise_model_k_max(h5, value)
-    verify = run("inspect", "s.h5", "--verify", cwd=tmp_path)
+    verify = run_here("inspect", "s.h5", "--verify", cwd=tmp_path)
     text = verify.stdout + verify.stderr
     assert verify.returncode == 4, text
     assert "/model/profile k_max" in text and "/profile k_max is 1800" in text, text
     for command in (["assist", "s.h5", "--trials", "1", "--unchecked"],
                     ["practise", "s.h5", "--trials", "1", "--probes", "0", "--unchecked"]):
-        done = run(*command, cwd=tmp_path)
+        done = run_here(*command, cwd=tmp_path)
         assert done.returncode == 4, done.stderr  # --unchecked does not pass over it
         assert "/profile k_max" in done.stderr
 
@@ -162,9 +162,9 @@ def test_fit_with_other_limits_replaces_the_profile(tmp_path, fitted):
     from hardening_helpers import PROFILE
 
     other.write_text(PROFILE.read_text().replace("k_max: 1800.0", "k_max: 1500.0"))
-    done = run("fit", "s.h5", "--k", "2", "--profile", "other.yaml", cwd=tmp_path)
+    done = run_here("fit", "s.h5", "--k", "2", "--profile", "other.yaml", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
-    doc = json.loads(run_ok("inspect", "s.h5", "--verify", "--json", cwd=tmp_path).stdout)
+    doc = json.loads(run_here_ok("inspect", "s.h5", "--verify", "--json", cwd=tmp_path).stdout)
     assert doc["profile"]["k_max"] == 1500.0, doc["profile"]
     assert "/profile replaced" in doc["audit"][-1]["summary"]
 
@@ -193,10 +193,10 @@ def test_both_copies_raised_together_disagree_with_the_audits_record_of_the_fit(
     with h5py.File(session, "r+") as h5:
         _raise_model_k_max(h5, 5000.0)
         _raise_profile_k_max(h5, 5000.0)
-    verify = run("inspect", "s.h5", "--verify", cwd=tmp_path)
+    verify = run_here("inspect", "s.h5", "--verify", cwd=tmp_path)
     text = verify.stdout + verify.stderr
     assert verify.returncode == 4, text
     assert "/model/profile k_max is 5000 N/m but audit entry" in text, text
     assert "recorded 1800 N/m" in text, text
-    done = run("assist", "s.h5", "--trials", "1", "--unchecked", cwd=tmp_path)
+    done = run_here("assist", "s.h5", "--trials", "1", "--unchecked", cwd=tmp_path)
     assert done.returncode == 4 and "audit entry" in done.stderr, done.stderr

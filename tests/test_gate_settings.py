@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from hardening_helpers import record_args, run, run_ok
+from hardening_helpers import record_args, run_here, run_here_ok
 from rlfd_cli.files.session import read_session
 
 pytestmark = pytest.mark.slow
@@ -30,9 +30,9 @@ def checked(tmp_path_factory) -> Path:
     that tested a rise limit of 500 N/m/s, max speed 0.4 m/s, force trip 20 N, no tank,
     and (8 runs) the four diagonals."""
     folder = tmp_path_factory.mktemp("checked")
-    run_ok(*record_args("s.h5", 2), cwd=folder)
-    run_ok("fit", "s.h5", "--k", "2", cwd=folder)
-    run_ok("check", "s.h5", "--runs", "8", "--max-collision-probability", "1",
+    run_here_ok(*record_args("s.h5", 2), cwd=folder)
+    run_here_ok("fit", "s.h5", "--k", "2", cwd=folder)
+    run_here_ok("check", "s.h5", "--runs", "8", "--max-collision-probability", "1",
            "--stiffness-rise-limit", "500", "--max-speed", "0.4", "--force-trip", "20",
            cwd=folder)
     return folder / "s.h5"
@@ -65,7 +65,7 @@ LOOSER = [
 def test_assist_looser_than_checked_is_refused(tmp_path, checked, extra, setting):
     session = _copy(checked, tmp_path)
     before = session.read_bytes()
-    done = run("assist", "s.h5", "--trials", "1", *extra, cwd=tmp_path)
+    done = run_here("assist", "s.h5", "--trials", "1", *extra, cwd=tmp_path)
     assert done.returncode == 8, done.stderr
     lines = [ln for ln in done.stderr.splitlines() if ln.startswith("error:")]
     assert len(lines) == 1 and setting in lines[0] and "check_001" in lines[0], done.stderr
@@ -75,10 +75,10 @@ def test_assist_looser_than_checked_is_refused(tmp_path, checked, extra, setting
 
 def test_worst_case_needs_a_check_that_ran_the_diagonals(tmp_path, checked):
     session = _copy(checked, tmp_path)
-    run("check", "s.h5", "--runs", "2", "--max-collision-probability", "1",
+    run_here("check", "s.h5", "--runs", "2", "--max-collision-probability", "1",
         "--stiffness-rise-limit", "500", "--max-speed", "0.4", "--force-trip", "20",
         cwd=tmp_path)
-    done = run("assist", "s.h5", "--worst-case", cwd=tmp_path)
+    done = run_here("assist", "s.h5", "--worst-case", cwd=tmp_path)
     assert done.returncode == 8 and "--worst-case" in done.stderr, done.stderr
     assert "check_002" in done.stderr
     assert _runs(session) == []
@@ -86,10 +86,10 @@ def test_worst_case_needs_a_check_that_ran_the_diagonals(tmp_path, checked):
 
 def test_at_least_as_strict_runs_the_checks_settings(tmp_path, checked):
     session = _copy(checked, tmp_path)
-    done = run("assist", "s.h5", "--trials", "1", "--max-speed", "0.3", "--force-trip", "15",
+    done = run_here("assist", "s.h5", "--trials", "1", "--max-speed", "0.3", "--force-trip", "15",
                "--stiffness-rise-limit", "400", cwd=tmp_path)
     assert done.returncode in (0, 7, 9), done.stderr
-    done = run("assist", "s.h5", "--worst-case", cwd=tmp_path)  # the check had runs 0-3
+    done = run_here("assist", "s.h5", "--worst-case", cwd=tmp_path)  # the check had runs 0-3
     assert done.returncode in (0, 7, 9), done.stderr
     first, *rest = _runs(session)
     limits = first["limits"]
@@ -103,14 +103,14 @@ def test_at_least_as_strict_runs_the_checks_settings(tmp_path, checked):
 
 
 def test_no_check_is_refused_and_unchecked_is_recorded(tmp_path):
-    run_ok(*record_args("s.h5", 2), cwd=tmp_path)
-    run_ok("fit", "s.h5", "--k", "2", cwd=tmp_path)
+    run_here_ok(*record_args("s.h5", 2), cwd=tmp_path)
+    run_here_ok("fit", "s.h5", "--k", "2", cwd=tmp_path)
     for command in (["assist", "s.h5", "--trials", "1"], ["practise", "s.h5", "--trials", "1",
                                                          "--probes", "0"]):
-        done = run(*command, cwd=tmp_path)
+        done = run_here(*command, cwd=tmp_path)
         assert done.returncode == 8, done.stderr
         assert "has no check" in done.stderr and "rlfd check" in done.stderr
-    done = run("assist", "s.h5", "--trials", "1", "--unchecked", cwd=tmp_path)
+    done = run_here("assist", "s.h5", "--trials", "1", "--unchecked", cwd=tmp_path)
     assert done.returncode in (0, 7, 9), done.stderr
     assert "running unchecked" in done.stderr
     (attrs,) = _runs(tmp_path / "s.h5")
@@ -118,13 +118,13 @@ def test_no_check_is_refused_and_unchecked_is_recorded(tmp_path):
     stopped = attrs["stop_reason"] != "none"
     assert done.returncode == (7 if stopped else 9 if attrs["collisions"] else 0), done.stderr
     assert attrs["gate"] == "unchecked" and "has no check" in attrs["gate_reason"]
-    doc = json.loads(run_ok("inspect", "s.h5", "--json", cwd=tmp_path).stdout)
+    doc = json.loads(run_here_ok("inspect", "s.h5", "--json", cwd=tmp_path).stdout)
     assert "unchecked" in json.dumps(doc["audit"][-1])
 
 
 def test_practise_runs_the_checks_settings(tmp_path, checked):
     session = _copy(checked, tmp_path)
-    done = run("practise", "s.h5", "--trials", "1", "--probes", "0", cwd=tmp_path)
+    done = run_here("practise", "s.h5", "--trials", "1", "--probes", "0", cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     (attrs,) = _runs(session)
     limits = attrs["limits"]
@@ -134,13 +134,13 @@ def test_practise_runs_the_checks_settings(tmp_path, checked):
 
 
 def test_failed_check_names_the_next_step(tmp_path):
-    run_ok(*record_args("s.h5", 2), cwd=tmp_path)
-    run_ok("fit", "s.h5", "--k", "2", cwd=tmp_path)
-    done = run("check", "s.h5", "--runs", "8", cwd=tmp_path)
+    run_here_ok(*record_args("s.h5", 2), cwd=tmp_path)
+    run_here_ok("fit", "s.h5", "--k", "2", cwd=tmp_path)
+    done = run_here("check", "s.h5", "--runs", "8", cwd=tmp_path)
     if done.returncode == 0:
         pytest.skip("this model passed; the failing branch is not reached")
     assert done.returncode == 8
     assert "next: try rlfd check s.h5 --tune" in done.stderr, done.stderr
-    refused = run("assist", "s.h5", "--trials", "1", cwd=tmp_path)
+    refused = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
     assert refused.returncode == 8 and "check_001, failed" in refused.stderr
     assert "--tune" in refused.stderr
