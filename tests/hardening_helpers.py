@@ -511,7 +511,7 @@ def check_transition(before: State | None, after: State | None, command: str, *,
 def inspect_json(session: Path, cwd: Path, *, verify: bool = False) -> dict[str, Any]:
     """``rlfd inspect SESSION --json [--verify]``: must succeed with one JSON document."""
     args = ["inspect", session.name, "--json"] + (["--verify"] if verify else [])
-    done = run(*args, cwd=cwd)
+    done = run_here(*args, cwd=cwd)
     assert done.returncode == 0, (done.returncode, done.stderr)
     assert not has_traceback(done.stderr), done.stderr
     return json.loads(done.stdout)

@@ -31,6 +31,7 @@ from hardening_helpers import (
     read_state,
     record_args,
     run,
+    run_here_ok,
     run_ok,
     start,
     wait_until,
@@ -47,7 +48,7 @@ LONG = 20  # trials of the long first writer
 @pytest.fixture(scope="module")
 def base(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("concurrency-base")
-    run_ok(*record_args(SESSION, 2), cwd=folder)
+    run_here_ok(*record_args(SESSION, 2), cwd=folder)
     return folder / SESSION
 
 

@@ -41,8 +41,8 @@ from hardening_helpers import (
     per_command,
     read_state,
     record_args,
-    run,
-    run_ok,
+    run_here,
+    run_here_ok,
     signame,
     stale_copies,
     temp_copy,
@@ -83,7 +83,7 @@ def references(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Reference]
     """Base sessions and one measured, uninterrupted run of each command on them."""
     root = tmp_path_factory.mktemp("bases")
     (root / "base3").mkdir()
-    run_ok(*record_args(SESSION, 3), cwd=root / "base3")
+    run_here_ok(*record_args(SESSION, 3), cwd=root / "base3")
     base3 = root / "base3" / SESSION
 
     def measured(name: str, base: Path, args: list[str]) -> tuple[Watch, State, Path]:
@@ -172,7 +172,7 @@ def _start(folder: Path, base: Path | None) -> tuple[Path, State | None]:
 
 def _check_recovery(ref: Reference, session: Path, before: State | None) -> None:
     """The next command succeeds, removes stale copies, and commits exactly once."""
-    done = run(*ref.recovery, cwd=session.parent)
+    done = run_here(*ref.recovery, cwd=session.parent)
     assert _finished(done.returncode, ref.recovery), (ref.recovery, done.stderr)
     assert not has_traceback(done.stderr)
     assert stale_copies(session) == [], "the next writer left stale temp copies"
@@ -224,7 +224,7 @@ def test_sigkill_at_random_moments_loses_nothing(command: str, references: dict[
         if pid_tmps:  # a stale copy: readers must still see the committed session only
             stats["stale_tmp"] += 1
             if after is None:
-                done = run("inspect", SESSION, cwd=session.parent)
+                done = run_here("inspect", SESSION, cwd=session.parent)
                 assert done.returncode == 2 and "not found" in done.stderr, where
             else:
                 doc = inspect_json(session, session.parent, verify=True)
@@ -469,10 +469,10 @@ def test_sigkill_during_first_commit_leaves_no_session_but_a_stale_copy(
     else:
         pytest.fail("could not kill the writer inside its first commit in 8 attempts")
     assert stale_copies(session) == [temp_copy(session, seen.pid)], folder_files(folder)
-    done = run("inspect", SESSION, "--json", cwd=folder)
+    done = run_here("inspect", SESSION, "--json", cwd=folder)
     assert done.returncode == 2 and "session file not found" in done.stderr
     assert not has_traceback(done.stderr)
-    run_ok(*record_args(SESSION, 1), cwd=folder)
+    run_here_ok(*record_args(SESSION, 1), cwd=folder)
     assert stale_copies(session) == []
     state = read_state(session)
     assert [t.index for t in state.trials["demonstrations"]] == [0]
