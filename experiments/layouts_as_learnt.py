@@ -7,10 +7,13 @@ CLI, in a temporary session: ``rlfd record S.h5 --profile profiles/paper.yaml --
 ``rlfd check S.h5 --runs R --reference REF`` with every other setting at its default (no
 ``--tune``). Prints per layout: K, collisions / runs with the Wilson 95% interval, the goal
 rate, the smallest clearance at the 0th percentile (p0, mm), the gap where runs collided, and
-each gap's capacity margin: half its opening less the handle's reach (radius + half the wall)
-less f_max / k_max, the static deviation of a full push at the stiffest setting the profile
-allows (mm; below 0 no stiffness within k_max keeps a full normal push on the centre line
-off that wall, whatever the model).
+each gap's capacity margin (rlfd_cli.control.tuning.capacity_margins): half its opening less
+the handle's reach (radius + half the wall) less f_max / k_max, the deviation of a full push
+at the stiffest setting the profile allows (mm; below 0 no stiffness within k_max keeps a
+full normal push on the centre line off that wall, whatever the model), and the same less
+the learnt mean path's offset from the opening's centre where it crosses the wall ("at the
+learnt crossing", with the offset: below 0 no stiffness keeps a full push off the wall from
+where the learnt path passes).
 Usage (from the repository root):
 
     python experiments/layouts_as_learnt.py [--layouts sample_data/layouts] [--trials 5]
@@ -28,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rlfd_cli.control.tuning import capacity_margins, crossing_offsets
 from rlfd_cli.files.profile import load_profile
 from rlfd_cli.files.task import load_task
 from rlfd_cli.model.pipeline import FitOptions
@@ -37,11 +41,6 @@ from rlfd_cli.workflow.recording import record_simulated
 
 ROOT = Path(__file__).resolve().parents[1]
 ARGV = ["experiments/layouts_as_learnt.py"]
-
-
-def capacity_margin(task, f_max: float, k_max: float) -> dict[str, float]:
-    """Per gap: width / 2 - reach - f_max / k_max (m); see the module docstring."""
-    return {g.name: g.width / 2 - task.reach - f_max / k_max for g in task.gaps}
 
 
 def one_layout(path: Path, folder: Path, trials: int, seed: int, runs: int,
@@ -57,9 +56,16 @@ def one_layout(path: Path, folder: Path, trials: int, seed: int, runs: int,
                            "demos_ok": sum(d.success for d in demos), "demos": len(demos),
                            "checks": {},
                            "capacity_margin_mm": {
-                               g: 1e3 * v for g, v in capacity_margin(
+                               g: 1e3 * v for g, v in capacity_margins(
                                    task.task, profile.profile.f_max,
-                                   profile.profile.k_max).items()}}
+                                   profile.profile.k_max).items()},
+                           "path_margin_mm": {
+                               g: 1e3 * v for g, v in capacity_margins(
+                                   task.task, profile.profile.f_max, profile.profile.k_max,
+                                   fitted.result.schedule).items()},
+                           "crossing_offset_mm": {
+                               g: 1e3 * v for g, v in crossing_offsets(
+                                   fitted.result.schedule, task.task).items()}}
     for reference in references:
         doc = check_session(session, CheckOptions(runs=runs, reference=reference), ARGV).doc
         row["checks"][reference] = {
@@ -106,8 +112,11 @@ def main() -> None:
                          f"{100 * c['ci95'][1]:.2f}%] {100 * c['goal_rate']:5.1f}% {p0} "
                          f"{c['per_gap']}")
         margin = " ".join(f"{g} {v:+.2f}" for g, v in r["capacity_margin_mm"].items())
+        path = " ".join(f"{g} {v:+.2f} (off {r['crossing_offset_mm'][g]:.2f})"
+                        for g, v in r["path_margin_mm"].items())
         print(f"{r['layout']:<14} {r['K']:>2} {r['demos_ok']}/{r['demos']}   | "
-              + " | ".join(cells) + f" | capacity margin mm: {margin}")
+              + " | ".join(cells) + f" | capacity margin mm: {margin} | at the learnt "
+              f"crossing: {path}")
     for ref in references:
         bad = [r["layout"] for r in rows if r["checks"][ref]["collisions"] > 3
                or r["checks"][ref]["goal_rate"] < 0.9]

@@ -3,13 +3,17 @@ not the fit's): the margin against a hand computation, fit's warning and check's
 
 from __future__ import annotations
 
+import math
+import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from conftest import run_cli
 from rlfd_cli.control.tuning import capacity_margins, capacity_problems
+from rlfd_cli.files.session import read_session
 from rlfd_cli.files.task import load_task
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -46,7 +50,21 @@ def test_fit_warns_and_a_failed_check_names_the_prescription(tmp_path):
     fitted = run_cli("fit", "s.h5", "-q", cwd=tmp_path)
     assert fitted.returncode == 0, fitted.stderr
     assert "warning: gap D: a full 10 N push deflects the handle 5.56 mm" in fitted.stderr
-    assert "2.56 mm more than its clear half-opening" in fitted.stderr
+    # the room is counted from where the learnt mean path crosses D's wall line: the
+    # offset found here by the nearest tick to the line (independent of the interpolation)
+    with read_session(tmp_path / "s.h5") as reader:
+        mu = reader.fitted_model().schedule.mu
+    gap = load_task(narrow).task.gaps[1]
+    u = np.array([math.cos(math.radians(gap.wall_angle_deg)),
+                  math.sin(math.radians(gap.wall_angle_deg))])
+    rel = mu - np.asarray(gap.centre)
+    along, across = rel @ u, rel @ np.array([-u[1], u[0]])
+    offset = abs(along[int(np.argmin(np.abs(across)))])
+    found = re.search(r"crosses ([0-9.]+) mm off the opening's centre.*?, ([0-9.]+) mm more "
+                      "than its clear half-opening", fitted.stderr)
+    assert found, fitted.stderr
+    assert float(found[1]) == pytest.approx(1e3 * offset, abs=0.02)
+    assert float(found[2]) == pytest.approx(2.56 + 1e3 * offset, abs=0.02)
     assert "gap C" not in fitted.stderr
     checked = run_cli("check", "s.h5", "--runs", "40", "--seed", "1", cwd=tmp_path)
     assert checked.returncode == 8, checked.stderr

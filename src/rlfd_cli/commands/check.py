@@ -133,7 +133,8 @@ def check(
         from rlfd_cli.control.tuning import capacity_problems
 
         setup = outcome.setup
-        beyond = capacity_problems(setup.task, setup.schedule.f_max, setup.schedule.k_max)
+        beyond = capacity_problems(setup.task, setup.schedule.f_max, setup.schedule.k_max,
+                                   setup.schedule)
         step = (beyond[0] if beyond
                 else "record more demonstrations (rlfd record), fit again and check again"
                 if tune

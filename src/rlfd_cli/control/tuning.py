@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from rlfd_cli.geometry import wall_distance
+from rlfd_cli.geometry import to_gap_frame, wall_distance
 from rlfd_cli.model.schedule import Schedule
 
 
@@ -75,23 +75,68 @@ def path_clearance(schedule: Schedule, task: Any) -> NDArray[np.float64]:
     return distance - task.reach
 
 
-def capacity_margins(task: Any, f_max: float, k_max: float) -> dict[str, float]:
-    """Per gap name: half its opening, less the reach (handle radius + half the wall), less
-    the static deflection f_max / k_max of the stiffest spring allowed (m). Below zero no
-    schedule within k_max holds a full f_max push off that wall, even from the centre of the
-    opening: neither the learnt stiffness nor any tuning (whose floor is capped at k_max too)
-    can pass a check whose pushes reach f_max there."""
-    return {gap.name: gap.width / 2 - task.reach - f_max / k_max for gap in task.gaps}
+def crossing_offsets(schedule: Schedule, task: Any) -> dict[str, float]:
+    """Per gap name: how far (m, >= 0) along the wall from the opening's centre the mean path
+    mu(t) crosses the gap's wall line, at its first crossing (linear interpolation between
+    ticks); 0 where it never crosses (the check's passages and goal judge such a path)."""
+    out = {}
+    for gap in task.gaps:
+        frame = to_gap_frame(schedule.mu, gap)
+        s, n = frame[:, 0], frame[:, 1]
+        change = np.flatnonzero(np.signbit(n[1:]) != np.signbit(n[:-1]))
+        along = 0.0
+        if change.size:
+            i = int(change[0])
+            frac = n[i] / (n[i] - n[i + 1]) if n[i] != n[i + 1] else 0.0
+            along = s[i] + frac * (s[i + 1] - s[i])
+        out[gap.name] = float(abs(along))
+    return out
 
 
-def capacity_problems(task: Any, f_max: float, k_max: float) -> list[str]:
+def capacity_margins(task: Any, f_max: float, k_max: float,
+                     schedule: Schedule | None = None) -> dict[str, float]:
+    """Per gap name (m): half its opening, less the reach (handle radius + half the wall),
+    less the deflection f_max / k_max of the stiffest spring allowed, and with ``schedule``
+    less the learnt mean path's offset from the opening's centre where it crosses the wall
+    (:func:`crossing_offsets`): the room left on the nearer side of the opening.
+
+    Below zero no schedule within k_max holds a full f_max push off that wall (without a
+    schedule: even from the centre of the opening; with one: from where the learnt path
+    passes). Neither the learnt stiffness nor any tuning (whose floor is capped at k_max too)
+    can pass a check whose pushes reach f_max there.
+
+    No dynamic term: the rendered impedance is first order (eqs 4-5 with c = tau k, eq. 11),
+    so at constant k the deviation is xi(t) = int_0^inf exp(-u / tau) / tau F(t - u) du / k,
+    a positive kernel of unit integral: |xi| <= max |F| / k for every push waveform, and a
+    step reaches F / k without overshoot. (A mass-spring-damper would overshoot below
+    damping ratio 1, but the position loop hides the robot's mass; the peak is measured on
+    the simulated robot in tests/test_capacity_dynamics.py.)"""
+    offsets = crossing_offsets(schedule, task) if schedule is not None else {}
+    return {gap.name: gap.width / 2 - task.reach - f_max / k_max - offsets.get(gap.name, 0.0)
+            for gap in task.gaps}
+
+
+def capacity_problems(task: Any, f_max: float, k_max: float,
+                      schedule: Schedule | None = None) -> list[str]:
     """One sentence per gap whose :func:`capacity_margins` is below zero (empty: none)."""
-    return [f"gap {name}: a full {f_max:g} N push deflects the handle {1e3 * f_max / k_max:.2f}"
-            f" mm even at k_max = {k_max:g} N/m, {-1e3 * margin:.2f} mm more than its clear "
-            "half-opening, so no stiffness schedule can keep it off that wall; only a higher "
-            "k_max or a lower f_max (the patient's profile), a smaller handle or a wider gap "
-            "can" for name, margin in capacity_margins(task, f_max, k_max).items()
-            if margin < 0]
+    offsets = crossing_offsets(schedule, task) if schedule is not None else {}
+    out = []
+    for name, margin in capacity_margins(task, f_max, k_max, schedule).items():
+        if margin >= 0:
+            continue
+        offset = offsets.get(name, 0.0)
+        where = (f", and the learnt mean path crosses {1e3 * offset:.2f} mm off the opening's "
+                 "centre (where the demonstrations passed on average)" if offset > 0 else "")
+        cure = ("demonstrations through the middle of the opening, a higher k_max or a lower "
+                "f_max (the patient's profile), a smaller handle or a wider gap"
+                if offset > 0 and margin + offset >= 0 else
+                "a higher k_max or a lower f_max (the patient's profile), a smaller handle or "
+                "a wider gap")
+        out.append(f"gap {name}: a full {f_max:g} N push deflects the handle "
+                   f"{1e3 * f_max / k_max:.2f} mm even at k_max = {k_max:g} N/m{where}, "
+                   f"{-1e3 * margin:.2f} mm more than its clear half-opening, so no stiffness "
+                   f"schedule can keep it off that wall; only {cure} can")
+    return out
 
 
 def apply_floor(schedule: Schedule, task: Any, floor_factor: float) -> Schedule:

@@ -139,9 +139,6 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                 f"patient_id: profile is for {profile.profile.patient_id!r} but the session "
                 f"belongs to {stored.patient_id!r}", path=profile.source)
         chosen = profile.profile if profile else stored
-        if home is not None:  # a limit of the prescription, not of the fit: said before a check
-            notes += [f"{problem} (expect rlfd check to fail there)"
-                      for problem in capacity_problems(home, chosen.f_max, chosen.k_max)]
         text = profile.text if profile else stored_text
         source = profile.source if profile else f"session:{stored_attrs.get('source', '')}"
         tp = None
@@ -159,6 +156,10 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                              "differ by 3x or more); leave the odd one out with --exclude, "
                              "or fit with --time-alignment normalised; nothing was fitted",
                              path=session) from None
+        if home is not None:  # a limit of the prescription and of where the learnt path
+            # passes (not of the stiffness learnt): said before a check
+            notes += [f"{problem} (expect rlfd check to fail there)" for problem in
+                      capacity_problems(home, chosen.f_max, chosen.k_max, result.schedule)]
         names = [tr.name for tr in trials]
         sel = result.selection
         notes += sel.warnings
