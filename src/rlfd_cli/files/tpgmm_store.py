@@ -27,6 +27,8 @@ from rlfd_cli.files.task import task_from_text
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.model.tpgmm import (
+    LEGACY_POOLING_TEXT,
+    LEVER_RAD,
     POOLING_TEXT,
     FrameEnds,
     TaskParameterisedGMM,
@@ -126,8 +128,10 @@ def read_tpgmm(g: h5py.Group, path: str, text: str | None, where: str, gmm: Gaus
                              f"{attrs['frames_version']}; this rlfd builds version "
                              f"{FRAMES_VERSION}: upgrade rlfd", path=path)
     ends = _frame_ends(attrs["frame_ends"], name, path)
+    # a model stored before the relevance-pooled mean is reproduced as it was fitted
+    lever = 0.0 if attrs.get("fusion") == LEGACY_POOLING_TEXT else LEVER_RAD
     stored = StoredTPGMM(TaskParameterisedGMM(weights, means, covs, tuple(attrs["frame_names"]),
-                                              float(attrs["t_end"]), ends),
+                                              float(attrs["t_end"]), ends, lever),
                          str(attrs["ends"]), float(attrs["blend_s"]), attrs)
     if text is None:
         raise IntegrityError(f"{name} needs the session's /task, which is missing", path=path)

@@ -13,6 +13,14 @@ eqs (3)-(5) for the map and the product.
   (a weighted geometric mean of the frame densities, renormalised):
   Lambda = sum_j w_j Lambda_j, mu = Lambda^-1 sum_j w_j Lambda_j mu_j. Identical frame
   Gaussians give that Gaussian back, and w_j = 1 for one frame is the plain product.
+* Relevance-pooled mean (:func:`relevance_pooled`): where the frames disagree (a layout
+  unlike the demonstrated ones), the mean is pooled with each frame's position covariance
+  widened by (lever * r_j)^2 I, r_j the distance (m) of the frame's mean from its origin: a
+  frame predicts a point far from its origin only as well as its pose relative to the rest
+  of the task is known, and an angle error lever (rad) of that pose moves the point by
+  lever * r_j (to first order). So a frame speaks near its own origin (a gap's frame at the
+  gap) and defers far from it. The covariance stays the plain pooled one: the spread (and
+  so the stiffness) is what the demonstrations showed, not the layout's novelty.
 """
 
 from __future__ import annotations
@@ -56,3 +64,30 @@ def pooled_product(means: NDArray[np.float64], covs: NDArray[np.float64],
     cov_unit = 0.5 * (cov_unit + np.swapaxes(cov_unit, -1, -2))
     mean = np.einsum("...ij,...j->...i", cov_unit, eta) * scale
     return mean, cov_unit * outer
+
+
+#: A component covers its mean +- this many standard deviations (along its longest axis): r is
+#: measured from the frame's origin to the nearest point of that extent.
+REACH_SIGMAS = 2.0
+
+
+def relevance_pooled(means: NDArray[np.float64], covs: NDArray[np.float64],
+                     origins: NDArray[np.float64], lever: float
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`pooled_product` of (..., P, 1 + 2) Gaussians (time, then a position in m) whose
+    mean is pooled with each frame's position block widened by (lever r_p)^2 I, r_p = |mean
+    position - origins[p]| (m), origins (P, 2) m, lever rad (module docstring); the covariance
+    is the plain pooled one. Frames that agree give their common mean for any lever (so one
+    layout reproduces the plain model exactly); lever 0 is :func:`pooled_product`."""
+    mean, cov = pooled_product(means, covs)
+    if lever == 0.0:
+        return mean, cov
+    means = np.asarray(means, dtype=float)
+    wide = np.array(covs, dtype=float)
+    r = np.linalg.norm(means[..., 1:] - np.asarray(origins, dtype=float), axis=-1)  # (..., P)
+    reach = REACH_SIGMAS * np.sqrt(np.linalg.eigvalsh(wide[..., 1:, 1:])[..., -1])
+    r = np.maximum(r - reach, 0.0)
+    extra = (lever * r) ** 2
+    wide[..., 1, 1] += extra
+    wide[..., 2, 2] += extra
+    return pooled_product(means, wide)[0], cov

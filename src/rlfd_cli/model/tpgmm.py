@@ -65,7 +65,7 @@ from numpy.typing import NDArray
 from rlfd_cli.model import em
 from rlfd_cli.model import gmm as gm
 from rlfd_cli.model.conditioning import conditional_logpdf
-from rlfd_cli.model.gaussian_product import linear_map, pooled_product
+from rlfd_cli.model.gaussian_product import linear_map, relevance_pooled
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.pipeline import (
     BLEND_S,
@@ -80,7 +80,18 @@ from rlfd_cli.task.model import Task
 
 #: How the frames' Gaussians are fused (stored with the model and shown to users).
 POOLING_TEXT = ("log-linear pooling, weights 1/P: Lambda = mean_p Lambda_p, "
-                "mu = Lambda^-1 mean_p Lambda_p mu_p; tempered E-step with the same weights")
+                "mu = Lambda^-1 mean_p Lambda_p mu_p, the mean with each frame's position "
+                "covariance widened by (0.2 rad x distance from its origin)^2; tempered E-step "
+                "with the same weights")
+#: The fusion of models stored before the relevance-pooled mean (read back with lever 0).
+LEGACY_POOLING_TEXT = ("log-linear pooling, weights 1/P: Lambda = mean_p Lambda_p, "
+                       "mu = Lambda^-1 mean_p Lambda_p mu_p; tempered E-step with the same "
+                       "weights")
+#: rad: the angle error of a frame's pose relative to the rest of the task that the mean's
+#: pooling allows for (:func:`rlfd_cli.model.gaussian_product.relevance_pooled`): about the
+#: wall turn of the sample layouts (``rlfd layouts --rotate 10``, 0.17 rad). The held-out
+#: offsets are flat from 0.2 to 1 rad (docs/method.md).
+LEVER_RAD = 0.2
 
 
 @dataclass(frozen=True)
@@ -108,6 +119,7 @@ class TaskParameterisedGMM:
     frame_names: tuple[str, ...]
     t_end: float = float("nan")
     ends: FrameEnds | None = None
+    lever_rad: float = LEVER_RAD  # the mean's pooling (POOLING_TEXT); 0: legacy models
 
     @property
     def n_components(self) -> int:
@@ -143,7 +155,7 @@ def world_mixture(model: TaskParameterisedGMM, frames: TaskFrames) -> GaussianMi
     another kind of layout (other gaps)."""
     check_compatible(model.frame_names, frames, "the layout")
     mu, sigma = world_gaussians(model.means, model.covariances, frames)
-    mean, cov = pooled_product(mu, sigma)
+    mean, cov = relevance_pooled(mu, sigma, frames.b, model.lever_rad)
     return GaussianMixture(np.array(model.weights, dtype=float), mean, cov)
 
 
@@ -233,7 +245,7 @@ def _world_std(weights: NDArray, means: NDArray, covs: NDArray, frames: TaskFram
                centre: NDArray, scale: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """The world mixture of a layout in world-standardised units: weights (K,), means
     (K, 3), covariances (K, 3, 3)."""
-    mean, cov = pooled_product(*world_gaussians(means, covs, frames))
+    mean, cov = relevance_pooled(*world_gaussians(means, covs, frames), frames.b, LEVER_RAD)
     return weights, (mean - centre) / scale, cov / np.outer(scale, scale)[None]
 
 
