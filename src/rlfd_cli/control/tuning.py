@@ -126,7 +126,7 @@ def capacity_problems(task: Any, f_max: float, k_max: float,
             continue
         offset = offsets.get(name, 0.0)
         where = (f", and the learnt mean path crosses {1e3 * offset:.2f} mm off the opening's "
-                 "centre (where the demonstrations passed on average)" if offset > 0 else "")
+                 "centre" if offset > 0 else "")
         cure = ("demonstrations through the middle of the opening, a higher k_max or a lower "
                 "f_max (the patient's profile), a smaller handle or a wider gap"
                 if offset > 0 and margin + offset >= 0 else
