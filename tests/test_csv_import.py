@@ -153,7 +153,7 @@ def test_another_task_than_the_sessions_is_refused(folder):
 
 
 @pytest.mark.parametrize("args,fragments", [
-    (["--from-csv", "good.csv", "--units", "inch"], ["--units: 'inch' is not one of m, cm, mm"]),
+    (["--from-csv", "good.csv", "--units", "inch"], ["'--units': 'inch' is not one of m, cm, mm"]),
     (["--from-csv", "good.csv", "--columns", "time"], ["--columns: 'time' is not NAME=COLUMN"]),
     (["--from-csv", "good.csv", "--columns", "t=x9"], ["--columns: 't=x9'"]),
     (["--from-csv", "good.csv", "--columns", "stamp=t"],

@@ -90,8 +90,8 @@ def test_trials_and_exclude_choose_the_demonstrations(session):
     (["--exclude", "nope"], "--exclude: no demonstration nope"),
     (["--trials", ","], "--trials: ',' names no demonstration"),
     (["--exclude", "demo_001,demo_002,demo_003"], "1 demonstration(s) selected"),
-    (["--k-rule", "aic"], "--k-rule: 'aic' is not cv or bic"),
-    (["--ends", "flat"], "--ends: 'flat' is not blend, pad or none"),
+    (["--k-rule", "aic"], "'--k-rule': 'aic' is not one of cv, bic"),
+    (["--ends", "flat"], "'--ends': 'flat' is not one of blend, pad, none"),
 ])
 def test_bad_fit_options_exit_2_with_one_line(session, args, fragment):
     done = run_cli("fit", session, *args)

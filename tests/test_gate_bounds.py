@@ -118,3 +118,72 @@ def test_seed_range_is_the_one_every_seed_goes_into():
         assert bounds.problem(command, "--seed", 2**32 - 1) is None
         assert bounds.problem(command, "--seed", 2**32) is not None
         assert bounds.problem(command, "--seed", -1) is not None
+
+
+def _choice_options() -> list[tuple[str, str, object]]:
+    """(command, flag, param) of every option whose metavar lists names (NAME|NAME...)."""
+    found = []
+    root = build_command()
+    for name, command in root.commands.items():
+        for param in command.params:
+            if "|" in (param.metavar or ""):
+                found.append((name, param.opts[0], param))
+    return found
+
+
+CHOICE_OPTIONS = _choice_options()
+
+
+def test_every_named_choice_comes_from_one_enum_in_the_table():
+    """A metavar such as cv|bic is written from the Enum of :data:`bounds.CHOICES`, whose
+    callback refuses other names; no command keeps its own list."""
+    assert {(c, f) for c, f, _ in CHOICE_OPTIONS} >= {
+        ("fit", "--k-rule"), ("fit", "--time-alignment"), ("fit", "--ends"),
+        ("assist", "--reference"), ("check", "--reference"), ("practise", "--reference"),
+        ("record", "--units")}
+    for command, flag, param in CHOICE_OPTIONS:
+        names = bounds.choices_of(command, flag)
+        assert getattr(param.callback, "choices", None) is names, (command, flag)
+        assert param.metavar == "|".join(member.value for member in names), (command, flag)
+
+
+@pytest.mark.parametrize("command, flag, param", CHOICE_OPTIONS,
+                         ids=[f"{c} {f}" for c, f, _ in CHOICE_OPTIONS])
+def test_cli_refuses_an_unknown_name_with_the_librarys_words(tmp_path, capsys, command, flag,
+                                                              param):
+    names = bounds.choices_of(command, flag)
+    first = next(iter(names)).value
+    for bad in ("nope", first.upper(), f"{first} ", ""):
+        code = run([command, str(tmp_path / "missing.h5"), flag, bad])
+        err = capsys.readouterr().err
+        assert code == 2, (bad, err)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1 and bounds.choice_problem(command, flag, bad) in lines[0], err
+        assert not (tmp_path / "missing.h5").exists()
+
+
+def test_library_refuses_an_unknown_name_with_the_same_words():
+    from rlfd_cli.files.csv_trials import read_trial_csv
+    from rlfd_cli.model.pipeline import FitOptions
+    from rlfd_cli.workflow.assisting import AssistOptions
+    from rlfd_cli.workflow.checking import CheckOptions
+
+    cases = [("fit", "--k-rule", lambda v: FitOptions(k_rule=v)),
+             ("fit", "--time-alignment", lambda v: FitOptions(time_alignment=v)),
+             ("fit", "--ends", lambda v: FitOptions(ends=v)),
+             ("assist", "--reference", lambda v: AssistOptions(reference=v)),
+             ("check", "--reference", lambda v: CheckOptions(reference=v)),
+             ("record", "--units", lambda v: read_trial_csv("absent.csv", units=v))]
+    for command, flag, make in cases:
+        for bad in ("nope", None, 3):
+            with pytest.raises(InputError) as info:
+                make(bad)
+            assert str(info.value) == \
+                f"invalid value for {flag}: {bounds.choice_problem(command, flag, bad)}"
+            assert info.value.exit_code == 2
+        for member in bounds.choices_of(command, flag):
+            if command != "record":
+                made = make(member)  # an Enum member is taken, and stored as its plain name
+                field = {"--k-rule": "k_rule", "--time-alignment": "time_alignment",
+                         "--ends": "ends", "--reference": "reference"}[flag]
+                assert type(getattr(made, field)) is str

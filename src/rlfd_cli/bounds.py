@@ -1,4 +1,4 @@
-"""The one table of numeric option bounds, for the CLI and for library callers alike.
+"""The one table of option bounds and choices, for the CLI and for library callers alike.
 
 Every numeric option of every command is checked against :data:`BOUNDS`: the CLI through
 :func:`rlfd_cli.options.bounded` (a typer option whose help states the range), library entry
@@ -9,12 +9,19 @@ the CLI refuses is refused there too, with the same words, as an
 check); infinities are refused. Pure Python: no typer, no numpy, so every layer may use it.
 tests/test_gate_bounds.py walks every command and requires each numeric option to come from
 this table.
+
+Options that take a name (``fit --k-rule``, ``--reference``, ...) take it from one
+:class:`~enum.StrEnum` each, listed in :data:`CHOICES`; :func:`choose` checks a value for the
+CLI (:func:`rlfd_cli.options.chosen`, which also writes the metavar) and the library alike. The
+value passed on is the plain ``str`` (h5py refuses str subclasses as attributes, and the names
+are stored as given), so an Enum member never reaches a file.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from typing import Any
 
 from rlfd_cli.task.variant_bounds import MAX_COUNT, MAX_RESIZE, MAX_ROTATE, MAX_SHIFT
@@ -88,6 +95,84 @@ BOUNDS: dict[str, Bound] = {
     "layouts --rotate": Bound(float, 0.0, MAX_ROTATE, "deg"),
     "layouts --resize": Bound(float, 0.0, MAX_RESIZE, "1"),
 }
+
+
+class KRule(StrEnum):
+    """How ``rlfd fit`` chooses K (:func:`rlfd_cli.model.gmm.select_k`): held-out
+    demonstrations (default) or the paper's BIC argmin (eq. 2)."""
+
+    CV = "cv"
+    BIC = "bic"
+
+
+class TimeAlignment(StrEnum):
+    """How ``rlfd fit`` puts the demonstrations on one time axis
+    (:mod:`rlfd_cli.model.alignment`): DTW barycentre averaging (default), time since each
+    trial's start (the paper), or every trial rescaled to the mean duration."""
+
+    DTW = "dtw"
+    RAW = "raw"
+    NORMALISED = "normalised"
+
+
+class EndsMethod(StrEnum):
+    """How the mean path meets the demonstrations' mean start and end (docs/method.md)."""
+
+    BLEND = "blend"
+    PAD = "pad"
+    NONE = "none"
+
+
+class Reference(StrEnum):
+    """Where the controller reads its schedule (:mod:`rlfd_cli.control.phase`): at the
+    elapsed time (the paper's TNVIC) or at the phase the measured handle has reached."""
+
+    CLOCK = "clock"
+    PROGRESS = "progress"
+
+
+class LengthUnit(StrEnum):
+    """The unit of a CSV trial's position columns (stored in m)."""
+
+    M = "m"
+    CM = "cm"
+    MM = "mm"
+
+
+#: ``"<command> --option"`` (or ``"--option"`` for every command that has it) -> its names.
+CHOICES: dict[str, type[StrEnum]] = {
+    "fit --k-rule": KRule,
+    "fit --time-alignment": TimeAlignment,
+    "fit --ends": EndsMethod,
+    "--reference": Reference,
+    "record --units": LengthUnit,
+}
+
+
+def choices_of(command: str, flag: str) -> type[StrEnum]:
+    """The names ``flag`` of ``command`` takes (its own entry, else the shared one)."""
+    found = CHOICES.get(f"{command} {flag}") or CHOICES.get(flag)
+    if found is None:
+        raise KeyError(f"{command} {flag} has no entry in rlfd_cli.bounds.CHOICES")
+    return found
+
+
+def choice_problem(command: str, flag: str, value: Any) -> str | None:
+    """What is wrong with ``value`` as a name for ``flag`` of ``command`` (None: nothing)."""
+    names = [member.value for member in choices_of(command, flag)]
+    if isinstance(value, str) and value in names:
+        return None
+    return f"{value!r} is not one of {', '.join(names)}"
+
+
+def choose(command: str, flag: str, value: Any) -> str:
+    """``value`` as the plain name it is (InputError, exit 2, if it is none of the names)."""
+    from rlfd_cli.errors import InputError
+
+    found = choice_problem(command, flag, value)
+    if found is not None:
+        raise InputError(f"invalid value for {flag}: {found}")
+    return str(value)
 
 
 def bound_of(command: str, flag: str) -> Bound:

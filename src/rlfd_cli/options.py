@@ -13,7 +13,7 @@ from typing import Annotated, Any
 
 import typer
 
-from rlfd_cli.bounds import BOUNDS, bound_of, problem
+from rlfd_cli.bounds import BOUNDS, bound_of, choice_problem, choices_of, problem
 
 
 def bounded(command: str, flag: str, **kwargs: Any) -> Any:
@@ -36,6 +36,25 @@ def bounded(command: str, flag: str, **kwargs: Any) -> Any:
     return typer.Option(flag, callback=refuse_out_of_bounds, **kwargs)
 
 
+def chosen(command: str, flag: str, **kwargs: Any) -> Any:
+    """``typer.Option(flag, ...)`` taking one of the names of ``flag`` in
+    :data:`rlfd_cli.bounds.CHOICES`: the metavar lists them, and its callback refuses any
+    other value (exit 2) in the library's words (:func:`rlfd_cli.bounds.choose`)."""
+    names = choices_of(command, flag)
+
+    def refuse_unknown_name(value: Any) -> Any:
+        if value is None:
+            return None
+        found = choice_problem(command, flag, value)
+        if found is not None:
+            raise typer.BadParameter(found)
+        return str(value)
+
+    refuse_unknown_name.choices = names  # type: ignore[attr-defined]
+    kwargs.setdefault("metavar", "|".join(member.value for member in names))
+    return typer.Option(flag, callback=refuse_unknown_name, **kwargs)
+
+
 def finite(value: float | None) -> float | None:
     """Typer callback: refuse NaN and infinities (None means "not given")."""
     if value is not None and not math.isfinite(value):
@@ -52,18 +71,9 @@ TankMax = Annotated[float, bounded("", "--tank-max", metavar="J",
                                    help="Energy tank capacity [J].")]
 
 
-def reference_choice(value: str) -> str:
-    """Typer callback of ``--reference``: one of the controller's references (exit 2 else)."""
-    from rlfd_cli.control.phase import REFERENCES
-
-    if value not in REFERENCES:
-        raise typer.BadParameter(f"{value!r} is not one of {', '.join(REFERENCES)}")
-    return value
-
-
 #: ``--reference`` of every command that runs the controller (assist, check, practise).
-ReferenceOption = Annotated[str, typer.Option(
-    "--reference", metavar="clock|progress", callback=reference_choice,
+ReferenceOption = Annotated[str, chosen(
+    "", "--reference",
     help="Where the controller reads its schedule: 'progress' at the phase the measured "
     "handle has reached along the mean path (rate 0.5-3x the demonstrated pace, within "
     "+-35% of the duration of the clock; docs/method.md), 'clock' at the elapsed time "

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Any, cast
+from typing import Annotated, Any
 
 import typer
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
-from rlfd_cli.options import bounded
+from rlfd_cli.options import bounded, chosen
 
 
 def _parse_k_range(text: str) -> tuple[int, int]:
@@ -59,9 +59,8 @@ def fit(
     ] = "1:12",
     k_rule: Annotated[
         str,
-        typer.Option(
-            "--k-rule",
-            metavar="cv|bic",
+        chosen(
+            "fit", "--k-rule",
             help="cv: K by held-out demonstrations (leave one out; default); "
             "bic: the paper's BIC argmin.",
         ),
@@ -79,9 +78,8 @@ def fit(
     ] = None,
     ends: Annotated[
         str,
-        typer.Option(
-            "--ends",
-            metavar="blend|pad|none",
+        chosen(
+            "fit", "--ends",
             help="How the mean path meets the demonstrations' mean start and end: blend "
             "(default), pad (fit their rest too), none (plain GMR).",
         ),
@@ -100,9 +98,8 @@ def fit(
     ] = 25.0,
     time_alignment: Annotated[
         str,
-        typer.Option(
-            "--time-alignment",
-            metavar="dtw|raw|normalised",
+        chosen(
+            "fit", "--time-alignment",
             help="dtw (default): every trial warped onto a canonical time of the trials' mean "
             "duration [s] (DTW barycentre averaging, local pace limited to 1/3..3x; each "
             "held-out fold aligned without its trial); raw: time since each trial's start "
@@ -132,7 +129,7 @@ def fit(
     A previous model is kept under /model_history.
     """
     from rlfd_cli.files.profile import load_profile
-    from rlfd_cli.model.pipeline import EndsMethod, FitOptions, TimeAlignment
+    from rlfd_cli.model.pipeline import FitOptions
     from rlfd_cli.workflow.fitting import fit_session
     from rlfd_cli.workflow.summary import (
         format_bic,
@@ -149,8 +146,8 @@ def fit(
         k_rule=k_rule,
         seed=seed,
         fit_rate_hz=fit_rate,
-        time_alignment=cast("TimeAlignment", time_alignment),  # checked by FitOptions
-        ends=cast("EndsMethod", ends),
+        time_alignment=time_alignment,
+        ends=ends,
     )
     loaded = load_profile(profile) if profile is not None else None
     report = fit_session(session, loaded, options, console.COMMAND_LINE,

@@ -9,7 +9,7 @@ import typer
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
-from rlfd_cli.options import bounded
+from rlfd_cli.options import bounded, chosen
 
 
 def record(
@@ -78,9 +78,8 @@ def record(
     ] = None,
     units: Annotated[
         str | None,
-        typer.Option(
-            "--units",
-            metavar="m|cm|mm",
+        chosen(
+            "record", "--units",
             help="With --from-csv: the unit of the position columns x1,x2 (stored in m). "
             "[default: m]",
             show_default=False,

@@ -37,11 +37,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.bounds import Reference
+
 FloatArray = NDArray[np.float64]
 
-CLOCK = "clock"
-PROGRESS = "progress"
-REFERENCES = (CLOCK, PROGRESS)
+CLOCK: str = Reference.CLOCK.value
+PROGRESS: str = Reference.PROGRESS.value
+REFERENCES: tuple[str, ...] = tuple(name.value for name in Reference)
 #: What assist, check and practise use unless told (README, "Following the patient's pace").
 DEFAULT_REFERENCE = PROGRESS
 

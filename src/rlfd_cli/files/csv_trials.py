@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli import bounds
 from rlfd_cli.errors import InputError
 from rlfd_cli.files.identity import register_input
 
@@ -43,8 +44,10 @@ MAX_ABS_FORCE = 1000.0  # N
 REQUIRED = ("t", "x1", "x2")
 OPTIONAL = ("f1", "f2")
 IGNORE = "-"  # --columns NAME=- : a file column that is not read
-#: Position units a CSV may use (--units), as the divisor that gives m.
-UNITS = {"m": 1.0, "cm": 100.0, "mm": 1000.0}
+#: Position units a CSV may use (--units: :class:`rlfd_cli.bounds.LengthUnit`), as the
+#: divisor that gives m.
+UNITS = {bounds.LengthUnit.M.value: 1.0, bounds.LengthUnit.CM.value: 100.0,
+         bounds.LengthUnit.MM.value: 1000.0}
 DELIMITERS = {",": "','", ";": "';'", "\t": "tab"}
 _DECIMAL_COMMA = re.compile(r"^[+-]?\d*,\d+(?:[eE][+-]?\d+)?$|^[+-]?\d+,(?:[eE][+-]?\d+)?$")
 
@@ -176,8 +179,7 @@ def read_trial_csv(path: str | Path, *, units: str = "m",
     ``units`` is the unit of the position columns (m, cm or mm; stored in m); ``columns``
     maps the file's header names to rlfd's (:func:`parse_columns`)."""
     path = Path(path)
-    if units not in UNITS:
-        raise InputError(f"--units: {units!r} is not one of {', '.join(UNITS)}")
+    units = bounds.choose("record", "--units", units)
     register_input(path)
     try:
         size = path.stat().st_size

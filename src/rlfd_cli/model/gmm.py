@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.bounds import KRule
 from rlfd_cli.model import em
 from rlfd_cli.model.conditioning import conditional_logpdf
 from rlfd_cli.model.em import EM_MAX_ITER as EM_MAX_ITER  # re-exported: the plain fit's EM
@@ -39,9 +40,10 @@ from rlfd_cli.model.em import SHORT_EM_ITER as SHORT_EM_ITER
 #: Default candidate K.
 K_RANGE_DEFAULT = (1, 12)
 
-#: The K rules: held-out demonstrations (default) or the paper's BIC argmin.
-K_RULES = ("cv", "bic")
-K_RULE_DEFAULT = "cv"
+#: The K rules (:class:`rlfd_cli.bounds.KRule`): held-out demonstrations (default) or the
+#: paper's BIC argmin.
+K_RULES: tuple[str, ...] = tuple(rule.value for rule in KRule)
+K_RULE_DEFAULT: str = KRule.CV.value
 
 #: The rules as stored in sessions and shown to users.
 K_RULE_TEXT = {

@@ -8,18 +8,17 @@ on the 1 kHz control grid (eq. 3) and the TNVIC schedule (eqs 6-11).
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli import bounds
+from rlfd_cli.bounds import EndsMethod, TimeAlignment
 from rlfd_cli.errors import InputError
 from rlfd_cli.model.alignment import Alignment, align
 from rlfd_cli.model.gmm import (
     K_RANGE_DEFAULT,
     K_RULE_DEFAULT,
-    K_RULES,
     GaussianMixture,
     KSelection,
     select_k,
@@ -32,17 +31,16 @@ FIT_RATE_HZ = 25.0
 
 #: "dtw": each trial warped onto a canonical time (DBA with a slope-constrained DTW; the
 #: default); "raw": time since each trial's start (the paper); "normalised": every trial
-#: rescaled to the mean duration.
-TimeAlignment = Literal["dtw", "raw", "normalised"]
-TIME_ALIGNMENTS: tuple[str, ...] = ("dtw", "raw", "normalised")
-TIME_ALIGNMENT_DEFAULT: TimeAlignment = "dtw"
+#: rescaled to the mean duration (names: :class:`rlfd_cli.bounds.TimeAlignment`).
+TIME_ALIGNMENTS: tuple[str, ...] = tuple(name.value for name in TimeAlignment)
+TIME_ALIGNMENT_DEFAULT: str = TimeAlignment.DTW.value
 
 #: How the mean path is made to start and end where the demonstrations do (docs/method.md):
 #: "pad" fits the demonstrated rest before the start and after the end as well; "blend"
-#: bends the GMR mean into the demonstrations' mean start and end; "none" is the plain GMR.
-EndsMethod = Literal["pad", "blend", "none"]
-ENDS_METHODS: tuple[str, ...] = ("blend", "pad", "none")
-ENDS_DEFAULT: EndsMethod = "blend"
+#: bends the GMR mean into the demonstrations' mean start and end; "none" is the plain GMR
+#: (names: :class:`rlfd_cli.bounds.EndsMethod`).
+ENDS_METHODS: tuple[str, ...] = tuple(name.value for name in EndsMethod)
+ENDS_DEFAULT: str = EndsMethod.BLEND.value
 
 #: Rest (s) added before each trial's start and after the last trial's end by "pad".
 PAD_S = 0.5
@@ -70,20 +68,17 @@ class FitOptions:
     k_rule: str = K_RULE_DEFAULT
     seed: int = 0
     fit_rate_hz: float = FIT_RATE_HZ
-    time_alignment: TimeAlignment = TIME_ALIGNMENT_DEFAULT
-    ends: EndsMethod = ENDS_DEFAULT
+    time_alignment: str = TIME_ALIGNMENT_DEFAULT
+    ends: str = ENDS_DEFAULT
 
     def __post_init__(self) -> None:
         """``rlfd fit``'s bounds and choices (:mod:`rlfd_cli.bounds`), for library callers
         too: a value the CLI refuses is an InputError (exit 2) here, in the same words."""
         bounds.check("fit", {"--k": self.k, "--seed": self.seed,
                              "--fit-rate": self.fit_rate_hz})
-        for flag, value, allowed in (("--k-rule", self.k_rule, K_RULES),
-                                     ("--time-alignment", self.time_alignment, TIME_ALIGNMENTS),
-                                     ("--ends", self.ends, ENDS_METHODS)):
-            if value not in allowed:
-                words = ", ".join(allowed[:-1]) + " or " + allowed[-1]
-                raise InputError(f"{flag}: {value!r} is not {words}")
+        for flag, field in (("--k-rule", "k_rule"), ("--time-alignment", "time_alignment"),
+                            ("--ends", "ends")):  # a plain str from here on (bounds.choose)
+            object.__setattr__(self, field, bounds.choose("fit", flag, getattr(self, field)))
         lo, hi = self.k_range
         if not (isinstance(lo, int) and isinstance(hi, int) and 1 <= lo <= hi <= bounds.K_MAX):
             raise InputError(f"--k-range: {lo}:{hi} must satisfy 1 <= LO <= HI <= {bounds.K_MAX}")
@@ -111,7 +106,7 @@ class FitResult:
     alignment: Alignment | None = None
 
 
-def aligned_times(times: list[NDArray[np.float64]], alignment: TimeAlignment):
+def aligned_times(times: list[NDArray[np.float64]], alignment: str):
     """Per-trial time from its first sample (s); "normalised" rescales every trial to the
     mean duration (removes speed differences between trials; the paper uses "raw")."""
     shifted = [t - t[0] for t in times]

@@ -16,7 +16,6 @@ from rlfd_cli.console import note, warn
 from rlfd_cli.control.energy import TankSettings, energy_audit
 from rlfd_cli.control.phase import (
     DEFAULT_REFERENCE,
-    REFERENCES,
     phase_law,
     read_indices,
 )
@@ -72,9 +71,8 @@ class AssistOptions:
             "--force-trip": self.force_trip, "--patient-pace": self.patient_pace})
         if self.tank is not None:
             bounds.check("assist", {"--tank-max": self.tank.t_max})
-        if self.reference not in REFERENCES:
-            raise InputError(f"--reference: {self.reference!r} is not one of "
-                             f"{', '.join(REFERENCES)}")
+        object.__setattr__(self, "reference", bounds.choose("assist", "--reference",
+                                                            self.reference))
 
 
 @dataclass(frozen=True)

@@ -83,6 +83,8 @@ class CheckOptions:
             "--stiffness-rise-limit": self.tuning.stiffness_rise_limit,
             "--floor-factor": self.tuning.floor_factor, "--tank-max": self.tank.t_max,
             "--workers": self.workers})
+        object.__setattr__(self, "reference", bounds.choose("check", "--reference",
+                                                            self.reference))
 
 
 def wilson(k: int, n: int, z: float = Z95) -> tuple[float, float]:
