@@ -279,7 +279,8 @@ def test_too_large_even_in_the_given_units(tmp_path):
 
 
 def test_unknown_units_refused_before_reading(tmp_path):
-    with pytest.raises(InputError, match=r"^invalid value for --units: 'inch' is not one of m, cm, mm$"):
+    with pytest.raises(InputError,
+                       match=r"^invalid value for --units: 'inch' is not one of m, cm, mm$"):
         read_trial_csv(tmp_path / "absent.csv", units="inch")
 
 

@@ -105,6 +105,12 @@ class Data:
     text: bool = False
     read: bool = True
 
+    @property
+    def rank(self) -> int:
+        """The number of dimensions ``shape`` documents ("() text": 0, "(N, 2)": 2)."""
+        inside = self.shape[self.shape.index("(") + 1:self.shape.index(")")]
+        return len([part for part in inside.split(",") if part.strip()])
+
 
 @dataclass(frozen=True)
 class Group:

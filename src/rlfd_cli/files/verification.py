@@ -1,7 +1,9 @@
-"""``rlfd inspect --verify``: every seal, every dataset's checksum, the audit chain and the
-structure of the whole file, then every item read as the commands read it
-(:mod:`rlfd_cli.files.validity`). Writers run the same check before their first change on a
-file state they have not checked (:mod:`rlfd_cli.files.session_store`)."""
+"""``rlfd inspect --verify``: every seal, every dataset's checksum, the audit chain, the
+structure of the whole file and every listed dataset's rank, trailing sizes and kind against
+the layout table (:func:`rlfd_cli.files.layout_match.layout_problem`, from metadata, before any is
+read), then every item read as the commands read it (:mod:`rlfd_cli.files.validity`).
+Writers run the same check before their first change on a file state they have not checked
+(:mod:`rlfd_cli.files.session_store`)."""
 
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from rlfd_cli import interrupts
 from rlfd_cli.errors import IntegrityError
 from rlfd_cli.files.audit import read_audit
 from rlfd_cli.files.hdf5_data import check_object
+from rlfd_cli.files.layout_match import layout_problem
 from rlfd_cli.files.sealing import check_seal
 from rlfd_cli.files.session import SessionReader
 from rlfd_cli.files.structure import structure_problems
@@ -59,6 +62,11 @@ def verify_file(h5: h5py.File, file_name: str,
         return problems
 
     def visit(name: str, item: Any) -> None:
+        if isinstance(item, h5py.Dataset):
+            wrong = layout_problem(name, item.shape, item.dtype.kind)
+            if wrong is not None:
+                problems.append(f"{file_name}: /{name} {wrong}")
+                return  # not what the layout says: its data are not read
         try:
             if isinstance(item, h5py.Dataset) and read_later and read_later(name):
                 return  # read_array checks its seal and its checksum there
