@@ -41,6 +41,9 @@ EM_TOL = 1e-4
 EM_MAX_ITER = 300
 #: Iterations every start runs before only the best start of each fit goes on ("short EM").
 SHORT_EM_ITER = 8
+#: exp(x) of a float64 below this rounds to exactly 0.0 (the smallest subnormal is
+#: exp(-744.44); half of it, exp(-745.13), is the rounding boundary).
+UNDERFLOW = -746.0
 #: Above this many (fits x samples x max K x frames) the fits are split over two processes.
 PARALLEL_WORK = 150_000
 
@@ -138,37 +141,50 @@ def coefficients(p: Params) -> NDArray:
     return joint
 
 
-def log_components(phis: NDArray, p: Params, out: NDArray | None = None) -> NDArray:
+def log_components(phis: NDArray, p: Params, out: NDArray | None = None,
+                   phis_t: NDArray | None = None) -> NDArray:
     """log pi_k + tempered log N (B, K, N) of joint features phis (N, J) shared by the batch
-    or (B, N, J) one set per fit (written into ``out`` when given)."""
+    or (B, N, J) one set per fit (written into ``out`` when given). ``phis_t``: the (B, J, N)
+    C-contiguous transpose of 3-D phis when the caller keeps one (the product then runs
+    about twice as fast, with the same result)."""
     coef = coefficients(p)
     b, k, _ = coef.shape
     n = phis.shape[-2]
     if out is None:
         out = np.empty((b, k, n))
     if phis.ndim == 3:
-        return np.matmul(coef, np.swapaxes(phis, 1, 2), out=out)
+        return np.matmul(coef, np.swapaxes(phis, 1, 2) if phis_t is None else phis_t,
+                         out=out)
     np.matmul(coef.reshape(b * k, -1), phis.T, out=out.reshape(b * k, n))
     return out
 
 
 def e_step(phis: NDArray, p: Params, w: NDArray | None = None,
-           out: NDArray | None = None) -> tuple[NDArray, NDArray]:
+           out: NDArray | None = None,
+           phis_t: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Responsibilities (B, K, N), times the sample weights w (B, N) when given, and the
     per-sample log-likelihood (B, N). ``out``: a (B, K, N) buffer to write them into (the
     EM loop reuses one, since on a busy machine fresh megabyte arrays cost more in page
-    faults than the arithmetic)."""
-    lp = log_components(phis, p, out)
+    faults than the arithmetic); ``phis_t`` see :func:`log_components`."""
+    b, k = p.weights.shape
+    shape = (b, k, phis.shape[-2])
+    lp = log_components(phis, p, workspace("em_log_components", shape, np.float64), phis_t)
     top = lp.max(axis=1, keepdims=True)
     lp -= top
-    np.exp(lp, out=lp)
-    total = lp.sum(axis=1, keepdims=True)
+    # exp(x) is exactly 0.0 for x < UNDERFLOW, but libm takes a slow underflow path there
+    # (~5x a normal exp), and most of (B, K, N) lies that far below its sample's best
+    # component: only the rest is exponentiated, the result is bit for bit the same.
+    keep = np.greater_equal(lp, UNDERFLOW, out=workspace("em_keep", shape, np.bool_))
+    r = np.empty(shape) if out is None else out
+    r.fill(0.0)
+    np.exp(lp, out=r, where=keep)
+    total = r.sum(axis=1, keepdims=True)
     lse = top[:, 0] + np.log(total[:, 0])
     if w is None:
-        lp /= total
+        r /= total
     else:
-        lp *= w[:, None, :] / total
-    return lp, lse
+        r *= w[:, None, :] / total
+    return r, lse
 
 
 def m_step(phis: NDArray, r: NDArray, w_sum: NDArray, n_frames: int, d: int) -> Params:
@@ -208,10 +224,13 @@ def em(phis: NDArray, w: NDArray, p: Params, max_iter: int,
     active = np.arange(b)
     buffer = workspace("em_lp", (b, k, phis.shape[-2]), np.float64)
     ph = phis
+    # One set of samples per fit: their transpose once, for the E-step's product.
+    phis_t = np.ascontiguousarray(np.swapaxes(phis, 1, 2)) if phis.ndim == 3 else None
+    ph_t = phis_t
     for _ in range(max_iter):
-        if ph.shape[0] != active.size and phis.ndim == 3:  # fits converged: their rows go
-            ph = phis[active]
-        r, lse = e_step(ph, p.take(active), w[active], buffer[:active.size])
+        if ph.shape[0] != active.size and phis_t is not None:  # fits converged: rows go
+            ph, ph_t = phis[active], phis_t[active]
+        r, lse = e_step(ph, p.take(active), w[active], buffer[:active.size], ph_t)
         new_ll = mean_loglik(w[active], lse)
         done = np.abs(new_ll - ll[active]) < tol
         ll[active] = new_ll
@@ -220,7 +239,7 @@ def em(phis: NDArray, w: NDArray, p: Params, max_iter: int,
         active = active[~done]
         if active.size == 0:
             break
-    _, lse = e_step(phis, p, out=buffer)
+    _, lse = e_step(phis, p, out=buffer, phis_t=phis_t)
     return p, mean_loglik(w, lse)
 
 
