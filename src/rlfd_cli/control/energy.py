@@ -235,6 +235,10 @@ def energy_audit(e: FloatArray, theta: FloatArray, k_t: FloatArray, k_n: FloatAr
     k_t, k_n = np.asarray(k_t, dtype=float), np.asarray(k_n, dtype=float)
     k_tn = None if k_tn is None else np.asarray(k_tn, dtype=float)
     idx = None if index is None else np.asarray(index).reshape(n, -1)
+    # A 1-D table read at an index: cos and sin of the table once, gathered like it (the
+    # same values as cos and sin of the gathered angles, without 4 n B of them).
+    table_trig = (np.cos(theta), np.sin(theta)) if theta.ndim == 1 and idx is not None \
+        else None
 
     def rows(a: FloatArray, lo: int, hi: int) -> FloatArray:
         """Ticks lo..hi-1 of a series, (hi - lo, 1 or B): a 1-D table read at ``index``,
@@ -264,8 +268,12 @@ def energy_audit(e: FloatArray, theta: FloatArray, k_t: FloatArray, k_n: FloatAr
         first = a == 0
         cur = e[a:b]
         prev = np.concatenate([np.zeros_like(e[:1]), e[:b - 1]]) if first else e[lo:b - 1]
-        th, th0 = rows(theta, a, b), prev_rows(theta, lo, b, first)
-        c, s, c0, s0 = np.cos(th), np.sin(th), np.cos(th0), np.sin(th0)
+        if table_trig is None:
+            th, th0 = rows(theta, a, b), prev_rows(theta, lo, b, first)
+            c, s, c0, s0 = np.cos(th), np.sin(th), np.cos(th0), np.sin(th0)
+        else:
+            c, s = (rows(x, a, b) for x in table_trig)
+            c0, s0 = (prev_rows(x, lo, b, first) for x in table_trig)
         kt, kn = rows(k_t, a, b), rows(k_n, a, b)
         kt0, kn0 = prev_rows(k_t, lo, b, first), prev_rows(k_n, lo, b, first)
         ktn = None if k_tn is None else rows(k_tn, a, b)

@@ -33,6 +33,10 @@ FloatArray = NDArray[np.float64]
 PATH_EVERY = 10
 #: Time block (ticks) of the scoring, to bound its memory and stay in cache.
 BLOCK = 1024
+#: Runs whose per-tick series are written into the (n, B) arrays together.
+SERIES_GROUP = 32
+#: Slack (m) of the bounds that skip blocks far from a gap: far above rounding (~1e-17 m).
+BOUND_MARGIN = 1e-9
 
 
 @dataclass
@@ -109,13 +113,19 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
               params: RobotParameters) -> BatchPaths:
     batch = len(drawn)
     n = n_ticks(table, params)
-    # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row), written
-    # column by column; a push's plan columns stay zero (no plan, no arm impedance).
-    series = [np.zeros((n, batch)) for _ in range(4)] + [np.empty((n, batch)) for _ in range(4)]
-    for b, (push, person, noise, _) in enumerate(drawn):
-        values = (*hand_inputs(person, push, n), *noise)
-        for c in range(0 if push.kind == "patient" else 4, 8):
-            series[c][:, b] = values[c]
+    # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row); a push's
+    # plan columns are zero (no plan, no arm impedance). Written SERIES_GROUP runs at a time
+    # through a row buffer: a column written alone strides across a page per tick (for 500
+    # runs measured 0.9 s against 0.4 s).
+    values = [(*hand_inputs(person, push, n), *noise) for push, person, noise, _ in drawn]
+    series = [np.empty((n, batch)) for _ in range(8)]
+    rows = np.empty((SERIES_GROUP, n))  # SERIES_GROUP runs' series as rows, then transposed
+    for c in range(8):
+        for g in range(0, batch, SERIES_GROUP):
+            m = min(SERIES_GROUP, batch - g)
+            for r in range(m):
+                rows[r] = values[g + r][c]
+            series[c][:, g:g + m] = rows[:m].T
     patient = np.array([d[0].kind == "patient" for d in drawn])
     hand = ImpedanceHand((series[0], series[1], series[2], series[3]), (series[4], series[5]),
                          np.where(patient, style.arm_stiffness, 0.0),
@@ -180,6 +190,43 @@ def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 2
     return out.reshape(np.shape(x1))
 
 
+def _walls(x1: FloatArray, x2: FloatArray, gaps: list, reach: float, clearance: FloatArray,
+           passage: FloatArray) -> None:
+    """Each gap's smallest clearance and first passage (B, G) of paths (n, B) m, written
+    into ``clearance`` and ``passage`` (filled with inf): per time block of BLOCK steps
+    (its last sample the next block's first), :func:`min_clearance_batch` and
+    :func:`first_passages` on the runs that block could change. The results are those of
+    every block on every run: with n the signed distance to the wall line (as both compute
+    it), a block whose n stays on one side at least m from the line cannot come nearer
+    than m to a solid piece, so it cannot lower a clearance already below m - reach, and it
+    holds no passage (which changes the side). Blocks are taken nearest first for the
+    clearance (a minimum is order-free), in time order for the first passage. A NaN sample
+    makes its block count as near."""
+    n = x1.shape[0]
+    spans = [(a, min(a + BLOCK + 1, n)) for a in range(0, n, BLOCK)]
+    spans = [(a, end) for a, end in spans if end - a >= 2]
+    for j, gap in enumerate(gaps):
+        u = wall_direction(gap)
+        c1, c2 = gap.centre
+        side = np.empty((len(spans), 2, x1.shape[1]))  # per block and run: min, max of n
+        for k, (a, end) in enumerate(spans):
+            nn = (x2[a:end] - c2) * u[0] - (x1[a:end] - c1) * u[1]
+            side[k, 0], side[k, 1] = nn.min(axis=0), nn.max(axis=0)
+        line = np.maximum(np.maximum(side[:, 0], -side[:, 1]), 0.0)  # (S, B) m from it
+        bound = line - reach - BOUND_MARGIN
+        for k in np.argsort(np.fmin.reduce(bound, axis=1)):  # nearest blocks first
+            cols = np.flatnonzero(~(bound[k] >= clearance[:, j]))
+            if cols.size:
+                a, end = spans[k]
+                part = min_clearance_batch(x1[a:end, cols], x2[a:end, cols], gap, reach)
+                clearance[cols, j] = np.minimum(clearance[cols, j], part)
+        one_side = (side[:, 0] > 0) | (side[:, 1] <= 0)  # no change of side (first_passages)
+        for k, (a, end) in enumerate(spans):
+            cols = np.flatnonzero(~np.isfinite(passage[:, j]) & ~one_side[k])
+            if cols.size:
+                passage[cols, j] = first_passages(x1[a:end, cols], x2[a:end, cols], gap) + a
+
+
 def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, FloatArray],
           task: Any, k_max: float, tank: bool) -> dict[str, Any]:
     """Per-run numbers of a batch (see :class:`ChunkResult`); ``sigma`` the schedule's
@@ -202,20 +249,12 @@ def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, Float
     sum_k = np.zeros(batch)
     sum_d2 = np.zeros(batch)
     limit = k_max * (1 - 1e-9)
+    _walls(x1, x2, gaps, task.reach, clearance, passage)
+    cos_table, sin_table = np.cos(table.theta), np.sin(table.theta)
     for a in range(0, n, BLOCK):
         b = min(a + BLOCK, n)
-        end = min(b + 1, n)  # one sample more: the step to the next block
-        if end - a >= 2:
-            for j, gap in enumerate(gaps):
-                part = min_clearance_batch(x1[a:end], x2[a:end], gap, task.reach)
-                np.minimum(clearance[:, j], part, out=clearance[:, j])
-                todo = ~np.isfinite(passage[:, j])
-                if todo.any():
-                    found = first_passages(x1[a:end], x2[a:end], gap) + a
-                    passage[:, j] = np.where(todo, found, passage[:, j])
         r = read[a:b]
-        th = table.theta[r]
-        c, s = np.cos(th), np.sin(th)
+        c, s = cos_table[r], sin_table[r]  # = cos, sin of theta[r], without 2 n B cos/sin
         d1, d2 = x1[a:b] - table.mu[r, 0], x2[a:b] - table.mu[r, 1]
         rt = np.abs(c * d1 + s * d2) / sig_t_all[r]
         rn = np.abs(c * d2 - s * d1) / sig_n_all[r]
