@@ -150,6 +150,12 @@ class TNVIC:
             self._r_min, self._r_max = law.r_min, law.r_max
             self._band = band_ticks(law, self.n)
             self._next: Any = self.j + 0
+        # Runs at their own phases: the tick's seven table values in one gather, (7, n) read
+        # at j -> (7, B) (eleven separate gathers cost ~10 us a tick on 500 runs).
+        self._rows: Any = None
+        self._stacked = None if not gather else np.stack(
+            [self._mu1, self._mu2, self._cos, self._sin, self._inv_v, self._inv_kt,
+             self._inv_kn])
 
     @property
     def phase(self) -> Any:
@@ -180,8 +186,12 @@ class TNVIC:
             return j
         self.j = j = self._next
         ops = self.ops
-        lead = ((x1 - self._mu1[j]) * self._cos[j] + (x2 - self._mu2[j]) * self._sin[j]) \
-            * self._inv_v[j]
+        if self._stacked is not None:
+            self._rows = rows = self._stacked.take(j, axis=1)
+            lead = ((x1 - rows[0]) * rows[2] + (x2 - rows[1]) * rows[3]) * rows[4]
+        else:
+            lead = ((x1 - self._mu1[j]) * self._cos[j] + (x2 - self._mu2[j]) * self._sin[j]) \
+                * self._inv_v[j]
         s = self._s + ops.clip(1.0 + lead, self._r_min, self._r_max)
         top = self.n - 1
         self._s = s = ops.clip(s, min(i + 1 - self._band, top), min(i + 1 + self._band, top))
@@ -200,18 +210,21 @@ class TNVIC:
         reference ignores x1, x2.
         """
         i = self._index(x1, x2)
-        c = self._cos[i]
-        s = self._sin[i]
+        if self._stacked is None:
+            mu1, mu2, c, s = self._mu1[i], self._mu2[i], self._cos[i], self._sin[i]
+            inv_kt, inv_kn = self._inv_kt[i], self._inv_kn[i]
+        else:  # gathered by _index
+            mu1, mu2, c, s, _, inv_kt, inv_kn = self._rows
         # Patient force into T-N (eq. 7), steady deviation K^-1 F_TN, back to the world frame.
-        xt = (c * f1 + s * f2) * self._inv_kt[i]
-        xn = (c * f2 - s * f1) * self._inv_kn[i]
+        xt = (c * f1 + s * f2) * inv_kt
+        xn = (c * f2 - s * f1) * inv_kn
         g1 = c * xt - s * xn
         g2 = s * xt + c * xn
         alpha = self._alpha
         self.e1 = e1 = g1 + (self.e1 - g1) * alpha  # eqs 4-5, exact for a held force
         self.e2 = e2 = g2 + (self.e2 - g2) * alpha
-        d1 = self._mu1[i] + e1 - self.cmd1  # eq. 12, as a step from the last command
-        d2 = self._mu2[i] + e2 - self.cmd2
+        d1 = mu1 + e1 - self.cmd1  # eq. 12, as a step from the last command
+        d2 = mu2 + e2 - self.cmd2
         ops = self.ops
         length = ops.sqrt(d1 * d1 + d2 * d2)
         scale = self._step_max / ops.maximum(length, self._step_max)  # commanded-speed limit

@@ -77,11 +77,13 @@ def _per_tick(array: FloatArray, n: int) -> FloatArray:
 
 
 def scenario_inputs(table: ControlTable, task: Any, f_max: float, seed: int, index: int,
-                    style: PatientStyle, params: RobotParameters):
+                    style: PatientStyle, params: RobotParameters,
+                    frame: tuple[FloatArray, FloatArray, FloatArray] | None = None):
     """The draws of run ``index``: (push, person arrays, noise (n1, n2), start (x1, x2) m).
     Person arrays are the world-frame force (n, 2) N for a push, or (pos, vel, shake) for
     the patient; the start is where the hand holds the handle (task start A with the
-    demonstrations' start spread, drawn last as in :func:`simulate_assisted`)."""
+    demonstrations' start spread, drawn last as in :func:`simulate_assisted`). ``frame``:
+    :func:`tick_frames` of the table for n_ticks (computed here when not given)."""
     n = n_ticks(table, params)
     t = np.arange(n, dtype=np.float64) * params.dt
     rng = run_rng(seed, index)
@@ -91,9 +93,17 @@ def scenario_inputs(table: ControlTable, task: Any, f_max: float, seed: int, ind
         person: Any = (pos, vel, push_tremor(rng, t, style))
     else:
         shake = None if push.kind == "diagonal" else push_tremor(rng, t, style)
-        person = push_force(push, _per_tick(table.theta, n), t, shake, f_max)
+        theta, *trig = frame if frame is not None else tick_frames(table, n)
+        person = push_force(push, theta, t, shake, f_max, (trig[0], trig[1]))
     noise = sensor_noise(rng, n, params.sensor_noise)
     return push, person, noise, start_position(task, rng)
+
+
+def tick_frames(table: ControlTable, n: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The schedule's frame angle per tick of a run of n ticks (held after the last) and its
+    cos and sin, (n,) each: what every TN-frame push of a check turns with."""
+    theta = _per_tick(table.theta, n)
+    return theta, np.cos(theta), np.sin(theta)
 
 
 def hand_inputs(person: Any, push: Push, n: int) -> tuple[FloatArray, ...]:
@@ -114,13 +124,16 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
     batch = len(drawn)
     n = n_ticks(table, params)
     # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row); a push's
-    # plan columns are zero (no plan, no arm impedance). Written SERIES_GROUP runs at a time
-    # through a row buffer: a column written alone strides across a page per tick (for 500
-    # runs measured 0.9 s against 0.4 s).
+    # plan columns stay zero (no plan, no arm impedance). The force and noise series are
+    # written SERIES_GROUP runs at a time through a row buffer: a column written alone
+    # strides across a page per tick (measured 2x slower).
     values = [(*hand_inputs(person, push, n), *noise) for push, person, noise, _ in drawn]
-    series = [np.empty((n, batch)) for _ in range(8)]
+    series = [np.zeros((n, batch)) for _ in range(4)] + [np.empty((n, batch)) for _ in range(4)]
+    for b in (b for b, d in enumerate(drawn) if d[0].kind == "patient"):
+        for c in range(4):
+            series[c][:, b] = values[b][c]
     rows = np.empty((SERIES_GROUP, n))  # SERIES_GROUP runs' series as rows, then transposed
-    for c in range(8):
+    for c in range(4, 8):
         for g in range(0, batch, SERIES_GROUP):
             m = min(SERIES_GROUP, batch - g)
             for r in range(m):
@@ -296,7 +309,9 @@ def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: 
     ``sigma``: the schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
     style = style or PatientStyle()
     params = params or RobotParameters()
-    drawn = [scenario_inputs(table, task, f_max, seed, k, style, params) for k in indices]
+    frame = tick_frames(table, n_ticks(table, params))
+    drawn = [scenario_inputs(table, task, f_max, seed, k, style, params, frame)
+             for k in indices]
     paths = _simulate(table, limits, tank, drawn, style, f_max, params)
     pushes = [d[0] for d in drawn]
     del drawn

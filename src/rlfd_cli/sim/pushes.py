@@ -98,14 +98,17 @@ def push_profile(push: Push, t: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def push_force(push: Push, theta: NDArray[np.float64], t: NDArray[np.float64],
-               shake: NDArray[np.float64] | None, f_max: float) -> NDArray[np.float64]:
+               shake: NDArray[np.float64] | None, f_max: float,
+               trig: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+               ) -> NDArray[np.float64]:
     """World-frame force (n, 2) N of a push: the waveform times the magnitude along its
     direction (turned by ``theta`` (n,) rad per tick in the TN frame), plus ``shake`` (n, 2)
-    N of tremor, the total limited to ``f_max`` N in magnitude."""
+    N of tremor, the total limited to ``f_max`` N in magnitude. ``trig``: (cos, sin) of
+    ``theta`` when the caller has them (the runs of a check share one theta)."""
     size = push.magnitude * push_profile(push, t)
     d1, d2 = math.cos(push.direction), math.sin(push.direction)
     if push.frame == "tn":
-        c, s = np.cos(theta), np.sin(theta)
+        c, s = (np.cos(theta), np.sin(theta)) if trig is None else trig
         f = np.column_stack([size * (c * d1 - s * d2), size * (s * d1 + c * d2)])
     else:
         f = np.column_stack([size * d1, size * d2])
