@@ -104,8 +104,8 @@ def test_walls_skip_only_blocks_that_cannot_change_the_result(seed: int) -> None
     """Paths wandering through, along and past the sample task's walls (some touching or
     crossing a solid piece, one with NaN samples): the bounded per-block scoring gives the
     plain all-blocks result bit for bit."""
-    from rlfd_cli.sim.montecarlo import BLOCK, _walls
     from rlfd_cli.files.task import load_task
+    from rlfd_cli.sim.montecarlo import BLOCK, _walls
     from sim_helpers import SAMPLE_TASK
 
     task = load_task(SAMPLE_TASK).task
