@@ -3,7 +3,9 @@ fitted schedule plus the 1 s hold), side by side as arrays on both cores, agains
 runs one by one on the float path (a sample of them, extrapolated per run).
 
 Run alone: ``python benchmarks/bench_check.py`` prints the table; ``benchmarks/run.py -g
-check`` includes it in the suite. The target (issue 9): 1000 runs <= 15 s.
+check`` includes it in the suite. The target (issue 18): 1000 runs <= 5 s on two workers
+(issue 9's was 15 s). A breakdown row splits one worker's share (its chunk) into the runs'
+draws, the 1 kHz tick loop and the scoring, in CPU seconds.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ DESCRIPTION = "rlfd check Monte Carlo: 1000 runs side by side on 2 cores vs one 
 
 N_RUNS = 1000
 N_ONE_BY_ONE = 12
-TARGET_S = 15.0
+TARGET_S = 5.0
 SEED = 0
 
 
@@ -30,6 +32,31 @@ def _setup():
     from rlfd_cli.workflow.checking import CheckOptions, make_setup
 
     return make_setup(common.fitted().schedule, common.task(), CheckOptions(runs=N_RUNS))
+
+
+def _breakdown(setup, runs: int) -> dict[str, float]:
+    """CPU seconds of one chunk of ``runs`` runs (a worker's share of the check), by stage:
+    the draws, the tick loop (series set-up included), the scoring."""
+    from rlfd_cli.sim import montecarlo as mc
+    from rlfd_cli.sim.people import PatientStyle
+    from rlfd_cli.sim.robot import RobotParameters
+
+    s, style, params = setup.schedule, PatientStyle(), RobotParameters()
+    out = {}
+    c = time.process_time()
+    frame = mc.tick_frames(setup.table, mc.n_ticks(setup.table, params))
+    drawn = [mc.scenario_inputs(setup.table, setup.task, s.f_max, SEED, k, style, params, frame)
+             for k in range(runs)]
+    out["draws"] = time.process_time() - c
+    c = time.process_time()
+    paths = mc._simulate(setup.table, setup.limits, setup.tank, drawn, style, s.f_max, params)
+    out["ticks"] = time.process_time() - c
+    del drawn
+    c = time.process_time()
+    mc.score(paths, setup.table, (s.sigma_t, s.sigma_n), setup.task, setup.limits.k_max,
+             setup.tank is not None and setup.tank.enabled)
+    out["scoring"] = time.process_time() - c
+    return out
 
 
 def run(ctx: Context) -> list[Row]:
@@ -56,6 +83,9 @@ def run(ctx: Context) -> list[Row]:
     per_run = (time.perf_counter() - start) / N_ONE_BY_ONE
     seq_s = per_run * runs
     t2, t1 = common.median(two), common.median(one)
+    share = -(-runs // 2)
+    parts = _breakdown(setup, share)
+    total = sum(parts.values())
     load = common.load_average()
     status = common.verdict(t2 * N_RUNS / runs, TARGET_S)
     return [
@@ -82,6 +112,11 @@ def run(ctx: Context) -> list[Row]:
             notes=f"{N_ONE_BY_ONE} runs on the float path, {per_run:.3f} s per run, "
             f"extrapolated to {runs}: side by side on 2 cores is {seq_s / t2:.0f}x faster",
             value=seq_s, unit="s", extra={"per_run_s": per_run}),
+        Row(name=f"check.one_worker_share_{share}", measured=f"{total:.2f} s CPU",
+            target="breakdown", status="INFO",
+            notes=", ".join(f"{k} {v:.2f} s" for k, v in parts.items())
+            + f" (one process, {share} runs: what each of 2 workers does)",
+            value=total, unit="s", extra=parts),
     ]
 
 

@@ -62,6 +62,19 @@ def _raw_fit():
                               options=FitOptions(time_alignment="raw"))
 
 
+def _fit_every_exponential():
+    """The aligned fit with the E-step exponentiating every argument, underflowing ones
+    included (the E-step before it skipped them): the same fit, bit for bit."""
+    from rlfd_cli.model import em
+
+    kept = em.UNDERFLOW
+    em.UNDERFLOW = -np.inf
+    try:
+        return common.fit()
+    finally:
+        em.UNDERFLOW = kept
+
+
 def _align_only():
     from rlfd_cli.model.alignment import align
 
@@ -110,12 +123,22 @@ def run(ctx: Context) -> list[Row]:
 
     # 1a'. Side by side: the same fit over raw time, and the alignment alone (CPU per call).
     for name, call, target in (("fit.pipeline_raw_time", _raw_fit, TARGET_RAW_FIT_S),
+                               ("fit.pipeline_every_exp", _fit_every_exponential, None),
                                ("fit.alignment_only", _align_only, None)):
         cpu0 = _cpu()
         timed = common.time_calls(call, ctx.repeats(5, 2), warmup=0)
         cpu = (_cpu() - cpu0) / len(timed)
         m = common.median(timed)
         raw_result = call()
+        if name.endswith("every_exp"):
+            same = all(np.array_equal(getattr(raw_result.schedule, a), getattr(result.schedule, a))
+                       for a in ("mu", "theta", "k_t", "k_n"))
+            about = (f"the E-step exponentiating underflowing arguments too (as before); "
+                     f"schedule {'bit for bit the same' if same else 'DIFFERS'}")
+        elif name.endswith("raw_time"):
+            about = f"chose K={raw_result.selection.chosen}"
+        else:
+            about = f"{raw_result.iterations} DBA iterations, T_c {raw_result.t_canonical:.2f} s"
         rows.append(Row(
             name=name,
             measured=common.fmt_median_min(timed),
@@ -123,9 +146,7 @@ def run(ctx: Context) -> list[Row]:
             status=common.verdict(m, target) if target else "INFO",
             notes=common.join_notes(
                 f"CPU {common.fmt_time(cpu)} per call (both processes); aligned fit CPU "
-                f"{common.fmt_time(cpu_per_fit)}",
-                f"chose K={raw_result.selection.chosen}" if name.endswith("raw_time") else
-                f"{raw_result.iterations} DBA iterations, T_c {raw_result.t_canonical:.2f} s"),
+                f"{common.fmt_time(cpu_per_fit)}", about),
             value=m, unit="s", samples=timed, extra={"cpu_s_per_call": cpu},
         ))
 
