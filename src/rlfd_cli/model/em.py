@@ -22,6 +22,7 @@ so any split of the batch over processes, or a stop of the sweep, changes no fit
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections.abc import Callable
@@ -85,10 +86,12 @@ def frame_features(z: NDArray) -> NDArray:
     return np.concatenate([np.ones((*z.shape[:-1], 1)), z, quad], axis=-1)
 
 
+@functools.cache
 def joint_index(n_frames: int, d: int) -> NDArray[np.int64]:
     """Where each frame's features (:func:`frame_features`) sit among the joint features
     (P, F): the columns 1, t, t t are the same in every frame and kept once (joint columns
-    0, 1, 2); frame p's other F - 3 follow in its own order."""
+    0, 1, 2); frame p's other F - 3 follow in its own order. Cached (every E- and M-step
+    asks) and read-only."""
     f = 1 + d + d * (d + 1) // 2
     own = f - 3
     idx = np.empty((n_frames, f), dtype=np.int64)
@@ -97,6 +100,7 @@ def joint_index(n_frames: int, d: int) -> NDArray[np.int64]:
         cols = iter(range(3 + own * p, 3 + own * (p + 1)))
         idx[p] = [0 if c == 0 else 1 if c == 1 else 2 if c == tt else next(cols)
                   for c in range(f)]
+    idx.flags.writeable = False
     return idx
 
 
