@@ -57,22 +57,26 @@ def test_e_step_matches_plain_exponentials(spread: float, per_fit: bool) -> None
     assert np.all(r[ref_r == 0] == 0)
 
 
-def test_e_step_skipping_underflow_is_bit_identical() -> None:
+@pytest.mark.parametrize("k", [1, 2, 9])
+def test_e_step_skipping_underflow_is_bit_identical(k: int) -> None:
     """Exponentiating only arguments >= UNDERFLOW (and 0 elsewhere) equals exponentiating
     everything, bit for bit; also through the kept transpose of per-fit samples."""
     rng = np.random.default_rng(3)
-    b, k, n = 4, 9, 300
+    b, n = 6, 1382
     z = rng.normal(0.0, 20.0, (b, n, 3))
     p = _params(b, k, 40.0, 2)
     phis = em.joint_features(z[:, None])
     lp = em.log_components(phis, p)
     shifted = lp - lp.max(axis=1, keepdims=True)
-    assert (shifted < em.UNDERFLOW).mean() > 0.3
+    assert k == 1 or (shifted < em.UNDERFLOW).mean() > 0.3
     plain = np.exp(shifted)
-    plain_r = plain / plain.sum(axis=1, keepdims=True)
+    total = plain.sum(axis=1, keepdims=True)
+    plain_r = plain / total
+    plain_lse = lp.max(axis=1) + np.log(total[:, 0])
     for phis_t in (None, np.ascontiguousarray(np.swapaxes(phis, 1, 2))):
-        r, _ = em.e_step(phis, p, phis_t=phis_t)
+        r, lse = em.e_step(phis, p, phis_t=phis_t)
         assert np.array_equal(r, plain_r)
+        assert np.array_equal(lse, plain_lse)
     assert np.all(np.exp(np.array([em.UNDERFLOW, em.UNDERFLOW - 1e3, -np.inf])) == 0.0)
     assert np.exp(em.UNDERFLOW + 2.0) > 0.0  # the boundary is not inside the range kept
 

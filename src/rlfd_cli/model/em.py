@@ -150,15 +150,17 @@ def log_components(phis: NDArray, p: Params, out: NDArray | None = None,
     """log pi_k + tempered log N (B, K, N) of joint features phis (N, J) shared by the batch
     or (B, N, J) one set per fit (written into ``out`` when given). ``phis_t``: the (B, J, N)
     C-contiguous transpose of 3-D phis when the caller keeps one (the product then runs
-    about twice as fast, with the same result)."""
+    about twice as fast, with the same bits)."""
     coef = coefficients(p)
     b, k, _ = coef.shape
     n = phis.shape[-2]
     if out is None:
         out = np.empty((b, k, n))
     if phis.ndim == 3:
-        return np.matmul(coef, np.swapaxes(phis, 1, 2) if phis_t is None else phis_t,
-                         out=out)
+        # With K = 1 the product is matrix-vector, whose sums BLAS orders by layout: the
+        # transpose is used from K = 2 on, where both layouts give the same bits.
+        return np.matmul(coef, np.swapaxes(phis, 1, 2) if phis_t is None or k == 1
+                         else phis_t, out=out)
     np.matmul(coef.reshape(b * k, -1), phis.T, out=out.reshape(b * k, n))
     return out
 
