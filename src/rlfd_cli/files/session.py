@@ -351,11 +351,26 @@ class SessionReader:
         check_group_attrs(RUN, attrs, group.name, self.path)
         return attrs
 
-    @_guarded
     def run(self, name: str) -> RunRecord:
+        """Run ``name`` with every dataset it stores, each verified (see run_columns)."""
+        return self._run_arrays(name, (*RUN_UNITS, *OPTIONAL_RUN_UNITS))
+
+    def run_columns(self, name: str, keys: tuple[str, ...]) -> RunRecord:
+        """Run ``name`` with only the datasets in ``keys`` (names of RUN_UNITS, and of
+        OPTIONAL_RUN_UNITS, read when stored), verified as :meth:`run` verifies them: the
+        group's seal and attributes, each dataset's checksum, rank and trailing shape, equal
+        lengths, and ``t`` (always read) strictly increasing. What is not read is not
+        verified: a report reads only the arrays it computes with."""
+        unknown = [k for k in keys if k not in RUN_UNITS and k not in OPTIONAL_RUN_UNITS]
+        if unknown:  # a caller's mistake, not a damaged file
+            raise ValueError(f"not a run dataset: {', '.join(unknown)}")
+        return self._run_arrays(name, keys)
+
+    @_guarded
+    def _run_arrays(self, name: str, keys: tuple[str, ...]) -> RunRecord:
         group, raw = self._sealed_group(f"{ASSISTANCE}/{name}")  # attributes read once
-        arrays = {key: _read(group, RUN, key, self.path, checked=False)
-                  for key in [*RUN_UNITS, *(k for k in OPTIONAL_RUN_UNITS if k in group)]}
+        wanted = dict.fromkeys(["t", *(k for k in keys if k in RUN_UNITS or k in group)])
+        arrays = {key: _read(group, RUN, key, self.path, checked=False) for key in wanted}
         n = arrays["t"].shape[0]
         if any(a.shape[0] != n for a in arrays.values()):
             raise IntegrityError(f"{group.name}: datasets have different lengths",

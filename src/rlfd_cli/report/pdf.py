@@ -7,6 +7,8 @@ Written atomically (temp file, then rename)."""
 from __future__ import annotations
 
 import textwrap
+from collections.abc import Callable, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -59,20 +61,24 @@ def short_origin(origin: dict[str, Any] | None) -> str:
             else "Measured and SIMULATED trials")
 
 
+def add_footer(fig: plt.Figure, origin_text: str, where: str, i: int, n: int) -> None:
+    """The footer of page ``i`` of ``n``: data origin (red when simulated), the disclaimer,
+    and "<where> - page i of n"."""
+    fig.add_artist(plt.Line2D([0.03, 0.97], [0.03, 0.03], color="0.6", lw=0.6,
+                              transform=fig.transFigure))
+    if origin_text:
+        simulated = "SIMULATED" in origin_text
+        fig.text(0.03, 0.012, origin_text, fontsize=8, weight="bold",
+                 color="firebrick" if simulated else "0.2")
+    fig.text(0.5, 0.012, DISCLAIMER, fontsize=7.5, ha="center", color="0.2")
+    fig.text(0.97, 0.012, f"{where} - page {i} of {n}", fontsize=7.5, ha="right",
+             color="0.2")
+
+
 def add_footers(pages: list[plt.Figure], origin_text: str, where: str) -> None:
-    """The footer of every page: data origin (red when simulated), the disclaimer, and
-    "<where> - page i of n"."""
-    n = len(pages)
+    """The footer (add_footer) of every page of ``pages``."""
     for i, fig in enumerate(pages, start=1):
-        fig.add_artist(plt.Line2D([0.03, 0.97], [0.03, 0.03], color="0.6", lw=0.6,
-                                  transform=fig.transFigure))
-        if origin_text:
-            simulated = "SIMULATED" in origin_text
-            fig.text(0.03, 0.012, origin_text, fontsize=8, weight="bold",
-                     color="firebrick" if simulated else "0.2")
-        fig.text(0.5, 0.012, DISCLAIMER, fontsize=7.5, ha="center", color="0.2")
-        fig.text(0.97, 0.012, f"{where} - page {i} of {n}", fontsize=7.5, ha="right",
-                 color="0.2")
+        add_footer(fig, origin_text, where, i, len(pages))
 
 
 def _banner(fig: plt.Figure, y: float, head: str, colour: str, lines: list[str]) -> float:
@@ -176,7 +182,12 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
     return pages
 
 
-def run_table_pages(doc: dict[str, Any]) -> list[plt.Figure]:
+#: A page drawn when it is saved (save_pages): one figure, built, saved and closed in turn,
+#: so that a report of many runs never holds more than one of its pages.
+PageMaker = Callable[[], plt.Figure]
+
+
+def run_table_pages(doc: dict[str, Any]) -> list[PageMaker]:
     """The per-run table on its own pages (as many as the rows need)."""
     columns, rows = run_table(doc)
     if not rows:
@@ -185,8 +196,8 @@ def run_table_pages(doc: dict[str, Any]) -> list[plt.Figure]:
     widths_raw = [1.2 if c == "Kind" else 0.8 if c == "Trial / run" else 0.7 for c in columns]
     total = sum(widths_raw)
     widths = [w / total for w in widths_raw]
-    pages = []
-    for start in range(0, len(rows), per_page):
+
+    def page(start: int) -> plt.Figure:
         fig = plt.figure(figsize=PAGE)
         title = RUN_TABLE_TITLE if start == 0 else f"{RUN_TABLE_TITLE} (continued)"
         fig.text(0.04, 0.95, title, fontsize=13, weight="bold")
@@ -196,26 +207,26 @@ def run_table_pages(doc: dict[str, Any]) -> list[plt.Figure]:
                      "that row.", fontsize=8.5)
         draw_table(fig, 0.04, 0.91, 0.92, columns, rows[start:start + per_page], widths,
                    font=7.5, row_height=RUN_ROW_HEIGHT)
-        pages.append(fig)
-    return pages
+        return fig
+
+    return [partial(page, start) for start in range(0, len(rows), per_page)]
 
 
-def figure_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
+def figure_pages(doc: dict[str, Any], data: ReportData) -> list[PageMaker]:
     """Fig. 7, Fig. 8, then Fig. 9 and Fig. 10 for each condition (a Fig. 10 page per 4
     worst-case runs), each page naming its condition when there are several."""
-    pages = [demonstration_page(data)]
+    pages: list[PageMaker] = [partial(demonstration_page, data)]
     if data.model is None:
         return pages
-    pages.append(schedule_page(data))
+    pages.append(partial(schedule_page, data))
     for name in used_layouts(data):  # Fig. 8 again on each other layout runs were made on
         layout = data.layouts[name]
-        page = schedule_page(data.on_layout(name))
         how = ("schedule reproduced for it by the task-parameterised model"
                if layout.schedule is not None else
                "the plain model's schedule, learnt on the session's layout, unchanged")
-        _subtitle(page, f"On layout {name} (task {layout.task.task_id}, "
-                  f"{layout.attrs.get('task_source')}): {how}")
-        pages.append(page)
+        pages.append(partial(_with_subtitle, schedule_page, (data.on_layout(name),),
+                             f"On layout {name} (task {layout.task.task_id}, "
+                             f"{layout.attrs.get('task_source')}): {how}"))
     entries = {e["name"]: e for e in doc["assisted"] + doc["worst_case"]}
     conditions = doc.get("conditions") or []
     labels = distinguishing_labels(conditions)
@@ -232,15 +243,19 @@ def figure_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
             if mode == "patient":
                 rms = {r.name: (entries[r.name].get("metrics") or {}).get("rms_deviation_m")
                        for r in runs}
-                page = assisted_page(seen, runs, rms)
-                _subtitle(page, note)
-                pages.append(page)
+                pages.append(partial(_with_subtitle, assisted_page, (seen, runs, rms), note))
                 continue
             for start in range(0, len(runs), 4):
-                page = worst_case_page(seen, runs[start:start + 4], entries, tolerance)
-                _subtitle(page, note)
-                pages.append(page)
+                pages.append(partial(_with_subtitle, worst_case_page,
+                                     (seen, runs[start:start + 4], entries, tolerance), note))
     return pages
+
+
+def _with_subtitle(draw: Callable[..., plt.Figure], args: tuple, text: str | None,
+                   ) -> plt.Figure:
+    fig = draw(*args)
+    _subtitle(fig, text)
+    return fig
 
 
 def used_layouts(data: ReportData) -> list[str]:
@@ -254,8 +269,10 @@ def _subtitle(fig: plt.Figure, text: str | None) -> None:
         fig.text(0.5, 0.925, text, ha="center", fontsize=10, color="0.15", style="italic")
 
 
-def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
-    """All pages, in order (each a matplotlib figure), footers included.
+def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure | PageMaker],
+                                                                 str, str]:
+    """The report's pages in order, page 1 (one to three figures: its layout decides how
+    many) built, every other page a PageMaker; and the footer's origin text and place.
 
     Order: page 1 (safety verdict, outcomes, comparison, notes), page 2 (assistance,
     progress over visits, reaching measures, therapist's notes), the trial and run table,
@@ -263,31 +280,56 @@ def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
     """
     from rlfd_cli.report.visits_page import visits_page
 
-    check = ([check_page(data.check, data.task,
-                         data.model.schedule.mu if data.model else None, PAGE)]
-             if data.check is not None else [])
-    pages = [*first_page(doc), visits_page(doc), *run_table_pages(doc), *check,
-             *figure_pages(doc, data)]
-    add_footers(pages, short_origin(doc.get("data_origin")),
-                f"session {str(doc['session']['session_id'] or '?')[:8]}")
+    check: list[PageMaker] = ([partial(check_page, data.check, data.task,
+                                       data.model.schedule.mu if data.model else None, PAGE)]
+                              if data.check is not None else [])
+    pages: list[plt.Figure | PageMaker] = [*first_page(doc), partial(visits_page, doc),
+                                           *run_table_pages(doc), *check,
+                                           *figure_pages(doc, data)]
+    return (pages, short_origin(doc.get("data_origin")),
+            f"session {str(doc['session']['session_id'] or '?')[:8]}")
+
+
+def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
+    """All pages, in order (each a matplotlib figure), footers included (report_plan):
+    every page at once, for a test or a viewer; write_pdf draws one at a time."""
+    plan, origin, where = report_plan(doc, data)
+    pages = [page if isinstance(page, plt.Figure) else page() for page in plan]
+    add_footers(pages, origin, where)
     return pages
 
 
-def save_pages(pages: list[plt.Figure], path: Path, metadata: dict[str, str] | None = None,
-               ) -> int:
-    """Write figures as the pages of one PDF, atomically, and close them; returns the count."""
+def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
+               metadata: dict[str, str] | None = None,
+               footer: tuple[str, str] | None = None) -> int:
+    """Write the pages of one PDF, atomically, in order: each a figure or a PageMaker drawn
+    just before it is saved; each closed once saved (a failure closes those left). With
+    ``footer`` (origin text, place), add_footer numbers the pages. Returns the count."""
+    pending: list[plt.Figure | PageMaker | None] = list(pages)
+    n = len(pending)
+    current = None
     try:
         with atomic_path(path) as temp, PdfPages(temp, metadata=metadata) as pdf:
-            for page in pages:
-                pdf.savefig(page)
+            for i in range(n):
+                page, pending[i] = pending[i], None  # nothing keeps a saved page alive
+                assert page is not None
+                current = page if isinstance(page, plt.Figure) else page()
+                if footer is not None:
+                    add_footer(current, *footer, i + 1, n)
+                pdf.savefig(current)
+                plt.close(current)
+                current = None
     finally:
-        for page in pages:
-            plt.close(page)
-    return len(pages)
+        for left in (current, *pending):
+            if isinstance(left, plt.Figure):
+                plt.close(left)
+    return n
 
 
 def write_pdf(doc: dict[str, Any], data: ReportData, path: Path) -> int:
-    """Write the session report PDF atomically; returns the number of pages."""
+    """Write the session report PDF atomically, one page in memory at a time (besides page
+    1's, drawn first); returns the number of pages."""
     title = f"rlfd session report {doc['session']['session_id']}"
-    return save_pages(report_pages(doc, data), path,
-                      {"Title": title, "Creator": doc["generated_by"]})
+    plan, origin, where = report_plan(doc, data)
+    return save_pages(plan, path, {"Title": title, "Creator": doc["generated_by"]},
+                      footer=(origin, where))

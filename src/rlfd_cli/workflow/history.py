@@ -19,7 +19,7 @@ from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
 from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.hdf5_data import printable
-from rlfd_cli.files.records import RunRecord
+from rlfd_cli.files.records import RunRecord, StoredModel
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.spec import UNASSISTED
 from rlfd_cli.workflow.movement import movement_metrics
@@ -42,13 +42,20 @@ def _mean(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
 
 
-def _learnt_k_n(reader: SessionReader, fit_id: str, cache: dict) -> np.ndarray | None:
+def _learnt_k_n(reader: SessionReader, fit_id: str, cache: dict,
+                models: dict[str, StoredModel] | None = None) -> np.ndarray | None:
     """The learnt (fitted) k_n of the model a run used: its adaptation's upper bound, or
-    the model's own schedule when it was not adapted."""
+    the model's own schedule when it was not adapted. ``models``: the session's models
+    already read, by where they are stored ("model", "model_history/<fit_id>"); without
+    it they are read here."""
     if fit_id in cache:
         return cache[fit_id]
+
+    def stored(where: str) -> StoredModel:
+        return models[where] if models is not None and where in models else reader.model(where)
+
     where = None
-    if reader.has_model() and str(reader.model().attrs.get("fit_id")) == fit_id:
+    if reader.has_model() and str(stored("model").attrs.get("fit_id")) == fit_id:
         where = "model"
     elif f"model_history/{fit_id}" in reader.model_history():
         where = f"model_history/{fit_id}"
@@ -56,18 +63,24 @@ def _learnt_k_n(reader: SessionReader, fit_id: str, cache: dict) -> np.ndarray |
     if where is not None:
         record = read_adaptation(reader, where)
         value = (record.arrays["k_n_learnt"] if record is not None
-                 else reader.model(where).schedule.k_n)
+                 else stored(where).schedule.k_n)
     cache[fit_id] = value
     return value
 
 
-def run_row(run: RunRecord, reader: SessionReader, cache: dict) -> dict[str, Any]:
-    """The history's numbers of one patient run (its full-rate arrays): success,
+#: The arrays of a run that run_row computes with (SessionReader.run_columns).
+RUN_ROW_COLUMNS = ("t", "position", "target", "force", "k_n", "phase")
+
+
+def run_row(run: RunRecord, reader: SessionReader, cache: dict,
+            models: dict[str, StoredModel] | None = None) -> dict[str, Any]:
+    """The history's numbers of one patient run (its full-rate RUN_ROW_COLUMNS): success,
     collisions, RMS deviation from the target (m), peak |force| (N), mean k_n (N/m) and its
-    share of the learnt k_n where each tick read it (the assistance level)."""
+    share of the learnt k_n where each tick read it (the assistance level). ``models``: as
+    for _learnt_k_n."""
     a = run.arrays
     k_n = a["k_n"]
-    learnt = _learnt_k_n(reader, str(run.attrs.get("fit_id")), cache)
+    learnt = _learnt_k_n(reader, str(run.attrs.get("fit_id")), cache, models)
     share = None
     if learnt is not None and k_n.shape[0]:  # the learnt k_n where each tick read
         dt = float(a["t"][1] - a["t"][0]) if a["t"].shape[0] > 1 else 1e-3
@@ -81,13 +94,17 @@ def run_row(run: RunRecord, reader: SessionReader, cache: dict) -> dict[str, Any
             "k_n": float(np.mean(k_n)) if k_n.size else None, "share": share}
 
 
-def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]]) -> dict[str, Any]:
+def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
+             model: StoredModel | None = None) -> dict[str, Any]:
     """The history row of the session open in ``reader``, from its patient runs' rows
-    (:func:`run_row`); the trials alone and the model are read from ``reader``."""
+    (:func:`run_row`); the trials alone are read from ``reader``, and the current model
+    too unless given (``model``, as read already)."""
     attrs = reader.attrs
     alone = [bool(reader.trial(n, UNASSISTED).attrs.get("success"))
              for n in reader.trial_names(UNASSISTED)]
-    model_id = str(reader.model().attrs.get("fit_id")) if reader.has_model() else None
+    if model is None and reader.has_model():
+        model = reader.model()
+    model_id = str(model.attrs.get("fit_id")) if model is not None else None
     adapted = read_adaptation(reader) is not None if reader.has_model() else False
 
     def pick(key: str) -> float | None:
@@ -114,7 +131,8 @@ def session_entry(path: Path) -> dict[str, Any]:
     """One row of the history (see the module docstring); numbers SI, None when absent."""
     with read_session(path) as reader:
         cache: dict[str, np.ndarray | None] = {}
-        runs = [run_row(reader.run(name), reader, cache) for name in reader.run_names()
+        runs = [run_row(reader.run_columns(name, RUN_ROW_COLUMNS), reader, cache)
+                for name in reader.run_names()
                 if reader.run_attrs(name).get("mode") == "patient"]
         return entry_of(path, reader, runs)
 
@@ -264,7 +282,7 @@ def visit_measures(path: Path) -> dict[str, Any]:
         for name in reader.run_names():
             if reader.run_attrs(name).get("mode") != "patient":
                 continue
-            run = reader.run(name)
+            run = reader.run_columns(name, RUN_ROW_COLUMNS)
             rows.append(run_row(run, reader, cache))
             if str(run.attrs.get("fit_id")) not in fits:
                 fits.append(str(run.attrs.get("fit_id")))

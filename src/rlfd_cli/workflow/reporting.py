@@ -25,7 +25,7 @@ from rlfd_cli.model.interface import of_stored
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
 from rlfd_cli.workflow.drawn import collision_points, thin
-from rlfd_cli.workflow.history import dose, entry_of, run_row
+from rlfd_cli.workflow.history import RUN_ROW_COLUMNS, dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.movement import movement_metrics
 from rlfd_cli.workflow.outcomes import outcome_attrs
@@ -50,6 +50,9 @@ CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "
 #: thinned to what a figure draws (workflow.drawn.thin), so its memory does not grow with
 #: the runs' length, and where it collided, found at full rate.
 DRAWN_RUN_ARRAYS = ("t", "position", "force")
+#: The arrays of a run the report computes with (SessionReader.run_columns): the drawn ones
+#: and the applied stiffness (its metrics and Fig. 8's applied k).
+REPORT_RUN_COLUMNS = (*DRAWN_RUN_ARRAYS, "k_t", "k_n")
 
 
 def load_check(reader: SessionReader) -> dict[str, Any] | None:
@@ -199,12 +202,11 @@ def model_on(model: StoredModel | None, layout: Task | None, session_task: Task 
 
 
 def _models(reader: SessionReader) -> dict[str, StoredModel]:
-    out = {}
-    if reader.has_model():
-        current = reader.model()
-        out[str(current.attrs["fit_id"])] = current
+    """Every model of the session, each read once, by where it is stored ("model",
+    "model_history/<fit_id>")."""
+    out = {"model": reader.model()} if reader.has_model() else {}
     for where in reader.model_history():
-        out[where.rsplit("/", 1)[-1]] = reader.model(where)
+        out[where] = reader.model(where)
     return out
 
 
@@ -356,8 +358,10 @@ def session_report(path: str | Path, history: Path | None = None, *,
         profile, _, profile_attrs = reader.profile()
         task_text = reader.task_text()
         task = task_from_text(task_text, f"{path}:/task/yaml") if task_text else None
-        models = _models(reader)
-        model = reader.model() if reader.has_model() else None
+        stored = _models(reader)
+        model = stored.get("model")
+        models = {str(m.attrs["fit_id"]) if where == "model" else where.rsplit("/", 1)[-1]: m
+                  for where, m in stored.items()}  # by fit id (a stored older fit wins)
         data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED), [],
                           model, models, task, load_check(reader), stored_layouts(reader))
         # each trial is judged on the layout it was made on (its own task, else /task)
@@ -370,10 +374,11 @@ def session_report(path: str | Path, history: Path | None = None, *,
         runs = []
         history_runs: list[dict[str, Any]] = []  # rlfd history's rows, from the same read
         learnt_cache: dict[str, Any] = {}
+        columns = REPORT_RUN_COLUMNS + (RUN_ROW_COLUMNS if with_progress else ())
         for name in reader.run_names():  # each run against the task and schedule it used
-            run = reader.run(name)
+            run = reader.run_columns(name, columns)
             if with_progress and run.attrs.get("mode") == "patient":
-                history_runs.append(run_row(run, reader, learnt_cache))
+                history_runs.append(run_row(run, reader, learnt_cache, stored))
             seen = data.on_layout(run.attrs.get("layout"))
             fit = str(run.attrs.get("fit_id"))
             used = seen.model if run.attrs.get("layout") in data.layouts else models.get(
@@ -382,7 +387,8 @@ def session_report(path: str | Path, history: Path | None = None, *,
             _keep_applied(data.applied, run)
             data.runs.append(drawn_run(run, seen.task or task))
         audit = reader.audit()
-        history_row = entry_of(Path(path), reader, history_runs) if with_progress else None
+        history_row = (entry_of(Path(path), reader, history_runs, model) if with_progress
+                       else None)
         verdict = safety_verdict(reader, model)
         patient_runs_now = [r for r in runs if r.get("mode") == "patient"]
         assistance = assistance_now(model, reader, patient_runs_now)
