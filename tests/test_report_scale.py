@@ -13,9 +13,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rlfd_cli.report.figure_pages import MAX_DRAWN_RUNS, runs_to_draw
-from rlfd_cli.report.figures import median_index
 from rlfd_cli.report.tables import draw_table
+from rlfd_cli.workflow.drawn import MAX_DRAWN_RUNS, median_index, runs_to_draw
 
 
 @given(st.lists(st.one_of(st.none(), st.floats(0.0, 0.1)), min_size=0, max_size=300),

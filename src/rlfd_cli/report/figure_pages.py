@@ -17,7 +17,6 @@ from rlfd_cli.files.records import RunRecord
 from rlfd_cli.report.figures import (
     MM,
     PathStyle,
-    median_index,
     plot_demonstrations,
     plot_gmr_band,
     plot_paths,
@@ -32,7 +31,7 @@ from rlfd_cli.report.schedule_figures import (
     plot_sigma_and_stiffness,
     slow_peak,
 )
-from rlfd_cli.workflow.drawn import thin
+from rlfd_cli.workflow.drawn import median_index, runs_to_draw, thin
 from rlfd_cli.workflow.reporting import ReportData
 
 PAGE = (11.69, 8.27)  # A4 landscape, inches
@@ -151,30 +150,6 @@ def schedule_page(data: ReportData) -> plt.Figure:
 
 def _median_by(runs: list[RunRecord], metric: dict[str, float | None]) -> int | None:
     return median_index([metric.get(r.name) for r in runs])
-
-
-#: Fig. 9 draws at most this many runs' paths, forces and velocities (spread over the runs
-#: by RMS deviation, the median among them): more lines add nothing a reader can see, and
-#: cost memory and time in proportion (1000 runs at 1500 points each held 1.2 GB).
-MAX_DRAWN_RUNS = 40
-
-
-def runs_to_draw(rms: list[float | None], cap: int = MAX_DRAWN_RUNS) -> list[int]:
-    """Indices (ascending) of at most ``cap`` runs to draw out of ``len(rms)``: evenly
-    spaced in the order of RMS deviation (``rms``, m; None or not finite last), so the
-    least and the most deviating are drawn, and the median run (median_index) always."""
-    n = len(rms)
-    if n <= cap:
-        return list(range(n))
-    def last_if_unknown(i: int) -> tuple[bool, float]:
-        value = rms[i]
-        return (True, 0.0) if value is None or not np.isfinite(value) else (False, value)
-
-    order = sorted(range(n), key=last_if_unknown)
-    picked = {order[round(k)] for k in np.linspace(0, n - 1, cap - 1)}
-    median = median_index(rms)
-    picked.add(order[(n - 1) // 2] if median is None else median)
-    return sorted(picked)
 
 
 def assisted_page(data: ReportData, runs: list[RunRecord],

@@ -234,15 +234,6 @@ def plot_paths(ax: Axes, paths: Sequence[np.ndarray], styles: Sequence[PathStyle
     return handles
 
 
-def median_index(values: Sequence[float | None]) -> int | None:
-    """Index of the median of the finite values (the lower one for an even count)."""
-    finite = [(v, i) for i, v in enumerate(values) if v is not None and np.isfinite(v)]
-    if not finite:
-        return None
-    finite.sort()
-    return finite[(len(finite) - 1) // 2][1]
-
-
 # -- Fig. 7c: the GMM -------------------------------------------------------------------------
 def plot_demonstrations(ax: Axes, trials: Sequence[TrialRecord], gmm: GaussianMixture | None,
                         title: str = "Demonstrations and GMM", task: Task | None = None,

@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.colors import to_rgba
+from matplotlib.typing import RcKeyType
 
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.report.check_figure import check_page
@@ -269,6 +270,12 @@ def _subtitle(fig: plt.Figure, text: str | None) -> None:
         fig.text(0.5, 0.925, text, ha="center", fontsize=10, color="0.15", style="italic")
 
 
+#: matplotlib settings of every report page: titles at a fixed height above their axes (no
+#: axes here has tick labels or an offset text on top), so that matplotlib does not measure
+#: every axis's tight box to place each title (15 % of the time a page took to save).
+REPORT_RC: dict[RcKeyType, Any] = {"axes.titley": 1.0}
+
+
 def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure | PageMaker],
                                                                  str, str]:
     """The report's pages in order, page 1 (one to three figures: its layout decides how
@@ -293,8 +300,9 @@ def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure 
 def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
     """All pages, in order (each a matplotlib figure), footers included (report_plan):
     every page at once, for a test or a viewer; write_pdf draws one at a time."""
-    plan, origin, where = report_plan(doc, data)
-    pages = [page if isinstance(page, plt.Figure) else page() for page in plan]
+    with plt.rc_context(REPORT_RC):
+        plan, origin, where = report_plan(doc, data)
+        pages = [page if isinstance(page, plt.Figure) else page() for page in plan]
     add_footers(pages, origin, where)
     return pages
 
@@ -330,6 +338,7 @@ def write_pdf(doc: dict[str, Any], data: ReportData, path: Path) -> int:
     """Write the session report PDF atomically, one page in memory at a time (besides page
     1's, drawn first); returns the number of pages."""
     title = f"rlfd session report {doc['session']['session_id']}"
-    plan, origin, where = report_plan(doc, data)
-    return save_pages(plan, path, {"Title": title, "Creator": doc["generated_by"]},
-                      footer=(origin, where))
+    with plt.rc_context(REPORT_RC):
+        plan, origin, where = report_plan(doc, data)
+        return save_pages(plan, path, {"Title": title, "Creator": doc["generated_by"]},
+                          footer=(origin, where))

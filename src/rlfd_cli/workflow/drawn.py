@@ -4,6 +4,8 @@ began. Pure numpy over the geometry; the pages (rlfd_cli.report) only draw it.""
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from rlfd_cli.geometry import wall_contact
@@ -35,3 +37,38 @@ def collision_points(path: np.ndarray, task: Task | None) -> np.ndarray:
         starts = np.flatnonzero(flag & ~np.r_[False, flag[:-1]])
         found.extend(path[i] for i in starts)
     return np.array(found).reshape(-1, 2)
+
+
+def median_index(values: Sequence[float | None]) -> int | None:
+    """Index of the median of the finite values (the lower one for an even count)."""
+    finite = [(v, i) for i, v in enumerate(values) if v is not None and np.isfinite(v)]
+    if not finite:
+        return None
+    finite.sort()
+    return finite[(len(finite) - 1) // 2][1]
+
+
+#: Fig. 9 draws at most this many runs' paths, forces and velocities (spread over the runs
+#: by RMS deviation, the median among them): more lines add nothing a reader can see, and
+#: cost memory and time in proportion (1000 runs at 1500 points each held 1.2 GB).
+MAX_DRAWN_RUNS = 40
+
+
+def runs_to_draw(rms: list[float | None], cap: int | None = None) -> list[int]:
+    """Indices (ascending) of at most ``cap`` (default MAX_DRAWN_RUNS) runs to draw out of
+    ``len(rms)``: evenly spaced in the order of RMS deviation (``rms``, m; None or not
+    finite last), so the least and the most deviating are drawn, and the median run
+    (median_index) always."""
+    cap = MAX_DRAWN_RUNS if cap is None else cap
+    n = len(rms)
+    if n <= cap:
+        return list(range(n))
+    def last_if_unknown(i: int) -> tuple[bool, float]:
+        value = rms[i]
+        return (True, 0.0) if value is None or not np.isfinite(value) else (False, value)
+
+    order = sorted(range(n), key=last_if_unknown)
+    picked = {order[round(k)] for k in np.linspace(0, n - 1, cap - 1)}
+    median = median_index(rms)
+    picked.add(order[(n - 1) // 2] if median is None else median)
+    return sorted(picked)

@@ -23,8 +23,9 @@ from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.interface import of_stored
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow import drawn as drawn_series
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
-from rlfd_cli.workflow.drawn import collision_points, thin
+from rlfd_cli.workflow.drawn import collision_points, runs_to_draw, thin
 from rlfd_cli.workflow.history import RUN_ROW_COLUMNS, dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.movement import movement_metrics
@@ -71,14 +72,40 @@ def load_check(reader: SessionReader) -> dict[str, Any] | None:
             "extent_m": attrs.get("envelope_extent_m"), "task": task, **arrays}
 
 
-def drawn_run(run: RunRecord, task: Task | None) -> RunRecord:
-    """``run`` with only the thinned DRAWN_RUN_ARRAYS and ``collision_points`` (k, 2) m, the
-    start of each wall contact found on the full-rate path."""
-    arrays = dict(zip(DRAWN_RUN_ARRAYS, thin(*(run.arrays[k] for k in DRAWN_RUN_ARRAYS)),
-                      strict=True))
-    arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}  # no view of the full
+def drawn_run(run: RunRecord, task: Task | None, keep: bool = True) -> RunRecord:
+    """``run`` with ``collision_points`` (k, 2) m, the start of each wall contact found on
+    the full-rate path, and (``keep``) the thinned DRAWN_RUN_ARRAYS."""
+    arrays: dict[str, np.ndarray] = {}
+    if keep:
+        arrays = dict(zip(DRAWN_RUN_ARRAYS, thin(*(run.arrays[k] for k in DRAWN_RUN_ARRAYS)),
+                          strict=True))
+        arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}  # no view of the full
     arrays["collision_points"] = collision_points(run.arrays["position"], task)
     return replace(run, arrays=arrays)
+
+
+def _draw_chosen(reader: SessionReader, data: ReportData, entries: list[dict[str, Any]],
+                 ) -> None:
+    """Give the patient runs Fig. 9 draws (runs_to_draw, per condition, as the figure
+    picks them) their thinned arrays, read again; every other patient run keeps only its
+    collision points. So a report holds the drawn series of at most MAX_DRAWN_RUNS runs
+    per condition, whatever the session holds."""
+    groups: dict[Any, list[int]] = {}
+    for i, (entry, run) in enumerate(zip(entries, data.runs, strict=True)):
+        if run.attrs.get("mode") == "patient":
+            groups.setdefault(entry["condition"], []).append(i)
+    for members in groups.values():
+        rms = [(entries[i].get("metrics") or {}).get("rms_deviation_m") for i in members]
+        for k in runs_to_draw(rms):
+            i = members[k]
+            run = data.runs[i]
+            if "position" not in run.arrays:
+                full = reader.run_columns(run.name, DRAWN_RUN_ARRAYS)
+                drawn = dict(zip(DRAWN_RUN_ARRAYS,
+                                 thin(*(full.arrays[k] for k in DRAWN_RUN_ARRAYS)), strict=True))
+                data.runs[i] = replace(run, arrays={
+                    **{k: np.ascontiguousarray(v) for k, v in drawn.items()},
+                    "collision_points": run.arrays["collision_points"]})
 
 
 @dataclass
@@ -375,7 +402,10 @@ def session_report(path: str | Path, history: Path | None = None, *,
         history_runs: list[dict[str, Any]] = []  # rlfd history's rows, from the same read
         learnt_cache: dict[str, Any] = {}
         columns = REPORT_RUN_COLUMNS + (RUN_ROW_COLUMNS if with_progress else ())
-        for name in reader.run_names():  # each run against the task and schedule it used
+        names = reader.run_names()
+        # a few runs: each keeps its drawn series; many: only those Fig. 9 draws (below)
+        keep_all = len(names) <= drawn_series.MAX_DRAWN_RUNS
+        for name in names:  # each run against the task and schedule it used
             run = reader.run_columns(name, columns)
             if with_progress and run.attrs.get("mode") == "patient":
                 history_runs.append(run_row(run, reader, learnt_cache, stored))
@@ -385,7 +415,13 @@ def session_report(path: str | Path, history: Path | None = None, *,
                 fit, model)
             runs.append(_run_entry(run, seen.task or task, used))
             _keep_applied(data.applied, run)
-            data.runs.append(drawn_run(run, seen.task or task))
+            data.runs.append(drawn_run(run, seen.task or task,
+                                       keep_all or run.attrs.get("mode") != "patient"))
+        conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
+        for entry, run in zip(runs, data.runs, strict=True):
+            entry["condition"] = conditions.of_run[run.name]
+        if not keep_all:
+            _draw_chosen(reader, data, runs)
         audit = reader.audit()
         history_row = (entry_of(Path(path), reader, history_runs, model) if with_progress
                        else None)
@@ -399,9 +435,6 @@ def session_report(path: str | Path, history: Path | None = None, *,
     alone = [_trial_entry(tr, on[UNASSISTED, tr.name],
                           model_on(model, on[UNASSISTED, tr.name], task, cache))
              for tr in data.unassisted]
-    conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
-    for entry, run in zip(runs, data.runs, strict=True):
-        entry["condition"] = conditions.of_run[run.name]
     patient_runs = [r for r in runs if r.get("mode") == "patient"]
     worst = [r for r in runs if r.get("mode") == "worst_case"]
     doc: dict[str, Any] = {
