@@ -27,10 +27,13 @@ DESCRIPTION = ("rlfd report: one session (<= 1.5 s), a folder of 50 sessions (<=
 SINGLE_TARGET_S = 1.5
 BATCH_TARGET_S = 40.0
 BATCH_SIZE = 50
-#: Runs in the sessions whose report's peak memory is measured (the first and the last are
-#: compared: the growth per run must stay small, MEMORY_PER_RUN_TARGET_MB).
-MEMORY_RUNS = (20, 200)
-MEMORY_PER_RUN_TARGET_MB = 0.5
+#: Runs in the sessions whose report's peak memory is measured (quick mode: the first two);
+#: the growth per run between the last two must stay small (MEMORY_PER_RUN_TARGET_MB): a
+#: report keeps the drawn series of at most 40 runs per condition and one page at a time,
+#: so what still grows is each run's row (its JSON and table entry) and what HDF5 reads
+#: of a file of more objects. Making the 1000-run session takes about 8 min of CPU.
+MEMORY_RUNS = (10, 100, 1000)
+MEMORY_PER_RUN_TARGET_MB = 0.05
 
 
 def _rusage_run(argv: list[str]) -> tuple[float, float, float]:
@@ -92,7 +95,8 @@ def run(ctx: Context) -> list[Row]:
             cpu.append(_rusage_run(common.command_argv("report", str(session), "--out",
                                                        str(out)))[1])
         memory = []
-        for runs in MEMORY_RUNS:
+        sizes = MEMORY_RUNS[:2] if ctx.quick else MEMORY_RUNS
+        for runs in sizes:
             big = work / f"runs_{runs}.h5"
             shutil.copyfile(session, big)
             common.run_command(common.command_argv("assist", str(big), "--unchecked",
@@ -103,8 +107,8 @@ def run(ctx: Context) -> list[Row]:
                                        "--out", str(work / "mem")]))
     med_single, med_batch = common.median(single), common.median(batch)
     projected = med_batch * BATCH_SIZE / n
-    (_, _, mem_lo), (_, _, mem_hi) = memory[0], memory[-1]
-    per_run = (mem_hi - mem_lo) / (MEMORY_RUNS[-1] - MEMORY_RUNS[0])
+    (_, _, mem_lo), (_, _, mem_hi) = memory[-2], memory[-1]
+    per_run = (mem_hi - mem_lo) / (sizes[-1] - sizes[-2])
     return [
         Row(name="report.single", measured=common.fmt_median_min(single),
             target=f"<= {SINGLE_TARGET_S:g} s", status=common.verdict(med_single,
@@ -117,9 +121,10 @@ def run(ctx: Context) -> list[Row]:
             target=f"<= {MEMORY_PER_RUN_TARGET_MB:g} MB/run",
             status=common.verdict(per_run, MEMORY_PER_RUN_TARGET_MB),
             notes=common.join_notes(
-                "; ".join(f"{r} runs (+4 worst case): peak RSS {m:.0f} MB, {w:.1f} s wall, "
-                          f"{c:.1f} s CPU" for r, (w, c, m) in zip(MEMORY_RUNS, memory,
-                                                                   strict=True))),
+                f"growth from {sizes[-2]} to {sizes[-1]} runs; "
+                + "; ".join(f"{r} runs (+4 worst case): peak RSS {m:.0f} MB, {w:.1f} s wall, "
+                            f"{c:.1f} s CPU" for r, (w, c, m) in zip(sizes, memory,
+                                                                     strict=True))),
             value=per_run, unit="MB/run"),
         Row(name=f"report.batch_{n}", measured=common.fmt_median_min(batch),
             target=f"<= {BATCH_TARGET_S:g} s for {BATCH_SIZE}",

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import importlib
 import io
 from collections.abc import Callable, Iterable
 from pathlib import Path
@@ -201,6 +202,11 @@ def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int
     from rlfd_cli.files.atomic import remove_stale_temps
     from rlfd_cli.workflow.batch_pool import WorkerDied, run_jobs
 
+    # imported once here, before the workers are forked, not once in each of them (about
+    # 1 s of CPU a worker; the cohort PDF needs them here anyway)
+    for module in ("rlfd_cli.workflow.reporting",) + (() if json_only else
+                                                       ("rlfd_cli.report.pdf",)):
+        importlib.import_module(module)
     # Workers ignore Ctrl-C (the ones in flight finish: only whole reports are left); a
     # worker that dies fails its own session only; workers end when this process does.
     jobs = [(p, out_dir, s, json_only, history, with_progress)

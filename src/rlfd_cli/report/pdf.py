@@ -85,7 +85,7 @@ def add_footers(pages: list[plt.Figure], origin_text: str, where: str) -> None:
 def _banner(fig: plt.Figure, y: float, head: str, colour: str, lines: list[str]) -> float:
     """The safety verdict: a framed block, its headline in ``colour``; returns its bottom."""
     wrapped = [w for line in lines for w in textwrap.wrap(line, 150)]
-    height = 0.042 + 0.024 * len(wrapped)
+    height = 0.05 + 0.024 * len(wrapped)  # the last line's descenders clear the frame
     fig.add_artist(plt.Rectangle((0.035, y - height), 0.93, height, transform=fig.transFigure,
                                  facecolor=to_rgba(colour, 0.08), edgecolor=colour, lw=1.5))
     fig.text(0.045, y - 0.03, head, fontsize=13, weight="bold", color=colour)

@@ -168,10 +168,21 @@ def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: 
     return top - height
 
 
-def wrapped_text(fig: plt.Figure, x: float, y: float, text: str, width: int, size: float,
-                 step: float, **kwargs: Any) -> float:
-    """``text`` wrapped at ``width`` characters, one line per ``step`` (figure fraction)
-    down from (x, y); returns the y below the last line."""
+#: The widest a line of text may reach on a page (figure fraction), and the mean width of a
+#: character of the report's font (DejaVu Sans) in em, rounded up for digits and capitals
+#: (0.64 em) mixed with prose (about 0.5 em): what wrapped_text wraps to by default.
+RIGHT_MARGIN = 0.97
+CHAR_EM = 0.55
+
+
+def wrapped_text(fig: plt.Figure, x: float, y: float, text: str, width: int | None,
+                 size: float, step: float, **kwargs: Any) -> float:
+    """``text`` wrapped at ``width`` characters (None: as many as fit between ``x`` and
+    RIGHT_MARGIN at ``size`` points), one line per ``step`` (figure fraction) down from
+    (x, y); returns the y below the last line."""
+    if width is None:
+        room_pt = (RIGHT_MARGIN - x) * fig.get_figwidth() * 72.0
+        width = max(20, int(room_pt / (CHAR_EM * size)))
     for line in textwrap.wrap(text, width):
         fig.text(x, y, line, fontsize=size, **kwargs)
         y -= step

@@ -164,10 +164,10 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
         found = f"no earlier visit of this patient found ({progress['searched']})"
     if progress and progress.get("caution"):
         found += f"; note: {progress['caution']}"
-    y = wrapped_text(fig, 0.04, 0.925, found, 200, 8.5, 0.02, color="0.25")
+    y = wrapped_text(fig, 0.04, 0.925, found, None, 8.5, 0.02, color="0.25")
     y -= 0.01
     for line in assistance_lines(doc):
-        y = wrapped_text(fig, 0.05, y, "• " + line, 175, 9, 0.022)
+        y = wrapped_text(fig, 0.05, y, "• " + line, None, 9, 0.022)
     columns, rows, compared = reaching_table(doc)
     y -= 0.02
     fig.text(0.04, y, "Reaching measures (Kinarm visually guided reaching set), per run",

@@ -122,8 +122,10 @@ def condition_id(index: int) -> str:
 
 
 def run_conditions(runs: Sequence[RunRecord], limit_keys: Sequence[str],
-                   extra_keys: Sequence[str]) -> Conditions:
-    """Group runs by (fit, safety settings); conditions numbered in order of first use."""
+                   extra_keys: Sequence[str],
+                   layout_names: dict[str, str] | None = None) -> Conditions:
+    """Group runs by (fit, safety settings); conditions numbered in order of first use.
+    ``layout_names``: how a label names each stored layout (e.g. its task id)."""
     table: list[dict[str, Any]] = []
     of_run: dict[str, str] = {}
     for run in runs:
@@ -135,12 +137,14 @@ def run_conditions(runs: Sequence[RunRecord], limit_keys: Sequence[str],
         match["runs"].append(run.name)
         of_run[run.name] = match["id"]
     for c in table:
-        c["label"] = condition_label(c["settings"])
+        c["label"] = condition_label(c["settings"], layout_names)
     return Conditions(table, of_run)
 
 
-def condition_label(settings: dict[str, Any]) -> str:
-    """Plain words for a condition, e.g. "model fit_002; stiffness-rise limit 500 N/m/s"."""
+def condition_label(settings: dict[str, Any],
+                    layout_names: dict[str, str] | None = None) -> str:
+    """Plain words for a condition, e.g. "model fit_002; stiffness-rise limit 500 N/m/s";
+    a stored layout is named by ``layout_names`` when it has it there."""
     parts = [f"model {settings.get('fit_id')}"]
     rise = settings.get("stiffness_rise_limit")
     parts.append("no stiffness-rise limit" if rise is None
@@ -153,7 +157,8 @@ def condition_label(settings: dict[str, Any]) -> str:
         if name in settings:
             parts.append(_extra_label(name, settings[name]))
     if "layout" in settings:  # rlfd assist --task: a layout other than the session's
-        parts.append(f"on {settings['layout']}")
+        layout = settings["layout"]
+        parts.append(f"on {(layout_names or {}).get(layout, layout)}")
     return "; ".join(parts)
 
 

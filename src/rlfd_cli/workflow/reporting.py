@@ -417,7 +417,9 @@ def session_report(path: str | Path, history: Path | None = None, *,
             _keep_applied(data.applied, run)
             data.runs.append(drawn_run(run, seen.task or task,
                                        keep_all or run.attrs.get("mode") != "patient"))
-        conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
+        conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS, {
+            name: f"layout {layout.task.task_id} ({name})"
+            for name, layout in data.layouts.items()})
         for entry, run in zip(runs, data.runs, strict=True):
             entry["condition"] = conditions.of_run[run.name]
         if not keep_all:
