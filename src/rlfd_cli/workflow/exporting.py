@@ -60,8 +60,9 @@ def _items(session: Path, kind: str) -> list[Item]:
             layouts = stored_layouts(reader)
             out = []
             for name in reader.run_names():
-                run = reader.run(name)
-                layout = layouts.get(run.attrs.get("layout"))
+                run = reader.run_columns(name, ("t", "position", "force"))  # what is used
+                stored = run.attrs.get("layout")  # None: the session's /task
+                layout = layouts.get(stored) if stored is not None else None
                 out.append(Item(name, run.arrays["t"], run.arrays["position"],
                                 run.arrays["force"], run.attrs.get("mode"),
                                 layout.task if layout is not None else base))
