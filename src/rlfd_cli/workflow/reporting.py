@@ -23,9 +23,10 @@ from rlfd_cli.files.task import task_from_text
 from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.interface import of_stored
 from rlfd_cli.task.model import Task
+from rlfd_cli.workflow import drawn as drawn_series
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
-from rlfd_cli.workflow.drawn import collision_points, thin
-from rlfd_cli.workflow.history import dose, entry_of, run_row
+from rlfd_cli.workflow.drawn import collision_points, runs_to_draw, thin
+from rlfd_cli.workflow.history import RUN_ROW_COLUMNS, dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.movement import movement_metrics
 from rlfd_cli.workflow.outcomes import outcome_attrs
@@ -50,6 +51,9 @@ CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "
 #: thinned to what a figure draws (workflow.drawn.thin), so its memory does not grow with
 #: the runs' length, and where it collided, found at full rate.
 DRAWN_RUN_ARRAYS = ("t", "position", "force")
+#: The arrays of a run the report computes with (SessionReader.run_columns): the drawn ones
+#: and the applied stiffness (its metrics and Fig. 8's applied k).
+REPORT_RUN_COLUMNS = (*DRAWN_RUN_ARRAYS, "k_t", "k_n")
 
 
 def load_check(reader: SessionReader) -> dict[str, Any] | None:
@@ -68,14 +72,40 @@ def load_check(reader: SessionReader) -> dict[str, Any] | None:
             "extent_m": attrs.get("envelope_extent_m"), "task": task, **arrays}
 
 
-def drawn_run(run: RunRecord, task: Task | None) -> RunRecord:
-    """``run`` with only the thinned DRAWN_RUN_ARRAYS and ``collision_points`` (k, 2) m, the
-    start of each wall contact found on the full-rate path."""
-    arrays = dict(zip(DRAWN_RUN_ARRAYS, thin(*(run.arrays[k] for k in DRAWN_RUN_ARRAYS)),
-                      strict=True))
-    arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}  # no view of the full
+def drawn_run(run: RunRecord, task: Task | None, keep: bool = True) -> RunRecord:
+    """``run`` with ``collision_points`` (k, 2) m, the start of each wall contact found on
+    the full-rate path, and (``keep``) the thinned DRAWN_RUN_ARRAYS."""
+    arrays: dict[str, np.ndarray] = {}
+    if keep:
+        arrays = dict(zip(DRAWN_RUN_ARRAYS, thin(*(run.arrays[k] for k in DRAWN_RUN_ARRAYS)),
+                          strict=True))
+        arrays = {k: np.ascontiguousarray(v) for k, v in arrays.items()}  # no view of the full
     arrays["collision_points"] = collision_points(run.arrays["position"], task)
     return replace(run, arrays=arrays)
+
+
+def _draw_chosen(reader: SessionReader, data: ReportData, entries: list[dict[str, Any]],
+                 ) -> None:
+    """Give the patient runs Fig. 9 draws (runs_to_draw, per condition, as the figure
+    picks them) their thinned arrays, read again; every other patient run keeps only its
+    collision points. So a report holds the drawn series of at most MAX_DRAWN_RUNS runs
+    per condition, whatever the session holds."""
+    groups: dict[Any, list[int]] = {}
+    for i, (entry, run) in enumerate(zip(entries, data.runs, strict=True)):
+        if run.attrs.get("mode") == "patient":
+            groups.setdefault(entry["condition"], []).append(i)
+    for members in groups.values():
+        rms = [(entries[i].get("metrics") or {}).get("rms_deviation_m") for i in members]
+        for k in runs_to_draw(rms):
+            i = members[k]
+            run = data.runs[i]
+            if "position" not in run.arrays:
+                full = reader.run_columns(run.name, DRAWN_RUN_ARRAYS)
+                drawn = dict(zip(DRAWN_RUN_ARRAYS,
+                                 thin(*(full.arrays[k] for k in DRAWN_RUN_ARRAYS)), strict=True))
+                data.runs[i] = replace(run, arrays={
+                    **{k: np.ascontiguousarray(v) for k, v in drawn.items()},
+                    "collision_points": run.arrays["collision_points"]})
 
 
 @dataclass
@@ -199,12 +229,11 @@ def model_on(model: StoredModel | None, layout: Task | None, session_task: Task 
 
 
 def _models(reader: SessionReader) -> dict[str, StoredModel]:
-    out = {}
-    if reader.has_model():
-        current = reader.model()
-        out[str(current.attrs["fit_id"])] = current
+    """Every model of the session, each read once, by where it is stored ("model",
+    "model_history/<fit_id>")."""
+    out = {"model": reader.model()} if reader.has_model() else {}
     for where in reader.model_history():
-        out[where.rsplit("/", 1)[-1]] = reader.model(where)
+        out[where] = reader.model(where)
     return out
 
 
@@ -356,8 +385,10 @@ def session_report(path: str | Path, history: Path | None = None, *,
         profile, _, profile_attrs = reader.profile()
         task_text = reader.task_text()
         task = task_from_text(task_text, f"{path}:/task/yaml") if task_text else None
-        models = _models(reader)
-        model = reader.model() if reader.has_model() else None
+        stored = _models(reader)
+        model = stored.get("model")
+        models = {str(m.attrs["fit_id"]) if where == "model" else where.rsplit("/", 1)[-1]: m
+                  for where, m in stored.items()}  # by fit id (a stored older fit wins)
         data = ReportData(reader.trials(DEMONSTRATIONS), reader.trials(UNASSISTED), [],
                           model, models, task, load_check(reader), stored_layouts(reader))
         # each trial is judged on the layout it was made on (its own task, else /task)
@@ -370,19 +401,32 @@ def session_report(path: str | Path, history: Path | None = None, *,
         runs = []
         history_runs: list[dict[str, Any]] = []  # rlfd history's rows, from the same read
         learnt_cache: dict[str, Any] = {}
-        for name in reader.run_names():  # each run against the task and schedule it used
-            run = reader.run(name)
+        columns = REPORT_RUN_COLUMNS + (RUN_ROW_COLUMNS if with_progress else ())
+        names = reader.run_names()
+        # a few runs: each keeps its drawn series; many: only those Fig. 9 draws (below)
+        keep_all = len(names) <= drawn_series.MAX_DRAWN_RUNS
+        for name in names:  # each run against the task and schedule it used
+            run = reader.run_columns(name, columns)
             if with_progress and run.attrs.get("mode") == "patient":
-                history_runs.append(run_row(run, reader, learnt_cache))
+                history_runs.append(run_row(run, reader, learnt_cache, stored))
             seen = data.on_layout(run.attrs.get("layout"))
             fit = str(run.attrs.get("fit_id"))
             used = seen.model if run.attrs.get("layout") in data.layouts else models.get(
                 fit, model)
             runs.append(_run_entry(run, seen.task or task, used))
             _keep_applied(data.applied, run)
-            data.runs.append(drawn_run(run, seen.task or task))
+            data.runs.append(drawn_run(run, seen.task or task,
+                                       keep_all or run.attrs.get("mode") != "patient"))
+        conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS, {
+            name: f"layout {layout.task.task_id} ({name})"
+            for name, layout in data.layouts.items()})
+        for entry, run in zip(runs, data.runs, strict=True):
+            entry["condition"] = conditions.of_run[run.name]
+        if not keep_all:
+            _draw_chosen(reader, data, runs)
         audit = reader.audit()
-        history_row = entry_of(Path(path), reader, history_runs) if with_progress else None
+        history_row = (entry_of(Path(path), reader, history_runs, model) if with_progress
+                       else None)
         verdict = safety_verdict(reader, model)
         patient_runs_now = [r for r in runs if r.get("mode") == "patient"]
         assistance = assistance_now(model, reader, patient_runs_now)
@@ -393,9 +437,6 @@ def session_report(path: str | Path, history: Path | None = None, *,
     alone = [_trial_entry(tr, on[UNASSISTED, tr.name],
                           model_on(model, on[UNASSISTED, tr.name], task, cache))
              for tr in data.unassisted]
-    conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS)
-    for entry, run in zip(runs, data.runs, strict=True):
-        entry["condition"] = conditions.of_run[run.name]
     patient_runs = [r for r in runs if r.get("mode") == "patient"]
     worst = [r for r in runs if r.get("mode") == "worst_case"]
     doc: dict[str, Any] = {
