@@ -73,5 +73,5 @@ def test_raw_and_normalised_store_no_warps(session):
 def test_unknown_alignment_is_one_line_exit_2(session):
     done = run_cli("fit", session, "--time-alignment", "warp")
     assert done.returncode == 2
-    assert "--time-alignment" in done.stderr and "dtw, raw or normalised" in done.stderr
+    assert "--time-alignment" in done.stderr and "dtw, raw, normalised" in done.stderr
     assert "Traceback" not in done.stderr
