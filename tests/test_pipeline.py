@@ -81,7 +81,7 @@ def test_fit_time_span_dtw_is_the_mean_duration_with_the_same_samples():
     demos = make_demos(3, durations=[2.0, 2.5, 3.0], seed=4)
     result = fit(demos, k=3)
     assert result.t_end == pytest.approx(2.5, abs=1e-12)
-    assert result.n_fit_samples == 3 * 63  # each at the same 63 canonical instants (25 Hz)
+    assert result.n_fit_samples == 51 + 63 + 76  # decimated on the recorded clock
     assert result.schedule.t[-1] == pytest.approx(2.5, abs=1e-9)
     assert result.alignment is not None and len(result.alignment.warps) == 3
 

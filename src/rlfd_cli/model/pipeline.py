@@ -201,45 +201,11 @@ class FitSamples:
     fold_samples: list[NDArray[np.float64]] | None = None
 
 
-def canonical_rows(aligned: list[NDArray], positions: list[NDArray], t_end: float,
-                   count: int) -> tuple[NDArray, NDArray[np.int64]]:
-    """Rows (t, x1, x2) of trials on a canonical time: each trial at the same ``count``
-    equally spaced instants 0..t_end (s), its position (m) linearly interpolated between its
-    recorded samples at their aligned (strictly increasing) times. Returns rows
-    (n_trials * count, 3) and the trial of each.
-
-    Decimating on the recorded clock instead gives each trial rows in proportion to its
-    recorded duration, and, once warped, as many rows per canonical second as its local pace:
-    a hesitation absorbed into a third of a second of canonical time puts three times the
-    others' rows there, and a 0.7x trial twice the rows of a 1.4x one. The GMM is a density
-    over (t, x), so GMR's mean at t is then those rows' weighted mean, pulled towards the
-    hesitating and the slow trials (issue 18; experiments/faithful_in_space.py). On the
-    canonical grid every trial weighs the same at every canonical time."""
-    grid = np.linspace(0.0, t_end, count)
-    rows = [np.column_stack([grid] + [np.interp(grid, t, x[:, c]) for c in range(x.shape[1])])
-            for t, x in zip(aligned, positions, strict=True)]
-    groups = np.repeat(np.arange(len(rows), dtype=np.int64), count)
-    return np.vstack(rows), groups
-
-
-def canonical_count(t_end: float, rate_hz: float) -> int:
-    """Rows per trial on a canonical time of t_end s at rate_hz: round(t_end * rate) + 1."""
-    return max(2, round(t_end * rate_hz) + 1)
-
-
 def _rows(aligned: list[NDArray], times: list[NDArray], positions: list[NDArray],
           t_end: float, options: FitOptions, ends: dict[str, object],
-          count: int | None = None,
           ) -> tuple[NDArray, NDArray[np.int64], NDArray[np.bool_]]:
-    """The fit rows (t, x1, x2) of aligned trials, their trial and whether scored: on the
-    recorded clock for "raw" (the paper's), else ``count`` rows per trial on the canonical
-    time 0..t_end (:func:`canonical_rows`; default :func:`canonical_count`)."""
-    if options.time_alignment == "raw":
-        samples, groups = fit_samples_grouped(aligned, positions, options.fit_rate_hz, times)
-    else:
-        if count is None:
-            count = canonical_count(t_end, options.fit_rate_hz)
-        samples, groups = canonical_rows(aligned, positions, t_end, count)
+    """The fit rows (t, x1, x2) of aligned trials, their trial and whether scored."""
+    samples, groups = fit_samples_grouped(aligned, positions, options.fit_rate_hz, times)
     scored = np.ones(samples.shape[0], dtype=bool)
     if options.ends == "pad" and (ends["start_at_rest"] or ends["end_at_rest"]):
         pad, pad_groups = rest_padding(aligned, positions, t_end, options.fit_rate_hz,
@@ -270,12 +236,8 @@ def prepare_fit(times: list[NDArray[np.float64]], positions: list[NDArray[np.flo
         fold_samples = []
         for warps in alignment.fold_warps:
             fold_aligned = [w(t - t[0]) for w, t in zip(warps, times, strict=True)]
-            # The fold's own canonical time, at the full fit's row count: the batched EM
-            # fits every fold on rows of one shape. Of the held-out trial only its share
-            # of the mean duration reaches the fold, as the number of rows.
-            count = canonical_count(t_end, options.fit_rate_hz)
             rows, _, _ = _rows(fold_aligned, times, positions, float(warps[0].tau[-1]),
-                               options, ends, count)
+                               options, ends)
             if rows.shape != samples.shape:  # same trials, rates and ends: same rows
                 raise AssertionError("fold samples do not match the fit samples")
             fold_samples.append(rows)
