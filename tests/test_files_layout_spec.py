@@ -121,20 +121,22 @@ def test_the_sample_session_agrees_with_the_table(sample_copy):
     assert len(listed) >= 60
 
 
-@pytest.mark.parametrize("name, make", [
-    ("model/warps/demo_001", lambda a: a[:, :1]),  # read by no command before
-    ("demonstrations/demo_002/position", lambda a: a.reshape(-1)),
-    ("model/schedule/sigma", lambda a: a[:, :, 0]),
-    ("model/gmm/means", lambda a: np.concatenate([a, a[:, :1]], axis=1)),
-    ("assistance/run_001/k_t", lambda a: a[:, None]),
-    ("profile/yaml", lambda a: np.arange(3.0)),
+@pytest.mark.parametrize("name, make, by_table", [
+    ("model/warps/demo_001", lambda a: a[:, :1], True),  # no reader shapes it
+    ("demonstrations/demo_002/position", lambda a: a.reshape(-1), False),  # its reader does
+    ("model/schedule/sigma", lambda a: a[:, :, 0], False),
+    ("model/gmm/means", lambda a: np.concatenate([a, a[:, :1]], axis=1), False),
+    ("assistance/run_001/k_t", lambda a: a[:, None], True),  # its reader does not
+    ("profile/yaml", lambda a: np.arange(3.0), False),
 ])
-def test_verify_names_a_dataset_whose_shape_disagrees(tmp_path, sample_copy, name, make):
+def test_verify_names_a_dataset_whose_shape_disagrees(tmp_path, sample_copy, name, make,
+                                                      by_table):
     path = tmp_path / "s.h5"
     shutil.copyfile(sample_copy, path)
     with h5py.File(path, "r+") as h5:
         _replace(h5, name, np.asarray(make(h5[name][()])))
     with read_session(path, structure=False) as reader:
         problems = verify_session(reader)
+    assert any(f"/{name}" in p for p in problems), problems
     wanted = re.compile(rf"/{re.escape(name)} should (have shape|be)")
-    assert any(wanted.search(p) for p in problems), problems
+    assert any(wanted.search(p) for p in problems) is by_table, problems

@@ -140,7 +140,10 @@ def test_failed_check_names_the_next_step(tmp_path):
     if done.returncode == 0:
         pytest.skip("this model passed; the failing branch is not reached")
     assert done.returncode == 8
-    assert "next: try rlfd check s.h5 --tune" in done.stderr, done.stderr
+    # The next step is --tune, unless no stiffness can help (control.tuning.capacity_problems:
+    # a 2-demonstration K = 2 mean may cross a wall line outside the clear opening).
+    assert ("next: try rlfd check s.h5 --tune" in done.stderr
+            or "so no stiffness schedule can keep it off that wall" in done.stderr), done.stderr
     refused = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
     assert refused.returncode == 8 and "check_001, failed" in refused.stderr
     assert "--tune" in refused.stderr

@@ -127,7 +127,8 @@ def capacity_problems(task: Any, f_max: float, k_max: float,
         offset = offsets.get(name, 0.0)
         where = (f", and the learnt mean path crosses {1e3 * offset:.2f} mm off the opening's "
                  "centre" if offset > 0 else "")
-        cure = ("demonstrations through the middle of the opening, a higher k_max or a lower "
+        cure = ("a mean path nearer the centre (demonstrations through the middle of the "
+                "opening, or more of them and a new fit), a higher k_max or a lower "
                 "f_max (the patient's profile), a smaller handle or a wider gap"
                 if offset > 0 and margin + offset >= 0 else
                 "a higher k_max or a lower f_max (the patient's profile), a smaller handle or "

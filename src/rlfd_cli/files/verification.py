@@ -1,7 +1,9 @@
 """``rlfd inspect --verify``: every seal, every dataset's checksum, the audit chain, the
-structure of the whole file and every listed dataset's rank, trailing sizes and kind against
-the layout table (:func:`rlfd_cli.files.layout_match.layout_problem`, from metadata, before any is
-read), then every item read as the commands read it (:mod:`rlfd_cli.files.validity`).
+structure of the whole file and the rank, trailing sizes and kind of every listed dataset
+against the layout table (:func:`rlfd_cli.files.layout_match.layout_problem`, from metadata,
+before it is read), then every item read as the commands read it
+(:mod:`rlfd_cli.files.validity`); a dataset a reader already refused is named once, in the
+reader's words.
 Writers run the same check before their first change on a file state they have not checked
 (:mod:`rlfd_cli.files.session_store`)."""
 
@@ -33,11 +35,15 @@ def verify_session(reader: SessionReader) -> list[str]:
     structure = structure_problems(reader.h5, reader.path)
     if structure:
         return structure  # links or implausible sizes: nothing more may be read
+    layout_later: list[tuple[str, str]] = []
     problems = verify_file(reader.h5, reader.path, read_by_content_checks,
-                           structure_checked=True)
+                           structure_checked=True, layout_later=layout_later)
     for problem in content_problems(reader):
         if problem not in problems:
             problems.append(problem)
+    for name, wrong in layout_later:  # what the readers' own checks did not already name
+        if not any(f"/{name}" in problem for problem in problems):
+            problems.append(f"{reader.path}: /{name} {wrong}")
     count = 0
 
     def visit(name: str, item: Any) -> None:
@@ -52,24 +58,32 @@ def verify_session(reader: SessionReader) -> list[str]:
 
 def verify_file(h5: h5py.File, file_name: str,
                 read_later: Callable[[str], bool] | None = None, *,
-                structure_checked: bool = False) -> list[str]:
+                structure_checked: bool = False,
+                layout_later: list[tuple[str, str]] | None = None) -> list[str]:
     """Every problem found: dataset checksums, attribute seals, the audit log. Empty if the
     file verifies. Datasets for which ``read_later(name)`` is true are left to the caller,
-    which reads them with the reader's checks (their seal and checksum). With
-    ``structure_checked`` the caller has already found no structure problems."""
+    which reads them with the reader's checks (their seal and checksum); their disagreements
+    with the layout table go to ``layout_later`` ((name, problem) pairs) for the caller to
+    report where its readers did not. With ``structure_checked`` the caller has already found
+    no structure problems."""
     problems: list[str] = [] if structure_checked else structure_problems(h5, file_name)
     if problems:  # reading would follow links or allocate what the file only declares
         return problems
 
     def visit(name: str, item: Any) -> None:
+        later = isinstance(item, h5py.Dataset) and read_later is not None and read_later(name)
         if isinstance(item, h5py.Dataset):
             wrong = layout_problem(name, item.shape, item.dtype.kind)
+            if wrong is not None and later:
+                if layout_later is not None:
+                    layout_later.append((name, wrong))
+                return  # the reader checks its seal and checksum, and its shape too
             if wrong is not None:
                 problems.append(f"{file_name}: /{name} {wrong}")
                 return  # not what the layout says: its data are not read
+        if later:
+            return  # read_array checks its seal and its checksum there
         try:
-            if isinstance(item, h5py.Dataset) and read_later and read_later(name):
-                return  # read_array checks its seal and its checksum there
             check_object(item, file_name, seal_only=name == "audit")  # read_audit: the rest
         except IntegrityError as exc:
             problems.append(str(exc))

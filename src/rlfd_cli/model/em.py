@@ -9,15 +9,14 @@ P = 1 the plain E-step); the M-step is the usual per-frame weighted mean and cov
 the covariance floor REG_COVAR on every frame's diagonal (standardised units).
 
 Both steps are one matrix product with the samples' joint sufficient statistics
-(:func:`joint_features`: 1, t, t^2 once, then per frame y_a, t y_a, y_a y_b), so a step costs
-one BLAS call for every fit and frame at once. A *batch* of B fits shares the samples but
-weights them differently (the fit on all demonstrations and the leave-one-demonstration-out
-fits with weight 0 on the held-out one), or has one sample set per fit (samples aligned in
-time without the held-out demonstration). Each fit starts from several starts
-(:class:`Starts`), runs SHORT_EM_ITER iterations from each, and the best goes on to
-convergence; K grows from 1, each K starting, among others, from the K-1 fit split, so the
-training likelihood cannot fall as K grows. Fit b draws only from default_rng(seed * 1009 + b),
-so any split of the batch over processes, or a stop of the sweep, changes no fit.
+(:func:`joint_features`: 1, t, t^2, then per frame y_a, t y_a, y_a y_b): one BLAS call a
+step. A *batch* of B fits shares the samples but weights them differently (the fit on all
+demonstrations and the leave-one-demonstration-out fits with weight 0 on the held-out one),
+or has one sample set per fit (aligned in time without the held-out demonstration). Each fit
+runs SHORT_EM_ITER iterations from several starts (:class:`Starts`), the best to convergence;
+K grows from 1, each K starting, among others, from the K-1 fit split, so the training
+likelihood cannot fall as K grows. Fit b draws only from default_rng(seed * 1009 + b), so
+any split of the batch over processes, or a stop of the sweep, changes no fit.
 """
 
 from __future__ import annotations
@@ -42,8 +41,8 @@ EM_TOL = 1e-4
 EM_MAX_ITER = 300
 #: Iterations every start runs before only the best start of each fit goes on ("short EM").
 SHORT_EM_ITER = 8
-#: exp(x) of a float64 below this rounds to exactly 0.0 (the smallest subnormal is
-#: exp(-744.44); half of it, exp(-745.13), is the rounding boundary).
+#: exp(x) of a float64 below this is exactly 0.0 (the smallest subnormal is exp(-744.44), and
+#: half of it, exp(-745.13), the rounding boundary).
 UNDERFLOW = -746.0
 #: Above this many (fits x samples x max K x frames) the fits are split over two processes.
 PARALLEL_WORK = 150_000
@@ -169,17 +168,15 @@ def e_step(phis: NDArray, p: Params, w: NDArray | None = None,
            out: NDArray | None = None,
            phis_t: NDArray | None = None) -> tuple[NDArray, NDArray]:
     """Responsibilities (B, K, N), times the sample weights w (B, N) when given, and the
-    per-sample log-likelihood (B, N). ``out``: a (B, K, N) buffer to write them into (the
-    EM loop reuses one, since on a busy machine fresh megabyte arrays cost more in page
-    faults than the arithmetic); ``phis_t`` see :func:`log_components`."""
+    per-sample log-likelihood (B, N). ``out``: a reused (B, K, N) buffer (fresh megabyte
+    arrays cost more in page faults than the arithmetic); ``phis_t``: :func:`log_components`."""
     b, k = p.weights.shape
     shape = (b, k, phis.shape[-2])
     lp = log_components(phis, p, workspace("em_log_components", shape, np.float64), phis_t)
     top = lp.max(axis=1, keepdims=True)
     lp -= top
-    # exp(x) is exactly 0.0 for x < UNDERFLOW, but libm takes a slow underflow path there
-    # (~5x a normal exp), and most of (B, K, N) lies that far below its sample's best
-    # component: only the rest is exponentiated, the result is bit for bit the same.
+    # exp is exactly 0.0 below UNDERFLOW, but libm's underflow path costs ~5x a normal exp and
+    # most of (B, K, N) lies there: only the rest is exponentiated (bit for bit the same).
     keep = np.greater_equal(lp, UNDERFLOW, out=workspace("em_keep", shape, np.bool_))
     r = np.empty(shape) if out is None else out
     r.fill(0.0)
@@ -429,14 +426,13 @@ class _SweepState:
     rngs: list[np.random.Generator]
 
 
-#: The data a sweep works on, set before the worker processes are forked (so they inherit it
-#: instead of receiving a copy with every step).
+#: The data a sweep works on, set before its worker processes are forked (they inherit it).
 _DATA: Data | None = None
 
 
 def _single_threaded_blas():
-    """A context limiting BLAS to one thread: small algebra gains nothing from threads, and
-    on a busy machine their spinning makes EM many times slower."""
+    """BLAS limited to one thread: small algebra gains nothing from threads (on a busy
+    machine their spinning makes EM many times slower)."""
     from threadpoolctl import threadpool_limits  # installed with scikit-learn
 
     return threadpool_limits(limits=1, user_api="blas")
@@ -467,8 +463,8 @@ def sweep(data: Data, w: NDArray, seed: int, workers: int | None, k_stops: list[
           ) -> list[tuple[Params, NDArray]]:
     """Fits K = 1, 2, ... for the batch w (B, N) (row 0 the fit on all demonstrations), up
     to each K of ``k_stops`` in turn until ``stop(fits)`` says enough; returns per K the
-    parameters and the mean log-likelihood (B,). The fits are split over ``workers``
-    processes (None: :func:`default_workers`)."""
+    parameters and the mean log-likelihood (B,), split over ``workers`` processes (None:
+    :func:`default_workers`)."""
     global _DATA
     b = w.shape[0]
     if workers is None:
