@@ -43,9 +43,10 @@ def _one_regex() -> tuple[re.Pattern[str], list[Data]]:
     non-capturing), so a path is looked up by one match in C: verify meets every dataset of
     a session, 13 per run."""
     entries = [(g, d) for g in GROUPS if g.names not in ((), ("",)) for d in g.data]
-    parts = [f"((?:{'|'.join(g.names)})/{_pattern(d.name)})" for g, d in entries]
-    plain = re.sub(r"\((?!\?)", "(?:", "|".join(f"\x00{p[1:]}" for p in parts))
-    return re.compile(plain.replace("\x00", "(")), [d for _, d in entries]
+    groups = [re.sub(r"\((?!\?)", "(?:", "|".join(g.names)) for g, _ in entries]
+    parts = [f"((?:{names})/{_pattern(d.name)})" for names, (_, d) in zip(groups, entries,
+                                                                           strict=True)]
+    return re.compile("|".join(parts)), [d for _, d in entries]
 
 
 _ALL, _ENTRIES = _one_regex()
