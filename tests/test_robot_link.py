@@ -3,6 +3,11 @@ socket, and assist/record over a real emulator process on a free loopback port.
 
 Every emulator is started by the test itself (``--port 0``: the OS picks a free port, which
 the emulator prints), bound to 127.0.0.1, and stopped with SIGINT; every wait is bounded.
+
+The emulator runs in real time, so the runs through it are of a short task
+(tests/robot_link_task.yaml: the bundled layout with a 2 s movement and wider gaps) and of a
+session fitted to it once per module (``short_session``): about 4 s a run instead of the
+bundled task's 12 s, through the same link, watchdog, faults and replay.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from conftest import run_cli
 from rlfd_cli import cli
 from rlfd_cli.files.session import read_session
 from rlfd_cli.robot import protocol as p
@@ -36,6 +42,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SESSION = ROOT / "sample_data" / "session.h5"
 TASK = ROOT / "sample_data" / "task_two_gaps.yaml"
 PROFILE = ROOT / "profiles" / "paper.yaml"
+#: The short task the emulator's runs use (a run of about 4 s at 1 kHz in real time).
+SHORT_TASK = Path(__file__).with_name("robot_link_task.yaml")
 
 
 # -- 1. the wire format ---------------------------------------------------------------------
@@ -269,11 +277,11 @@ def test_no_answer_to_start_is_a_link_error():
 
 # -- 3. the emulator process -----------------------------------------------------------------
 @contextlib.contextmanager
-def emulator(*args: str, seed: int = 2):
+def emulator(*args: str, seed: int = 2, task: Path = SHORT_TASK):
     """``rlfd robot-emulator --port 0 ARGS`` in its own process; yields (process, url)."""
     env = {k: v for k, v in os.environ.items() if k != "RLFD_DEBUG"}
     proc = subprocess.Popen([sys.executable, "-m", "rlfd_cli", "robot-emulator", "--port",
-                             "0", "--seed", str(seed), "--task", str(TASK), "--profile",
+                             "0", "--seed", str(seed), "--task", str(task), "--profile",
                              str(PROFILE), *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env,
                             stdin=subprocess.DEVNULL)
@@ -317,15 +325,36 @@ def verify(path: Path, capsys) -> None:
     assert code == 0 and "verify    OK" in out, err
 
 
+@pytest.fixture(scope="module")
+def short_session(tmp_path_factory) -> Path:
+    """A session of the short task, made once per module in-process: 5 simulated
+    demonstrations, a fit, and two assisted runs simulated in process (run_001 and run_002:
+    seed 7, runs 0 and 1, as in the sample session), so that a new run is run_003. Tests
+    work on copies (``sessions``); nothing writes to this one."""
+    path = tmp_path_factory.mktemp("robot-link") / "short.h5"
+    for args in (("record", path, "--profile", PROFILE, "--task", SHORT_TASK, "--trials", "5",
+                  "--seed", "1"), ("fit", path),
+                 ("assist", "--unchecked", path, "--trials", "2", "--seed", "7")):
+        done = run_cli(*args)
+        assert done.returncode == 0, (args, done.stdout, done.stderr)
+    return path
+
+
+def run_length(path: Path) -> int:
+    """Ticks of a whole assisted run of ``path``'s model (its stored run_001, in process)."""
+    with h5py.File(path, "r") as h5:
+        return int(h5["assistance"]["run_001"]["t"].shape[0])
+
+
 @pytest.fixture
-def sessions(tmp_path):
+def sessions(tmp_path, short_session):
     a, b = tmp_path / "sim.h5", tmp_path / "link.h5"
-    shutil.copy(SESSION, a)
-    shutil.copy(SESSION, b)
+    shutil.copy(short_session, a)
+    shutil.copy(short_session, b)
     return a, b
 
 
-@pytest.mark.slow  # a 12 s run at 1 kHz in real time
+@pytest.mark.slow  # a 4 s run at 1 kHz in real time
 @pytest.mark.slow  # starts an emulator process: seconds in real time
 def test_assisted_run_through_the_emulator_matches_the_in_process_simulator(sessions,
                                                                             capsys):
@@ -346,7 +375,7 @@ def test_assisted_run_through_the_emulator_matches_the_in_process_simulator(sess
     verify(linked, capsys)
 
 
-@pytest.mark.slow  # a 12 s run at 1 kHz in real time
+@pytest.mark.slow  # a 4 s run at 1 kHz in real time
 def test_lossy_link_drops_duplicates_reorders_and_corruption_are_survived_and_counted(
         sessions, capsys):
     _, linked = sessions
@@ -362,7 +391,7 @@ def test_lossy_link_drops_duplicates_reorders_and_corruption_are_survived_and_co
     verify(linked, capsys)
 
 
-@pytest.mark.slow  # a 12 s run at 1 kHz in real time
+@pytest.mark.slow  # a 4 s run at 1 kHz in real time
 @pytest.mark.parametrize("args", [("--delay-rate", "0.1", "--delay", "0.03"),
                                   ("--stall-at", "0.5", "--stall", "0.03")])
 @pytest.mark.slow  # starts an emulator process: seconds in real time
@@ -437,7 +466,8 @@ def test_emulator_killed_or_stopped_is_a_link_loss(sessions, capsys, monkeypatch
     assert code == 7, err
     assert "protective stop: link_lost" in out
     attrs, pos, link = stored_run(linked)
-    assert attrs["stop_reason"] == "link_lost" and 100 < pos.shape[0] < 12000
+    # stopped well into the run (struck 1 s in) and before its end
+    assert attrs["stop_reason"] == "link_lost" and 100 < pos.shape[0] < run_length(linked)
     assert link["ticks"] == pos.shape[0]
     verify(linked, capsys)
 
@@ -503,20 +533,20 @@ def test_recorded_demonstration_from_the_emulator_matches_the_simulated_one(tmp_
 
     session = tmp_path / "rec.h5"
     with emulator("--person", "therapist") as (_, url):
-        code, out, err = rlfd("record", session, "--profile", PROFILE, "--task", TASK,
-                              "--trials", "1", "--robot", url, "--duration", "4",
+        code, out, err = rlfd("record", session, "--profile", PROFILE, "--task", SHORT_TASK,
+                              "--trials", "1", "--robot", url, "--duration", "3",
                               capsys=capsys)
     assert code == 0, out + err
     from rlfd_cli.files.task import load_task
 
-    alone = simulate_demonstration(load_task(TASK).task, 2, 0)
+    alone = simulate_demonstration(load_task(SHORT_TASK).task, 2, 0)
     with h5py.File(session, "r") as h5:
         (name,) = list(h5["demonstrations"])
         g = h5["demonstrations"][name]
         position = g["position"][()]
         link = json.loads(g.attrs["link_json"])
         assert g.attrs["backend"] == url and g.attrs["stop_reason"] == "none"
-    assert position.shape[0] == 4000 == link["ticks"]
+    assert position.shape[0] == 3000 == link["ticks"]
     m = min(position.shape[0], alone.position.shape[0])
     assert np.max(np.hypot(*(position[:m] - alone.position[:m]).T)) <= 0.002
     verify(session, capsys)
@@ -526,7 +556,7 @@ def test_recorded_demonstration_from_the_emulator_matches_the_simulated_one(tmp_
 def test_a_fault_while_recording_keeps_the_trial_and_exits_7(tmp_path, capsys):
     session = tmp_path / "rec.h5"
     with emulator("--person", "therapist", "--fault-at", "0.5") as (_, url):
-        code, out, err = rlfd("record", session, "--profile", PROFILE, "--task", TASK,
+        code, out, err = rlfd("record", session, "--profile", PROFILE, "--task", SHORT_TASK,
                               "--trials", "2", "--robot", url, "--duration", "3",
                               capsys=capsys)
     assert code == 7 and "the robot reports a fault" in err, out + err
@@ -564,12 +594,13 @@ def test_robot_options_are_checked(tmp_path, capsys):
 
 
 # -- 5. replay ---------------------------------------------------------------------------------
-@pytest.mark.slow  # starts an emulator process; a 12-16 s run at 1 kHz in real time
-def test_replaying_a_stored_run_on_the_same_patient_retraces_its_path(tmp_path, capsys):
-    """run_001 of the sample session is seed 7, run 0, simulated in process: its commands
+@pytest.mark.slow  # starts an emulator process; a 4 s run at 1 kHz in real time
+def test_replaying_a_stored_run_on_the_same_patient_retraces_its_path(tmp_path, capsys,
+                                                                      short_session):
+    """run_001 of the short session is seed 7, run 0, simulated in process: its commands
     sent to the emulator's seed-7 patient give back its measured path."""
     session = tmp_path / "s.h5"
-    shutil.copy(SESSION, session)
+    shutil.copy(short_session, session)
     before = session.read_bytes()
     with emulator(seed=7) as (_, url):
         code, out, err = rlfd("replay", session, "run_001", "--robot", url, "--json",
@@ -584,9 +615,9 @@ def test_replaying_a_stored_run_on_the_same_patient_retraces_its_path(tmp_path, 
 
 
 @pytest.mark.slow  # starts an emulator process: seconds in real time
-def test_replay_stops_on_a_fault_and_names_an_unknown_run(tmp_path, capsys):
+def test_replay_stops_on_a_fault_and_names_an_unknown_run(tmp_path, capsys, short_session):
     session = tmp_path / "s.h5"
-    shutil.copy(SESSION, session)
+    shutil.copy(short_session, session)
     with emulator("--fault-at", "0.3", seed=7) as (_, url):
         code, out, err = rlfd("replay", session, "run_001", "--robot", url, capsys=capsys)
         assert code == 7 and "robot_fault" in err, out + err
