@@ -32,6 +32,22 @@ CORPUS = Path(__file__).parent / "corpus"
 os.environ["RLFD_SEAL_KEY_FILE"] = os.path.join(
     os.environ.get("TMPDIR", "/tmp"), f"rlfd-tests-{os.getpid()}-no-key", "seal.key")
 
+
+def _checked_no_flush(fd: int) -> None:
+    """os.fsync without the flush to disk: the descriptor is still checked (os.fstat raises
+    OSError on a bad one, as fsync would)."""
+    os.fstat(fd)
+
+
+#: fsync makes a commit survive a power cut, which no test here causes or can see; on this
+#: machine's disk it costs ~4 ms a call (far more while the other worker writes), two or
+#: more per commit, thousands of commits. In the tests' own process (the in-process CLI runs
+#: and library calls) the flush is skipped and the descriptor still checked; real processes
+#: (run_cli_process, the hardening suites' children) keep real fsyncs, and so does this
+#: process with RLFD_TEST_FSYNC=1.
+if os.environ.get("RLFD_TEST_FSYNC") != "1":
+    os.fsync = _checked_no_flush
+
 #: Via points (m) of the synthetic reaching movement: a gentle S through a planar workspace.
 VIA_POINTS = np.array([[0.00, 0.00], [0.08, 0.06], [0.16, 0.02], [0.24, 0.07], [0.30, 0.05]])
 
