@@ -48,6 +48,20 @@ def _checked_no_flush(fd: int) -> None:
 if os.environ.get("RLFD_TEST_FSYNC") != "1":
     os.fsync = _checked_no_flush
 
+
+def _cache_command_tree() -> None:
+    """Build rlfd's click command tree once per test process, as a real process builds it
+    once: typer rebuilds it from every command's type hints on each ``cli.run`` (~40 ms, the
+    most of a short in-process run). Parsing a command line does not change the tree (click
+    makes a new Context per run); ``cli.build_command.__wrapped__`` is the builder itself."""
+    from rlfd_cli import cli
+
+    if not hasattr(cli.build_command, "__wrapped__"):
+        cli.build_command = functools.cache(cli.build_command)
+
+
+_cache_command_tree()
+
 #: Via points (m) of the synthetic reaching movement: a gentle S through a planar workspace.
 VIA_POINTS = np.array([[0.00, 0.00], [0.08, 0.06], [0.16, 0.02], [0.24, 0.07], [0.30, 0.05]])
 
