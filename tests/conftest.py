@@ -11,6 +11,7 @@ import hashlib
 import importlib
 import json
 import logging
+import operator
 import os
 import pkgutil
 import shutil
@@ -200,11 +201,12 @@ def _same(value: set | list | dict, saved: set | list | dict) -> bool:
         return value == saved
     if len(value) != len(saved):
         return False
-    if isinstance(value, dict):
+    if isinstance(value, dict):  # (map/operator.is_: in C, as some caches hold 10^4 items)
         assert isinstance(saved, dict)
-        return all(key in saved and saved[key] is item for key, item in value.items())
+        return value.keys() == saved.keys() and all(
+            map(operator.is_, value.values(), map(saved.__getitem__, value)))
     assert isinstance(saved, list)
-    return all(a is b for a, b in zip(value, saved, strict=True))
+    return all(map(operator.is_, value, saved))
 
 
 def _restore(containers: list[tuple[set | list | dict, set | list | dict]]) -> None:
