@@ -253,6 +253,9 @@ def run_forked(
     out, err = cwd.parent / f".{cwd.name}.stdout", cwd.parent / f".{cwd.name}.stderr"
     _fresh_stdio(tuple(sorted(env.items())))
     _import_all()  # what the child's fresh-process reset walks, imported once out here
+    from rlfd_cli import cli
+
+    cli.build_command()  # conftest caches the command tree: built once here, not per child
     sys.stdout.flush()
     sys.stderr.flush()
     start = time.monotonic()
