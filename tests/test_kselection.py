@@ -44,7 +44,11 @@ def test_k_is_inside_the_range_or_the_scores_keep_rising(name):
             return bool(median > 1.2533 * 1.4826 * mad / np.sqrt(gain.size))
 
         assert beats(-1, -2) and (beats(-2, -3) or beats(-1, -3))
-        assert any("top of the candidate range" in w for w in sel.warnings)
+        # ... and the warning says so exactly when a wider range goes on past the top (the
+        # rule fits K = 13, 14 to test it; the fits up to 14 are the same in both runs).
+        warned = any("top of the candidate range" in w for w in sel.warnings)
+        assert warned == (fit(name, (1, 20)).selection.chosen > sel.chosen), sel.warnings
+        assert warned or "neither beats K = 12" in sel.rule
     else:
         assert sel.chosen < sel.k_values[-1]
         assert not any("top of the candidate range" in w for w in sel.warnings)

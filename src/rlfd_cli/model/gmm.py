@@ -16,7 +16,9 @@ K rules (``K_RULES``):
   controller uses; a per-sample mean, so it does not depend on the sampling rate). The
   smallest K that neither of the next two candidates beats by more than the standard error
   of the median of their per-fold gains (:func:`forward_median_rule`; docs/method.md
-  compares it with the one-standard-error, paired and plain-maximum rules).
+  compares it with the one-standard-error, paired and plain-maximum rules). A choice at the
+  top of the range is tested by fitting the next two K (:func:`beyond_top`): that decides
+  whether ``fit`` warns, never the choice.
 * ``bic``: the paper's plain argmin of BIC on the fit samples.
 """
 
@@ -226,13 +228,15 @@ BAND_MAHA2 = 9.0
 def choose(k_values: NDArray[np.int64], bic: NDArray, train_ll: NDArray,
            cv_score: NDArray | None, coverage: NDArray | None, *, rule: str,
            fixed: int | None, n_groups: int, rate_hz: float, hi: int | None = None,
-           prefix: str = "", stopped: bool = False) -> KSelection:
+           prefix: str = "", stopped: bool = False,
+           beyond: NDArray | None = None) -> KSelection:
     """The K a rule picks from the scores of the candidates ``k_values`` (n_k,), with the
     rule in words and the warnings: ``fixed`` if given, else ``cv`` on the held-out scores
     (n_k, n_groups) when there are two or more demonstrations, else the BIC argmin. ``hi``
     the top of the requested range (default the last candidate; larger when a sweep
     ``stopped`` early because larger K could not change the choice); ``prefix`` starts the
-    rule's text (the model kind)."""
+    rule's text (the model kind). ``beyond`` (m, n_groups): the held-out scores of K = hi+1
+    .. hi+m, fitted only to test a ``cv`` choice at the top (:func:`beyond_top`)."""
     lo, last = int(k_values[0]), int(k_values[-1])
     hi = last if hi is None else int(hi)
     with_cv = cv_score is not None
@@ -258,16 +262,41 @@ def choose(k_values: NDArray[np.int64], bic: NDArray, train_ll: NDArray,
         if rule == "cv":
             out_warnings.append("one demonstration: K chosen by BIC instead of held-out "
                                 "demonstrations (cross-validation needs at least two)")
-    selection = KSelection(k_values, bic, chosen, text, name, train_ll, cv_score, cv_mean,
-                           cv_se, coverage, out_warnings)
-    if name != "fixed" and not stopped and selection.top_of_range:
+    at_top = (name != "fixed" and not stopped and k_values.shape[0] > 1
+              and chosen == last)
+    if at_top and name == "cv" and beyond is not None and cv_score is not None:
+        gain, noise, better = beyond_top(cv_score[-1], beyond)
+        if better is None:
+            text += (f"; at the top, K = {last + 1}..{last + beyond.shape[0]} were fitted too "
+                     f"and neither beats K = {last}")
+        else:
+            out_warnings.append(
+                f"K = {chosen} is the top of the candidate range {lo}..{hi}: K = "
+                f"{last + 1 + better} predicts held-out demonstrations better still "
+                f"({gain:+.2f} nats per sample for the typical fold, noise {noise:.2f}); the "
+                "range may be too small (widen --k-range)")
+    elif at_top:
         out_warnings.append(
             f"K = {chosen} is the top of the candidate range {lo}..{hi}: larger K kept "
             "predicting held-out demonstrations better; the range may be too small "
             "(widen --k-range)" if name == "cv" else
             f"K = {chosen} is the top of the candidate range {lo}..{hi} (BIC still falling);"
             " the range may be too small (widen --k-range)")
-    return selection
+    return KSelection(k_values, bic, chosen, text, name, train_ll, cv_score, cv_mean, cv_se,
+                      coverage, out_warnings)
+
+
+def beyond_top(top: NDArray, beyond: NDArray) -> tuple[float, float, int | None]:
+    """Whether a ``cv`` choice at the top of the range is a real stop, by the rule's own test
+    (:func:`paired_gain`, as :func:`forward_median_rule`): the held-out scores ``beyond``
+    (m, folds) of the next m K against ``top`` (folds,), the top's. Returns the typical gain
+    and its noise of the first K that beats the top (or of the largest gain when none does)
+    and that K's index in ``beyond`` (None: none beats it, so a range reaching K + m would
+    choose the same K)."""
+    gain, noise = paired_gain(np.asarray(beyond, dtype=float) - np.asarray(top)[None])
+    beats = np.flatnonzero(gain > noise)
+    j = int(beats[0]) if beats.size else int(np.argmax(gain))
+    return float(gain[j]), float(noise[j]), (int(beats[0]) if beats.size else None)
 
 
 # -- the public entry points -----------------------------------------------------------------
@@ -326,25 +355,45 @@ def select_k(
             raise ValueError(f"{len(fold_samples)} fold sample sets for {n_groups} folds")
         fit_z = np.stack([z] + [(np.asarray(f, dtype=float) - centre) / scale
                                 for f in fold_samples])
-    every_k = _run_batch(fit_z, np.array(weights), int(k_values[-1]), seed, workers)
+    log_area = float(np.log(scale[1:]).sum())  # densities per m^2, not per standard unit
+    held_z = z if fit_z.ndim == 2 else fit_z[1:]
+    mine = [(folds_of == g) & score_mask for g in range(n_groups)]
+    rows: dict[int, tuple[NDArray, NDArray]] = {}  # K -> held-out score, coverage (folds,)
+
+    def held_out(k: int, p: em.Params) -> tuple[NDArray, NDArray]:
+        if k not in rows:
+            logpdf, maha = _conditional_logpdf(p.take(np.arange(1, n_groups + 1)), held_z)
+            rows[k] = (np.array([logpdf[g, m].mean() - log_area for g, m in enumerate(mine)]),
+                       np.array([float(np.mean(maha[g, m] <= BAND_MAHA2))
+                                 for g, m in enumerate(mine)]))
+        return rows[k]
+
+    top = int(k_values[-1])
+    # A cv choice at the top of the range is tested by fitting K = top+1 .. top+LOOKAHEAD
+    # (the rule's own look-ahead), only then: that decides the warning, never the choice.
+    look_past = with_cv and fixed is None and rule == "cv"
+
+    def below_top(fits: list[tuple[em.Params, NDArray]]) -> bool:
+        cv = np.array([held_out(int(k), fits[int(k) - 1][0])[0] for k in k_values])
+        return forward_median_rule(k_values, cv) < top
+
+    every_k = em.sweep(plain_data(fit_z), np.array(weights), seed, workers,
+                       [top, top + LOOKAHEAD] if look_past else [top],
+                       below_top if look_past else None)
     fits = [every_k[int(k) - 1] for k in k_values]
     train_ll = np.array([ll[0] for _, ll in fits])
     bic = np.array([bic_value(float(ll[0]), n, int(k))
                     for (_, ll), k in zip(fits, k_values, strict=True)])
-    cv_score = coverage = None
+    cv_score = coverage = beyond = None
     if with_cv:
-        log_area = float(np.log(scale[1:]).sum())  # densities per m^2, not per standard unit
-        cv_score = np.empty((len(k_values), n_groups))
-        coverage = np.empty((len(k_values), n_groups))
-        for j, (p, _) in enumerate(fits):
-            logpdf, maha = _conditional_logpdf(p.take(np.arange(1, n_groups + 1)),
-                                               z if fit_z.ndim == 2 else fit_z[1:])
-            for g in range(n_groups):
-                mine = (folds_of == g) & score_mask
-                cv_score[j, g] = logpdf[g, mine].mean() - log_area
-                coverage[j, g] = float(np.mean(maha[g, mine] <= BAND_MAHA2))
+        table = [held_out(int(k), p) for (p, _), k in zip(fits, k_values, strict=True)]
+        cv_score = np.array([score for score, _ in table])
+        coverage = np.array([cover for _, cover in table])
+        if len(every_k) > top:
+            beyond = np.array([held_out(k, every_k[k - 1][0])[0]
+                               for k in range(top + 1, len(every_k) + 1)])
     selection = choose(k_values, bic, train_ll, cv_score, coverage, rule=rule, fixed=fixed,
-                       n_groups=n_groups, rate_hz=rate_hz)
+                       n_groups=n_groups, rate_hz=rate_hz, beyond=beyond)
     chosen = selection.chosen
     j = int(np.flatnonzero(k_values == chosen)[0])
     p = fits[j][0]

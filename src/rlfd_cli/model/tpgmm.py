@@ -408,35 +408,38 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
 
     def decided(fits: list[tuple[em.Params, NDArray]]) -> bool:
         """Score the new K; with the cv rule, whether the scores so far decide it (the
-        forward rule looks LOOKAHEAD candidates ahead only, so later K cannot change it)."""
-        for k in k_values:
-            if int(k) <= len(fits) and int(k) not in rows:
-                rows[int(k)] = score(fits[int(k) - 1][0])
+        forward rule looks LOOKAHEAD candidates ahead only, so later K cannot change it; a
+        choice at the top goes on to K = top + LOOKAHEAD, which decides only the warning)."""
+        for k in range(int(k_values[0]), len(fits) + 1):
+            if k not in rows:
+                rows[k] = score(fits[k - 1][0])
         if not use_cv:
             return False
         done = k_values[k_values <= len(fits)]
-        if done.size == k_values.size:
-            return True
         cv = np.array([rows[int(k)][1] for k in done])
         j = int(np.flatnonzero(done == gm.forward_median_rule(done, cv))[0])
+        if done.size == k_values.size:
+            return j < done.size - 1 or len(fits) >= hi_k + gm.LOOKAHEAD
         return j + gm.LOOKAHEAD <= done.size - 1
 
     first = min(hi_k, int(k_values[0]) + gm.LOOKAHEAD) if use_cv else hi_k
-    stops = list(range(first, hi_k + 1)) if use_cv else [hi_k]
+    stops = list(range(first, hi_k + 1 + gm.LOOKAHEAD)) if use_cv else [hi_k]
     workers = em.default_workers(w, hi_k, n_frames)
     fits = em.sweep(data, w, options.seed, workers, stops, decided)
     swept = k_values[k_values <= len(fits)]
     train_ll = np.array([rows[int(k)][0] for k in swept])
     bic = np.array([gm.bic_value(float(ll), n, int(k), n_params=n_parameters(int(k), n_frames))
                     for ll, k in zip(train_ll, swept, strict=True)])
-    cv_score = coverage = None
+    cv_score = coverage = beyond = None
     if with_cv:
         cv_score = np.array([rows[int(k)][1] for k in swept])
         coverage = np.array([rows[int(k)][2] for k in swept])
+        if len(fits) > hi_k:
+            beyond = np.array([rows[k][1] for k in range(hi_k + 1, len(fits) + 1)])
     selection = gm.choose(swept, bic, train_ll, cv_score, coverage, rule=options.k_rule,
                           fixed=options.k, n_groups=n_groups, rate_hz=options.fit_rate_hz,
                           hi=hi_k, prefix=f"task-parameterised ({n_frames} frames); ",
-                          stopped=swept.size < k_values.size)
+                          stopped=swept.size < k_values.size, beyond=beyond)
     weights_k, means_k, covs_k = _physical(fits[selection.chosen - 1][0], 0, centre, scale)
     model = TaskParameterisedGMM(
         np.array(weights_k, dtype=float), means_k, covs_k, tuple(frames[0].names),
