@@ -24,6 +24,7 @@ family's ranges) are held out only, never demonstrated. Usage (from the reposito
     python experiments/layout_study.py [--layouts sample_data/layouts]
         [--outside docs/layout-study/outside] [--demos-per-layout 3] [--train-layouts 4]
         [--patients 20] [--seed 0] [--tune-runs 0] [--clock-too] [--json OUT.json]
+        [--time-alignment dtw|normalised|raw]
 
 Deterministic given the seeds (demonstrations, patients, fits and checks are all seeded).
 """
@@ -172,6 +173,7 @@ class Settings:
     k: int | None = None  # fixed K (rlfd fit --k); None: chosen by k_rule
     check_workers: int = 2
     clock_too: bool = False  # also assist with --reference clock (mode "clock")
+    time_alignment: str = "dtw"  # rlfd fit --time-alignment
 
     @property
     def n_demos(self) -> int:
@@ -247,7 +249,8 @@ def record(session: Path, profile: LoadedProfile, layouts: list[LoadedTask], per
 
 def fit(session: Path, settings: Settings, task_parameterised: bool) -> None:
     fit_session(session, None, FitOptions(k=settings.k, k_rule=settings.k_rule,
-                                       seed=settings.seed), ARGV,
+                                          seed=settings.seed,
+                                          time_alignment=settings.time_alignment), ARGV,
                 task_parameterised=task_parameterised)
 
 
@@ -442,6 +445,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tune-runs", type=int, default=0,
                         help="runs of rlfd check --tune --task L per arm and layout (0: off)")
     parser.add_argument("--k-rule", choices=("cv", "bic"), default="cv")
+    parser.add_argument("--time-alignment", choices=("dtw", "normalised", "raw"),
+                        default="dtw", help="rlfd fit --time-alignment of every arm")
     parser.add_argument("--clock-too", action="store_true",
                         help="also assist every arm with --reference clock (mode 'clock'; "
                         "as_learnt is the default reference)")
@@ -452,7 +457,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.demos_per_layout < 1 or args.train_layouts < 1 or args.patients < 1:
         parser.error("--demos-per-layout, --train-layouts and --patients must be >= 1")
     settings = Settings(args.demos_per_layout, args.train_layouts, args.patients, args.seed,
-                        args.tune_runs, args.k_rule, clock_too=args.clock_too)
+                        args.tune_runs, args.k_rule, clock_too=args.clock_too,
+                        time_alignment=args.time_alignment)
     family = load_folder(args.layouts)
     original = load_task(args.original or args.layouts / "two-gaps.yaml")
     outside = load_folder(args.outside) if args.outside.is_dir() else []
