@@ -2,7 +2,10 @@
 
 Controller and simulator ticks are written with plain arithmetic plus these functions, so the
 same code runs one trial on Python floats (fast per tick: the real-time path) or many trials
-side by side on numpy arrays of shape (B,) (fast per trial).
+side by side on numpy arrays of shape (B,) (fast per trial). ``const`` turns a float
+constant of the tick into the operand that is cheapest for that path: the float itself, or
+a 0-d float64 array (numpy converts a Python float operand on every call, ~0.4 us, which is
+a third of an operation on a few hundred runs; the values and results are the same).
 """
 
 from __future__ import annotations
@@ -21,6 +24,10 @@ def _clip_array(value: np.ndarray, low: float, high: float) -> np.ndarray:
     return np.minimum(np.maximum(value, low), high)
 
 
+def _const_array(value: float) -> np.ndarray:
+    return np.array(value, dtype=np.float64)
+
+
 class ScalarOps:
     """Math on Python floats."""
 
@@ -28,6 +35,7 @@ class ScalarOps:
     maximum = staticmethod(max)
     tanh = staticmethod(math.tanh)
     clip = staticmethod(_clip)
+    const = staticmethod(float)
 
 
 class ArrayOps:
@@ -37,3 +45,4 @@ class ArrayOps:
     maximum = staticmethod(np.maximum)
     tanh = staticmethod(np.tanh)
     clip = staticmethod(_clip_array)
+    const = staticmethod(_const_array)

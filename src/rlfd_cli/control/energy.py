@@ -110,22 +110,32 @@ class TankTNVIC(TNVIC):
         self._r11 = col(c * c * kt + s * s * kn)
         self._r12 = col(c * s * (kt - kn))
         self._r22 = col(s * s * kt + c * c * kn)
-        self._tau_dt = table.tau / table.dt
-        self._t_max = tank.t_max
-        self._t_min = tank.t_min
+        const = ops.const  # the tick's constants as its path's cheapest operands
+        self._tau_dt = const(table.tau / table.dt)
+        self._t_max = const(tank.t_max)
+        self._t_min = const(tank.t_min)
+        self._k = tuple(const(v) for v in (0.0, 0.5, 1.0, 2.0))
         zero = 0.0 if batch is None else np.zeros(batch)
         self.a11 = self._r11[0] + zero
         self.a12 = self._r12[0] + zero
         self.a22 = self._r22[0] + zero
         self.tank = tank.t_min + zero
+        self._tn_tick = -1  # the tick whose K_a in the TN frame _tn_values holds
+        self._tn_values: tuple[Any, Any, Any] = (zero, zero, zero)
 
     def _tn(self) -> tuple[Any, Any, Any]:
+        """K_a in the tick's frame (k_t, k_n, k_tn), computed once per tick (the loop logs
+        all three)."""
+        if self._tn_tick == self.i:
+            return self._tn_values
         j = self.j
         c, s = self._cos[j], self._sin[j]
         a11, a12, a22 = self.a11, self.a12, self.a22
-        return (c * c * a11 + 2 * c * s * a12 + s * s * a22,
-                s * s * a11 - 2 * c * s * a12 + c * c * a22,
-                c * s * (a22 - a11) + (c * c - s * s) * a12)
+        self._tn_tick = self.i
+        self._tn_values = (c * c * a11 + 2 * c * s * a12 + s * s * a22,
+                           s * s * a11 - 2 * c * s * a12 + c * c * a22,
+                           c * s * (a22 - a11) + (c * c - s * s) * a12)
+        return self._tn_values
 
     @property
     def k_t(self) -> Any:
@@ -150,9 +160,10 @@ class TankTNVIC(TNVIC):
         d11 = self._r11[i] - self.a11
         d12 = self._r12[i] - self.a12
         d22 = self._r22[i] - self.a22
-        cost = 0.5 * (d11 * e1 * e1 + 2.0 * d12 * e1 * e2 + d22 * e2 * e2)  # J, the full step
-        allowed = ops.maximum(self.tank - self._t_min, 0.0)
-        free = 1.0 * (cost <= 0.0)  # a step that costs nothing or releases energy: lambda = 1
+        zero, half, one, two = self._k
+        cost = half * (d11 * e1 * e1 + two * d12 * e1 * e2 + d22 * e2 * e2)  # J, the full step
+        allowed = ops.maximum(self.tank - self._t_min, zero)
+        free = one * (cost <= zero)  # a step that costs nothing or releases energy: lambda = 1
         lam = (allowed + free) / (ops.maximum(cost, allowed) + free)
         self.a11 = a11 = self.a11 + lam * d11
         self.a12 = a12 = self.a12 + lam * d12
@@ -167,8 +178,8 @@ class TankTNVIC(TNVIC):
         self.e1 = n1 = g1 + (e1 - g1) * alpha
         self.e2 = n2 = g2 + (e2 - g2) * alpha
         q1, q2 = n1 - e1, n2 - e2
-        dissipated = self._tau_dt * (a11 * q1 * q1 + 2.0 * a12 * q1 * q2 + a22 * q2 * q2)
-        overflow = ops.maximum(tank + dissipated - self._t_max, 0.0)
+        dissipated = self._tau_dt * (a11 * q1 * q1 + two * a12 * q1 * q2 + a22 * q2 * q2)
+        overflow = ops.maximum(tank + dissipated - self._t_max, zero)
         self.tank = tank + dissipated - overflow
         d1 = self._mu1[i] + n1 - self.cmd1
         d2 = self._mu2[i] + n2 - self.cmd2

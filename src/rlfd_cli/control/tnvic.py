@@ -130,10 +130,12 @@ class TNVIC:
         self._sin = col(np.sin(table.theta))
         self._inv_kt = col(1.0 / table.k_t)
         self._inv_kn = col(1.0 / table.k_n)
-        self._alpha = math.exp(-table.dt / table.tau)
-        self._step_max = limits.max_speed * table.dt
-        self._trip2 = limits.force_trip ** 2
-        (self._lo1, self._hi1), (self._lo2, self._hi2) = limits.workspace
+        const = ops.const  # the tick's constants as its path's cheapest operands
+        self._alpha = const(math.exp(-table.dt / table.tau))
+        self._step_max = const(limits.max_speed * table.dt)
+        self._trip2 = const(limits.force_trip ** 2)
+        (lo1, hi1), (lo2, hi2) = limits.workspace
+        self._lo1, self._hi1, self._lo2, self._hi2 = (const(v) for v in (lo1, hi1, lo2, hi2))
         zero = 0.0 if batch is None else np.zeros(batch)
         self.i = 0
         self.j: Any = 0 if batch is None else np.zeros(batch, dtype=np.intp)
@@ -147,7 +149,8 @@ class TNVIC:
             # 1 / (tau_phase max(|mu'|, v_floor)), 1/m: the phase rate's change per m of lead
             self._inv_v = col(1.0 / (law.tau_phase * np.maximum(
                 path_speed(table.mu, table.dt), law.v_floor)))
-            self._r_min, self._r_max = law.r_min, law.r_max
+            self._r_min, self._r_max = const(law.r_min), const(law.r_max)
+            self._one, self._half = const(1.0), const(0.5)
             self._band = band_ticks(law, self.n)
             self._next: Any = self.j + 0
         # Runs at their own phases: the tick's seven table values in one gather, (7, n) read
@@ -187,16 +190,17 @@ class TNVIC:
         self.j = j = self._next
         ops = self.ops
         if self._stacked is not None:
-            self._rows = rows = self._stacked.take(j, axis=1)
+            self._rows = rows = tuple(self._stacked.take(j, axis=1))
             lead = ((x1 - rows[0]) * rows[2] + (x2 - rows[1]) * rows[3]) * rows[4]
         else:
             lead = ((x1 - self._mu1[j]) * self._cos[j] + (x2 - self._mu2[j]) * self._sin[j]) \
                 * self._inv_v[j]
-        s = self._s + ops.clip(1.0 + lead, self._r_min, self._r_max)
+        s = self._s + ops.clip(self._one + lead, self._r_min, self._r_max)
         top = self.n - 1
-        self._s = s = ops.clip(s, min(i + 1 - self._band, top), min(i + 1 + self._band, top))
+        self._s = s = ops.clip(s, ops.const(min(i + 1 - self._band, top)),
+                               ops.const(min(i + 1 + self._band, top)))
         if isinstance(s, np.ndarray):
-            self._next = (s + 0.5).astype(np.intp)
+            self._next = (s + self._half).astype(np.intp)
         else:
             self._next = int(s + 0.5)
         return j

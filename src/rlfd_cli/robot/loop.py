@@ -114,7 +114,8 @@ def drive(robot: RobotBackend, controller: Controller | None, n_ticks: int,
                         stop_force[0] = (float(f1), float(f2))
                         stop_tick[0] = i
                         all_active = False
-                else:
+                elif not (all_active and np.count_nonzero(ok) == width):  # one count, the
+                    # common tick's only test; else which runs failed
                     failed = active & ~ok
                     if failed.any():
                         for b in np.flatnonzero(failed):
@@ -123,6 +124,7 @@ def drive(robot: RobotBackend, controller: Controller | None, n_ticks: int,
                         stop_tick[failed] = i
                         active = active & ~failed
                         all_active = False
+                if batch is not None:
                     if not all_active:  # a stopped run's robot holds its last command
                         d1 = np.where(active, d1, held1)
                         d2 = np.where(active, d2, held2)

@@ -209,14 +209,16 @@ class ImpedanceHand:
         self.b = damping
         self.limit = force_limit
         self.ops = ops
+        self._limit = None if force_limit is None else ops.const(force_limit)
 
     def force(self, i: int, x1: Any, x2: Any, v1: Any, v2: Any) -> tuple[Any, Any]:
         j = i if i < self._n else self._n - 1
         f1 = self.k * (self._x1[j] - x1) + self.b * (self._v1[j] - v1) + self._w1[j]
         f2 = self.k * (self._x2[j] - x2) + self.b * (self._v2[j] - v2) + self._w2[j]
-        if self.limit is not None:
+        limit = self._limit
+        if limit is not None:
             size = self.ops.sqrt(f1 * f1 + f2 * f2)
-            scale = self.limit / self.ops.maximum(size, self.limit)
+            scale = limit / self.ops.maximum(size, limit)
             f1, f2 = f1 * scale, f2 * scale
         return f1, f2
 

@@ -68,7 +68,14 @@ class SimulatedRobot:
         self.stopped = False
         self._noise1, self._noise2 = noise
         self._n_noise = len(self._noise1)
-        self._beta = 1.0 - math.exp(-2.0 * math.pi * params.sensor_cutoff_hz * params.dt)
+        beta = 1.0 - math.exp(-2.0 * math.pi * params.sensor_cutoff_hz * params.dt)
+        # The tick's constants as the operands cheapest for its path (tickmath.ArrayOps.const):
+        # dt, kp, ki, kd, -/+ max force, 1 / coulomb speed, viscous, coulomb, mass, beta.
+        c = ops.const
+        self._consts = (c(params.dt), c(params.kp), c(params.ki), c(params.kd),
+                        c(-params.max_force), c(params.max_force),
+                        c(1.0 / params.coulomb_speed), c(params.viscous), c(params.coulomb),
+                        c(params.mass), c(beta))
 
     # -- RobotBackend ---------------------------------------------------------------------
     def read(self) -> tuple[Any, Any, Any, Any]:
@@ -90,9 +97,8 @@ class SimulatedRobot:
         self.stopped = True
 
     def tick(self) -> None:
-        p = self.p
         ops = self.ops
-        dt = self.dt
+        dt, kp, ki, kd, f_lo, f_hi, inv_vc, viscous, coulomb, mass, beta = self._consts
         x1, x2, v1, v2 = self.x1, self.x2, self.v1, self.v2
         f1, f2 = self.person.force(self.i, x1, x2, v1, v2)
         if self.engaged:
@@ -100,19 +106,17 @@ class SimulatedRobot:
             err2 = self.cmd2 - x2
             self.int1 = self.int1 + err1 * dt
             self.int2 = self.int2 + err2 * dt
-            u1 = ops.clip(p.kp * err1 + p.ki * self.int1 - p.kd * v1, -p.max_force, p.max_force)
-            u2 = ops.clip(p.kp * err2 + p.ki * self.int2 - p.kd * v2, -p.max_force, p.max_force)
+            u1 = ops.clip(kp * err1 + ki * self.int1 - kd * v1, f_lo, f_hi)
+            u2 = ops.clip(kp * err2 + ki * self.int2 - kd * v2, f_lo, f_hi)
         else:
             u1 = u2 = 0.0
-        inv_vc = 1.0 / p.coulomb_speed
-        a1 = (u1 + f1 - p.viscous * v1 - p.coulomb * ops.tanh(v1 * inv_vc)) / p.mass
-        a2 = (u2 + f2 - p.viscous * v2 - p.coulomb * ops.tanh(v2 * inv_vc)) / p.mass
+        a1 = (u1 + f1 - viscous * v1 - coulomb * ops.tanh(v1 * inv_vc)) / mass
+        a2 = (u2 + f2 - viscous * v2 - coulomb * ops.tanh(v2 * inv_vc)) / mass
         self.v1 = v1 = v1 + a1 * dt
         self.v2 = v2 = v2 + a2 * dt
         self.x1 = x1 + v1 * dt
         self.x2 = x2 + v2 * dt
         k = self.i if self.i < self._n_noise else self.i % self._n_noise
-        beta = self._beta
         self.fs1 = self.fs1 + beta * (f1 + self._noise1[k] - self.fs1)
         self.fs2 = self.fs2 + beta * (f2 + self._noise2[k] - self.fs2)
         self.f1, self.f2 = f1, f2
