@@ -55,6 +55,10 @@ from rlfd_cli.tickmath import ScalarOps
 
 FloatArray = NDArray[np.float64]
 
+#: Ticks per piece of the audit's per-tick terms: a piece's temporaries of a few hundred
+#: runs stay in the cache (the block sums are taken over whole blocks all the same).
+AUDIT_PIECE = 128
+
 #: Default tank bounds (J). T_max bounds what the tank can release at once: 0.5 J is the
 #: spring energy f_max^2 / (2 k) of a full 10 N push held at k = 100 N/m, the softest
 #: stiffness the schedules use; T_min keeps the store strictly positive (Ferraguti 2013).
@@ -225,11 +229,12 @@ class EnergyAudit:
                 "max_net_generated_j": pick(self.max_net_generated)}
 
 
-def energy_audit(e: FloatArray, theta: FloatArray, k_t: FloatArray, k_n: FloatArray,
-                 tau: float, dt: float, block: int = 1024,
+def energy_audit(e: FloatArray | tuple[FloatArray, FloatArray], theta: FloatArray,
+                 k_t: FloatArray, k_n: FloatArray, tau: float, dt: float, block: int = 1024,
                  k_tn: FloatArray | None = None,
                  index: NDArray[np.intp] | None = None) -> EnergyAudit:
-    """Audit of runs from the world-frame deviation state ``e`` (n, [B,] 2) m, the frame
+    """Audit of runs from the world-frame deviation state ``e`` (n, [B,] 2) m, or its two
+    components (e1, e2) ((n,) or (n, B) each, as the batch loop logs them), the frame
     angle each tick read ``theta`` ((n,), (n, 1) or (n, B)) rad and the applied stiffness in
     that frame ``k_t``, ``k_n`` (and the T-N coupling ``k_tn`` of the energy tank, default
     0) ((n,), (n, 1) or (n, B)) N/m, tau s, control period dt s. With ``index`` ((n, B) or
@@ -237,11 +242,15 @@ def energy_audit(e: FloatArray, theta: FloatArray, k_t: FloatArray, k_n: FloatAr
     phase) ``theta``, ``k_t`` and ``k_n`` are the schedule's tables and are read at it (an
     applied stiffness logged per run, (n, B), is taken as is). Tick 0 starts from e = 0
     with the stiffness and frame of tick 0. Computed in time blocks of ``block`` ticks
-    (memory and cache), O(n B)."""
-    e = np.asarray(e, dtype=float)
-    if e.ndim == 2:
-        e = e[:, None, :]
-    n, batch = e.shape[0], e.shape[1]
+    (memory and cache), O(n B); each block reads its ticks and the one before once."""
+    if isinstance(e, tuple):
+        e1, e2 = (np.asarray(x, dtype=float) for x in e)
+        e1, e2 = e1.reshape(e1.shape[0], -1), e2.reshape(e2.shape[0], -1)
+    else:
+        whole = np.asarray(e, dtype=float)
+        whole = whole[:, None, :] if whole.ndim == 2 else whole
+        e1, e2 = whole[..., 0], whole[..., 1]
+    n, batch = e1.shape
     theta = np.asarray(theta, dtype=float)
     k_t, k_n = np.asarray(k_t, dtype=float), np.asarray(k_n, dtype=float)
     k_tn = None if k_tn is None else np.asarray(k_tn, dtype=float)
@@ -258,12 +267,11 @@ def energy_audit(e: FloatArray, theta: FloatArray, k_t: FloatArray, k_n: FloatAr
             return a[idx[lo:hi]]
         return a.reshape(n, -1)[lo:hi]
 
-    def prev_rows(a: FloatArray, lo: int, b: int, first: bool) -> FloatArray:
-        """The previous tick's rows of ticks lo+1..b-1 (tick 0 repeats itself)."""
-        if first:
-            r = rows(a, 0, b)
-            return np.concatenate([r[:1], r[:-1]])
-        return rows(a, lo, b - 1)
+    def both(a: FloatArray, lo: int, b: int, first: bool) -> tuple[FloatArray, FloatArray]:
+        """This tick's and the previous tick's rows of ticks a..b-1 (tick 0 repeats itself),
+        from one read of ticks lo..b-1."""
+        r = rows(a, lo, b)
+        return (r, np.concatenate([r[:1], r[:-1]])) if first else (r[1:], r[:-1])
 
     sums = {key: np.zeros(batch) for key in ("inj", "rel", "dis", "rot")}
     net = np.zeros(batch)
@@ -273,31 +281,37 @@ def energy_audit(e: FloatArray, theta: FloatArray, k_t: FloatArray, k_n: FloatAr
         out = kt * xt * xt + kn * xn * xn
         return out if ktn is None else out + 2.0 * ktn * xt * xn
 
-    for a in range(0, n, block):
-        b = min(a + block, n)
+    def terms(a: int, b: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """I_i, Rot_i and D_i (J) of ticks a..b-1, (b - a, B) each."""
         lo = max(a - 1, 0)
         first = a == 0
-        cur = e[a:b]
-        prev = np.concatenate([np.zeros_like(e[:1]), e[:b - 1]]) if first else e[lo:b - 1]
+        cur1, cur2 = e1[a:b], e2[a:b]
+        if first:
+            p1, p2 = (np.concatenate([np.zeros_like(x[:1]), x[:b - 1]]) for x in (e1, e2))
+        else:
+            p1, p2 = e1[lo:b - 1], e2[lo:b - 1]
         if table_trig is None:
-            th, th0 = rows(theta, a, b), prev_rows(theta, lo, b, first)
+            th, th0 = both(theta, lo, b, first)
             c, s, c0, s0 = np.cos(th), np.sin(th), np.cos(th0), np.sin(th0)
         else:
-            c, s = (rows(x, a, b) for x in table_trig)
-            c0, s0 = (prev_rows(x, lo, b, first) for x in table_trig)
-        kt, kn = rows(k_t, a, b), rows(k_n, a, b)
-        kt0, kn0 = prev_rows(k_t, lo, b, first), prev_rows(k_n, lo, b, first)
-        ktn = None if k_tn is None else rows(k_tn, a, b)
-        ktn0 = None if k_tn is None else prev_rows(k_tn, lo, b, first)
-        p1, p2 = prev[..., 0], prev[..., 1]
+            (c, c0), (s, s0) = (both(x, lo, b, first) for x in table_trig)
+        (kt, kt0), (kn, kn0) = both(k_t, lo, b, first), both(k_n, lo, b, first)
+        ktn, ktn0 = (None, None) if k_tn is None else both(k_tn, lo, b, first)
         pt, pn = c * p1 + s * p2, c * p2 - s * p1  # xi_prev in this tick's frame
         ot, on = c0 * p1 + s0 * p2, c0 * p2 - s0 * p1  # ... in the previous tick's frame
         before = energy2(kt0, kn0, ktn0, pt, pn)  # old stiffness, this tick's frame
         step = 0.5 * (energy2(kt, kn, ktn, pt, pn) - before)
         rot = 0.5 * (before - energy2(kt0, kn0, ktn0, ot, on))
-        qt = c * cur[..., 0] + s * cur[..., 1] - pt
-        qn = c * cur[..., 1] - s * cur[..., 0] - pn
-        dis = (tau / dt) * energy2(kt, kn, ktn, qt, qn)
+        qt = c * cur1 + s * cur2 - pt
+        qn = c * cur2 - s * cur1 - pn
+        return step, rot, (tau / dt) * energy2(kt, kn, ktn, qt, qn)
+
+    for a in range(0, n, block):
+        b = min(a + block, n)
+        # The per-tick terms in cache-sized pieces (the same values), summed per block.
+        parts = [terms(lo, min(lo + AUDIT_PIECE, b)) for lo in range(a, b, AUDIT_PIECE)]
+        step, rot, dis = (np.concatenate(x) if len(x) > 1 else x[0]
+                          for x in zip(*parts, strict=True))
         sums["inj"] += np.maximum(step, 0.0).sum(axis=0)
         sums["rel"] -= np.minimum(step, 0.0).sum(axis=0)
         sums["dis"] += dis.sum(axis=0)

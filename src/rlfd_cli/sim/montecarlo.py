@@ -35,6 +35,9 @@ PATH_EVERY = 10
 BLOCK = 1024
 #: Runs whose per-tick series are written into the (n, B) arrays together.
 SERIES_GROUP = 32
+#: Time block (ticks) of the wall scoring's bounds: short, so that only the few blocks near
+#: a run's closest approach are scored exactly.
+WALL_BLOCK = 128
 #: Slack (m) of the bounds that skip blocks far from a gap: far above rounding (~1e-17 m).
 BOUND_MARGIN = 1e-9
 
@@ -151,11 +154,12 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
     return run_paths_batch(robot, controller, n, batch, state)
 
 
-def first_passages(x1: FloatArray, x2: FloatArray, gap: Any) -> FloatArray:
+def first_passages(x1: FloatArray, x2: FloatArray, gap: Any, start: int = 0) -> FloatArray:
     """First passage (step index + fraction, inf if none) through the gap's opening of B
-    paths (n, B) m. Side of the wall line: n > 0 or not (exact zeros, which simulated paths
-    do not hit, count as the negative side; :func:`rlfd_cli.geometry.evaluate_path` has the
-    exact convention)."""
+    paths (n, B) m whose first sample is step ``start`` of their runs. Side of the wall
+    line: n > 0 or not (exact zeros, which simulated paths do not hit, count as the negative
+    side; :func:`rlfd_cli.geometry.evaluate_path` has the exact convention). The sum is
+    rounded as it is stored: (step - b + fraction) + b, b the step's BLOCK boundary."""
     u = wall_direction(gap)
     r1, r2 = x1 - gap.centre[0], x2 - gap.centre[1]
     s = r1 * u[0] + r2 * u[1]
@@ -169,8 +173,10 @@ def first_passages(x1: FloatArray, x2: FloatArray, gap: Any) -> FloatArray:
     through = change & (np.abs(s_cross) < gap.width / 2)
     any_through = through.any(axis=0)
     first = np.argmax(through, axis=0)
+    step = first + start
+    base = step - step % BLOCK
     cols = np.arange(x1.shape[1])
-    return np.where(any_through, first + frac[first, cols], np.inf)
+    return np.where(any_through, (step - base + frac[first, cols]) + base, np.inf)
 
 
 def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 25,
@@ -203,41 +209,71 @@ def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 2
     return out.reshape(np.shape(x1))
 
 
+def _block_boxes(x: FloatArray, size: int) -> tuple[FloatArray, FloatArray]:
+    """Per block of ``size`` samples and run, the smallest and largest of the block's
+    samples and the next block's first (the last block: to the end) of ``x`` (n, B):
+    (ceil(n / size), B) each, NaN where a NaN sample is."""
+    n, batch = x.shape
+    whole = n // size
+    body = x[:whole * size].reshape(whole, size, batch)
+    lo, hi = body.min(axis=1), body.max(axis=1)
+    if n > whole * size:  # the partial last block
+        tail = x[whole * size:]
+        lo = np.vstack([lo, tail.min(axis=0, keepdims=True)])
+        hi = np.vstack([hi, tail.max(axis=0, keepdims=True)])
+    first = x[size::size]  # each block's last sample is the next block's first
+    lo[:first.shape[0]] = np.minimum(lo[:first.shape[0]], first)
+    hi[:first.shape[0]] = np.maximum(hi[:first.shape[0]], first)
+    return lo, hi
+
+
 def _walls(x1: FloatArray, x2: FloatArray, gaps: list, reach: float, clearance: FloatArray,
            passage: FloatArray) -> None:
     """Each gap's smallest clearance and first passage (B, G) of paths (n, B) m, written
-    into ``clearance`` and ``passage`` (filled with inf): per time block of BLOCK steps
+    into ``clearance`` and ``passage`` (filled with inf): per time block of WALL_BLOCK steps
     (its last sample the next block's first), :func:`min_clearance_batch` and
     :func:`first_passages` on the runs that block could change. The results are those of
-    every block on every run: with n the signed distance to the wall line (as both compute
-    it), a block whose n stays on one side at least m from the line cannot come nearer
-    than m to a solid piece, so it cannot lower a clearance already below m - reach, and it
-    holds no passage (which changes the side). Blocks are taken nearest first for the
-    clearance (a minimum is order-free), in time order for the first passage. A NaN sample
-    makes its block count as near."""
+    every block on every run. A block's samples, and so its steps (segments between them),
+    lie in their bounding box; in the gap's frame (s along the wall, n across it) that box
+    lies in [s_lo, s_hi] x [n_lo, n_hi] (the rotated corners' range), whose distance to the
+    solid pieces (|s| in [width/2, wall_length/2] on n = 0) is hypot(dn, ds), dn the
+    n-range's distance to 0 and ds the s-range's to the pieces. So the block cannot come
+    nearer than that to a piece: it cannot lower a clearance already below it - reach, and
+    a block whose n-range stays on one side of the line holds no passage (a change of
+    side). Both tests keep BOUND_MARGIN (far above the rounding of either computation) on
+    the safe side. Blocks are taken nearest first for the clearance (a minimum is
+    order-free), in time order for the first passage. A NaN sample makes its block count as
+    near."""
     n = x1.shape[0]
-    spans = [(a, min(a + BLOCK + 1, n)) for a in range(0, n, BLOCK)]
-    spans = [(a, end) for a, end in spans if end - a >= 2]
+    starts = range(0, n, WALL_BLOCK)
+    (lo1, hi1), (lo2, hi2) = _block_boxes(x1, WALL_BLOCK), _block_boxes(x2, WALL_BLOCK)
+    spans = [(int(a), min(int(a) + WALL_BLOCK + 1, n)) for a in starts]
+    usable = [k for k, (a, end) in enumerate(spans) if end - a >= 2]
     for j, gap in enumerate(gaps):
         u = wall_direction(gap)
         c1, c2 = gap.centre
-        side = np.empty((len(spans), 2, x1.shape[1]))  # per block and run: min, max of n
-        for k, (a, end) in enumerate(spans):
-            nn = (x2[a:end] - c2) * u[0] - (x1[a:end] - c1) * u[1]
-            side[k, 0], side[k, 1] = nn.min(axis=0), nn.max(axis=0)
-        line = np.maximum(np.maximum(side[:, 0], -side[:, 1]), 0.0)  # (S, B) m from it
-        bound = line - reach - BOUND_MARGIN
-        for k in np.argsort(np.fmin.reduce(bound, axis=1)):  # nearest blocks first
+        a1, b1, a2, b2 = lo1 - c1, hi1 - c1, lo2 - c2, hi2 - c2
+        s_lo = np.minimum(u[0] * a1, u[0] * b1) + np.minimum(u[1] * a2, u[1] * b2)
+        s_hi = np.maximum(u[0] * a1, u[0] * b1) + np.maximum(u[1] * a2, u[1] * b2)
+        n_lo = np.minimum(u[0] * a2, u[0] * b2) + np.minimum(-u[1] * a1, -u[1] * b1)
+        n_hi = np.maximum(u[0] * a2, u[0] * b2) + np.maximum(-u[1] * a1, -u[1] * b1)
+        half_w, half_l = gap.width / 2, gap.wall_length / 2
+        ds = np.minimum(np.maximum(np.maximum(half_w - s_hi, s_lo - half_l), 0.0),
+                        np.maximum(np.maximum(-half_l - s_hi, s_lo + half_w), 0.0))
+        dn = np.maximum(np.maximum(n_lo, -n_hi), 0.0)
+        bound = np.hypot(dn, ds) - reach - BOUND_MARGIN  # (S, B) m
+        for k in sorted(usable, key=lambda k: np.fmin.reduce(bound[k])):  # nearest first
             cols = np.flatnonzero(~(bound[k] >= clearance[:, j]))
             if cols.size:
                 a, end = spans[k]
                 part = min_clearance_batch(x1[a:end, cols], x2[a:end, cols], gap, reach)
                 clearance[cols, j] = np.minimum(clearance[cols, j], part)
-        one_side = (side[:, 0] > 0) | (side[:, 1] <= 0)  # no change of side (first_passages)
-        for k, (a, end) in enumerate(spans):
+        one_side = (n_lo > BOUND_MARGIN) | (n_hi < -BOUND_MARGIN)  # no change of side
+        for k in usable:
             cols = np.flatnonzero(~np.isfinite(passage[:, j]) & ~one_side[k])
             if cols.size:
-                passage[cols, j] = first_passages(x1[a:end, cols], x2[a:end, cols], gap) + a
+                a, end = spans[k]
+                passage[cols, j] = first_passages(x1[a:end, cols], x2[a:end, cols], gap, a)
 
 
 def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, FloatArray],
@@ -281,8 +317,8 @@ def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, Float
         sum_d2 += (c1 * c1 + c2 * c2).sum(axis=0)
     goal = task.goal.position
     final = np.hypot(x1[-1] - goal[0], x2[-1] - goal[1])
-    e = np.stack([paths.state["e1"], paths.state["e2"]], axis=-1)
-    audit = energy_audit(e, table.theta, paths.state["k_t"] if tank else table.k_t,
+    audit = energy_audit((paths.state["e1"], paths.state["e2"]), table.theta,
+                         paths.state["k_t"] if tank else table.k_t,
                          paths.state["k_n"] if tank else table.k_n, table.tau, table.dt,
                          k_tn=paths.state.get("k_tn") if tank else None, index=read)
     path = np.stack([x1[::PATH_EVERY], x2[::PATH_EVERY]], axis=-1).astype(np.float32)
