@@ -10,6 +10,8 @@ for the envelope figure. Pure computation, no I/O: the workflow
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,6 +35,8 @@ FloatArray = NDArray[np.float64]
 PATH_EVERY = 10
 #: Time block (ticks) of the scoring, to bound its memory and stay in cache.
 BLOCK = 1024
+#: Ticks per piece of the scoring's per-tick terms (their temporaries stay in the cache).
+PIECE = 128
 #: Runs whose per-tick series are written into the (n, B) arrays together.
 SERIES_GROUP = 32
 #: Time block (ticks) of the wall scoring's bounds: short, so that only the few blocks near
@@ -68,6 +72,25 @@ class ChunkResult:
     rms_dev: FloatArray  # (B,) m, RMS of the robot's deviation from mu(t) (the clock's)
     rms_path_dev: FloatArray  # (B,) m, RMS distance of the robot to the mean path in space
     # (sampled every 100 ms)
+
+
+@contextlib.contextmanager
+def small_pages() -> Iterator[None]:
+    """Numpy's large arrays on ordinary pages while inside (restored after). By default
+    numpy asks Linux for transparent huge pages for every array of 4 MB and more; a fresh
+    worker process's first touch of its ~1 GB of (n, B) series and logs then waits on the
+    kernel's compaction (measured: 0.66-1.23 s for 13 x 64 MB against 0.31 s on 4 kB pages;
+    passes over memory already touched cost the same either way). Only where memory comes
+    from changes, never a value."""
+    setter = getattr(np._core.multiarray, "_set_madvise_hugepage", None)
+    if setter is None:
+        yield
+        return
+    before = setter(False)
+    try:
+        yield
+    finally:
+        setter(before)
 
 
 def n_ticks(table: ControlTable, params: RobotParameters) -> int:
@@ -180,7 +203,7 @@ def first_passages(x1: FloatArray, x2: FloatArray, gap: Any, start: int = 0) -> 
 
 
 def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 25,
-                  block: int = 4096) -> FloatArray:
+                  block: int = 512) -> FloatArray:
     """Distance (m) of each point (x1, x2) (any shape) to the mean path mu (n, 2) m as a
     curve in space: the polyline through every ``every``-th sample (25 ms: chords of at most
     a few mm, whose sagitta on the sample paths is below 0.1 mm), nearest vertex by brute
@@ -302,19 +325,25 @@ def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, Float
     cos_table, sin_table = np.cos(table.theta), np.sin(table.theta)
     for a in range(0, n, BLOCK):
         b = min(a + BLOCK, n)
-        r = read[a:b]
-        c, s = cos_table[r], sin_table[r]  # = cos, sin of theta[r], without 2 n B cos/sin
-        d1, d2 = x1[a:b] - table.mu[r, 0], x2[a:b] - table.mu[r, 1]
-        rt = np.abs(c * d1 + s * d2) / sig_t_all[r]
-        rn = np.abs(c * d2 - s * d1) / sig_n_all[r]
-        kt = paths.state["k_t"][a:b] if tank else table.k_t[r]
-        kn = paths.state["k_n"][a:b] if tank else table.k_n[r]
-        dev = np.maximum(dev, np.maximum(rt.max(axis=0), rn.max(axis=0)))
-        free = np.maximum(free, np.where(kt < limit, rt, 0.0).max(axis=0))
-        free = np.maximum(free, np.where(kn < limit, rn, 0.0).max(axis=0))
-        sum_k += np.broadcast_to(kt + kn, d1.shape).sum(axis=0)
-        c1, c2 = x1[a:b] - clock_mu[a:b, :1], x2[a:b] - clock_mu[a:b, 1:]
-        sum_d2 += (c1 * c1 + c2 * c2).sum(axis=0)
+        k_parts, d2_parts = [], []
+        for lo in range(a, b, PIECE):  # maxima per cache-sized piece; sums per block
+            hi = min(lo + PIECE, b)
+            r = read[lo:hi]
+            c, s = cos_table[r], sin_table[r]  # = cos, sin of theta[r], without 2 n B cos/sin
+            d1, d2 = x1[lo:hi] - table.mu[r, 0], x2[lo:hi] - table.mu[r, 1]
+            rt = np.abs(c * d1 + s * d2) / sig_t_all[r]
+            rn = np.abs(c * d2 - s * d1) / sig_n_all[r]
+            kt = paths.state["k_t"][lo:hi] if tank else table.k_t[r]
+            kn = paths.state["k_n"][lo:hi] if tank else table.k_n[r]
+            dev = np.maximum(dev, np.maximum(rt.max(axis=0), rn.max(axis=0)))
+            free = np.maximum(free, np.where(kt < limit, rt, 0.0).max(axis=0))
+            free = np.maximum(free, np.where(kn < limit, rn, 0.0).max(axis=0))
+            k_parts.append(kt + kn)
+            c1, c2 = x1[lo:hi] - clock_mu[lo:hi, :1], x2[lo:hi] - clock_mu[lo:hi, 1:]
+            d2_parts.append(c1 * c1 + c2 * c2)
+        # The sums run over the whole block in tick order, as they always have.
+        sum_k += np.broadcast_to(np.concatenate(k_parts), (b - a, batch)).sum(axis=0)
+        sum_d2 += np.concatenate(d2_parts).sum(axis=0)
     goal = task.goal.position
     final = np.hypot(x1[-1] - goal[0], x2[-1] - goal[1])
     audit = energy_audit((paths.state["e1"], paths.state["e2"]), table.theta,
@@ -345,13 +374,15 @@ def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: 
     ``sigma``: the schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
     style = style or PatientStyle()
     params = params or RobotParameters()
-    frame = tick_frames(table, n_ticks(table, params))
-    drawn = [scenario_inputs(table, task, f_max, seed, k, style, params, frame)
-             for k in indices]
-    paths = _simulate(table, limits, tank, drawn, style, f_max, params)
-    pushes = [d[0] for d in drawn]
-    del drawn
-    scored = score(paths, table, sigma, task, limits.k_max, tank is not None and tank.enabled)
+    with small_pages():
+        frame = tick_frames(table, n_ticks(table, params))
+        drawn = [scenario_inputs(table, task, f_max, seed, k, style, params, frame)
+                 for k in indices]
+        paths = _simulate(table, limits, tank, drawn, style, f_max, params)
+        pushes = [d[0] for d in drawn]
+        del drawn
+        scored = score(paths, table, sigma, task, limits.k_max,
+                       tank is not None and tank.enabled)
     return ChunkResult(list(indices), pushes,
                        scored["clearance"], scored["passage"], scored["final_distance"],
                        scored["dev_sigma"], scored["dev_sigma_free"], scored["audit"],
