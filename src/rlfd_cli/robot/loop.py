@@ -250,10 +250,9 @@ def run_paths_batch(robot: RobotBackend, controller: Controller, n_ticks: int, b
     logged = np.minimum(np.where(stopped, out.stop_tick + 1, n_ticks), max(out.n_rows, 1))
     x1s, x2s = out.logs["x1"], out.logs["x2"]
     logs = {name: out.logs[name] for name in state}
-    ticks = np.arange(n_ticks)[:, None]
     last = (logged - 1)[None, :]
-    after = ticks > last
-    if after.any():
+    if (last < n_ticks - 1).any():  # some run logged fewer ticks: hold its last values
+        after = np.arange(n_ticks)[:, None] > last
         for array in (x1s, x2s, *logs.values()):
             array[:] = np.where(after, np.take_along_axis(array, last, axis=0), array)
     return BatchPaths(x1s, x2s, logs, logged, out.reasons)

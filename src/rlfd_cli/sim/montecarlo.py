@@ -82,7 +82,8 @@ def small_pages() -> Iterator[None]:
     kernel's compaction (measured: 0.66-1.23 s for 13 x 64 MB against 0.31 s on 4 kB pages;
     passes over memory already touched cost the same either way). Only where memory comes
     from changes, never a value."""
-    setter = getattr(np._core.multiarray, "_set_madvise_hugepage", None)
+    multiarray = getattr(getattr(np, "_core", None), "multiarray", None)
+    setter = getattr(multiarray, "_set_madvise_hugepage", None)
     if setter is None:
         yield
         return
