@@ -5,7 +5,8 @@ runs one by one on the float path (a sample of them, extrapolated per run).
 Run alone: ``python benchmarks/bench_check.py`` prints the table; ``benchmarks/run.py -g
 check`` includes it in the suite. The target (issue 18): 1000 runs <= 5 s on two workers
 (issue 9's was 15 s). A breakdown row splits one worker's share (its chunk) into the runs'
-draws, the 1 kHz tick loop and the scoring, in CPU seconds.
+draws, the series laid out for the batch, the 1 kHz tick loop and the scoring (with its wall
+clearances and energy audit named), in CPU seconds.
 """
 
 from __future__ import annotations
@@ -15,6 +16,8 @@ import os
 import resource
 import sys
 import time
+
+import numpy as np
 
 import common
 from common import Context, Row
@@ -35,28 +38,52 @@ def _setup():
 
 
 def _breakdown(setup, runs: int) -> dict[str, float]:
-    """CPU seconds of one chunk of ``runs`` runs (a worker's share of the check), by stage:
-    the draws, the tick loop (series set-up included), the scoring."""
+    """CPU seconds of one chunk of ``runs`` runs (a worker's share of the check), by stage,
+    on ordinary pages as in a worker: the draws, the series laid out for the batch, the
+    1 kHz tick loop, the scoring; and, timed again on the same paths, the scoring's wall
+    clearances and passages and its energy audit (the rest of the scoring: deviations,
+    path distance, kept paths)."""
+    from rlfd_cli.control.energy import energy_audit
+    from rlfd_cli.robot.loop import run_paths_batch
     from rlfd_cli.sim import montecarlo as mc
     from rlfd_cli.sim.people import PatientStyle
     from rlfd_cli.sim.robot import RobotParameters
 
     s, style, params = setup.schedule, PatientStyle(), RobotParameters()
+    table = setup.table
+    tank = setup.tank is not None and setup.tank.enabled
     out = {}
-    c = time.process_time()
-    frame = mc.tick_frames(setup.table, mc.n_ticks(setup.table, params))
-    drawn = [mc.scenario_inputs(setup.table, setup.task, s.f_max, SEED, k, style, params, frame)
-             for k in range(runs)]
-    out["draws"] = time.process_time() - c
-    c = time.process_time()
-    paths = mc._simulate(setup.table, setup.limits, setup.tank, drawn, style, s.f_max, params)
-    out["ticks"] = time.process_time() - c
-    del drawn
-    c = time.process_time()
-    mc.score(paths, setup.table, (s.sigma_t, s.sigma_n), setup.task, setup.limits.k_max,
-             setup.tank is not None and setup.tank.enabled)
-    out["scoring"] = time.process_time() - c
-    return out
+    with mc.small_pages():
+        c = time.process_time()
+        frame = mc.tick_frames(table, mc.n_ticks(table, params))
+        drawn = [mc.scenario_inputs(table, setup.task, s.f_max, SEED, k, style, params, frame)
+                 for k in range(runs)]
+        out["draws"] = time.process_time() - c
+        c = time.process_time()
+        loop = mc.batch_loop(table, setup.limits, setup.tank, drawn, style, s.f_max, params)
+        out["series"] = time.process_time() - c
+        del drawn
+        c = time.process_time()
+        paths = run_paths_batch(*loop)
+        out["ticks"] = time.process_time() - c
+        del loop
+        c = time.process_time()
+        mc.score(paths, table, (s.sigma_t, s.sigma_n), setup.task, setup.limits.k_max, tank)
+        out["scoring"] = time.process_time() - c
+        gaps = list(setup.task.gaps)
+        c = time.process_time()
+        inf = np.full((runs, len(gaps)), np.inf)
+        mc._walls(paths.x1, paths.x2, gaps, setup.task.reach, inf.copy(), inf.copy())
+        walls = time.process_time() - c
+        read = paths.state["j"].astype(np.intp) if "j" in paths.state else \
+            np.minimum(np.arange(paths.x1.shape[0]), table.t.shape[0] - 1)[:, None]
+        c = time.process_time()
+        energy_audit((paths.state["e1"], paths.state["e2"]), table.theta,
+                     paths.state["k_t"] if tank else table.k_t,
+                     paths.state["k_n"] if tank else table.k_n, table.tau, table.dt,
+                     k_tn=paths.state.get("k_tn") if tank else None, index=read)
+        audit = time.process_time() - c
+    return out | {"of which walls": walls, "of which audit": audit}
 
 
 def run(ctx: Context) -> list[Row]:
@@ -85,7 +112,7 @@ def run(ctx: Context) -> list[Row]:
     t2, t1 = common.median(two), common.median(one)
     share = -(-runs // 2)
     parts = _breakdown(setup, share)
-    total = sum(parts.values())
+    total = sum(v for k, v in parts.items() if not k.startswith("of which"))
     load = common.load_average()
     status = common.verdict(t2 * N_RUNS / runs, TARGET_S)
     return [

@@ -148,6 +148,16 @@ def hand_inputs(person: Any, push: Push, n: int) -> tuple[FloatArray, ...]:
 def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
               drawn: list, style: PatientStyle, f_max: float,
               params: RobotParameters) -> BatchPaths:
+    """The closed loop of the drawn runs side by side (:func:`batch_loop`, then the loop)."""
+    return run_paths_batch(*batch_loop(table, limits, tank, drawn, style, f_max, params))
+
+
+def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
+               drawn: list, style: PatientStyle, f_max: float, params: RobotParameters,
+               ) -> tuple[Any, Any, int, int, tuple[str, ...]]:
+    """The arguments of :func:`run_paths_batch` for the drawn runs: the robot with the hand
+    holding it (every per-tick series laid out as (n, B)), the controller, ticks, batch and
+    the logged state."""
     batch = len(drawn)
     n = n_ticks(table, params)
     # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row); a push's
@@ -175,7 +185,7 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
     robot = simulated_robot(params, hand, start, noise)
     controller = make_controller(table, limits, tank, ops=ArrayOps, batch=batch)
     state = ("e1", "e2", *(x for x in logged_state(table, tank) if x != "tank"))
-    return run_paths_batch(robot, controller, n, batch, state)
+    return robot, controller, n, batch, state
 
 
 def first_passages(x1: FloatArray, x2: FloatArray, gap: Any, start: int = 0) -> FloatArray:
