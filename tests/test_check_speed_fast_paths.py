@@ -317,3 +317,36 @@ def test_batch_robot_with_stops_follows_each_run_alone(reference: str) -> None:
             np.testing.assert_allclose(getattr(got, key), getattr(alone, key), rtol=1e-9,
                                        atol=1e-12, err_msg=f"run {k} {key}")
     assert stops[1] != "none" and stops[3] != "none" and stops[0] == stops[2] == "none"
+
+
+@pytest.mark.parametrize("reference", ["clock", "progress"])
+def test_per_run_stiffness_is_read_through_the_gathered_table(reference: str) -> None:
+    """PerRunTNVIC (practise: each run its own k_t, k_n) on the progress reference, where
+    the table is gathered once per tick, commands what each run's own TNVIC does alone on
+    floats, bit for bit (the gather once read the shared table's 1/k for every run)."""
+    from rlfd_cli.control.phase import phase_law
+    from rlfd_cli.control.tnvic import TNVIC, control_table
+    from rlfd_cli.sim.practice import PerRunTNVIC
+    from sim_helpers import limits, make_schedule
+
+    n, b = 500, 3
+    t = np.arange(n) * 1e-3
+    mu = np.column_stack([0.1 + 0.2 * t, 0.1 + 0.05 * np.sin(3 * t)])
+    theta = np.arctan2(np.gradient(mu[:, 1]), np.gradient(mu[:, 0]))
+    k_t = np.column_stack([np.full(n, 800.0), 200.0 + 300 * t, np.full(n, 1500.0)])
+    k_n = np.column_stack([np.full(n, 1200.0), np.full(n, 300.0), 900.0 + 500 * t])
+    lim = limits()
+    law = phase_law(reference)
+    shared = control_table(make_schedule(mu, theta, 800.0, 1200.0), lim, law)
+    batch = PerRunTNVIC(shared, lim, k_t, k_n)
+    alone = [TNVIC(control_table(make_schedule(mu, theta, k_t[:, k], k_n[:, k]), lim, law),
+                   lim) for k in range(b)]
+    rng = np.random.default_rng(10)
+    hand = mu[None] + rng.normal(0.0, 2e-3, (b, n, 2))
+    force = rng.normal(0.0, 4.0, (b, n, 2))
+    for i in range(n):
+        got = batch.step(hand[:, i, 0], hand[:, i, 1], force[:, i, 0], force[:, i, 1])
+        for k, ctrl in enumerate(alone):
+            one = ctrl.step(*(float(v) for v in (hand[k, i, 0], hand[k, i, 1],
+                                                  force[k, i, 0], force[k, i, 1])))
+            assert (got[0][k], got[1][k], batch.e1[k]) == (one[0], one[1], ctrl.e1)

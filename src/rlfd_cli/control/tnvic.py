@@ -154,11 +154,21 @@ class TNVIC:
             self._band = band_ticks(law, self.n)
             self._next: Any = self.j + 0
         # Runs at their own phases: the tick's seven table values in one gather, (7, n) read
-        # at j -> (7, B) (eleven separate gathers cost ~10 us a tick on 500 runs).
+        # at j -> (7, B) (eleven separate gathers cost ~10 us a tick on 500 runs). Stacked
+        # at the first tick, from the columns then in place: a subclass that gives each run
+        # its own stiffness (sim.practice.PerRunTNVIC) keeps reading its own 1/k.
         self._rows: Any = None
-        self._stacked = None if not gather else np.stack(
-            [self._mu1, self._mu2, self._cos, self._sin, self._inv_v, self._inv_kt,
-             self._inv_kn])
+        self._gather = gather
+        self._stacked: Any = None
+        self._own_k = (self._inv_kt, self._inv_kn)
+
+    def _stack(self) -> NDArray[np.float64]:
+        """The columns one gather reads per tick: mu, cos, sin, 1 / (tau_phase |mu'|), and
+        1/k_t, 1/k_n while they are still the table's."""
+        columns = [self._mu1, self._mu2, self._cos, self._sin, self._inv_v]
+        if self._inv_kt is self._own_k[0] and self._inv_kn is self._own_k[1]:
+            columns += [self._inv_kt, self._inv_kn]
+        return np.stack(columns)
 
     @property
     def phase(self) -> Any:
@@ -189,7 +199,9 @@ class TNVIC:
             return j
         self.j = j = self._next
         ops = self.ops
-        if self._stacked is not None:
+        if self._gather:
+            if self._stacked is None:
+                self._stacked = self._stack()
             self._rows = rows = tuple(self._stacked.take(j, axis=1))
             lead = ((x1 - rows[0]) * rows[2] + (x2 - rows[1]) * rows[3]) * rows[4]
         else:
@@ -214,11 +226,15 @@ class TNVIC:
         reference ignores x1, x2.
         """
         i = self._index(x1, x2)
-        if self._stacked is None:
+        rows = self._rows
+        if rows is None:
             mu1, mu2, c, s = self._mu1[i], self._mu2[i], self._cos[i], self._sin[i]
             inv_kt, inv_kn = self._inv_kt[i], self._inv_kn[i]
-        else:  # gathered by _index
-            mu1, mu2, c, s, _, inv_kt, inv_kn = self._rows
+        elif len(rows) == 7:  # gathered by _index
+            mu1, mu2, c, s, _, inv_kt, inv_kn = rows
+        else:  # the path gathered, each run's own stiffness read apart
+            mu1, mu2, c, s, _ = rows
+            inv_kt, inv_kn = self._inv_kt[i], self._inv_kn[i]
         # Patient force into T-N (eq. 7), steady deviation K^-1 F_TN, back to the world frame.
         xt = (c * f1 + s * f2) * inv_kt
         xn = (c * f2 - s * f1) * inv_kn
