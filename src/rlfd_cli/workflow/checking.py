@@ -265,9 +265,15 @@ def summarise(res: ChunkResult, setup: Setup, options: CheckOptions) -> dict[str
     }
 
 
+def envelope_extent(task: Task) -> list[float]:
+    """The envelope's extent [x1 min, x1 max, x2 min, x2 max] m: the workspace."""
+    (a1, b1), (a2, b2) = task.workspace.x1, task.workspace.x2
+    return [a1, b1, a2, b2]
+
+
 def envelope(res: ChunkResult, task: Task, bin_m: float = 1e-3) -> tuple[np.ndarray, list]:
     """Counts (nx1, nx2) of path samples per 1 mm cell over the workspace; extent [m]."""
-    (a1, b1), (a2, b2) = task.workspace.x1, task.workspace.x2
+    a1, b1, a2, b2 = envelope_extent(task)
     pts = res.paths.reshape(-1, 2).astype(np.float64)
     pts = pts[np.isfinite(pts).all(axis=1)]
     bins = (max(1, round((b1 - a1) / bin_m)), max(1, round((b2 - a2) / bin_m)))
@@ -374,7 +380,7 @@ def check_session(session: Path, options: CheckOptions, argv: list[str], *, tune
                  "push_kinds": list(PUSH_KINDS), "push_frames": list(FRAMES),
                  "gap_names": list(task.gap_names), "task_source": task_source,
                  "task_yaml": task_text,
-                 "envelope_extent_m": envelope(res, task)[1]}
+                 "envelope_extent_m": envelope_extent(task)}
         verdict = "passed" if doc["passed"] else "FAILED"
         with writer.change("check", f"{options.runs} Monte Carlo runs (seed {options.seed}), "
                            f"{doc['collisions']} collision(s): {verdict}",
