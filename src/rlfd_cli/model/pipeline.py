@@ -218,14 +218,18 @@ def _rows(aligned: list[NDArray], times: list[NDArray], positions: list[NDArray]
 
 
 def prepare_fit(times: list[NDArray[np.float64]], positions: list[NDArray[np.float64]],
-                options: FitOptions) -> FitSamples:
+                options: FitOptions, *, align_on: list[NDArray[np.float64]] | None = None,
+                ) -> FitSamples:
     """Time alignment, decimation to ``options.fit_rate_hz``, rest padding for ``ends="pad"``
     and the candidate K (fixed, or ``k_range`` cut to what the samples support). With "dtw"
-    also the samples of every held-out fold as aligned without its trial. Raises
-    :class:`TooFewSamplesError` when they support none."""
+    also the samples of every held-out fold as aligned without its trial; ``align_on``: what
+    the DTW compares, per trial (n_j, D) at the times of ``times`` (default the positions;
+    :func:`rlfd_cli.model.tpgmm.prepare_tp_fit` gives frame features for several layouts).
+    Raises :class:`TooFewSamplesError` when they support none."""
     alignment = fold_samples = None
     if options.time_alignment == "dtw":
-        alignment = align(times, positions, folds=len(times) >= 2)
+        alignment = align(times, positions if align_on is None else align_on,
+                          folds=len(times) >= 2)
         aligned = [w(t - t[0]) for w, t in zip(alignment.warps, times, strict=True)]
         t_end = alignment.t_canonical
     else:

@@ -65,6 +65,7 @@ from numpy.typing import NDArray
 from rlfd_cli.model import em
 from rlfd_cli.model import gmm as gm
 from rlfd_cli.model.conditioning import conditional_logpdf
+from rlfd_cli.model.frame_alignment import frame_features
 from rlfd_cli.model.gaussian_product import linear_map, relevance_pooled
 from rlfd_cli.model.gmm import GaussianMixture, KSelection
 from rlfd_cli.model.pipeline import (
@@ -277,6 +278,16 @@ def one_layout(frames: list[TaskFrames]) -> bool:
                and np.allclose(f.b, frames[0].b, rtol=0, atol=1e-12) for f in frames[1:])
 
 
+def prepare_tp_fit(times: list[NDArray], positions: list[NDArray], frames: list[TaskFrames],
+                   options: FitOptions) -> FitSamples:
+    """``prepare_fit`` for demonstrations on the layouts ``frames`` (one per demonstration):
+    on one layout the same as the plain fit; on several, the time alignment compares each
+    sample in the frames of its own layout (:mod:`rlfd_cli.model.frame_alignment`)."""
+    features = None if one_layout(frames) else [
+        frame_features(x, f) for x, f in zip(positions, frames, strict=True)]
+    return prepare_fit(times, positions, options, align_on=features)
+
+
 def from_world(gmm: GaussianMixture, frames: TaskFrames) -> tuple[NDArray, NDArray]:
     """A (t, x1, x2) mixture expressed in each frame of one layout: means (K, P, 3) and
     covariances (K, P, 3, 3), y = A~^-1 (x - b~) (the inverse of :func:`world_gaussians`)."""
@@ -349,8 +360,8 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
     table's k_values, bic, cv_score, ... end at the last K fitted (the choice + LOOKAHEAD,
     said in ``rule``). Scores: ``cv_score`` in nats per sample with positions in m (as the
     plain fit); ``train_loglik`` per sample in world-standardised units (as the plain fit's).
-    ``prepared``: what ``prepare_fit(times, positions, options)`` gave, when the caller has
-    it already (the alignment then runs once).
+    ``prepared``: what :func:`prepare_tp_fit` gave, when the caller has it already (the
+    alignment then runs once).
     """
     if not (len(times) == len(positions) == len(frames)) or not times:
         raise ValueError("times, positions and frames must be non-empty lists of one length")
@@ -359,7 +370,7 @@ def fit_tpgmm(times: list[NDArray], positions: list[NDArray], frames: list[TaskF
     if options.k_rule not in gm.K_RULES:
         raise ValueError(f"unknown K rule {options.k_rule!r}")
     if prepared is None:
-        prepared = prepare_fit(times, positions, options)
+        prepared = prepare_tp_fit(times, positions, frames, options)
     samples, demo_of, scored = prepared.samples, prepared.groups, prepared.scored
     k_values = np.asarray(prepared.k_values, dtype=np.int64)
     n_frames = frames[0].n_frames

@@ -26,9 +26,13 @@ from rlfd_cli.model.pipeline import (
     FitResult,
     TooFewSamplesError,
     fit_demonstrations,
-    prepare_fit,
 )
-from rlfd_cli.model.tpgmm import TaskParameterisedGMM, fit_tpgmm, layout_anchor
+from rlfd_cli.model.tpgmm import (
+    TaskParameterisedGMM,
+    fit_tpgmm,
+    layout_anchor,
+    prepare_tp_fit,
+)
 from rlfd_cli.task.model import Task
 
 MIN_TRIALS = 2  # variability needs at least two demonstrations
@@ -275,7 +279,7 @@ def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
                 "gaps in the same order can share a model", path=session)
         frames.append(mine)
     times, positions = [tr.t for tr in trials], [tr.position for tr in trials]
-    prepared = prepare_fit(times, positions, options)
+    prepared = prepare_tp_fit(times, positions, frames, options)
     try:
         tp, selection = fit_tpgmm(times, positions, frames, options, prepared=prepared)
     except ValueError as exc:
