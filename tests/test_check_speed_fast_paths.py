@@ -350,3 +350,36 @@ def test_per_run_stiffness_is_read_through_the_gathered_table(reference: str) ->
             one = ctrl.step(*(float(v) for v in (hand[k, i, 0], hand[k, i, 1],
                                                   force[k, i, 0], force[k, i, 1])))
             assert (got[0][k], got[1][k], batch.e1[k]) == (one[0], one[1], ctrl.e1)
+
+
+@pytest.mark.parametrize("nv", [1, 5, 16, 17, 443])
+def test_nearest_vertex_is_the_brute_force_first_argmin(nv: int) -> None:
+    """Chunk-bounded nearest vertices equal the brute-force argmin (first of equals) on a
+    path that rests (repeated vertices: exact ties), points on vertices, between them and
+    far off; and the path distance built on them equals the brute-force one."""
+    rng = np.random.default_rng(11)
+    s = np.linspace(0.0, 1.0, nv)
+    v = np.column_stack([0.1 + 0.3 * s, 0.1 + 0.1 * np.sin(5 * s)])
+    v[: nv // 4] = v[0]  # at rest at the start: ties
+    v[-(nv // 5 or 1):] = v[-1]
+    p = np.vstack([v[rng.integers(0, nv, 40)],  # on vertices
+                   v[rng.integers(0, nv, 200)] + rng.normal(0.0, 3e-3, (200, 2)),
+                   rng.uniform(-1.0, 1.0, (60, 2)),  # anywhere
+                   v[:1].repeat(5, axis=0) + np.array([1e-3, 0.0])])  # off a rest
+    d2 = (p[:, :1] - v[None, :, 0]) ** 2 + (p[:, 1:] - v[None, :, 1]) ** 2
+    brute = np.argmin(d2, axis=1)
+    for chunk in (1, 3, 16, 64):
+        assert np.array_equal(mc.nearest_vertex(p, v, chunk), brute), chunk
+    if nv >= 2:
+        mu = np.repeat(v, 25, axis=0)[: 25 * (nv - 1) + 1]  # mu[::25] gives v back
+        got = mc.path_distance(p[:, 0], p[:, 1], mu)
+        k = brute
+        best = np.sqrt(d2[np.arange(k.shape[0]), k])
+        last = nv - 1
+        for lo, hi in ((np.maximum(k - 1, 0), k), (k, np.minimum(k + 1, last))):
+            a0, seg = v[lo], v[hi] - v[lo]
+            length2 = np.einsum("ij,ij->i", seg, seg)
+            u = np.einsum("ij,ij->i", p - a0, seg) / np.where(length2 > 0, length2, 1.0)
+            foot = a0 + np.clip(u, 0.0, 1.0)[:, None] * seg
+            best = np.minimum(best, np.hypot(*(p - foot).T))
+        assert np.array_equal(got, best)
