@@ -10,6 +10,8 @@ for the envelope figure. Pure computation, no I/O: the workflow
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -33,8 +35,13 @@ FloatArray = NDArray[np.float64]
 PATH_EVERY = 10
 #: Time block (ticks) of the scoring, to bound its memory and stay in cache.
 BLOCK = 1024
+#: Ticks per piece of the scoring's per-tick terms (their temporaries stay in the cache).
+PIECE = 128
 #: Runs whose per-tick series are written into the (n, B) arrays together.
 SERIES_GROUP = 32
+#: Time block (ticks) of the wall scoring's bounds: short, so that only the few blocks near
+#: a run's closest approach are scored exactly.
+WALL_BLOCK = 128
 #: Slack (m) of the bounds that skip blocks far from a gap: far above rounding (~1e-17 m).
 BOUND_MARGIN = 1e-9
 
@@ -65,6 +72,26 @@ class ChunkResult:
     rms_dev: FloatArray  # (B,) m, RMS of the robot's deviation from mu(t) (the clock's)
     rms_path_dev: FloatArray  # (B,) m, RMS distance of the robot to the mean path in space
     # (sampled every 100 ms)
+
+
+@contextlib.contextmanager
+def small_pages() -> Iterator[None]:
+    """Numpy's large arrays on ordinary pages while inside (restored after). By default
+    numpy asks Linux for transparent huge pages for every array of 4 MB and more; a fresh
+    worker process's first touch of its ~1 GB of (n, B) series and logs then waits on the
+    kernel's compaction (measured: 0.66-1.23 s for 13 x 64 MB against 0.31 s on 4 kB pages;
+    passes over memory already touched cost the same either way). Only where memory comes
+    from changes, never a value."""
+    multiarray = getattr(getattr(np, "_core", None), "multiarray", None)
+    setter = getattr(multiarray, "_set_madvise_hugepage", None)
+    if setter is None:
+        yield
+        return
+    before = setter(False)
+    try:
+        yield
+    finally:
+        setter(before)
 
 
 def n_ticks(table: ControlTable, params: RobotParameters) -> int:
@@ -121,6 +148,16 @@ def hand_inputs(person: Any, push: Push, n: int) -> tuple[FloatArray, ...]:
 def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
               drawn: list, style: PatientStyle, f_max: float,
               params: RobotParameters) -> BatchPaths:
+    """The closed loop of the drawn runs side by side (:func:`batch_loop`, then the loop)."""
+    return run_paths_batch(*batch_loop(table, limits, tank, drawn, style, f_max, params))
+
+
+def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
+               drawn: list, style: PatientStyle, f_max: float, params: RobotParameters,
+               ) -> tuple[Any, Any, int, int, tuple[str, ...]]:
+    """The arguments of :func:`run_paths_batch` for the drawn runs: the robot with the hand
+    holding it (every per-tick series laid out as (n, B)), the controller, ticks, batch and
+    the logged state."""
     batch = len(drawn)
     n = n_ticks(table, params)
     # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row); a push's
@@ -148,14 +185,15 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
     robot = simulated_robot(params, hand, start, noise)
     controller = make_controller(table, limits, tank, ops=ArrayOps, batch=batch)
     state = ("e1", "e2", *(x for x in logged_state(table, tank) if x != "tank"))
-    return run_paths_batch(robot, controller, n, batch, state)
+    return robot, controller, n, batch, state
 
 
-def first_passages(x1: FloatArray, x2: FloatArray, gap: Any) -> FloatArray:
+def first_passages(x1: FloatArray, x2: FloatArray, gap: Any, start: int = 0) -> FloatArray:
     """First passage (step index + fraction, inf if none) through the gap's opening of B
-    paths (n, B) m. Side of the wall line: n > 0 or not (exact zeros, which simulated paths
-    do not hit, count as the negative side; :func:`rlfd_cli.geometry.evaluate_path` has the
-    exact convention)."""
+    paths (n, B) m whose first sample is step ``start`` of their runs. Side of the wall
+    line: n > 0 or not (exact zeros, which simulated paths do not hit, count as the negative
+    side; :func:`rlfd_cli.geometry.evaluate_path` has the exact convention). The sum is
+    rounded as it is stored: (step - b + fraction) + b, b the step's BLOCK boundary."""
     u = wall_direction(gap)
     r1, r2 = x1 - gap.centre[0], x2 - gap.centre[1]
     s = r1 * u[0] + r2 * u[1]
@@ -169,17 +207,19 @@ def first_passages(x1: FloatArray, x2: FloatArray, gap: Any) -> FloatArray:
     through = change & (np.abs(s_cross) < gap.width / 2)
     any_through = through.any(axis=0)
     first = np.argmax(through, axis=0)
+    step = first + start
+    base = step - step % BLOCK
     cols = np.arange(x1.shape[1])
-    return np.where(any_through, first + frac[first, cols], np.inf)
+    return np.where(any_through, (step - base + frac[first, cols]) + base, np.inf)
 
 
 def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 25,
-                  block: int = 4096) -> FloatArray:
+                  block: int = 512) -> FloatArray:
     """Distance (m) of each point (x1, x2) (any shape) to the mean path mu (n, 2) m as a
     curve in space: the polyline through every ``every``-th sample (25 ms: chords of at most
     a few mm, whose sagitta on the sample paths is below 0.1 mm), nearest vertex by brute
-    force, then the exact distance to the two segments at that vertex. NaN points give NaN.
-    O(points x n / every), in blocks of ``block`` points."""
+    force (:func:`nearest_vertex`), then the exact distance to the two segments at that
+    vertex. NaN points give NaN. In blocks of ``block`` points."""
     v = mu[::every]
     if (mu.shape[0] - 1) % every:
         v = np.vstack([v, mu[-1:]])
@@ -190,9 +230,8 @@ def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 2
     for a in range(0, ok.shape[0], block):
         rows = ok[a:a + block]
         p = pts[rows]
-        d2 = (p[:, :1] - v[None, :, 0]) ** 2 + (p[:, 1:] - v[None, :, 1]) ** 2
-        k = np.argmin(d2, axis=1)
-        best = np.sqrt(d2[np.arange(k.shape[0]), k])
+        k = nearest_vertex(p, v)
+        best = np.sqrt((p[:, 0] - v[k, 0]) ** 2 + (p[:, 1] - v[k, 1]) ** 2)
         for lo, hi in ((np.maximum(k - 1, 0), k), (k, np.minimum(k + 1, last))):
             a0, seg = v[lo], v[hi] - v[lo]
             length2 = np.einsum("ij,ij->i", seg, seg)
@@ -203,41 +242,105 @@ def path_distance(x1: FloatArray, x2: FloatArray, mu: FloatArray, every: int = 2
     return out.reshape(np.shape(x1))
 
 
+def nearest_vertex(p: FloatArray, v: FloatArray, chunk: int = 16) -> NDArray[np.intp]:
+    """For each of the finite points ``p`` (m, 2) the index of its nearest vertex of ``v``
+    (nv, 2), as the brute-force argmin of (p - v)^2 summed over the axes (the first of
+    equals), without every distance: vertices in chunks of ``chunk``, a chunk's bounding
+    box bounds its squared distances from below, one vertex per chunk from above, and only
+    the chunks whose bound can reach the best vertex's (with a relative slack far above
+    rounding) are measured, in index order."""
+    nv = v.shape[0]
+    count = -(-nv // chunk)
+    pad = np.full((count * chunk - nv, 2), np.inf)
+    vc = np.vstack([v, pad]).reshape(count, chunk, 2)  # padded vertices never nearest
+    box_lo = np.where(np.isfinite(vc), vc, np.inf).min(axis=1)  # (count, 2)
+    box_hi = np.where(np.isfinite(vc), vc, -np.inf).max(axis=1)
+    dx = np.maximum(np.maximum(box_lo[None, :, 0] - p[:, :1], p[:, :1] - box_hi[None, :, 0]),
+                    0.0)
+    dy = np.maximum(np.maximum(box_lo[None, :, 1] - p[:, 1:], p[:, 1:] - box_hi[None, :, 1]),
+                    0.0)
+    lower = dx * dx + dy * dy  # (m, count)
+    first = v[::chunk]  # each chunk's first vertex: an upper bound of the nearest
+    upper = ((p[:, :1] - first[None, :, 0]) ** 2 + (p[:, 1:] - first[None, :, 1]) ** 2).min(
+        axis=1)
+    rows, chunks = np.nonzero(lower <= upper[:, None] * (1.0 + 1e-9))  # row-major order
+    pv = vc[chunks]  # (pairs, chunk, 2)
+    d2 = (p[rows, :1] - pv[..., 0]) ** 2 + (p[rows, 1:] - pv[..., 1]) ** 2
+    local = np.argmin(d2, axis=1)
+    pair_min = d2[np.arange(rows.shape[0]), local]
+    starts = np.flatnonzero(np.diff(rows, prepend=-1))  # every point has a pair
+    point_min = np.minimum.reduceat(pair_min, starts)
+    is_min = pair_min == np.repeat(point_min, np.diff(np.append(starts, rows.shape[0])))
+    pick = np.minimum.reduceat(np.where(is_min, np.arange(rows.shape[0]), rows.shape[0]),
+                               starts)
+    return chunks[pick] * chunk + local[pick]
+
+
+def _block_boxes(x: FloatArray, size: int) -> tuple[FloatArray, FloatArray]:
+    """Per block of ``size`` samples and run, the smallest and largest of the block's
+    samples and the next block's first (the last block: to the end) of ``x`` (n, B):
+    (ceil(n / size), B) each, NaN where a NaN sample is."""
+    n, batch = x.shape
+    whole = n // size
+    body = x[:whole * size].reshape(whole, size, batch)
+    lo, hi = body.min(axis=1), body.max(axis=1)
+    if n > whole * size:  # the partial last block
+        tail = x[whole * size:]
+        lo = np.vstack([lo, tail.min(axis=0, keepdims=True)])
+        hi = np.vstack([hi, tail.max(axis=0, keepdims=True)])
+    first = x[size::size]  # each block's last sample is the next block's first
+    lo[:first.shape[0]] = np.minimum(lo[:first.shape[0]], first)
+    hi[:first.shape[0]] = np.maximum(hi[:first.shape[0]], first)
+    return lo, hi
+
+
 def _walls(x1: FloatArray, x2: FloatArray, gaps: list, reach: float, clearance: FloatArray,
            passage: FloatArray) -> None:
     """Each gap's smallest clearance and first passage (B, G) of paths (n, B) m, written
-    into ``clearance`` and ``passage`` (filled with inf): per time block of BLOCK steps
+    into ``clearance`` and ``passage`` (filled with inf): per time block of WALL_BLOCK steps
     (its last sample the next block's first), :func:`min_clearance_batch` and
     :func:`first_passages` on the runs that block could change. The results are those of
-    every block on every run: with n the signed distance to the wall line (as both compute
-    it), a block whose n stays on one side at least m from the line cannot come nearer
-    than m to a solid piece, so it cannot lower a clearance already below m - reach, and it
-    holds no passage (which changes the side). Blocks are taken nearest first for the
-    clearance (a minimum is order-free), in time order for the first passage. A NaN sample
-    makes its block count as near."""
+    every block on every run. A block's samples, and so its steps (segments between them),
+    lie in their bounding box; in the gap's frame (s along the wall, n across it) that box
+    lies in [s_lo, s_hi] x [n_lo, n_hi] (the rotated corners' range), whose distance to the
+    solid pieces (|s| in [width/2, wall_length/2] on n = 0) is hypot(dn, ds), dn the
+    n-range's distance to 0 and ds the s-range's to the pieces. So the block cannot come
+    nearer than that to a piece: it cannot lower a clearance already below it - reach, and
+    a block whose n-range stays on one side of the line holds no passage (a change of
+    side). Both tests keep BOUND_MARGIN (far above the rounding of either computation) on
+    the safe side. Blocks are taken nearest first for the clearance (a minimum is
+    order-free), in time order for the first passage. A NaN sample makes its block count as
+    near."""
     n = x1.shape[0]
-    spans = [(a, min(a + BLOCK + 1, n)) for a in range(0, n, BLOCK)]
-    spans = [(a, end) for a, end in spans if end - a >= 2]
+    starts = range(0, n, WALL_BLOCK)
+    (lo1, hi1), (lo2, hi2) = _block_boxes(x1, WALL_BLOCK), _block_boxes(x2, WALL_BLOCK)
+    spans = [(int(a), min(int(a) + WALL_BLOCK + 1, n)) for a in starts]
+    usable = [k for k, (a, end) in enumerate(spans) if end - a >= 2]
     for j, gap in enumerate(gaps):
         u = wall_direction(gap)
         c1, c2 = gap.centre
-        side = np.empty((len(spans), 2, x1.shape[1]))  # per block and run: min, max of n
-        for k, (a, end) in enumerate(spans):
-            nn = (x2[a:end] - c2) * u[0] - (x1[a:end] - c1) * u[1]
-            side[k, 0], side[k, 1] = nn.min(axis=0), nn.max(axis=0)
-        line = np.maximum(np.maximum(side[:, 0], -side[:, 1]), 0.0)  # (S, B) m from it
-        bound = line - reach - BOUND_MARGIN
-        for k in np.argsort(np.fmin.reduce(bound, axis=1)):  # nearest blocks first
+        a1, b1, a2, b2 = lo1 - c1, hi1 - c1, lo2 - c2, hi2 - c2
+        s_lo = np.minimum(u[0] * a1, u[0] * b1) + np.minimum(u[1] * a2, u[1] * b2)
+        s_hi = np.maximum(u[0] * a1, u[0] * b1) + np.maximum(u[1] * a2, u[1] * b2)
+        n_lo = np.minimum(u[0] * a2, u[0] * b2) + np.minimum(-u[1] * a1, -u[1] * b1)
+        n_hi = np.maximum(u[0] * a2, u[0] * b2) + np.maximum(-u[1] * a1, -u[1] * b1)
+        half_w, half_l = gap.width / 2, gap.wall_length / 2
+        ds = np.minimum(np.maximum(np.maximum(half_w - s_hi, s_lo - half_l), 0.0),
+                        np.maximum(np.maximum(-half_l - s_hi, s_lo + half_w), 0.0))
+        dn = np.maximum(np.maximum(n_lo, -n_hi), 0.0)
+        bound = np.hypot(dn, ds) - reach - BOUND_MARGIN  # (S, B) m
+        for k in sorted(usable, key=lambda k: np.fmin.reduce(bound[k])):  # nearest first
             cols = np.flatnonzero(~(bound[k] >= clearance[:, j]))
             if cols.size:
                 a, end = spans[k]
                 part = min_clearance_batch(x1[a:end, cols], x2[a:end, cols], gap, reach)
                 clearance[cols, j] = np.minimum(clearance[cols, j], part)
-        one_side = (side[:, 0] > 0) | (side[:, 1] <= 0)  # no change of side (first_passages)
-        for k, (a, end) in enumerate(spans):
+        one_side = (n_lo > BOUND_MARGIN) | (n_hi < -BOUND_MARGIN)  # no change of side
+        for k in usable:
             cols = np.flatnonzero(~np.isfinite(passage[:, j]) & ~one_side[k])
             if cols.size:
-                passage[cols, j] = first_passages(x1[a:end, cols], x2[a:end, cols], gap) + a
+                a, end = spans[k]
+                passage[cols, j] = first_passages(x1[a:end, cols], x2[a:end, cols], gap, a)
 
 
 def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, FloatArray],
@@ -266,23 +369,29 @@ def score(paths: BatchPaths, table: ControlTable, sigma: tuple[FloatArray, Float
     cos_table, sin_table = np.cos(table.theta), np.sin(table.theta)
     for a in range(0, n, BLOCK):
         b = min(a + BLOCK, n)
-        r = read[a:b]
-        c, s = cos_table[r], sin_table[r]  # = cos, sin of theta[r], without 2 n B cos/sin
-        d1, d2 = x1[a:b] - table.mu[r, 0], x2[a:b] - table.mu[r, 1]
-        rt = np.abs(c * d1 + s * d2) / sig_t_all[r]
-        rn = np.abs(c * d2 - s * d1) / sig_n_all[r]
-        kt = paths.state["k_t"][a:b] if tank else table.k_t[r]
-        kn = paths.state["k_n"][a:b] if tank else table.k_n[r]
-        dev = np.maximum(dev, np.maximum(rt.max(axis=0), rn.max(axis=0)))
-        free = np.maximum(free, np.where(kt < limit, rt, 0.0).max(axis=0))
-        free = np.maximum(free, np.where(kn < limit, rn, 0.0).max(axis=0))
-        sum_k += np.broadcast_to(kt + kn, d1.shape).sum(axis=0)
-        c1, c2 = x1[a:b] - clock_mu[a:b, :1], x2[a:b] - clock_mu[a:b, 1:]
-        sum_d2 += (c1 * c1 + c2 * c2).sum(axis=0)
+        k_parts, d2_parts = [], []
+        for lo in range(a, b, PIECE):  # maxima per cache-sized piece; sums per block
+            hi = min(lo + PIECE, b)
+            r = read[lo:hi]
+            c, s = cos_table[r], sin_table[r]  # = cos, sin of theta[r], without 2 n B cos/sin
+            d1, d2 = x1[lo:hi] - table.mu[r, 0], x2[lo:hi] - table.mu[r, 1]
+            rt = np.abs(c * d1 + s * d2) / sig_t_all[r]
+            rn = np.abs(c * d2 - s * d1) / sig_n_all[r]
+            kt = paths.state["k_t"][lo:hi] if tank else table.k_t[r]
+            kn = paths.state["k_n"][lo:hi] if tank else table.k_n[r]
+            dev = np.maximum(dev, np.maximum(rt.max(axis=0), rn.max(axis=0)))
+            free = np.maximum(free, np.where(kt < limit, rt, 0.0).max(axis=0))
+            free = np.maximum(free, np.where(kn < limit, rn, 0.0).max(axis=0))
+            k_parts.append(kt + kn)
+            c1, c2 = x1[lo:hi] - clock_mu[lo:hi, :1], x2[lo:hi] - clock_mu[lo:hi, 1:]
+            d2_parts.append(c1 * c1 + c2 * c2)
+        # The sums run over the whole block in tick order, as they always have.
+        sum_k += np.broadcast_to(np.concatenate(k_parts), (b - a, batch)).sum(axis=0)
+        sum_d2 += np.concatenate(d2_parts).sum(axis=0)
     goal = task.goal.position
     final = np.hypot(x1[-1] - goal[0], x2[-1] - goal[1])
-    e = np.stack([paths.state["e1"], paths.state["e2"]], axis=-1)
-    audit = energy_audit(e, table.theta, paths.state["k_t"] if tank else table.k_t,
+    audit = energy_audit((paths.state["e1"], paths.state["e2"]), table.theta,
+                         paths.state["k_t"] if tank else table.k_t,
                          paths.state["k_n"] if tank else table.k_n, table.tau, table.dt,
                          k_tn=paths.state.get("k_tn") if tank else None, index=read)
     path = np.stack([x1[::PATH_EVERY], x2[::PATH_EVERY]], axis=-1).astype(np.float32)
@@ -309,13 +418,15 @@ def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: 
     ``sigma``: the schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
     style = style or PatientStyle()
     params = params or RobotParameters()
-    frame = tick_frames(table, n_ticks(table, params))
-    drawn = [scenario_inputs(table, task, f_max, seed, k, style, params, frame)
-             for k in indices]
-    paths = _simulate(table, limits, tank, drawn, style, f_max, params)
-    pushes = [d[0] for d in drawn]
-    del drawn
-    scored = score(paths, table, sigma, task, limits.k_max, tank is not None and tank.enabled)
+    with small_pages():
+        frame = tick_frames(table, n_ticks(table, params))
+        drawn = [scenario_inputs(table, task, f_max, seed, k, style, params, frame)
+                 for k in indices]
+        paths = _simulate(table, limits, tank, drawn, style, f_max, params)
+        pushes = [d[0] for d in drawn]
+        del drawn
+        scored = score(paths, table, sigma, task, limits.k_max,
+                       tank is not None and tank.enabled)
     return ChunkResult(list(indices), pushes,
                        scored["clearance"], scored["passage"], scored["final_distance"],
                        scored["dev_sigma"], scored["dev_sigma_free"], scored["audit"],
