@@ -114,7 +114,8 @@ def drive(robot: RobotBackend, controller: Controller | None, n_ticks: int,
                         stop_force[0] = (float(f1), float(f2))
                         stop_tick[0] = i
                         all_active = False
-                else:
+                elif not (all_active and np.count_nonzero(ok) == width):  # one count, the
+                    # common tick's only test; else which runs failed
                     failed = active & ~ok
                     if failed.any():
                         for b in np.flatnonzero(failed):
@@ -123,6 +124,7 @@ def drive(robot: RobotBackend, controller: Controller | None, n_ticks: int,
                         stop_tick[failed] = i
                         active = active & ~failed
                         all_active = False
+                if batch is not None:
                     if not all_active:  # a stopped run's robot holds its last command
                         d1 = np.where(active, d1, held1)
                         d2 = np.where(active, d2, held2)
@@ -248,10 +250,9 @@ def run_paths_batch(robot: RobotBackend, controller: Controller, n_ticks: int, b
     logged = np.minimum(np.where(stopped, out.stop_tick + 1, n_ticks), max(out.n_rows, 1))
     x1s, x2s = out.logs["x1"], out.logs["x2"]
     logs = {name: out.logs[name] for name in state}
-    ticks = np.arange(n_ticks)[:, None]
     last = (logged - 1)[None, :]
-    after = ticks > last
-    if after.any():
+    if (last < n_ticks - 1).any():  # some run logged fewer ticks: hold its last values
+        after = np.arange(n_ticks)[:, None] > last
         for array in (x1s, x2s, *logs.values()):
             array[:] = np.where(after, np.take_along_axis(array, last, axis=0), array)
     return BatchPaths(x1s, x2s, logs, logged, out.reasons)
