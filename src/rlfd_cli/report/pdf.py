@@ -22,6 +22,7 @@ from matplotlib.typing import RcKeyType
 
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.report.check_figure import check_page
+from rlfd_cli.report.pdf_text import BACKEND as TEXT_BACKEND
 from rlfd_cli.report.figure_pages import (
     PAGE,
     assisted_page,
@@ -324,7 +325,7 @@ def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
                 current = page if isinstance(page, plt.Figure) else page()
                 if footer is not None:
                     add_footer(current, *footer, i + 1, n)
-                pdf.savefig(current)
+                current.savefig(pdf, format="pdf", backend=TEXT_BACKEND)  # core fonts
                 plt.close(current)
                 current = None
     finally:

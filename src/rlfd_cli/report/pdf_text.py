@@ -1,0 +1,188 @@
+"""The report's PDF text in the PDF core fonts (Helvetica, Times, Courier), which every PDF
+viewer has built in: matplotlib's default embeds a subset of DejaVu Sans and lays each
+string out glyph by glyph twice (to measure it, then to draw it, about 13 000 characters a
+report), which was half of the time a page took to save. A string set in a core font is
+measured from the font's AFM widths and written as one PDF text operator.
+
+Only the glyphs change: the same strings at the same positions, sizes, weights and colours.
+Characters the core fonts' WinAnsi encoding lacks (e.g. Greek, the minus sign U+2212, the
+prime U+2032, ≈) are drawn in the TrueType font matplotlib would have used, as a run of
+their own within the string, so no character is ever replaced. The core fonts are drawn
+without kerning, and measured so (a string's width is the sum of its glyphs' advances), so
+that centred and right-aligned text sits where it is drawn.
+
+Used through ``fig.savefig(pdf, format="pdf", backend=BACKEND)`` (save_pages); nothing here
+changes matplotlib's global state.
+"""
+
+from __future__ import annotations
+
+from functools import cache, lru_cache
+from pathlib import Path
+from typing import Any
+
+from matplotlib import cbook
+from matplotlib._afm import AFM
+from matplotlib.backends.backend_mixed import MixedModeRenderer
+from matplotlib.backends.backend_pdf import FigureCanvasPdf, Op, PdfFile, PdfPages, RendererPdf
+from matplotlib.font_manager import FontProperties
+
+#: savefig's ``backend`` for the report's pages (this module's FigureCanvas).
+BACKEND = f"module://{__name__}"
+
+_CORE_DIR = Path(cbook._get_data_path("fonts/pdfcorefonts"))
+#: The core font of a family class, by (bold, slanted).
+_CORE = {
+    "sans": {(False, False): "Helvetica", (True, False): "Helvetica-Bold",
+             (False, True): "Helvetica-Oblique", (True, True): "Helvetica-BoldOblique"},
+    "serif": {(False, False): "Times-Roman", (True, False): "Times-Bold",
+              (False, True): "Times-Italic", (True, True): "Times-BoldItalic"},
+    "mono": {(False, False): "Courier", (True, False): "Courier-Bold",
+             (False, True): "Courier-Oblique", (True, True): "Courier-BoldOblique"},
+}
+_GENERIC = {"sans-serif": "sans", "sans": "sans", "serif": "serif", "monospace": "mono"}
+
+
+@cache
+def _afm(name: str) -> tuple[str, AFM]:
+    """(file path, parsed metrics) of the core font ``name``."""
+    path = _CORE_DIR / f"{name}.afm"
+    with path.open("rb") as fh:
+        return str(path), AFM(fh)
+
+
+def _core_name(prop: FontProperties) -> str:
+    """The core font standing for ``prop``: its family class (the first family named
+    that is a generic family; sans-serif otherwise), bold at weight >= 600, slanted when
+    italic or oblique."""
+    family = next((_GENERIC[f] for f in prop.get_family() if f in _GENERIC), "sans")
+    weight = prop.get_weight()
+    bold = (weight if isinstance(weight, int) else _WEIGHTS.get(weight, 400)) >= 600
+    return _CORE[family][(bold, prop.get_style() != "normal")]
+
+
+_WEIGHTS = {"ultralight": 100, "light": 200, "normal": 400, "regular": 400, "book": 400,
+            "medium": 500, "roman": 500, "semibold": 600, "demibold": 600, "demi": 600,
+            "bold": 700, "heavy": 800, "extra bold": 800, "black": 900}
+
+
+#: A run of a string: (in the core font?, its text, and for a core run its advance, bottom
+#: and top in 1/1000 em; zeros for a TrueType run, measured by the renderer).
+Run = tuple[bool, str, float, float, float]
+
+
+@cache
+def _core_glyphs(name: str) -> dict[str, tuple[float, float, float]]:
+    """(advance, bottom, top) in 1/1000 em of each character core font ``name`` shows
+    (its WinAnsi encoding, i.e. cp1252, and a glyph of that name in its metrics)."""
+    from matplotlib._mathtext_data import uni2type1
+
+    metrics = _afm(name)[1]._metrics_by_name
+    glyphs = {}
+    for code in range(32, 256):
+        try:
+            char = bytes([code]).decode("cp1252")
+        except UnicodeDecodeError:
+            continue
+        found = metrics.get(uni2type1.get(ord(char), f"uni{ord(char):04X}"))
+        if found is not None:
+            width, _, (_, bottom, _, height) = found
+            glyphs[char] = (float(width), float(bottom), float(bottom + height))
+    return glyphs
+
+
+@lru_cache(maxsize=4096)
+def _runs(s: str, name: str) -> tuple[Run, ...]:
+    """``s`` split into runs in core font ``name`` and runs it cannot show."""
+    glyphs = _core_glyphs(name)
+    runs: list[Run] = []
+    start = 0
+    for i in range(1, len(s) + 1):
+        if i < len(s) and (s[i] in glyphs) == (s[start] in glyphs):
+            continue
+        text = s[start:i]
+        if text[0] in glyphs:
+            found = [glyphs[c] for c in text]
+            runs.append((True, text, sum(g[0] for g in found), min(0.0, *(g[1] for g in found)),
+                         max(0.0, *(g[2] for g in found))))
+        else:
+            runs.append((False, text, 0.0, 0.0, 0.0))
+        start = i
+    return tuple(runs)
+
+
+class CoreTextRenderer(RendererPdf):
+    """matplotlib's PDF renderer, with plain (not math) text set in the core fonts."""
+
+    def _other_metrics(self, text: str, prop: FontProperties) -> tuple[float, float, float]:
+        """(advance, ascent, descent) in points of ``text`` in the TrueType font."""
+        w, h, d = super().get_text_width_height_descent(text, prop, False)
+        font = self._get_font_ttf(prop)
+        advance = sum(font.load_char(ord(c)).linearHoriAdvance for c in text) / 65536
+        return max(advance, w), h - d, d
+
+    def _measured_runs(self, s: str, prop: FontProperties
+                       ) -> list[tuple[bool, str, tuple[float, float, float]]]:
+        """Each run of ``s``: (core?, text, (advance, ascent, descent) in points)."""
+        name, scale = _core_name(prop), prop.get_size_in_points() / 1000.0
+        return [(core, text, (width * scale, top * scale, -bottom * scale) if core
+                 else self._other_metrics(text, prop))
+                for core, text, width, bottom, top in _runs(s, name)]
+
+    def get_text_width_height_descent(self, s: str, prop: FontProperties,
+                                      ismath: Any) -> tuple[float, float, float]:
+        if ismath:
+            return super().get_text_width_height_descent(s, prop, ismath)
+        runs = self._measured_runs(s, prop)
+        if not runs:
+            return 0.0, 0.0, 0.0
+        ascent = max(m[1] for _, _, m in runs)
+        descent = max(m[2] for _, _, m in runs)
+        return sum(m[0] for _, _, m in runs), ascent + descent, descent
+
+    def draw_text(self, gc: Any, x: float, y: float, s: str, prop: FontProperties,
+                  angle: float, ismath: Any = False, mtext: Any = None) -> None:
+        if ismath or gc.get_url() is not None:
+            super().draw_text(gc, x, y, s, prop, angle, ismath, mtext)
+            return
+        import math
+
+        name, size = _core_name(prop), prop.get_size_in_points()
+        cos, sin = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+        advance = 0.0
+        for core, text, (width, _, _) in self._measured_runs(s, prop):
+            at_x, at_y = x + advance * cos, y + advance * sin
+            if core:
+                self.check_gc(gc, gc._rgb)
+                self.file.output(Op.begin_text, self.file.fontName(_afm(name)[0]), size,
+                                 Op.selectfont)
+                self._setup_textpos(at_x, at_y, angle)
+                self.file.output(self.encode_string(text, 1), Op.show, Op.end_text)
+            else:
+                super().draw_text(gc, at_x, at_y, text, prop, angle, False, mtext)
+            advance += width
+
+
+class FigureCanvas(FigureCanvasPdf):
+    """FigureCanvasPdf drawing with CoreTextRenderer (pages of a PdfPages only)."""
+
+    def print_pdf(self, filename: Any, *, bbox_inches_restore: Any = None,
+                  **_other_renderers: Any) -> None:
+        """Draw the figure as the next page of ``filename`` (a PdfPages); print_figure's
+        keywords for other renderers (dpi, facecolor, edgecolor, orientation) are unused,
+        as FigureCanvasPdf leaves them."""
+        dpi = self.figure.dpi  # of rasterised artists
+        self.figure.dpi = 72  # PDF points
+        width, height = self.figure.get_size_inches()
+        if not isinstance(filename, PdfPages):
+            raise TypeError("the report's pages are saved into a PdfPages")
+        file: PdfFile = filename._ensure_file()
+        try:
+            file.newPage(width, height)
+            renderer = MixedModeRenderer(self.figure, width, height, dpi,
+                                         CoreTextRenderer(file, dpi, height, width),
+                                         bbox_inches_restore=bbox_inches_restore)
+            self.figure.draw(renderer)
+            renderer.finalize()
+        finally:
+            file.endStream()
