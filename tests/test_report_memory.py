@@ -73,13 +73,13 @@ def test_the_pdf_is_written_one_page_at_a_time(session: Path, tmp_path: Path,
     for fig in plt.get_fignums():
         plt.close(fig)
     open_at_save: list[int] = []
-    save = PdfPages.savefig
+    save = plt.Figure.savefig  # save_pages: figure.savefig(pages, backend=pdf_text's)
 
-    def counting(self: PdfPages, figure: plt.Figure | None = None, **kwargs: object) -> None:
+    def counting(self: plt.Figure, target: PdfPages, **kwargs: object) -> None:
         open_at_save.append(len(plt.get_fignums()))
-        save(self, figure, **kwargs)
+        save(self, target, **kwargs)
 
-    monkeypatch.setattr(PdfPages, "savefig", counting)
+    monkeypatch.setattr(plt.Figure, "savefig", counting)
     path = tmp_path / "r.pdf"
     pages = pdf.write_pdf(doc, data, path)
     assert pages == pdf_pages(path) == len(open_at_save) > first + 3

@@ -164,19 +164,20 @@ class CoreTextRenderer(RendererPdf):
 
 
 class FigureCanvas(FigureCanvasPdf):
-    """FigureCanvasPdf drawing with CoreTextRenderer (pages of a PdfPages only)."""
+    """FigureCanvasPdf drawing with CoreTextRenderer."""
 
     def print_pdf(self, filename: Any, *, bbox_inches_restore: Any = None,
-                  **_other_renderers: Any) -> None:
-        """Draw the figure as the next page of ``filename`` (a PdfPages); print_figure's
-        keywords for other renderers (dpi, facecolor, edgecolor, orientation) are unused,
-        as FigureCanvasPdf leaves them."""
+                  metadata: dict[str, Any] | None = None, **_other_renderers: Any) -> None:
+        """FigureCanvasPdf.print_pdf with CoreTextRenderer: the next page of ``filename``
+        when it is a PdfPages, else a one-page PDF (a path or file object; print_figure
+        also draws into a BytesIO to measure a tight bounding box). print_figure's keywords
+        for other renderers (dpi, facecolor, edgecolor, orientation) are unused, as
+        FigureCanvasPdf leaves them."""
         dpi = self.figure.dpi  # of rasterised artists
         self.figure.dpi = 72  # PDF points
         width, height = self.figure.get_size_inches()
-        if not isinstance(filename, PdfPages):
-            raise TypeError("the report's pages are saved into a PdfPages")
-        file: PdfFile = filename._ensure_file()
+        pages = isinstance(filename, PdfPages)
+        file = filename._ensure_file() if pages else PdfFile(filename, metadata=metadata)
         try:
             file.newPage(width, height)
             renderer = MixedModeRenderer(self.figure, width, height, dpi,
@@ -184,5 +185,10 @@ class FigureCanvas(FigureCanvasPdf):
                                          bbox_inches_restore=bbox_inches_restore)
             self.figure.draw(renderer)
             renderer.finalize()
+            if not pages:
+                file.finalize()
         finally:
-            file.endStream()
+            if pages:
+                file.endStream()
+            else:
+                file.close()

@@ -80,6 +80,7 @@ def progress_figure(patient_id: str, rows: list[dict[str, Any]]) -> plt.Figure:
                  f"{local_time(rows[0].get('created_utc'), seconds=False)} to "
                  f"{local_time(rows[-1].get('created_utc'), seconds=False)}", fontsize=10)
     fig.tight_layout(rect=(0, 0, 1, 0.96))
+    fig.set_layout_engine(None)  # placed once: else savefig draws the page twice to re-place
     return fig
 
 
