@@ -22,7 +22,6 @@ from matplotlib.typing import RcKeyType
 
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.report.check_figure import check_page
-from rlfd_cli.report.pdf_text import BACKEND as TEXT_BACKEND
 from rlfd_cli.report.figure_pages import (
     PAGE,
     assisted_page,
@@ -30,6 +29,7 @@ from rlfd_cli.report.figure_pages import (
     schedule_page,
     worst_case_page,
 )
+from rlfd_cli.report.pdf_text import BACKEND as TEXT_BACKEND
 from rlfd_cli.report.tables import (
     HEADER_ROWS,
     RUN_ROW_HEIGHT,

@@ -183,7 +183,7 @@ class FigureCanvas(FigureCanvasPdf):
             renderer = MixedModeRenderer(self.figure, width, height, dpi,
                                          CoreTextRenderer(file, dpi, height, width),
                                          bbox_inches_restore=bbox_inches_restore)
-            self.figure.draw(renderer)
+            self.figure.draw(renderer)  # type: ignore[arg-type]  # a proxy of a RendererPdf
             renderer.finalize()
             if not pages:
                 file.finalize()
