@@ -5,7 +5,16 @@ drawn series only, so memory must not grow with the runs' samples).
 
 Timings are wall time of the whole CLI process (imports included); the CPU time of the
 single report is printed beside it, since on a shared, loaded machine wall time also
-counts the time the process waited for a core."""
+counts the time the process waited for a core. The CLI runs with Python's bytecode cache
+(in a temporary folder: PYTHONPYCACHEPREFIX), as an installed rlfd does, even when the
+environment sets PYTHONDONTWRITEBYTECODE (compiling rlfd's modules on every start costs
+about 0.4 s).
+
+``report.phases`` splits one report's CPU time, in a fresh process, into imports,
+reading and verifying the session with its metrics, building each page's figure and
+saving it; the saving is timed twice in that process, with the report's text in the PDF
+core fonts (report/pdf_text.py, what rlfd writes) and with matplotlib's own PDF text
+(DejaVu Sans laid out glyph by glyph), alternately, so that the two share the load."""
 
 from __future__ import annotations
 
@@ -19,6 +28,46 @@ from pathlib import Path
 
 import common
 from common import Context, Row
+
+#: One report's phases, in a fresh process (argv: session, repeats): CPU seconds (process
+#: time) of the imports, session_report, each page's build and its save with each text
+#: path; printed as one JSON object.
+PHASES_SCRIPT = r"""
+import json, sys, time
+from pathlib import Path
+t0 = time.process_time()
+import rlfd_cli.cli
+from rlfd_cli.workflow.reporting import session_report
+import matplotlib.pyplot as plt
+from matplotlib.backends.backend_pdf import PdfPages
+from rlfd_cli.report import pdf
+from rlfd_cli.report.pdf_text import BACKEND
+out = {"import": time.process_time() - t0}
+t = time.process_time()
+doc, data = session_report(Path(sys.argv[1]), None, with_progress=True)
+out["read"] = time.process_time() - t
+build, save = [], {"core": [], "matplotlib": []}
+for k in range(int(sys.argv[2])):
+    for which, backend in (("core", BACKEND), ("matplotlib", "pdf"))[::1 if k % 2 else -1]:
+        with plt.rc_context(pdf.REPORT_RC), PdfPages(sys.argv[3]) as pages:
+            plan, origin, where = pdf.report_plan(doc, data)
+            builds, saves = [], []
+            for i, page in enumerate(plan):
+                t = time.process_time()
+                fig = page if isinstance(page, plt.Figure) else page()
+                pdf.add_footer(fig, origin, where, i + 1, len(plan))
+                builds.append(time.process_time() - t)
+                t = time.process_time()
+                fig.savefig(pages, format="pdf", backend=backend)
+                plt.close(fig)
+                saves.append(time.process_time() - t)
+            t = time.process_time()
+        saves.append(time.process_time() - t)  # the file's end: fonts, the page tree
+        build.append(builds)
+        save[which].append(saves)
+out["build"], out["save"] = build, save
+print(json.dumps(out))
+"""
 
 NAME = "report"
 DESCRIPTION = ("rlfd report: one session (<= 1.5 s), a folder of 50 sessions (<= 40 s), "
@@ -62,49 +111,95 @@ def _session(folder: Path) -> Path:
     return session
 
 
+def _phases(session: Path, work: Path, repeats: int) -> dict:
+    import json
+
+    proc = subprocess.run([sys.executable, "-c", PHASES_SCRIPT, str(session), str(repeats),
+                           str(work / "phases.pdf")], capture_output=True, text=True,
+                          check=True, env={**os.environ, "MPLBACKEND": "Agg"})
+    return json.loads(proc.stdout)
+
+
+def _phase_rows(phases: dict) -> list[Row]:
+    import numpy as np
+
+    build = np.median(np.array(phases["build"]), axis=0)  # per page
+    core, mpl = (np.median(np.array(phases["save"][k]), axis=0)
+                 for k in ("core", "matplotlib"))
+    pages = " ".join(f"p{i + 1} {b:.2f}+{c:.2f}"
+                     for i, (b, c) in enumerate(zip(build, core[:-1], strict=True)))
+    total = phases["import"] + phases["read"] + build.sum() + core.sum()
+    return [
+        Row(name="report.phases", measured=f"{total:.2f} s CPU", target="-", status="INFO",
+            notes=f"one report, fresh process: imports {phases['import']:.2f} s, read, verify "
+                  f"and metrics {phases['read']:.2f} s, build {build.sum():.2f} s, save "
+                  f"{core.sum():.2f} s (incl. the file's end {core[-1]:.2f} s); per page "
+                  f"build+save: {pages} (median of {len(phases['build'])})"),
+        Row(name="report.save_text_core_vs_matplotlib", measured=f"{core.sum():.2f} s vs "
+            f"{mpl.sum():.2f} s", target="-", status="INFO",
+            notes=f"every page's save, same process, alternately: text in the PDF core fonts "
+                  f"(rlfd) against matplotlib's DejaVu Sans path; {mpl.sum() / core.sum():.1f}x"),
+    ]
+
+
 def run(ctx: Context) -> list[Row]:
+    saved_env = {k: os.environ.get(k)
+                 for k in ("PYTHONDONTWRITEBYTECODE", "PYTHONPYCACHEPREFIX")}
     with tempfile.TemporaryDirectory(prefix="rlfd-bench-report-") as tmp:
-        work = Path(tmp)
-        session = _session(work)
-        out = work / "single"
+        os.environ.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: bytecode cached
+        os.environ["PYTHONPYCACHEPREFIX"] = str(Path(tmp) / "pycache")
+        try:
+            return _run(ctx, Path(tmp))
+        finally:
+            for key, value in saved_env.items():
+                if value is None:
+                    os.environ.pop(key, None)
+                else:
+                    os.environ[key] = value
 
-        def fresh_out() -> None:
-            shutil.rmtree(out, ignore_errors=True)
 
-        single = common.time_command(common.command_argv("report", str(session), "--out",
-                                                         str(out)),
-                                     ctx.repeats(5, 1), warmup=0, before=fresh_out)
-        pages = len(list(out.glob("*.pdf")))
-        n = 2 if ctx.quick else BATCH_SIZE
-        batch_dir = work / "batch"
-        batch_dir.mkdir()
-        for i in range(n):
-            shutil.copyfile(session, batch_dir / f"session_{i:02d}.h5")
-        batch_out = work / "batch-out"
+def _run(ctx: Context, work: Path) -> list[Row]:
+    session = _session(work)
+    out = work / "single"
 
-        def fresh_batch() -> None:
-            shutil.rmtree(batch_out, ignore_errors=True)
+    def fresh_out() -> None:
+        shutil.rmtree(out, ignore_errors=True)
 
-        batch = common.time_command(common.command_argv("report", str(batch_dir), "--out",
-                                                        str(batch_out)),
-                                    ctx.repeats(2, 1), warmup=0, before=fresh_batch)
-        made = len(list(batch_out.glob("session_*.pdf")))
-        cpu = []
-        for _ in range(ctx.repeats(3, 1)):
-            fresh_out()
-            cpu.append(_rusage_run(common.command_argv("report", str(session), "--out",
-                                                       str(out)))[1])
-        memory = []
-        sizes = MEMORY_RUNS[:2] if ctx.quick else MEMORY_RUNS
-        for runs in sizes:
-            big = work / f"runs_{runs}.h5"
-            shutil.copyfile(session, big)
-            common.run_command(common.command_argv("assist", str(big), "--unchecked",
-                                                   "--trials", str(runs - 3), "--seed", "9"),
-                               ok=(0, 9))  # 9: a simulated run touched a wall (stored)
-            shutil.rmtree(work / "mem", ignore_errors=True)
-            memory.append(_rusage_run([sys.executable, "-m", "rlfd_cli", "report", str(big),
-                                       "--out", str(work / "mem")]))
+    single = common.time_command(common.command_argv("report", str(session), "--out",
+                                                     str(out)),
+                                 ctx.repeats(5, 1), warmup=1, before=fresh_out)
+    phases = _phases(session, work, ctx.repeats(3, 1))
+    pages = len(list(out.glob("*.pdf")))
+    n = 2 if ctx.quick else BATCH_SIZE
+    batch_dir = work / "batch"
+    batch_dir.mkdir()
+    for i in range(n):
+        shutil.copyfile(session, batch_dir / f"session_{i:02d}.h5")
+    batch_out = work / "batch-out"
+
+    def fresh_batch() -> None:
+        shutil.rmtree(batch_out, ignore_errors=True)
+
+    batch = common.time_command(common.command_argv("report", str(batch_dir), "--out",
+                                                    str(batch_out)),
+                                ctx.repeats(2, 1), warmup=0, before=fresh_batch)
+    made = len(list(batch_out.glob("session_*.pdf")))
+    cpu = []
+    for _ in range(ctx.repeats(3, 1)):
+        fresh_out()
+        cpu.append(_rusage_run(common.command_argv("report", str(session), "--out",
+                                                   str(out)))[1])
+    memory = []
+    sizes = MEMORY_RUNS[:2] if ctx.quick else MEMORY_RUNS
+    for runs in sizes:
+        big = work / f"runs_{runs}.h5"
+        shutil.copyfile(session, big)
+        common.run_command(common.command_argv("assist", str(big), "--unchecked",
+                                               "--trials", str(runs - 3), "--seed", "9"),
+                           ok=(0, 9))  # 9: a simulated run touched a wall (stored)
+        shutil.rmtree(work / "mem", ignore_errors=True)
+        memory.append(_rusage_run([sys.executable, "-m", "rlfd_cli", "report", str(big),
+                                   "--out", str(work / "mem")]))
     med_single, med_batch = common.median(single), common.median(batch)
     projected = med_batch * BATCH_SIZE / n
     (_, _, mem_lo), (_, _, mem_hi) = memory[-2], memory[-1]
@@ -135,4 +230,5 @@ def run(ctx: Context) -> list[Row]:
                 + ("" if n == BATCH_SIZE else f"; projected {projected:.1f} s for "
                                                f"{BATCH_SIZE} (quick mode)")),
             value=projected, unit="s", samples=batch),
+        *_phase_rows(phases),
     ]
