@@ -66,13 +66,25 @@ def sparc(
     if not 0.0 < amp_th < 1.0:
         raise ValueError(f"amp_th must be in (0, 1), got {amp_th}")
     nfft = 2 ** (math.ceil(math.log2(v.size)) + int(padlevel))
-    spectrum = np.abs(np.fft.rfft(v, nfft))  # bins 0 .. nfft/2, i.e. 0 .. fs/2
-    peak = float(np.max(spectrum))
+    # the last bin k with k fs / nfft <= fc, as that product rounds (so the same bins as
+    # comparing every bin's frequency with fc)
+    last = min(nfft // 2, math.floor(fc * nfft / fs))
+    while last > 0 and last * (fs / nfft) > fc:
+        last -= 1
+    while last < nfft // 2 and (last + 1) * (fs / nfft) <= fc:
+        last += 1
+    if np.all(v >= 0.0) and 4 * (last + 1) < nfft // 2:
+        # a speed profile: the peak is the DC bin, sum(v) (|sum v e^{-i..}| <= sum v), and
+        # only the bins up to fc are needed: computed alone (_low_bins), not all nfft / 2
+        spectrum, peak = _low_bins(v, nfft, last), float(np.sum(v))
+    else:
+        spectrum = np.abs(np.fft.rfft(v, nfft))  # bins 0 .. nfft/2, i.e. 0 .. fs/2
+        peak = float(np.max(spectrum))
+        spectrum = spectrum[: last + 1]
     if peak == 0.0:
         return None
     freq = np.arange(spectrum.size) * (fs / nfft)
-    keep = freq <= fc
-    freq, spectrum = freq[keep], spectrum[keep] / peak
+    spectrum = spectrum / peak
     above = np.flatnonzero(spectrum >= amp_th)
     if above.size == 0 or above[-1] == above[0]:
         return None
@@ -80,6 +92,28 @@ def sparc(
     spectrum = spectrum[above[0] : above[-1] + 1]
     steps = np.hypot(np.diff(freq) / (freq[-1] - freq[0]), np.diff(spectrum))
     return -float(np.sum(steps))
+
+
+def _low_bins(v: FloatArray, nfft: int, last: int) -> FloatArray:
+    """|X_k| for k = 0 .. last of the nfft-point DFT of ``v`` zero-padded to nfft, by
+    Bluestein's chirp z-transform: with kn = (k^2 + n^2 - (k - n)^2) / 2,
+    X_k = c_k sum_n (v_n c_n) conj(c_{k-n}), c_m = exp(-i pi m^2 / nfft), a convolution
+    done with FFTs of the next power of two >= len(v) + last (for a 10 s run at 1 kHz and
+    SPARC's defaults, 2^14 points instead of rfft's 2^18). Equal to
+    ``abs(rfft(v, nfft))[:last + 1]`` to rounding (about 1e-12 of sum|v|); m^2 is reduced
+    modulo 2 nfft in integers first, so the chirp's phase is exact."""
+    n_v, n_k = v.size, last + 1
+    m = np.arange(max(n_v, n_k), dtype=np.int64)
+    chirp = np.exp(-1j * np.pi * ((m * m) % (2 * nfft)).astype(float) / nfft)
+    size = 1 << math.ceil(math.log2(n_v + n_k - 1))
+    a = np.zeros(size, dtype=complex)
+    a[:n_v] = v * chirp[:n_v]
+    b = np.zeros(size, dtype=complex)
+    b[:n_k] = np.conj(chirp[:n_k])
+    if n_v > 1:
+        b[size - n_v + 1:] = np.conj(chirp[1:n_v][::-1])  # m = k - n < 0, wrapped
+    x = np.fft.ifft(np.fft.fft(a) * np.fft.fft(b))[:n_k] * chirp[:n_k]
+    return np.abs(x)
 
 
 def _second_derivative(t: FloatArray, v: FloatArray, edge: int = 1) -> FloatArray:
