@@ -139,3 +139,31 @@ def test_report_pages_have_matplotlibs_own_text(tmp_path: Path) -> None:
         texts[backend] = [re.sub(r"\s+", "", page.extract_text())
                           for page in pypdf.PdfReader(str(path)).pages]
     assert texts[BACKEND] == texts["pdf"]
+
+
+@pytest.mark.parametrize(("size", "weight", "family"), [(7.5, "normal", "sans-serif"),
+                                                         (10.0, "bold", "sans-serif"),
+                                                         (13.0, "normal", "monospace"),
+                                                         (9.0, "normal", "serif")])
+def test_line_metrics_are_text_s_own(size: float, weight: str, family: str) -> None:
+    """The renderer's cached line metrics place every line of a multi-line text exactly
+    where matplotlib's Text places it when it looks them up itself (RendererPdf's hook
+    returns none)."""
+    import io
+
+    from matplotlib.backends.backend_pdf import PdfFile, RendererPdf
+
+    from rlfd_cli.report.pdf_text import CoreTextRenderer
+
+    class TextLooksThemUp(CoreTextRenderer):
+        _get_font_height_metrics = RendererPdf._get_font_height_metrics
+
+    fig = plt.figure(figsize=(PAGE_W, PAGE_H))
+    fig.dpi = 72  # as when saved to PDF
+    text = fig.text(0.1, 0.5, "Line one\nline two gy\nthird σ", fontsize=size, weight=weight,
+                    family=family)
+    file = PdfFile(io.BytesIO())
+    by_text = text._get_layout(TextLooksThemUp(file, 72, PAGE_H * 72, PAGE_W * 72))
+    cached = text._get_layout(CoreTextRenderer(file, 72, PAGE_H * 72, PAGE_W * 72))
+    plt.close(fig)
+    assert cached[1] == by_text[1] and cached[0].bounds == by_text[0].bounds

@@ -111,8 +111,41 @@ def _runs(s: str, name: str) -> tuple[Run, ...]:
     return tuple(runs)
 
 
+@lru_cache(maxsize=256)
+def _line_metrics(files: tuple[str, ...], size: float) -> tuple[float, float, float] | None:
+    """(ascent, descent, line gap) in points of the TrueType font ``files`` at ``size``:
+    what matplotlib's Text computes for each line from the font's OS/2 (else hhea) table
+    when the renderer gives none."""
+    from matplotlib.font_manager import get_font
+
+    font = get_font(list(files))
+    head = font.get_sfnt_table("head")
+    if head is None:
+        return None
+    scale = 1 / head["unitsPerEm"] * size * 72 / 72  # Text.s own expression (dpi 72)
+    os2 = font.get_sfnt_table("OS/2")
+    if os2 is not None:
+        return (os2["sTypoAscender"] * scale, -os2["sTypoDescender"] * scale,
+                os2["sTypoLineGap"] * scale)
+    hhea = font.get_sfnt_table("hhea")
+    if hhea is not None:
+        return hhea["ascent"] * scale, -hhea["descent"] * scale, hhea["lineGap"] * scale
+    return None
+
+
 class CoreTextRenderer(RendererPdf):
     """matplotlib's PDF renderer, with plain (not math) text set in the core fonts."""
+
+    def _get_font_height_metrics(self, prop: FontProperties
+                                 ) -> tuple[float | None, float | None, float | None]:
+        """A line's minimum ascent and descent and the gap between lines (points): the
+        TrueType font's, as matplotlib's Text finds them (so lines sit where they did),
+        looked up once per font and size rather than for every text drawn."""
+        from matplotlib.font_manager import fontManager
+
+        found = _line_metrics(tuple(fontManager._find_fonts_by_props(prop)),
+                              prop.get_size_in_points())
+        return found if found is not None else (None, None, None)
 
     def _other_metrics(self, text: str, prop: FontProperties) -> tuple[float, float, float]:
         """(advance, ascent, descent) in points of ``text`` in the TrueType font."""
