@@ -122,7 +122,7 @@ def _line_metrics(files: tuple[str, ...], size: float) -> tuple[float, float, fl
     head = font.get_sfnt_table("head")
     if head is None:
         return None
-    scale = 1 / head["unitsPerEm"] * size * 72 / 72  # Text.s own expression (dpi 72)
+    scale = 1 / head["unitsPerEm"] * size * 72 / 72  # Text's own expression (dpi 72)
     os2 = font.get_sfnt_table("OS/2")
     if os2 is not None:
         return (os2["sTypoAscender"] * scale, -os2["sTypoDescender"] * scale,
