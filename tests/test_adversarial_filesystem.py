@@ -323,7 +323,8 @@ CASES: list[Case] = [
                 prepare=rename_to(os.fsdecode(b"s\xff.h5")), check=assisted_bad_name),
     corpus_case("filesystem", "report-disk-full-fresh-matplotlib-cache",
                 ["report", "s.h5", "--out", "out"], ["out/s.pdf", "cannot write"], code=5,
-                fsize=lambda folder: 100_000, env={"MPLCONFIGDIR": "{folder}/mplcache"},
+                # above matplotlib's font list (36 kB), below the report's PDF (97 kB)
+                fsize=lambda folder: 60_000, env={"MPLCONFIGDIR": "{folder}/mplcache"},
                 prepare=lambda folder: (folder / "mplcache").mkdir(), scratch=("mplcache",)),
 ]
 
