@@ -169,7 +169,8 @@ def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: 
 
 
 #: The widest a line of text may reach on a page (figure fraction), and the mean width of a
-#: character of the report's font (DejaVu Sans) in em, rounded up for digits and capitals
+#: character of DejaVu Sans (wider than the Helvetica the PDF sets text in: report.pdf_text, so
+#: lines wrapped to it fit) in em, rounded up for digits and capitals
 #: (0.64 em) mixed with prose (about 0.5 em): what wrapped_text wraps to by default.
 RIGHT_MARGIN = 0.97
 CHAR_EM = 0.55
