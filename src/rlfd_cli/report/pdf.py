@@ -29,6 +29,7 @@ from rlfd_cli.report.figure_pages import (
     schedule_page,
     worst_case_page,
 )
+from rlfd_cli.report.pdf_text import BACKEND as TEXT_BACKEND
 from rlfd_cli.report.tables import (
     HEADER_ROWS,
     RUN_ROW_HEIGHT,
@@ -324,7 +325,7 @@ def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
                 current = page if isinstance(page, plt.Figure) else page()
                 if footer is not None:
                     add_footer(current, *footer, i + 1, n)
-                pdf.savefig(current)
+                current.savefig(pdf, format="pdf", backend=TEXT_BACKEND)  # core fonts
                 plt.close(current)
                 current = None
     finally:
