@@ -11,6 +11,7 @@ import hashlib
 import importlib
 import json
 import logging
+import operator
 import os
 import pkgutil
 import shutil
@@ -31,6 +32,36 @@ CORPUS = Path(__file__).parent / "corpus"
 #: (tests/test_files_keyed_seals.py). A path that does not exist; children inherit it.
 os.environ["RLFD_SEAL_KEY_FILE"] = os.path.join(
     os.environ.get("TMPDIR", "/tmp"), f"rlfd-tests-{os.getpid()}-no-key", "seal.key")
+
+
+def _checked_no_flush(fd: int) -> None:
+    """os.fsync without the flush to disk: the descriptor is still checked (os.fstat raises
+    OSError on a bad one, as fsync would)."""
+    os.fstat(fd)
+
+
+#: fsync makes a commit survive a power cut, which no test here causes or can see; on this
+#: machine's disk it costs ~4 ms a call (far more while the other worker writes), two or
+#: more per commit, thousands of commits. In the tests' own process (the in-process CLI runs
+#: and library calls) the flush is skipped and the descriptor still checked; real processes
+#: (run_cli_process, the hardening suites' children) keep real fsyncs, and so does this
+#: process with RLFD_TEST_FSYNC=1.
+if os.environ.get("RLFD_TEST_FSYNC") != "1":
+    os.fsync = _checked_no_flush
+
+
+def _cache_command_tree() -> None:
+    """Build rlfd's click command tree once per test process, as a real process builds it
+    once: typer rebuilds it from every command's type hints on each ``cli.run`` (~40 ms, the
+    most of a short in-process run). Parsing a command line does not change the tree (click
+    makes a new Context per run); ``cli.build_command.__wrapped__`` is the builder itself."""
+    from rlfd_cli import cli
+
+    if not hasattr(cli.build_command, "__wrapped__"):
+        cli.build_command = functools.cache(cli.build_command)
+
+
+_cache_command_tree()
 
 #: Via points (m) of the synthetic reaching movement: a gentle S through a planar workspace.
 VIA_POINTS = np.array([[0.00, 0.00], [0.08, 0.06], [0.16, 0.02], [0.24, 0.07], [0.30, 0.05]])
@@ -170,11 +201,12 @@ def _same(value: set | list | dict, saved: set | list | dict) -> bool:
         return value == saved
     if len(value) != len(saved):
         return False
-    if isinstance(value, dict):
+    if isinstance(value, dict):  # (map/operator.is_: in C, as some caches hold 10^4 items)
         assert isinstance(saved, dict)
-        return all(key in saved and saved[key] is item for key, item in value.items())
+        return value.keys() == saved.keys() and all(
+            map(operator.is_, value.values(), map(saved.__getitem__, value)))
     assert isinstance(saved, list)
-    return all(a is b for a, b in zip(value, saved, strict=True))
+    return all(map(operator.is_, value, saved))
 
 
 def _restore(containers: list[tuple[set | list | dict, set | list | dict]]) -> None:
