@@ -392,3 +392,24 @@ def test_write_failure_behind_another_exception_is_exit_5(adversarial_base, tmp_
     monkeypatch.setattr(pdf, "write_pdf", disk_full)
     with pytest.raises(StorageError, match="File too large"):
         cohort.report_one(base, tmp_path, "s", False)
+
+
+def test_drawing_failure_inside_a_callers_except_block_is_still_an_error_row(
+        adversarial_base, tmp_path, monkeypatch):
+    """An OSError the caller was already handling is not the write's failure: a drawing bug
+    raised while it is handled is an error row, not exit 5 (seen once in a full run, where a
+    test's context left a FileNotFoundError being handled)."""
+    from rlfd_cli.report import cohort, pdf
+
+    base = copy_base(adversarial_base, tmp_path / "b")
+
+    def broken(*args, **kwargs):
+        raise KeyError("axes")
+
+    monkeypatch.setattr(pdf, "write_pdf", broken)
+    try:
+        raise FileNotFoundError(2, "No such file or directory")
+    except FileNotFoundError:
+        row = cohort.report_one(base, tmp_path, "s", False)
+    assert row["status"] == "error" and "drawing" in row["error"]
+    assert not list(tmp_path.glob("s.*"))

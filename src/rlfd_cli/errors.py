@@ -89,12 +89,15 @@ class CheckFailedError(RlfdError):
 
 
 def find_cause(exc: BaseException, kind: type[BaseException] | tuple[type[BaseException], ...],
-               ) -> BaseException | None:
+               *, before: BaseException | None = None) -> BaseException | None:
     """``exc`` itself or the first exception of ``kind`` it was raised from or while
-    handling (its ``__cause__`` / ``__context__`` chain), or None."""
+    handling (its ``__cause__`` / ``__context__`` chain), or None. ``before``: the exception
+    being handled when the operation that raised ``exc`` began (``sys.exception()``); the
+    chain stops there, so a failure the caller was already handling is not taken for one of
+    the operation's own."""
     seen: set[int] = set()
     link: BaseException | None = exc
-    while link is not None and id(link) not in seen:
+    while link is not None and id(link) not in seen and link is not before:
         if isinstance(link, kind):
             return link
         seen.add(id(link))

@@ -11,6 +11,7 @@ import contextlib
 import csv
 import importlib
 import io
+import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -152,6 +153,7 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
     json_path, pdf_path = out_dir / f"{stem}.json", out_dir / f"{stem}.pdf"
     outputs: dict[str, Any] = {"report_json": str(json_path)}
     written: list[Path] = []
+    handling = sys.exception()  # a caller's exception is not this write's failure
     try:
         if not json_only:
             from rlfd_cli.report.pdf import write_pdf
@@ -164,7 +166,7 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
         for done in written:
             with contextlib.suppress(OSError):
                 done.unlink()
-        failed_write = write_failure(exc)
+        failed_write = write_failure(exc, handling)
         if failed_write is not None:  # only a real write failure stops the batch (exit 5)
             raise StorageError(f"cannot write the report: {failed_write.strerror or failed_write}"
                                " (disk full or file size limit?)", path=pdf_path) from None
@@ -174,10 +176,11 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
     return cohort_row(path, doc, outputs=outputs)
 
 
-def write_failure(exc: BaseException) -> OSError | None:
+def write_failure(exc: BaseException, before: BaseException | None = None) -> OSError | None:
     """The OSError behind ``exc`` (itself, or what it was raised while handling: a PDF
-    writer's compressor fails after the disk refused a write), or None."""
-    found = find_cause(exc, OSError)
+    writer's compressor fails after the disk refused a write), or None; ``before``: what was
+    being handled when the write began, where the search stops."""
+    found = find_cause(exc, OSError, before=before)
     return found if isinstance(found, OSError) else None
 
 
