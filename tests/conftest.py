@@ -183,13 +183,18 @@ def _import_all() -> None:
 
 
 def _module_containers() -> list[tuple[set | list | dict, set | list | dict]]:
-    """(object, shallow copy) of every module-level set, list and dict of rlfd_cli."""
+    """(object, shallow copy) of every module-level set, list and dict of rlfd_cli, each
+    object once: every module's ``__builtins__`` is the one builtins dict, and a container
+    one module imports from another is the same object (copied and compared once, not once
+    per module that names it: ~150 copies of the 157-item builtins dict were 9/10 of the
+    harness's cost per run)."""
     _import_all()
-    out = []
+    out, seen = [], set()
     for name, module in list(sys.modules.items()):
         if name == "rlfd_cli" or name.startswith("rlfd_cli."):
             for value in vars(module).values():
-                if type(value) in (set, list, dict):
+                if type(value) in (set, list, dict) and id(value) not in seen:
+                    seen.add(id(value))
                     out.append((value, value.copy()))
     return out
 
