@@ -3,17 +3,25 @@
 The random-moment suite (tests/test_crash_safety.py) sends SIGINT at a random time: it found
 a window (a Ctrl-C raised inside a writer's own clean-up skips the removal of its working
 copy) one run in N, so it could neither show the window closed nor stay deterministic. Here
-the Ctrl-C is raised, through rlfd's real handler (``interrupts._on_sigint``), at *every* line
+the Ctrl-C is raised, through rlfd's real handler (``interrupts._on_sigint``), at every line
 the commit path executes in the modules that make and remove working copies (the session
-writer, atomic output files, the interrupt module itself): line k of the clean run for each k.
+writer, atomic output files, the interrupt module itself): line event k of the clean run for
+each chosen k (below).
 A line where the handler defers (inside a callback HDF5 makes) raises at the next line where
 it may, as the retry timer does. After each interrupted commit: no working copy, the session
 is either unchanged or holds the whole change, and the interrupt reports the commit exactly
 when the rename happened.
+
+Which lines: by default one Ctrl-C at the first and at the last line event of every distinct
+*call path* (the traced frames' (file, line) from the innermost out), so every line of the
+commit path in every context it runs in, and every loop's first and last pass; a loop's
+middle passes repeat a call path already interrupted. ``RLFD_FULL=1`` interrupts at every
+line event (all ~2200 of them, as before).
 """
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 from collections.abc import Callable
@@ -30,6 +38,8 @@ from rlfd_cli.files.session_store import SessionWriter
 #: audit log, opening), output files and the interrupt machinery.
 TRACED = {m.__file__ for m in (session_store, kernel_copy, sealing, audit, opening, atomic,
                                interrupts)}
+#: Every traced line event, not one per call path's first and last (see the docstring).
+EVERY_LINE = os.environ.get("RLFD_FULL") == "1"
 
 
 class Injector:
@@ -43,6 +53,8 @@ class Injector:
         self.count = 0
         self.fired = False
         self.armed = armed
+        #: The call path of each counted line event (kept by the counting run, ``at`` = 0).
+        self.paths: list[tuple[tuple[str, int], ...]] = []
         Injector.active = self
 
     def __call__(self, frame, event, arg):  # global trace function
@@ -51,10 +63,36 @@ class Injector:
     def local(self, frame, event, arg):
         if event == "line" and self.armed and not self.fired:
             self.count += 1
+            if not self.at:
+                self.paths.append(call_path(frame))
             if self.at and self.count >= self.at and not interrupts.unsafe(frame):
                 self.fired = True
                 interrupts._on_sigint(signal.SIGINT, frame)  # raises KeyboardInterrupt
         return self.local
+
+
+def call_path(frame) -> tuple[tuple[str, int], ...]:
+    """(file, line) of ``frame`` and of each traced frame it was called from, innermost
+    first."""
+    out = []
+    while frame is not None:
+        if frame.f_code.co_filename in TRACED:
+            out.append((frame.f_code.co_filename, frame.f_lineno))
+        frame = frame.f_back
+    return tuple(out)
+
+
+def moments(paths: list[tuple[tuple[str, int], ...]], *, every: bool = EVERY_LINE) -> list[int]:
+    """The line events (1-based) to interrupt at: all of them with ``every``, else the first
+    and the last event of each distinct call path."""
+    if every:
+        return list(range(1, len(paths) + 1))
+    first: dict[tuple[tuple[str, int], ...], int] = {}
+    last: dict[tuple[tuple[str, int], ...], int] = {}
+    for k, path in enumerate(paths, 1):
+        first.setdefault(path, k)
+        last[path] = k
+    return sorted(set(first.values()) | set(last.values()))
 
 
 def _note(session: Path) -> str | None:
@@ -98,8 +136,9 @@ OPERATIONS = {_create: (True, "first", 0), _append: (False, "second", 1),
 
 
 def _interrupt_everywhere(tmp_path: Path, operation: Callable[[Path], None],
-                          ) -> tuple[int, int]:
-    """Run ``operation`` once per traced line with a Ctrl-C there; (lines, commits seen)."""
+                          ) -> tuple[int, int, int]:
+    """Run ``operation`` once per chosen traced line (:func:`moments`) with a Ctrl-C there;
+    (lines, lines interrupted at, commits seen)."""
     armed, note, earlier = OPERATIONS[operation]
 
     def fresh(k: int) -> Path:
@@ -114,8 +153,9 @@ def _interrupt_everywhere(tmp_path: Path, operation: Callable[[Path], None],
     finally:
         sys.settrace(None)
     total, seen = counter.count, 0
-    assert total > 20, total
-    for k in range(1, total + 1):
+    assert total > 20 and len(counter.paths) == total, total
+    chosen = moments(counter.paths)
+    for k in chosen:
         session = fresh(k)
         commits_before = len(interrupts._COMMITTED)
         sys.settrace(Injector(k, armed=armed))
@@ -136,7 +176,7 @@ def _interrupt_everywhere(tmp_path: Path, operation: Callable[[Path], None],
             assert reported == int(committed), \
                 f"{where}: committed {committed}, reported {reported} commit(s)"
             seen += reported
-    return total, seen
+    return total, len(chosen), seen
 
 
 @pytest.fixture
@@ -153,9 +193,19 @@ def no_alarm():
 @pytest.mark.parametrize("operation", list(OPERATIONS), ids=lambda f: f.__name__[1:])
 def test_ctrl_c_at_every_line_leaves_no_working_copy(tmp_path, no_alarm, operation):
     name = operation.__name__[1:]
-    total, seen = _interrupt_everywhere(tmp_path, operation)
-    print(f"\n{name}: Ctrl-C at each of {total} lines, no working copy left; "
-          f"{seen} interrupted runs had committed first")
+    total, tried, seen = _interrupt_everywhere(tmp_path, operation)
+    print(f"\n{name}: Ctrl-C at {tried} of {total} traced lines (every call path's first "
+          f"and last), no working copy left; {seen} interrupted runs had committed first")
+
+
+def test_moments_are_each_call_paths_first_and_last_line():
+    a, b, c = ((("f", 1),), (("f", 2), ("g", 9)), (("f", 3),))
+    # a loop over b, c three times between two a's
+    paths = [a, b, c, b, c, b, c, a]
+    assert moments(paths, every=False) == [1, 2, 3, 6, 7, 8]
+    assert moments(paths, every=True) == list(range(1, 9))
+    # the same line reached from another caller is another path
+    assert len(moments([(("f", 2), ("g", 9)), (("f", 2), ("h", 4))], every=False)) == 2
 
 
 def test_kept_note_names_the_last_commit(monkeypatch):
