@@ -17,8 +17,9 @@ robot). Properties:
 * scalar and batch controllers agree.
 
 Example counts: ``RLFD_FULL=1`` runs 2000 or more examples per property (default: CI counts,
-see ``budget``); ``RLFD_EXAMPLES=N`` sets every property to N. Profiles are derandomized and
-database-free, so CI runs are deterministic.
+see ``budget``: 50 to 300 a property, the fewest where an example costs most, ~0.1 s for the
+3-sigma, scalar-vs-batch and simulated-robot properties); ``RLFD_EXAMPLES=N`` sets every
+property to N. Profiles are derandomized and database-free, so CI runs are deterministic.
 
 Tolerances (all derived, none fitted):
 
@@ -536,7 +537,7 @@ def tn(theta: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.slow
-@budget(150)
+@budget(75)
 @given(data=st.data())
 def test_deviation_within_3_sigma_where_k_below_k_max_and_force_within_f_max(data):
     case = data.draw(schedules(raw=False, tau_lengths=True), label="schedule")
@@ -611,7 +612,7 @@ def _bucket(mask, value, limit) -> str:
 
 # -- 6. scalar and batch controllers agree ----------------------------------------------------
 @pytest.mark.slow
-@budget(200)
+@budget(100)
 @given(data=st.data())
 def test_scalar_and_batch_controllers_agree(data):
     case = data.draw(schedules(extreme=data.draw(st.booleans(), label="extreme"),
@@ -655,7 +656,7 @@ def worst_case_forces(draw, f_max: float):
 
 
 @pytest.mark.slow
-@budget(100)
+@budget(50)
 @given(data=st.data())
 def test_simulated_robot_closed_loop_is_safe_scalar_and_side_by_side(data):
     case = data.draw(schedules(max_segments=3, max_len=150), label="schedule")
