@@ -66,7 +66,8 @@ def test_fit_warns_and_a_failed_check_names_the_prescription(tmp_path):
     assert float(found[1]) == pytest.approx(1e3 * offset, abs=0.02)
     assert float(found[2]) == pytest.approx(2.56 + 1e3 * offset, abs=0.02)
     assert "gap C" not in fitted.stderr
-    checked = run_cli("check", "s.h5", "--runs", "40", "--seed", "1", cwd=tmp_path)
+    checked = run_cli("check", "s.h5", "--runs", "40", "--seed", "1", "--workers", "1",
+                      cwd=tmp_path)
     assert checked.returncode == 8, checked.stderr
     assert "next: gap D: a full 10 N push" in checked.stderr
     assert "--tune" not in checked.stderr  # tuning is capped at k_max too: it cannot help

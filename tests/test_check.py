@@ -164,7 +164,7 @@ def test_check_end_to_end_json_exit_codes_inspect_and_replay(session: Path) -> N
     assert proc.returncode == (0 if doc["collisions"] == 0 else 8)
     if proc.returncode:
         assert proc.stderr.count("\n") == 1 and "collided" in proc.stderr
-    relaxed = run_cli("check", session, "--runs", "6", "--seed", "1",
+    relaxed = run_cli("check", session, "--runs", "6", "--seed", "1", "--workers", "1",
                       "--max-collision-probability", "1")
     assert relaxed.returncode == 0 and "PASSED" in relaxed.stdout
     inspected = json.loads(run_cli("inspect", session, "--json").stdout)
@@ -191,7 +191,7 @@ def test_assist_refuses_and_uses_the_checked_settings(session: Path) -> None:
     unchecked = run_cli("assist", session, "--trials", "1", "--unchecked")
     assert unchecked.returncode in (0, 7, 9) and "running unchecked" in unchecked.stderr
     passed = run_cli("check", session, "--runs", "4", "--stiffness-rise-limit", "1000",
-                     "--max-collision-probability", "1")
+                     "--max-collision-probability", "1", "--workers", "1")
     assert passed.returncode == 0, passed.stderr
     used = run_cli("assist", session, "--trials", "1", "--json")
     assert used.returncode in (0, 7, 9), used.stderr
@@ -204,7 +204,7 @@ def test_assist_refuses_and_uses_the_checked_settings(session: Path) -> None:
 
 @pytest.mark.slow
 def test_tune_walks_the_ladder_and_records_what_passed(session: Path) -> None:
-    proc = run_cli("check", session, "--runs", "4", "--tune", "--json")
+    proc = run_cli("check", session, "--runs", "4", "--tune", "--json", "--workers", "1")
     doc = json.loads(proc.stdout)
     tried = doc["tune"]["tried"]
     assert tried[0]["description"] == "none (the learnt schedule)"
@@ -240,13 +240,13 @@ def test_a_check_counts_only_on_the_layout_it_checked(session: Path) -> None:
     study: assist --require-check on a layout whose walls the check never saw)."""
     other = ROOT / "sample_data" / "layouts" / "two-gaps-v03.yaml"
     passed = run_cli("check", session, "--runs", "4", "--stiffness-rise-limit", "1000",
-                     "--max-collision-probability", "1")
+                     "--max-collision-probability", "1", "--workers", "1")
     assert passed.returncode == 0, passed.stderr
     refused = run_cli("assist", session, "--task", other, "--trials", "1")
     assert refused.returncode == 8, refused.stderr
     assert "no check on layout two-gaps-v03" in refused.stderr
     failed = run_cli("check", session, "--task", other, "--runs", "4",
-                     "--max-collision-probability", "0")
+                     "--max-collision-probability", "0", "--workers", "1")
     assert failed.returncode == 8, failed.stderr
     own = run_cli("assist", session, "--trials", "1")  # still passes here
     assert own.returncode in (0, 7, 9), own.stderr

@@ -345,9 +345,10 @@ def test_check_help_says_the_clearance_units_its_output_and_json_use(tmp_path):
     assert "clearance percentiles (m in --json and the session, shown in mm)" in shown
     session = tmp_path / "S.h5"
     shutil.copyfile(ROOT / "sample_data" / "session.h5", session)
-    text = run_cli("check", session, "--runs", "12", "--seed", "3")
+    text = run_cli("check", session, "--runs", "12", "--seed", "3", "--workers", "1")
     assert text.returncode in (0, 8), text.stderr
     line = next(ln for ln in text.stdout.splitlines() if ln.strip().startswith("clearance"))
     p0_mm = float(re.search(r"p0 (-?[\d.]+) mm", line).group(1))
-    doc = json.loads(run_cli("check", session, "--runs", "12", "--seed", "3", "--json").stdout)
+    doc = json.loads(run_cli("check", session, "--runs", "12", "--seed", "3", "--workers", "1",
+                             "--json").stdout)
     assert doc["min_clearance_m"]["p0"] * 1000 == pytest.approx(p0_mm, abs=0.006)

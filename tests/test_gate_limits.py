@@ -37,7 +37,7 @@ def failed(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("failed")
     run_here_ok(*record_args("s.h5", 2), cwd=folder)
     run_here_ok("fit", "s.h5", "--k", "2", cwd=folder)
-    done = run_here("check", "s.h5", "--runs", "8", cwd=folder)
+    done = run_here("check", "s.h5", "--runs", "8", "--workers", "1", cwd=folder)
     assert done.returncode == 8, done.stderr
     return folder / "s.h5"
 

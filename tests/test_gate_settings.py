@@ -34,7 +34,7 @@ def checked(tmp_path_factory) -> Path:
     run_here_ok("fit", "s.h5", "--k", "2", cwd=folder)
     run_here_ok("check", "s.h5", "--runs", "8", "--max-collision-probability", "1",
            "--stiffness-rise-limit", "500", "--max-speed", "0.4", "--force-trip", "20",
-           cwd=folder)
+           "--workers", "1", cwd=folder)
     return folder / "s.h5"
 
 
@@ -77,7 +77,7 @@ def test_worst_case_needs_a_check_that_ran_the_diagonals(tmp_path, checked):
     session = _copy(checked, tmp_path)
     run_here("check", "s.h5", "--runs", "2", "--max-collision-probability", "1",
         "--stiffness-rise-limit", "500", "--max-speed", "0.4", "--force-trip", "20",
-        cwd=tmp_path)
+        "--workers", "1", cwd=tmp_path)
     done = run_here("assist", "s.h5", "--worst-case", cwd=tmp_path)
     assert done.returncode == 8 and "--worst-case" in done.stderr, done.stderr
     assert "check_002" in done.stderr
@@ -136,7 +136,7 @@ def test_practise_runs_the_checks_settings(tmp_path, checked):
 def test_failed_check_names_the_next_step(tmp_path):
     run_here_ok(*record_args("s.h5", 2), cwd=tmp_path)
     run_here_ok("fit", "s.h5", "--k", "2", cwd=tmp_path)
-    done = run_here("check", "s.h5", "--runs", "8", cwd=tmp_path)
+    done = run_here("check", "s.h5", "--runs", "8", "--workers", "1", cwd=tmp_path)
     if done.returncode == 0:
         pytest.skip("this model passed; the failing branch is not reached")
     assert done.returncode == 8
