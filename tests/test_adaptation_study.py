@@ -7,6 +7,7 @@ import argparse
 import csv
 import importlib.util
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -38,12 +39,22 @@ def rows(path: Path) -> list[dict[str, str]]:
         return list(csv.DictReader(handle))
 
 
-def test_a_resumed_study_gives_the_same_rows_as_one_run(study_module, tmp_path):
+@pytest.fixture(scope="module")
+def first_session(study_module, tmp_path_factory) -> tuple[Path, dict]:
+    """(folder, result) of a one-session study on the default reference (progress), run once:
+    the reference test reads it, the resume test resumes a copy of it."""
+    out = tmp_path_factory.mktemp("study") / "progress"
+    result = study_module.run_study(args(out, 1, reference="progress"),
+                                    study_module.LearningParameters(), out, "progress")
+    return out, result
+
+
+def test_a_resumed_study_gives_the_same_rows_as_one_run(study_module, first_session, tmp_path):
     base = study_module.LearningParameters()
     whole = tmp_path / "whole"
     study_module.run_study(args(whole, 2), base, whole, "whole")
-    split = tmp_path / "split"
-    study_module.run_study(args(split, 1), base, split, "first")
+    split = tmp_path / "split"  # session 1 of the same study (args(split, 1)), then resumed
+    shutil.copytree(first_session[0], split)
     study_module.run_study(args(split, 2, resume=True), base, split, "resumed")
     assert rows(whole / "patients.csv") == rows(split / "patients.csv")
     table = rows(whole / "sessions.csv")
@@ -64,12 +75,16 @@ def test_a_resumed_study_gives_the_same_rows_as_one_run(study_module, tmp_path):
 
 
 @pytest.mark.parametrize("reference", ["clock", "progress"])
-def test_the_study_runs_on_either_reference_and_says_which(study_module, tmp_path, reference):
+def test_the_study_runs_on_either_reference_and_says_which(study_module, tmp_path, reference,
+                                                          first_session):
     """--reference: the controller reads the schedule at the clock or at the hand's phase;
     the fixed arm's mean robot force is the tunnel's force at the index each tick read."""
-    out = tmp_path / reference
-    result = study_module.run_study(args(out, 1, reference=reference),
-                                    study_module.LearningParameters(), out, reference)
+    if reference == "progress":  # the module's one-session study
+        out, result = first_session
+    else:
+        out = tmp_path / reference
+        result = study_module.run_study(args(out, 1, reference=reference),
+                                        study_module.LearningParameters(), out, reference)
     assert result["reference"] == reference
     assert json.loads((out / "summary.json").read_text())["reference"] == reference
     fixed = [r for r in rows(out / "sessions.csv") if r["arm"] == "fixed"]
