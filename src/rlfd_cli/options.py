@@ -32,8 +32,14 @@ def bounded(command: str, flag: str, **kwargs: Any) -> Any:
     refuse_out_of_bounds.bound = b  # type: ignore[attr-defined]
     unit = "" if b.unit == "1" else f" {b.unit}"
     kwargs["help"] = (kwargs.get("help") or "").rstrip() + \
-        f" Range: {b.kind(b.lo):g} to {b.kind(b.hi):g}{unit}."
+        f" Range: {_number(b.kind(b.lo))} to {_number(b.kind(b.hi))}{unit}."
     return typer.Option(flag, callback=refuse_out_of_bounds, **kwargs)
+
+
+def _number(value: float) -> str:
+    """A bound as help prints it: an integer in full (a seed's 4294967295, not 4.29497e+09),
+    a float in the shortest form."""
+    return str(value) if isinstance(value, int) else f"{value:g}"
 
 
 def chosen(command: str, flag: str, **kwargs: Any) -> Any:
