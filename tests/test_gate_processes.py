@@ -47,9 +47,13 @@ def _open_files(pid: int) -> set[str]:
 def test_check_workers_die_with_their_parent_and_hold_no_lock(tmp_path, fitted, sig):
     session = tmp_path / "s.h5"
     session.write_bytes(fitted.read_bytes())
+    # The signal's default action in the child, whatever this process inherited (under
+    # nohup SIGHUP is ignored, and a child would ignore it too: no death to test).
     proc = subprocess.Popen(cli_argv("check", "s.h5", "--runs", "3000", "--workers", "2"),
                             cwd=tmp_path, env=cli_env(), stdin=subprocess.DEVNULL,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=None if sig == signal.SIGKILL else
+                            lambda: signal.signal(sig, signal.SIG_DFL))
     try:
         deadline = time.monotonic() + 120
         workers: set[int] = set()
