@@ -94,13 +94,20 @@ class SessionReader:
         self.h5 = h5
         self.path = str(path)
         self.datasets_checked = 0
+        #: Each group read so far, by name, with its attributes as read when its seal was
+        #: checked: a group's attributes are read and its seal checked once per reader (the
+        #: file is open read-only, or, for a write's read-back, no longer written to).
+        self._sealed: dict[str, tuple[h5py.Group, dict[str, Any]]] = {}
+        self._root: dict[str, Any] | None = None
 
     @property
     @_guarded
     def attrs(self) -> dict[str, Any]:
-        attrs = attrs_dict(self.h5, self.path)
-        check_group_attrs(ROOT, attrs, "/", self.path)
-        return attrs
+        if self._root is None:
+            attrs = attrs_dict(self.h5, self.path)
+            check_group_attrs(ROOT, attrs, "/", self.path)
+            self._root = attrs
+        return dict(self._root)
 
     @_guarded
     def profile(self) -> tuple[Profile, str, dict[str, Any]]:
@@ -111,7 +118,7 @@ class SessionReader:
         group = self._group("profile")
         text = read_text(group, "yaml", self.path)
         profile = _profile_from(group, text, self.path)
-        attrs = attrs_dict(group, self.path)
+        attrs = self._group_attrs("profile")
         _check_profile_attrs(profile, attrs, group.name, self.path)
         root_patient = self.h5.attrs.get("patient_id")
         root_patient = root_patient.decode() if isinstance(root_patient, bytes) else root_patient
@@ -152,7 +159,7 @@ class SessionReader:
         if text is None:
             return None
         task = self._parsed(text, f"{group.name}/{TRIAL_TASK}" if own else "/task/yaml")
-        attrs = attrs_dict(group, self.path)
+        attrs = self._group_attrs(f"{kind}/{name}")
         check_group_attrs(TRIAL, attrs, group.name, self.path)
         stored = attrs.get("task_id")
         if stored is not None and stored != task.task_id:
@@ -246,7 +253,7 @@ class SessionReader:
         if t.shape[0] < 2 or not (np.diff(t) >= MIN_TIME_STEP).all():
             raise IntegrityError(f"{where}/t is not strictly increasing in steps of at least "
                                  f"{MIN_TIME_STEP:g} s", path=self.path)
-        attrs = attrs_dict(group, self.path)
+        attrs = self._group_attrs(f"{kind}/{name}")
         check_group_attrs(TRIAL, attrs, where, self.path)
         if "n_samples" in attrs and attrs["n_samples"] != t.shape[0]:
             raise IntegrityError(f"attribute 'n_samples' of {where} says {attrs['n_samples']} "
@@ -300,7 +307,7 @@ class SessionReader:
                 covariances[:, 0, 0] <= 0).any():
             raise IntegrityError(f"{g.name}: weights or time variances are not valid",
                                  path=self.path)
-        gmm_attrs = attrs_dict(g, self.path)
+        gmm_attrs = self._group_attrs(f"{where}/gmm")
         check_group_attrs(GMM, gmm_attrs, g.name, self.path)
         if len(gmm_attrs["bic_k"]) != len(gmm_attrs["bic"]) or not gmm_attrs["bic_k"]:
             raise IntegrityError(f"{g.name}: the BIC table has {len(gmm_attrs['bic_k'])} K "
@@ -317,10 +324,10 @@ class SessionReader:
         profile_group = self._group(f"{where}/profile")
         profile_text = read_text(profile_group, "yaml", self.path)
         profile = _profile_from(profile_group, profile_text, self.path)
-        _check_profile_attrs(profile, attrs_dict(profile_group, self.path), profile_group.name,
-                             self.path)
+        _check_profile_attrs(profile, self._group_attrs(f"{where}/profile"),
+                             profile_group.name, self.path)
         check_schedule(schedule, dt, profile, s.name, self.path, adapted="adaptation" in group)
-        model_attrs = attrs_dict(group, self.path)
+        model_attrs = self._group_attrs(where)
         check_group_attrs(MODEL, model_attrs, group.name, self.path)
         gmm = GaussianMixture(weights, means, covariances)
         tpgmm = None
@@ -343,7 +350,7 @@ class SessionReader:
 
     @_guarded
     def run_attrs(self, name: str) -> dict[str, Any]:
-        return self._run_attrs(self._group(f"{ASSISTANCE}/{name}"))
+        return self._run_attrs(*self._sealed_group(f"{ASSISTANCE}/{name}"))
 
     def _run_attrs(self, group: h5py.Group,
                    raw: dict[str, Any] | None = None) -> dict[str, Any]:
@@ -385,7 +392,7 @@ class SessionReader:
 
     @_guarded
     def check_attrs(self, name: str) -> dict[str, Any]:
-        return attrs_dict(self._group(f"{CHECKS}/{name}"), self.path)
+        return self._group_attrs(f"{CHECKS}/{name}")
 
     @_guarded
     def check_arrays(self, name: str, keys: list[str] | None = None) -> dict[str, NDArray]:
@@ -402,6 +409,11 @@ class SessionReader:
     @_guarded
     def group_attrs(self, name: str) -> dict[str, Any]:
         """The attributes of group ``name`` (its seal checked), as plain values."""
+        return self._group_attrs(name)
+
+    def _group_attrs(self, name: str) -> dict[str, Any]:
+        """The attributes of group ``name`` as plain values, from the read that checked its
+        seal (a new dict on each call)."""
         group, raw = self._sealed_group(name)
         return attrs_dict(group, self.path, raw)
 
@@ -409,7 +421,11 @@ class SessionReader:
         return self._sealed_group(name)[0]
 
     def _sealed_group(self, name: str) -> tuple[h5py.Group, dict[str, Any]]:
-        """The group ``name``, its seal checked, and its attributes as read for that."""
+        """The group ``name``, its seal checked, and its attributes as read for that (read
+        once per reader: see ``_sealed``)."""
+        known = self._sealed.get(name)
+        if known is not None:
+            return known
         try:
             item = self.h5[name]
         except KeyError:
@@ -418,7 +434,8 @@ class SessionReader:
             raise IntegrityError(f"cannot read /{name}: {exc}", path=self.path) from None
         if not isinstance(item, h5py.Group):
             raise IntegrityError(f"/{name} is not a group", path=self.path)
-        return item, check_seal(item, self.path)
+        known = self._sealed[name] = (item, check_seal(item, self.path))
+        return known
 
 def _check_profile_attrs(profile: Profile, attrs: dict[str, Any], where: str,
                          path: str) -> None:

@@ -6,9 +6,9 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 from typing import Any
 
-import matplotlib
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
-matplotlib.use("Agg")
+# isort: split
 import matplotlib.dates as mdates
 import matplotlib.pyplot as plt
 from matplotlib.ticker import MaxNLocator

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import math
 import textwrap
-
-import matplotlib
-
-matplotlib.use("Agg")
 from typing import Any
 
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
+
+# isort: split
 import matplotlib.pyplot as plt
 import numpy as np
 

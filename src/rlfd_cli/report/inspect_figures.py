@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
-matplotlib.use("Agg")
+# isort: split
 import matplotlib.pyplot as plt
 
 from rlfd_cli.errors import StorageError

@@ -12,9 +12,9 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import matplotlib
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
-matplotlib.use("Agg")
+# isort: split
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.colors import to_rgba

@@ -9,9 +9,9 @@ from __future__ import annotations
 import textwrap
 from typing import Any
 
-import matplotlib
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
-matplotlib.use("Agg")
+# isort: split
 import matplotlib.pyplot as plt
 import numpy as np
 

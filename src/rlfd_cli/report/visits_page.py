@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from typing import Any
 
-import matplotlib
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
-matplotlib.use("Agg")
+# isort: split
 import matplotlib.pyplot as plt
 
 from rlfd_cli.report.figure_pages import PAGE

@@ -19,7 +19,7 @@ from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
 from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.hdf5_data import printable
-from rlfd_cli.files.records import RunRecord, StoredModel
+from rlfd_cli.files.records import RunRecord, StoredModel, TrialRecord
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.spec import UNASSISTED
 from rlfd_cli.workflow.movement import movement_metrics
@@ -95,13 +95,15 @@ def run_row(run: RunRecord, reader: SessionReader, cache: dict,
 
 
 def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
-             model: StoredModel | None = None) -> dict[str, Any]:
+             model: StoredModel | None = None,
+             alone_trials: list[TrialRecord] | None = None) -> dict[str, Any]:
     """The history row of the session open in ``reader``, from its patient runs' rows
-    (:func:`run_row`); the trials alone are read from ``reader``, and the current model
-    too unless given (``model``, as read already)."""
+    (:func:`run_row`); the trials alone are read from ``reader`` unless given
+    (``alone_trials``, as read already), and the current model too (``model``)."""
     attrs = reader.attrs
-    alone = [bool(reader.trial(n, UNASSISTED).attrs.get("success"))
-             for n in reader.trial_names(UNASSISTED)]
+    if alone_trials is None:
+        alone_trials = [reader.trial(n, UNASSISTED) for n in reader.trial_names(UNASSISTED)]
+    alone = [bool(trial.attrs.get("success")) for trial in alone_trials]
     if model is None and reader.has_model():
         model = reader.model()
     model_id = str(model.attrs.get("fit_id")) if model is not None else None

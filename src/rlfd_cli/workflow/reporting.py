@@ -425,8 +425,8 @@ def session_report(path: str | Path, history: Path | None = None, *,
         if not keep_all:
             _draw_chosen(reader, data, runs)
         audit = reader.audit()
-        history_row = (entry_of(Path(path), reader, history_runs, model) if with_progress
-                       else None)
+        history_row = (entry_of(Path(path), reader, history_runs, model, data.unassisted)
+                       if with_progress else None)
         verdict = safety_verdict(reader, model)
         patient_runs_now = [r for r in runs if r.get("mode") == "patient"]
         assistance = assistance_now(model, reader, patient_runs_now)
