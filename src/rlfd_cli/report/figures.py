@@ -19,7 +19,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.lines import Line2D
-from matplotlib.patches import Circle, Ellipse, Patch, Rectangle
+from matplotlib.patches import Circle, Ellipse, Patch, Polygon, Rectangle
 
 from rlfd_cli.files.records import TrialRecord
 from rlfd_cli.geometry import passage_normal, wall_direction, wall_pieces
@@ -53,6 +53,16 @@ def _ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float, **kwargs) -> Ellip
     return Ellipse(tuple(mean), width, height, angle=angle, **kwargs)
 
 
+def add_shape(ax: Axes, patch: Patch) -> Patch:
+    """Add ``patch`` to ``ax`` as ``ax.add_patch`` does (clipped to the axes, drawn in its
+    data coordinates), without growing the axes' data limits: every figure here that draws
+    shapes sets its limits itself (plot_task, fit_limits), and matplotlib grows them by
+    walking the patch's outline as Bézier segments in Python (about 40 % of building
+    Fig. 8, for its band and ellipses)."""
+    ax.add_artist(patch)
+    return patch
+
+
 def fit_limits(ax: Axes, points: Sequence[np.ndarray], margin: float = 0.08) -> None:
     """Axis limits (mm) that hold every point (m) with a margin, in equal aspect: the axes
     box shrinks to the data's shape (anchored at its top), so no axis runs far beyond the
@@ -79,8 +89,8 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
     """The game (Fig. 7): workspace, walls with their openings, A, B with its tolerance, B′.
     Limits are the workspace; callers may zoom with :func:`fit_limits`."""
     (x_lo, x_hi), (y_lo, y_hi) = task.workspace.x1, task.workspace.x2
-    ax.add_patch(Rectangle((x_lo * MM, y_lo * MM), (x_hi - x_lo) * MM, (y_hi - y_lo) * MM,
-                           fill=False, ls="--", lw=0.8, edgecolor="0.6"))
+    add_shape(ax, Rectangle((x_lo * MM, y_lo * MM), (x_hi - x_lo) * MM, (y_hi - y_lo) * MM,
+                            fill=False, ls="--", lw=0.8, edgecolor="0.6"))
     for gap in task.gaps:
         for piece in wall_pieces(gap):
             ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color=WALL_COLOUR, lw=4,
@@ -98,8 +108,8 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
                               "alpha": 0.8}, zorder=7, annotation_clip=True)
     a, b, decoy = (np.asarray(p) * MM for p in task_points(task))
     ax.plot(*a, "o", color="tab:green", ms=7, zorder=5)
-    ax.add_patch(Circle(tuple(b), task.goal.tolerance * MM, facecolor="tab:green", alpha=0.2,
-                        edgecolor="tab:green", zorder=2))
+    add_shape(ax, Circle(tuple(b), task.goal.tolerance * MM, facecolor="tab:green", alpha=0.2,
+                         edgecolor="tab:green", zorder=2))
     ax.plot(*b, "*", color="tab:green", ms=11, zorder=5)
     ax.plot(*decoy, "x", color="tab:purple", ms=8, mew=2, zorder=5)
     if labels:
@@ -257,8 +267,8 @@ def plot_demonstrations(ax: Axes, trials: Sequence[TrialRecord], gmm: GaussianMi
         for number, i in enumerate(order, start=1):
             colour = colours(number % 10)
             mean, cov = gmm.means[i, 1:], gmm.covariances[i, 1:, 1:]
-            ax.add_patch(_ellipse(mean * MM, cov * MM * MM, n_std, facecolor=colour,
-                                  alpha=0.3, edgecolor=colour, lw=1.5, zorder=2))
+            add_shape(ax, _ellipse(mean * MM, cov * MM * MM, n_std, facecolor=colour,
+                                   alpha=0.3, edgecolor=colour, lw=1.5, zorder=2))
             ax.annotate(str(number), tuple(mean * MM), fontsize=7, ha="center", va="center",
                         weight="bold", zorder=8,
                         bbox={"boxstyle": "circle,pad=0.15", "fc": "white", "ec": colour})
@@ -308,14 +318,14 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
     left, right = band_edges(schedule, n_std)
     thin_left, thin_right = thin(left, right)  # a 1 kHz outline costs seconds in matplotlib
     outline = np.vstack([thin_left, thin_right[::-1]]) * MM
-    band = ax.fill(outline[:, 0], outline[:, 1], color=BAND_COLOUR, alpha=0.25, lw=0,
-                   label=f"{n_std:g}σ band across the path", zorder=2)[0]
+    band = add_shape(ax, Polygon(outline, closed=True, color=BAND_COLOUR, alpha=0.25, lw=0,
+                                 label=f"{n_std:g}σ band across the path", zorder=2))
     step = max(1, round(ellipses_every / schedule.dt))
     ticks = np.arange(0, schedule.t.shape[0], step)
     for tick in ticks:
-        ax.add_patch(_ellipse(schedule.mu[tick] * MM, schedule.sigma[tick] * MM * MM, n_std,
-                              facecolor="none", edgecolor=BAND_COLOUR, lw=0.6, alpha=0.6,
-                              zorder=3))
+        add_shape(ax, _ellipse(schedule.mu[tick] * MM, schedule.sigma[tick] * MM * MM, n_std,
+                               facecolor="none", edgecolor=BAND_COLOUR, lw=0.6, alpha=0.6,
+                               zorder=3))
     handles: list[Any] = [band]
     for i, trial in enumerate(trials):
         (path,) = thin(trial.position)
