@@ -14,7 +14,13 @@ about 0.4 s).
 reading and verifying the session with its metrics, building each page's figure and
 saving it; the saving is timed twice in that process, with the report's text in the PDF
 core fonts (report/pdf_text.py, what rlfd writes) and with matplotlib's own PDF text
-(DejaVu Sans laid out glyph by glyph), alternately, so that the two share the load."""
+(DejaVu Sans laid out glyph by glyph), alternately, so that the two share the load.
+
+Before and after in one run: with ``RLFD_BENCH_BASE_SRC`` set to a folder holding another
+rlfd's ``rlfd_cli`` package (``git archive REV src | tar -x -C DIR``, then DIR/src), the
+single report's CPU and the batch are also timed with that rlfd first on PYTHONPATH, each
+base run right after the matching current one (so both see the same load): rows
+``report.single_vs_base`` and ``report.batch_vs_base``."""
 
 from __future__ import annotations
 
@@ -85,11 +91,27 @@ MEMORY_RUNS = (10, 100, 1000)
 MEMORY_PER_RUN_TARGET_MB = 0.05
 
 
-def _rusage_run(argv: list[str]) -> tuple[float, float, float]:
-    """(wall s, CPU s, peak RSS MB) of one process."""
+BASE_ENV = "RLFD_BENCH_BASE_SRC"
+
+
+def _base_env() -> dict[str, str] | None:
+    """The environment that runs the rlfd of RLFD_BENCH_BASE_SRC (None: not set)."""
+    base = os.environ.get(BASE_ENV)
+    if not base:
+        return None
+    if not (Path(base) / "rlfd_cli" / "__init__.py").is_file():
+        raise SystemExit(f"{BASE_ENV}={base}: no rlfd_cli package there")
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [base, *filter(None, [os.environ.get("PYTHONPATH")])])}
+
+
+def _rusage_run(argv: list[str], env: dict[str, str] | None = None,
+                ) -> tuple[float, float, float]:
+    """(wall s, CPU s, peak RSS MB) of one process (and its children: the batch's workers
+    are waited for by it, so their CPU is counted; ``env``: else this process's)."""
     start = time.perf_counter()
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            env={**os.environ, "MPLBACKEND": "Agg"})
+                            env={**(os.environ if env is None else env), "MPLBACKEND": "Agg"})
     _, status, usage = os.wait4(proc.pid, 0)
     if os.waitstatus_to_exitcode(status) != 0:
         raise SystemExit(f"failed: {' '.join(argv)}")
@@ -184,11 +206,35 @@ def _run(ctx: Context, work: Path) -> list[Row]:
                                                     str(batch_out)),
                                 ctx.repeats(2, 1), warmup=0, before=fresh_batch)
     made = len(list(batch_out.glob("session_*.pdf")))
-    cpu = []
+    base_env = _base_env()
+    single_argv = common.command_argv("report", str(session), "--out", str(out))
+    cpu, base_cpu = [], []
     for _ in range(ctx.repeats(3, 1)):
-        fresh_out()
-        cpu.append(_rusage_run(common.command_argv("report", str(session), "--out",
-                                                   str(out)))[1])
+        for env, into in ((None, cpu), (base_env, base_cpu)) if base_env else ((None, cpu),):
+            fresh_out()
+            into.append(_rusage_run(single_argv, env)[1])
+    base_rows = []
+    if base_env is not None:
+        batch_argv = common.command_argv("report", str(batch_dir), "--out", str(batch_out))
+        now, then = [], []
+        for _ in range(ctx.repeats(2, 1)):
+            for env, into in ((None, now), (base_env, then)):
+                fresh_batch()
+                into.append(_rusage_run(batch_argv, env)[:2])
+        base = os.environ[BASE_ENV]
+        base_rows = [
+            Row(name="report.single_vs_base", measured=f"{min(cpu):.2f} s vs "
+                f"{min(base_cpu):.2f} s CPU", target="-", status="INFO",
+                notes=f"one report's CPU (min of {len(cpu)}), this rlfd against {base}, "
+                      f"interleaved; medians {common.median(cpu):.2f} vs "
+                      f"{common.median(base_cpu):.2f} s"),
+            Row(name=f"report.batch_{n}_vs_base", measured=" vs ".join(
+                f"{min(w for w, _ in runs):.1f} s" for runs in (now, then)),
+                target="-", status="INFO",
+                notes=f"wall (min of {len(now)}) of the batch of {n}, this rlfd against "
+                      f"{base}, interleaved; CPU incl. workers "
+                      + " vs ".join(f"{min(c for _, c in runs):.1f} s" for runs in (now, then))),
+        ]
     memory = []
     sizes = MEMORY_RUNS[:2] if ctx.quick else MEMORY_RUNS
     for runs in sizes:
@@ -231,4 +277,5 @@ def _run(ctx: Context, work: Path) -> list[Row]:
                                                f"{BATCH_SIZE} (quick mode)")),
             value=projected, unit="s", samples=batch),
         *_phase_rows(phases),
+        *base_rows,
     ]

@@ -253,13 +253,31 @@ def validate(model: type[Model], data: dict[str, Any], path: Path,
         raise error from None
 
 
+#: Snapshots already validated, by (model, text, what), for frozen models only: a session
+#: stores the same task and profile texts in several places (each trial's layout, each
+#: model's profile) and the sessions of a batch share them, so each text is parsed and
+#: validated once per process. The result does not depend on ``source`` (it only names the
+#: text in errors, and a text that fails is never kept). At most SNAPSHOT_CACHE entries.
+_SNAPSHOTS: dict[tuple[type[BaseModel], str, str], BaseModel] = {}
+SNAPSHOT_CACHE = 64
+
+
 def validate_text(model: type[Model], text: str, source: str, *, what: str) -> Model:
     """Parse and validate a stored YAML snapshot (same rules as a file); ``source`` names it
     in messages, e.g. ``session.h5:/task/yaml``."""
+    key = (model, text, what)
+    frozen = bool(model.model_config.get("frozen"))
+    if frozen and key in _SNAPSHOTS:
+        return _SNAPSHOTS[key]  # type: ignore[return-value]  # stored for this model
     _, data, lines = parse_mapping(text, source, what=what)
     try:
-        return validate(model, data, Path(source), lines)
+        result = validate(model, data, Path(source), lines)
     except InputError as exc:  # a stored snapshot: its first problem, on one line
         messages = getattr(exc, "messages", [str(exc)])
         more = f" (and {len(messages) - 1} more problem(s))" if len(messages) > 1 else ""
         raise InputError(messages[0] + more) from None
+    if frozen:
+        if len(_SNAPSHOTS) >= SNAPSHOT_CACHE:
+            del _SNAPSHOTS[next(iter(_SNAPSHOTS))]  # the oldest
+        _SNAPSHOTS[key] = result
+    return result

@@ -212,15 +212,33 @@ def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int
         importlib.import_module(module)
     # Workers ignore Ctrl-C (the ones in flight finish: only whole reports are left); a
     # worker that dies fails its own session only; workers end when this process does.
-    jobs = [(p, out_dir, s, json_only, history, with_progress)
-            for p, s in zip(paths, stems, strict=True)]
-    rows = run_jobs(report_one, jobs, workers, progress=progress)
+    # Largest sessions first (their report takes longest): the workers take the next job
+    # as each finishes, so the batch does not end with one worker on a big session while
+    # the other idles. Rows go back to input order.
+    order = largest_first(paths)
+    jobs = [(paths[i], out_dir, stems[i], json_only, history, with_progress) for i in order]
+    done = run_jobs(report_one, jobs, workers, progress=progress)
+    rows: list[Any] = [None] * len(paths)
+    for i, row in zip(order, done, strict=True):
+        rows[i] = row
     for i, row in enumerate(rows):
         if isinstance(row, WorkerDied):
             for ext in (".pdf", ".json"):
                 remove_stale_temps(out_dir / f"{stems[i]}{ext}")
             rows[i] = cohort_row(paths[i], None, error=row.describe())
     return rows
+
+
+def largest_first(paths: list[Path]) -> list[int]:
+    """Indices of ``paths`` by file size, largest first (ties in input order; a file that
+    cannot be measured counts as empty and fails in its own job)."""
+    def size(i: int) -> int:
+        try:
+            return paths[i].stat().st_size
+        except OSError:
+            return 0
+
+    return sorted(range(len(paths)), key=lambda i: -size(i))
 
 
 def cohort_columns() -> list[str]:

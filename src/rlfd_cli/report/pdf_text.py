@@ -133,6 +133,16 @@ def _line_metrics(files: tuple[str, ...], size: float) -> tuple[float, float, fl
     return None
 
 
+@lru_cache(maxsize=256)
+def _prop_line_metrics(prop: FontProperties) -> tuple[float, float, float] | None:
+    """_line_metrics of the font files ``prop`` finds, once per font properties (keyed as
+    matplotlib's own findfont cache keys them: by the properties' hash and equality)."""
+    from matplotlib.font_manager import fontManager
+
+    return _line_metrics(tuple(fontManager._find_fonts_by_props(prop)),
+                         prop.get_size_in_points())
+
+
 class CoreTextRenderer(RendererPdf):
     """matplotlib's PDF renderer, with plain (not math) text set in the core fonts."""
 
@@ -141,10 +151,7 @@ class CoreTextRenderer(RendererPdf):
         """A line's minimum ascent and descent and the gap between lines (points): the
         TrueType font's, as matplotlib's Text finds them (so lines sit where they did),
         looked up once per font and size rather than for every text drawn."""
-        from matplotlib.font_manager import fontManager
-
-        found = _line_metrics(tuple(fontManager._find_fonts_by_props(prop)),
-                              prop.get_size_in_points())
+        found = _prop_line_metrics(prop)
         return found if found is not None else (None, None, None)
 
     def _other_metrics(self, text: str, prop: FontProperties) -> tuple[float, float, float]:
