@@ -161,3 +161,33 @@ def test_artists_keep_their_set_signature_without_the_docstrings() -> None:
     line.set(linewidth=3, color="red")
     assert line.get_linewidth() == 3 and line.get_color() == "red"
     plt.close(fig)
+
+
+def test_trajectory_metrics_compute_the_speed_once_with_the_same_results(monkeypatch) -> None:
+    """movement time and the reaching measures, given the speed trajectory_metrics computed,
+    equal the same functions computing it themselves (on reaches with pauses and wiggles)."""
+    import rlfd_cli.metrics as metrics
+    from rlfd_cli.metrics import core, reaching
+
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        n = int(rng.integers(50, 400))
+        t = np.cumsum(rng.uniform(0.5e-3, 2e-3, n))
+        x = np.cumsum(rng.normal(0.0, 1e-3, (n, 2)) + rng.uniform(0, 2e-3, 2), axis=0)
+        x[n // 3:n // 2] = x[n // 3]  # a pause
+        goal = x[-1] + rng.normal(0, 0.01, 2)
+        own = {"movement_time_s": core.movement_time(t - t[0], x),
+               **reaching.reaching_measures(t - t[0], x, goal)._asdict()}
+        calls = []
+        real = core.speed_profile
+
+        def counted(*args, real=real, calls=calls):
+            calls.append(1)
+            return real(*args)
+
+        for module in (core, reaching, metrics):
+            monkeypatch.setattr(module, "speed_profile", counted)
+        got = metrics.trajectory_metrics(t - t[0], x, start=x[0], goal=goal)
+        monkeypatch.undo()
+        assert len(calls) == 1
+        assert {k: got[k] for k in own} == own

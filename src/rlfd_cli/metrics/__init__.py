@@ -169,10 +169,10 @@ def trajectory_metrics(
             share = share_within_band(t, x, grid_t, mu, sigma, 3.0)
     forces = force_stats(force)
     stiffness = mean_stiffness(k_t, k_n)
-    reach = reaching_measures(t, x, goal)
+    reach = reaching_measures(t, x, goal, speed=speed)  # the speed computed once, above
     return {
         "duration_s": duration(t),
-        "movement_time_s": movement_time(t, x),
+        "movement_time_s": movement_time(t, x, speed=speed),
         "path_length_m": path_length(x),
         "path_length_ratio": path_length_ratio(x, start, goal),
         "rms_deviation_m": None if deviation is None else deviation.rms_m,

@@ -129,7 +129,8 @@ def _moving_samples(speed: FloatArray, speed_threshold: float,
 
 
 def movement_time(
-    t: ArrayLike, position: ArrayLike, speed_threshold: float = 0.05, *, relative: bool = True
+    t: ArrayLike, position: ArrayLike, speed_threshold: float = 0.05, *, relative: bool = True,
+    speed: FloatArray | None = None,
 ) -> float | None:
     """Movement time in s: t[last] - t[first] over the samples whose speed exceeds a threshold.
 
@@ -142,10 +143,13 @@ def movement_time(
     never moved.
 
     Args:
-        t: (n,) sample times in s. position: (n, D) positions in m.
+        t: (n,) sample times in s. position: (n, D) positions in m. speed: (n,) m/s,
+        :func:`speed_profile` of ``t`` and ``position`` when the caller has it already.
     """
     t = _times(t)
-    moving = _moving_samples(speed_profile(t, position), speed_threshold, relative)
+    if speed is None:
+        speed = speed_profile(t, position)
+    moving = _moving_samples(speed, speed_threshold, relative)
     if moving.size == 0:
         return None
     return float(t[moving[-1]] - t[moving[0]])

@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from rlfd_cli.metrics.core import (
+    FloatArray,
     _moving_samples,
     _points,
     _times,
@@ -72,8 +73,8 @@ def speed_extrema(speed: ArrayLike, delta: float) -> tuple[list[int], list[int]]
     return maxima, minima
 
 
-def reaching_measures(t: ArrayLike, position: ArrayLike, goal: ArrayLike
-                      ) -> ReachingMeasures | None:
+def reaching_measures(t: ArrayLike, position: ArrayLike, goal: ArrayLike, *,
+                      speed: FloatArray | None = None) -> ReachingMeasures | None:
     """The reaching measures of one movement whose go cue is t[0] (None: it never moves).
 
     Onset and offset are the first and last samples whose speed exceeds ONSET_FRACTION
@@ -91,12 +92,14 @@ def reaching_measures(t: ArrayLike, position: ArrayLike, goal: ArrayLike
       bell-shaped reach; each corrective sub-movement adds one).
 
     Args:
-        t: (n,) s. position: (n, D) m. goal: (D,) m (the target, B).
+        t: (n,) s. position: (n, D) m. goal: (D,) m (the target, B). speed: (n,) m/s,
+        :func:`speed_profile` of ``t`` and ``position`` when the caller has it already.
     """
     t = _times(t)
     x = _points(position, t.size)
     goal = _vector(goal, x.shape[1], "goal")
-    speed = speed_profile(t, x)
+    if speed is None:
+        speed = speed_profile(t, x)
     moving = _moving_samples(speed, ONSET_FRACTION, relative=True)
     if moving.size < 2:
         return None
