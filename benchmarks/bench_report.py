@@ -56,13 +56,15 @@ build, save = [], {"core": [], "matplotlib": []}
 for k in range(int(sys.argv[2])):
     for which, backend in (("core", BACKEND), ("matplotlib", "pdf"))[::1 if k % 2 else -1]:
         with plt.rc_context(pdf.REPORT_RC), PdfPages(sys.argv[3]) as pages:
-            plan, origin, where = pdf.report_plan(doc, data)
+            t = time.process_time()
+            plan, origin, where = pdf.report_plan(doc, data)  # builds page 1 (its figures)
+            planned = time.process_time() - t
             builds, saves = [], []
             for i, page in enumerate(plan):
                 t = time.process_time()
                 fig = page if isinstance(page, plt.Figure) else page()
                 pdf.add_footer(fig, origin, where, i + 1, len(plan))
-                builds.append(time.process_time() - t)
+                builds.append(time.process_time() - t + (planned if i == 0 else 0.0))
                 t = time.process_time()
                 fig.savefig(pages, format="pdf", backend=backend)
                 plt.close(fig)
