@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import collections
 import inspect
+import os
 import shutil
 from pathlib import Path
 
@@ -191,3 +192,17 @@ def test_trajectory_metrics_compute_the_speed_once_with_the_same_results(monkeyp
         monkeypatch.undo()
         assert len(calls) == 1
         assert {k: got[k] for k in own} == own
+
+
+def test_report_start_up_does_not_build_the_set_docstrings() -> None:
+    """In a fresh interpreter (a real process: matplotlib must not be imported yet), the
+    report modules import matplotlib without listing every property in set()'s docstring."""
+    import subprocess
+    import sys
+
+    code = ("import rlfd_cli.report.pdf, matplotlib.lines as L; "
+            "print(len(L.Line2D.set.__doc__), 'dash_capstyle' in L.Line2D.set.__doc__)")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          check=True, env={**os.environ, "MPLBACKEND": "Agg"})
+    size, lists_properties = done.stdout.split()
+    assert int(size) < 1000 and lists_properties == "False", done.stdout
