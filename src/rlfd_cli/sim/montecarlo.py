@@ -37,8 +37,9 @@ PATH_EVERY = 10
 BLOCK = 1024
 #: Ticks per piece of the scoring's per-tick terms (their temporaries stay in the cache).
 PIECE = 128
-#: Runs whose per-tick series are written into the (n, B) arrays together.
-SERIES_GROUP = 32
+#: Ticks per block of the per-tick series' rows (:class:`RowBlocks`): its buffer (ROW_BLOCK,
+#: B) stays in the cache (4 MB at 500 runs); measured fastest of 64-2048 at 500 runs.
+ROW_BLOCK = 1024
 #: Time block (ticks) of the wall scoring's bounds: short, so that only the few blocks near
 #: a run's closest approach are scored exactly.
 WALL_BLOCK = 128
@@ -156,27 +157,15 @@ def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | N
                drawn: list, style: PatientStyle, f_max: float, params: RobotParameters,
                ) -> tuple[Any, Any, int, int, tuple[str, ...]]:
     """The arguments of :func:`run_paths_batch` for the drawn runs: the robot with the hand
-    holding it (every per-tick series laid out as (n, B)), the controller, ticks, batch and
-    the logged state."""
+    holding it (every per-tick series read as rows of B runs, :class:`RowBlocks`), the
+    controller, ticks, batch and the logged state. A push's plan columns are zero (no plan,
+    no arm impedance)."""
     batch = len(drawn)
     n = n_ticks(table, params)
-    # Every per-tick series as one C-contiguous (n, B) array (the tick reads a row); a push's
-    # plan columns stay zero (no plan, no arm impedance). The force and noise series are
-    # written SERIES_GROUP runs at a time through a row buffer: a column written alone
-    # strides across a page per tick (measured 2x slower).
     values = [(*hand_inputs(person, push, n), *noise) for push, person, noise, _ in drawn]
-    series = [np.zeros((n, batch)) for _ in range(4)] + [np.empty((n, batch)) for _ in range(4)]
-    for b in (b for b, d in enumerate(drawn) if d[0].kind == "patient"):
-        for c in range(4):
-            series[c][:, b] = values[b][c]
-    rows = np.empty((SERIES_GROUP, n))  # SERIES_GROUP runs' series as rows, then transposed
-    for c in range(4, 8):
-        for g in range(0, batch, SERIES_GROUP):
-            m = min(SERIES_GROUP, batch - g)
-            for r in range(m):
-                rows[r] = values[g + r][c]
-            series[c][:, g:g + m] = rows[:m].T
     patient = np.array([d[0].kind == "patient" for d in drawn])
+    series = [RowBlocks([v[c] if p else None for v, p in zip(values, patient, strict=True)]
+                        if c < 4 else [v[c] for v in values], n) for c in range(8)]
     hand = ImpedanceHand((series[0], series[1], series[2], series[3]), (series[4], series[5]),
                          np.where(patient, style.arm_stiffness, 0.0),
                          np.where(patient, style.arm_damping, 0.0), f_max, ArrayOps)
@@ -186,6 +175,45 @@ def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | N
     controller = make_controller(table, limits, tank, ops=ArrayOps, batch=batch)
     state = ("e1", "e2", *(x for x in logged_state(table, tank) if x != "tank"))
     return robot, controller, n, batch, state
+
+
+class RowBlocks:
+    """Row i (B,) of an (n, B) per-tick series whose column b is ``columns[b]`` (n,) (None:
+    zeros), without the (n, B) array: rows are copied into a (ROW_BLOCK, B) buffer a block
+    of ticks at a time, when a tick first reads that block. The values are the columns'
+    own. Laying out 8 series of 500 runs as (n, B) touched ~0.5 GB a worker (page faults
+    and a strided copy: 0.5 s); the buffer stays in the cache. A row is valid until a row
+    of another block is read: the tick reads a row once, at once, in tick order (any order
+    is correct, only slower)."""
+
+    def __init__(self, columns: list[FloatArray | None], n: int, block: int = ROW_BLOCK) -> None:
+        self._index = np.array([b for b, c in enumerate(columns) if c is not None], np.intp)
+        self._columns = [c for c in columns if c is not None]
+        self._all = len(self._columns) == len(columns)
+        self._n = n
+        self._block = block
+        self._buffer = np.zeros((min(block, n), len(columns)))
+        self._start = -1
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> FloatArray:
+        if not 0 <= i < self._n:
+            raise IndexError(f"row {i} of {self._n}")
+        start = i - i % self._block
+        if start != self._start:
+            self._fill(start)
+        return self._buffer[i - start]
+
+    def _fill(self, start: int) -> None:
+        end = min(start + self._block, self._n)
+        rows = self._buffer[:end - start]
+        if self._all:
+            np.stack([c[start:end] for c in self._columns], axis=1, out=rows)
+        elif self._columns:  # the other columns stay zero
+            rows[:, self._index] = np.stack([c[start:end] for c in self._columns], axis=1)
+        self._start = start
 
 
 def first_passages(x1: FloatArray, x2: FloatArray, gap: Any, start: int = 0) -> FloatArray:

@@ -118,10 +118,13 @@ class _Worker:
 
 def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, *,
              progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
-             ) -> list[Any]:
+             meanwhile: Callable[[], None] | None = None) -> list[Any]:
     """``function(*job)`` for every job in ``workers`` processes; results in job order. A
     job whose worker died gives a :class:`WorkerDied`. An RlfdError raised by a job stops
-    the batch (after the jobs in flight) and is raised here."""
+    the batch (after the jobs in flight) and is raised here. ``meanwhile``: work of this
+    process's own, done once the first jobs are handed out (so on another core than the
+    workers' while they run); an exception from it ends the batch at once (the workers are
+    killed: their results would be thrown away) and is raised here."""
     context = multiprocessing.get_context("fork")  # workers inherit imports and state
     parent = os.getpid()
     results: list[Any] = [None] * len(jobs)
@@ -152,6 +155,14 @@ def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, 
 
     try:
         pool = [start() for _ in range(max(1, min(workers, len(jobs))))]
+        if meanwhile is not None:
+            _hand_out(pool, jobs, pending)
+            try:
+                meanwhile()
+            except BaseException:
+                for worker in pool:
+                    worker.process.kill()
+                raise
         for _ in progress(range(len(jobs)), len(jobs)):
             try:
                 _step(pool, jobs, pending, results, start, finish)
@@ -174,11 +185,7 @@ def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, 
 def _step(pool: list[_Worker], jobs: Sequence[tuple], pending: deque, results: list[Any],
           start: Callable[[], _Worker], finish: Callable[[_Worker, tuple], None]) -> None:
     """Hand out jobs to idle workers, then wait for one job to end (done or worker died)."""
-    for worker in pool:
-        if worker.job is None and pending:
-            index = pending.popleft()
-            worker.job = index
-            worker.conn.send((index, jobs[index]))
+    _hand_out(pool, jobs, pending)
     busy = [w for w in pool if w.job is not None]
     if not busy:
         return
@@ -200,6 +207,15 @@ def _step(pool: list[_Worker], jobs: Sequence[tuple], pending: deque, results: l
                 worker.conn.close()
             pool[pool.index(worker)] = start()
             return
+
+
+def _hand_out(pool: list[_Worker], jobs: Sequence[tuple], pending: deque) -> None:
+    """Give each idle worker the next pending job."""
+    for worker in pool:
+        if worker.job is None and pending:
+            index = pending.popleft()
+            worker.job = index
+            worker.conn.send((index, jobs[index]))
 
 
 def _shutdown(pool: list[_Worker]) -> None:

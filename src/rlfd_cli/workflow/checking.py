@@ -143,19 +143,21 @@ def plan_chunks(runs: int, workers: int) -> list[list[int]]:
 
 def run_monte_carlo(setup: Setup, seed: int, runs: int, workers: int = 2,
                     progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
-                    ) -> ChunkResult:
+                    meanwhile: Callable[[], None] | None = None) -> ChunkResult:
     """All runs, merged in run-index order. ``workers`` > 1 forks worker processes (where
     the platform forks; else runs in this process) through the project's one pool
     (:func:`rlfd_cli.workflow.batch_pool.run_jobs`: workers die with this process and do not
     keep the session's lock). A worker that died (out of memory) fails the check: nothing
-    is stored from a check with missing runs."""
+    is stored from a check with missing runs. ``meanwhile``: this process's own work, done
+    while the workers simulate (first, without workers); an exception from it ends the
+    check."""
     from rlfd_cli.workflow.batch_pool import WorkerDied, run_jobs
 
     chunks = plan_chunks(runs, workers)
     jobs = [(setup, seed, c) for c in chunks]
     can_fork = "fork" in multiprocessing.get_all_start_methods()
     if workers > 1 and len(jobs) > 1 and can_fork:
-        results = run_jobs(_chunk_job, jobs, workers, progress=progress)
+        results = run_jobs(_chunk_job, jobs, workers, progress=progress, meanwhile=meanwhile)
         for item in results:
             if isinstance(item, WorkerDied):
                 raise PartialFailureError(
@@ -163,6 +165,8 @@ def run_monte_carlo(setup: Setup, seed: int, runs: int, workers: int = 2,
                     f"the worker process simulating them {item.how()}; nothing was stored "
                     "(try fewer --runs or --workers 1)")
     else:
+        if meanwhile is not None:
+            meanwhile()
         results = [_chunk_job(*job) for job in progress(jobs, len(jobs))]
     return merge(results)
 
@@ -272,13 +276,36 @@ def envelope_extent(task: Task) -> list[float]:
 
 
 def envelope(res: ChunkResult, task: Task, bin_m: float = 1e-3) -> tuple[np.ndarray, list]:
-    """Counts (nx1, nx2) of path samples per 1 mm cell over the workspace; extent [m]."""
+    """Counts (nx1, nx2) of path samples per 1 mm cell over the workspace; extent [m]. The
+    counts of ``np.histogram2d`` with that range (cells [e_k, e_k+1), the last one closed;
+    samples outside or NaN not counted), binned by :func:`_cells`."""
     a1, b1, a2, b2 = envelope_extent(task)
-    pts = res.paths.reshape(-1, 2).astype(np.float64)
-    pts = pts[np.isfinite(pts).all(axis=1)]
     bins = (max(1, round((b1 - a1) / bin_m)), max(1, round((b2 - a2) / bin_m)))
-    counts, _, _ = np.histogram2d(pts[:, 0], pts[:, 1], bins=bins, range=[[a1, b1], [a2, b2]])
-    return counts.astype(np.int32), [a1, b1, a2, b2]
+    k1 = _cells(res.paths[..., 0].ravel().astype(np.float64), np.linspace(a1, b1, bins[0] + 1))
+    k2 = _cells(res.paths[..., 1].ravel().astype(np.float64), np.linspace(a2, b2, bins[1] + 1))
+    inside = (k1 >= 0) & (k1 < bins[0]) & (k2 >= 0) & (k2 < bins[1])
+    counts = np.bincount(k1[inside] * bins[1] + k2[inside], minlength=bins[0] * bins[1])
+    return counts.reshape(bins).astype(np.int32), [a1, b1, a2, b2]
+
+
+def _cells(x: np.ndarray, edges: np.ndarray) -> np.ndarray:
+    """Each x's cell among ``edges`` (m + 1,) increasing: k with edges[k] <= x <
+    edges[k + 1], x = edges[m] in cell m - 1 (as np.histogram2d), -1 below and for NaN, m
+    above. From the uniform spacing's guess, moved by one where the edges say so, then
+    every cell checked against the edges; where the guess was off by more (never on a
+    uniform grid), np.searchsorted's (the histogram's own binning, ~2x slower on the
+    check's 1.6 M samples)."""
+    m = edges.shape[0] - 1
+    nan = np.isnan(x)
+    x = np.where(nan, -np.inf, x)
+    guess = np.clip((x - edges[0]) * (m / (edges[m] - edges[0])), 0, m - 1).astype(np.intp)
+    k = guess - (x < edges[guess]) + (x >= edges[guess + 1])
+    low, high = edges[np.clip(k, 0, m)], edges[np.clip(k + 1, 0, m)]
+    ok = np.where(k < 0, x < edges[0], np.where(k >= m, x >= edges[m],
+                                                 (low <= x) & (x < high)))
+    if not ok.all():
+        k = np.searchsorted(edges, x, side="right") - 1
+    return np.where(x == edges[m], m - 1, k)
 
 
 def check_arrays(res: ChunkResult, task: Task, doc: dict[str, Any]) -> dict[str, np.ndarray]:
@@ -352,7 +379,11 @@ def check_session(session: Path, options: CheckOptions, argv: list[str], *, tune
         for tuning in ladder:
             opts = replace(options, tuning=tuning)
             setup = make_setup(schedule, task, opts)
-            res = run_monte_carlo(setup, opts.seed, opts.runs, opts.workers, progress)
+            # The session's verification before the first change (writer.change would do it
+            # after the runs) is done while the workers simulate: ~0.4 s of this process's
+            # own off the wall time. A session that does not verify ends the check at once.
+            res = run_monte_carlo(setup, opts.seed, opts.runs, opts.workers, progress,
+                                  meanwhile=writer.verify_once)
             doc = summarise(res, setup, opts)
             tried.append({"tuning": tuning.as_attrs(), "description": tuning.describe(),
                           "collision_probability": doc["collision_probability"],
