@@ -37,9 +37,10 @@ PATH_EVERY = 10
 BLOCK = 1024
 #: Ticks per piece of the scoring's per-tick terms (their temporaries stay in the cache).
 PIECE = 128
-#: Ticks per block of the per-tick series' rows (:class:`RowBlocks`): its buffer (ROW_BLOCK,
-#: B) stays in the cache (4 MB at 500 runs); measured fastest of 64-2048 at 500 runs.
-ROW_BLOCK = 1024
+#: Ticks per block of the per-tick series' rows (:class:`RowBlocks`): the 8 buffers
+#: (ROW_BLOCK, B) take 8 MB at 500 runs. 128-1024 measured alike within the noise of a busy
+#: machine in the tick loop (docs/check-speed.md).
+ROW_BLOCK = 256
 #: Time block (ticks) of the wall scoring's bounds: short, so that only the few blocks near
 #: a run's closest approach are scored exactly.
 WALL_BLOCK = 128
@@ -182,9 +183,10 @@ class RowBlocks:
     zeros), without the (n, B) array: rows are copied into a (ROW_BLOCK, B) buffer a block
     of ticks at a time, when a tick first reads that block. The values are the columns'
     own. Laying out 8 series of 500 runs as (n, B) touched ~0.5 GB a worker (page faults
-    and a strided copy: 0.5 s); the buffer stays in the cache. A row is valid until a row
-    of another block is read: the tick reads a row once, at once, in tick order (any order
-    is correct, only slower)."""
+    and a strided copy: ~0.5 s); a block is the runs' slices stacked as rows (contiguous
+    copies) and turned once into the buffer, which is reused. A row is valid until a row of
+    another block is read: the tick reads a row once, at once, in tick order (any order is
+    correct, only slower)."""
 
     def __init__(self, columns: list[FloatArray | None], n: int, block: int = ROW_BLOCK) -> None:
         self._index = np.array([b for b, c in enumerate(columns) if c is not None], np.intp)
@@ -209,10 +211,12 @@ class RowBlocks:
     def _fill(self, start: int) -> None:
         end = min(start + self._block, self._n)
         rows = self._buffer[:end - start]
-        if self._all:
-            np.stack([c[start:end] for c in self._columns], axis=1, out=rows)
-        elif self._columns:  # the other columns stay zero
-            rows[:, self._index] = np.stack([c[start:end] for c in self._columns], axis=1)
+        if self._columns:  # the runs' slices as rows, then turned: one strided pass
+            runs = np.array([c[start:end] for c in self._columns])
+            if self._all:
+                rows[...] = runs.T
+            else:  # the other columns stay zero
+                rows[:, self._index] = runs.T
         self._start = start
 
 
