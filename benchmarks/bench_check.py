@@ -5,8 +5,9 @@ runs one by one on the float path (a sample of them, extrapolated per run).
 Run alone: ``python benchmarks/bench_check.py`` prints the table; ``benchmarks/run.py -g
 check`` includes it in the suite. The target (issue 18): 1000 runs <= 5 s on two workers
 (issue 9's was 15 s). A breakdown row splits one worker's share (its chunk) into the runs'
-draws, the series laid out for the batch, the 1 kHz tick loop and the scoring (with its wall
-clearances and energy audit named), in CPU seconds.
+draws, the batch's set-up (robot, hand, controller; the ticks read the series in blocks,
+so copying them is part of the tick loop), the 1 kHz tick loop and the scoring (with its
+wall clearances and energy audit named), in CPU seconds.
 """
 
 from __future__ import annotations
@@ -39,10 +40,10 @@ def _setup():
 
 def _breakdown(setup, runs: int) -> dict[str, float]:
     """CPU seconds of one chunk of ``runs`` runs (a worker's share of the check), by stage,
-    on ordinary pages as in a worker: the draws, the series laid out for the batch, the
-    1 kHz tick loop, the scoring; and, timed again on the same paths, the scoring's wall
-    clearances and passages and its energy audit (the rest of the scoring: deviations,
-    path distance, kept paths)."""
+    on ordinary pages as in a worker: the draws, the batch's set-up (its series are copied
+    in blocks by the tick loop), the 1 kHz tick loop, the scoring; and, timed again on the
+    same paths, the scoring's wall clearances and passages and its energy audit (the rest
+    of the scoring: deviations, path distance, kept paths)."""
     from rlfd_cli.control.energy import energy_audit
     from rlfd_cli.robot.loop import run_paths_batch
     from rlfd_cli.sim import montecarlo as mc

@@ -176,3 +176,21 @@ def test_cells_fall_back_to_searchsorted_on_uneven_edges() -> None:
     want[x == 1.0] = 4
     want[np.isnan(x)] = -1  # NaN below every cell, never counted
     assert np.array_equal(_cells(x, edges), want)
+
+
+@pytest.mark.parametrize("shape", [(0, 70), (1, 70), (2, 64), (1024, 500), (300, 63),
+                                   (5, 1), (129, 65)])
+def test_audit_running_sums_are_numpys_cumsum(shape: tuple[int, int]) -> None:
+    """The audit's running sums (added row by row from 64 runs) equal np.cumsum along the
+    ticks bit for bit, with large and small terms of both signs, inf and NaN."""
+    from rlfd_cli.control.energy import cumsum_ticks
+
+    rng = np.random.default_rng(shape[0] * 7 + shape[1])
+    x = rng.normal(size=shape) * 10.0 ** rng.integers(-12, 3, size=shape)
+    if x.size > 10:
+        x.flat[3], x.flat[7], x.flat[9] = np.inf, -np.inf, np.nan
+    want = np.cumsum(x, axis=0)
+    got = cumsum_ticks(x)
+    assert got.shape == want.shape and got.tobytes() == want.tobytes()
+    strided = np.asfortranarray(x)  # any layout: numpy's own
+    assert cumsum_ticks(strided).tobytes() == np.cumsum(strided, axis=0).tobytes()

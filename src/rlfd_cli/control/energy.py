@@ -58,6 +58,8 @@ FloatArray = NDArray[np.float64]
 #: Ticks per piece of the audit's per-tick terms: a piece's temporaries of a few hundred
 #: runs stay in the cache (the block sums are taken over whole blocks all the same).
 AUDIT_PIECE = 128
+#: Runs from which the audit's running sums add whole rows (:func:`cumsum_ticks`).
+CUMSUM_ROWS_FROM = 64
 
 #: Default tank bounds (J). T_max bounds what the tank can release at once: 0.5 J is the
 #: spring energy f_max^2 / (2 k) of a full 10 N push held at k = 100 N/m, the softest
@@ -316,10 +318,25 @@ def energy_audit(e: FloatArray | tuple[FloatArray, FloatArray], theta: FloatArra
         sums["rel"] -= np.minimum(step, 0.0).sum(axis=0)
         sums["dis"] += dis.sum(axis=0)
         sums["rot"] += rot.sum(axis=0)
-        running = net + np.cumsum(step + rot - dis, axis=0)
+        running = net + cumsum_ticks(step + rot - dis)
         worst = np.maximum(worst, running.max(axis=0))
         net = running[-1]
     return EnergyAudit(sums["inj"], sums["rel"], sums["dis"], sums["rot"], net, worst)
+
+
+def cumsum_ticks(x: FloatArray) -> FloatArray:
+    """``np.cumsum(x, axis=0)`` of (m, B) per-tick terms, bit for bit (the same sums, tick
+    after tick, per run). numpy accumulates along axis 0 of a C-ordered array one column at
+    a time, a B * 8-byte stride per step: 3x slower at B = 500 than adding whole rows, which
+    is done from B >= CUMSUM_ROWS_FROM runs (below, the per-row call would cost more)."""
+    if x.ndim != 2 or x.shape[1] < CUMSUM_ROWS_FROM or not x.flags.c_contiguous:
+        return np.cumsum(x, axis=0)
+    out = np.empty_like(x)
+    if x.shape[0]:
+        out[0] = x[0]
+    for i in range(1, x.shape[0]):
+        np.add(out[i - 1], x[i], out=out[i])
+    return out
 
 
 def generated_power(theta_rate: FloatArray, k_t: FloatArray, k_n: FloatArray,
