@@ -194,3 +194,25 @@ def test_audit_running_sums_are_numpys_cumsum(shape: tuple[int, int]) -> None:
     assert got.shape == want.shape and got.tobytes() == want.tobytes()
     strided = np.asfortranarray(x)  # any layout: numpy's own
     assert cumsum_ticks(strided).tobytes() == np.cumsum(strided, axis=0).tobytes()
+
+
+def test_check_of_a_session_that_does_not_verify_fails_at_once(tmp_path: Path) -> None:
+    """The session is verified while the workers simulate: a changed demonstration (which
+    the check does not read) still ends `rlfd check` with exit 4 and the verification's
+    message, and the file is left byte for byte as it was."""
+    import shutil
+
+    import h5py
+
+    from conftest import run_cli
+
+    path = tmp_path / "S.h5"
+    shutil.copy(SAMPLE, path)
+    with h5py.File(path, "r+") as h5:
+        h5["demonstrations/demo_001/position"][5, 0] += 1e-3  # checksum no longer matches
+    before = path.read_bytes()
+    done = run_cli("check", path, "--runs", "40", "--workers", "2")
+    assert done.returncode == 4, done.stdout + done.stderr
+    assert "does not verify" in done.stderr and "Traceback" not in done.stderr
+    assert path.read_bytes() == before
+    assert not list(tmp_path.glob(".S.h5.*.tmp"))
