@@ -95,22 +95,22 @@ def test_batch_loop_series_are_the_drawn_runs_values() -> None:
             assert np.array_equal(s[i], expect), f"series {c} row {i}"
 
 
-def _slow(x: int) -> tuple[int, int]:
-    time.sleep(0.3)
-    return x * x, os.getpid()
+def _slow(x: int) -> tuple[int, int, float]:
+    time.sleep(1.0)
+    return x * x, os.getpid(), time.monotonic()  # CLOCK_MONOTONIC: one clock for all
 
 
 def test_meanwhile_runs_in_the_parent_while_the_workers_simulate() -> None:
-    """``meanwhile`` runs once, in this process, after the jobs are handed out: the jobs'
-    results are unchanged and come from other processes."""
+    """``meanwhile`` runs once, in this process, after the jobs are handed out and before
+    any of them has ended (an order of events, not a timing: the jobs wait 1 s first); the
+    jobs' results are unchanged and come from other processes."""
     seen: list[tuple[int, float]] = []
-    start = time.monotonic()
     out = run_jobs(_slow, [(2,), (3,)], 2,
                    meanwhile=lambda: seen.append((os.getpid(), time.monotonic())))
     assert [r[0] for r in out] == [4, 9]
     assert all(r[1] != os.getpid() for r in out)
     assert len(seen) == 1 and seen[0][0] == os.getpid()
-    assert seen[0][1] - start < 0.3  # before the first job could have ended
+    assert seen[0][1] < min(r[2] for r in out)  # while the jobs were still running
 
 
 def test_an_error_in_meanwhile_ends_the_batch_at_once() -> None:
