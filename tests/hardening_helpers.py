@@ -45,6 +45,9 @@ from rlfd_cli.files.verification import verify_session
 ROOT = Path(__file__).resolve().parents[1]
 PROFILE = ROOT / "profiles" / "paper.yaml"
 TASK = ROOT / "sample_data" / "task_two_gaps.yaml"
+#: The bundled layout with a 2 s movement and wider gaps (tests/robot_link_task.yaml): for
+#: suites whose subject is the commit path, not the task (an assist of it costs half the CPU).
+SHORT_TASK = Path(__file__).with_name("robot_link_task.yaml")
 SEED = 3  # --seed of every simulated recording in these suites
 
 FULL = os.environ.get("RLFD_FULL") == "1"
@@ -106,11 +109,12 @@ def run_here_ok(*args: str | os.PathLike, cwd: Path) -> subprocess.CompletedProc
     return done
 
 
-def record_args(session: str, trials: int, *, profile: bool = True) -> list[str]:
+def record_args(session: str, trials: int, *, profile: bool = True,
+                task: Path = TASK) -> list[str]:
     out = ["record", session]
     if profile:
         out += ["--profile", str(PROFILE)]
-    return [*out, "--task", str(TASK), "--trials", str(trials), "--seed", str(SEED)]
+    return [*out, "--task", str(task), "--trials", str(trials), "--seed", str(SEED)]
 
 
 def two_demo_fit(folder: Path) -> Path:

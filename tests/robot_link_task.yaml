@@ -1,7 +1,8 @@
 # The robot-link tests' task (tests/test_robot_link.py): the bundled two-gap layout
 # (sample_data/task_two_gaps.yaml) with a 2 s movement and wider gaps, so that one run at
 # 1 kHz in real time takes about 4 s instead of 12 s; the link's mechanisms (loss, reorder,
-# stalls, faults, kills, replay) are the same on it. Lengths in m, times in s.
+# stalls, faults, kills, replay) are the same on it. The crash-safety suite's sessions are
+# of it too (hardening_helpers.SHORT_TASK). Lengths in m, times in s.
 task_id: two-gaps-short
 description: The two-gap game with a 2 s movement and wider gaps (robot-link tests).
 workspace:              # m, [min, max] of each coordinate

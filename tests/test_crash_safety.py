@@ -11,10 +11,15 @@ RLFD_FULL=1: 18) SIGINTs, shared equally by the three commands. RLFD_SEED picks 
 (scaled by the current pace of the machine), or
 bursts at commit points: the k-th appearance of the writer's ``.S.h5.<pid>.tmp`` copy (plus
 a random delay within the measured commit window), or its k-th disappearance (the rename).
+
+The sessions are of the short task (hardening_helpers.SHORT_TASK: the bundled layout with a
+2 s movement): what is shown is the commit path under signals, the same on any task, and a
+fit or assist of it costs about half the CPU of the bundled 10 s task's.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import random
 import signal
@@ -25,8 +30,10 @@ from pathlib import Path
 
 import pytest
 
+import hardening_helpers
 from hardening_helpers import (
     FULL,
+    SHORT_TASK,
     Plan,
     State,
     Watch,
@@ -40,7 +47,6 @@ from hardening_helpers import (
     inspect_json,
     per_command,
     read_state,
-    record_args,
     run_here,
     run_here_ok,
     signame,
@@ -50,6 +56,8 @@ from hardening_helpers import (
 )
 
 pytestmark = pytest.mark.slow
+
+record_args = functools.partial(hardening_helpers.record_args, task=SHORT_TASK)
 
 KILLS = count_from_env("RLFD_KILLS", 12, 60)
 SIGINTS = count_from_env("RLFD_SIGINTS", 6, 18)
