@@ -25,6 +25,7 @@ from hardening_helpers import (
     DEADLINE_S,
     State,
     check_transition,
+    count_from_env,
     has_traceback,
     holds_lock,
     lock_file,
@@ -42,7 +43,10 @@ from rlfd_cli.files.verification import verify_session
 pytestmark = pytest.mark.slow
 
 SESSION = "S.h5"
-LONG = 20  # trials of the long first writer
+LONG = 20  # trials of the long first writer (it must outlast two refused processes)
+#: Trials of the writer the readers read during (RLFD_READER_TRIALS; default 10, RLFD_FULL=1:
+#: 20): every commit is a moment a read can overlap, and the readers' checks are the same.
+READ_DURING = count_from_env("RLFD_READER_TRIALS", 10, 20)
 
 
 @pytest.fixture(scope="module")
@@ -146,7 +150,7 @@ def test_readers_during_a_write_see_only_complete_states(base: Path, tmp_path: P
     inspections: list[tuple[float, float, int, str, str]] = []
     stop = threading.Event()
     reader_thread = threading.Thread(target=_inspect_loop, args=(stop, tmp_path, inspections))
-    writer = start(*record_args(SESSION, LONG, profile=False), cwd=tmp_path)
+    writer = start(*record_args(SESSION, READ_DURING, profile=False), cwd=tmp_path)
     reader_thread.start()
     held_ctx = read_session(session)  # a reader that keeps the file open across commits
     held = held_ctx.__enter__()
@@ -169,14 +173,14 @@ def test_readers_during_a_write_see_only_complete_states(base: Path, tmp_path: P
         reader_thread.join(timeout=DEADLINE_S)
     assert rc == 0, err
     final = read_state(session)
-    check_transition(before, final, "record", max_commits=LONG, min_commits=LONG)
+    check_transition(before, final, "record", max_commits=READ_DURING, min_commits=READ_DURING)
     assert final.n_trials > held_trials, "the reads did not overlap the writes"
 
     counts = [state.n_trials for _, _, state in reads]
     assert counts == sorted(counts), f"trial count went backwards: {counts}"
     for _, _, state in reads:
         assert before.n_trials <= state.n_trials <= final.n_trials
-        check_transition(before, state, "record", max_commits=LONG)
+        check_transition(before, state, "record", max_commits=READ_DURING)
     seen = set(counts)
     for t0, t1, rc_i, out, err_i in inspections:
         assert not has_traceback(err_i), err_i
@@ -194,7 +198,7 @@ def test_readers_during_a_write_see_only_complete_states(base: Path, tmp_path: P
         assert lower <= n <= upper, (lower, n, upper)
         seen.add(n)
     assert len(seen) >= 2, f"every read saw the same state {seen}: no read during a write"
-    print(f"\nduring a {LONG}-trial record: {len(reads)} read_session+verify reads, "
+    print(f"\nduring a {READ_DURING}-trial record: {len(reads)} read_session+verify reads, "
           f"{len(inspections)} inspect runs, trial counts seen {sorted(seen)}")
 
 
