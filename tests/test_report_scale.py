@@ -139,7 +139,14 @@ def test_the_2d_mahalanobis_closed_form_equals_eigh(seed):
     eigval = np.maximum(eigval, np.maximum(SIGMA_REL_FLOOR * eigval[:, -1:], SIGMA_ABS_FLOOR_M2))
     want = np.sqrt(np.sum(np.einsum("nij,ni->nj", eigvec, d) ** 2 / eigval, axis=-1))
     got = mahalanobis_distance(d, sigma)
-    np.testing.assert_allclose(got, want, rtol=1e-6)
+    # Neither method knows the smaller eigenvalue better than eps * |Sigma| (Weyl: a
+    # backward-stable method's rounding moves each eigenvalue by at most that), a relative
+    # error of eps * cond(Sigma) on it and of eps * cond / 2 on the distance, in each method.
+    # So the two agree to 1e-6 plus 8 eps cond (over seeds 0-10000 the largest gap was
+    # 2.0 eps cond; with 1e-6 alone, 3 seeds failed: a matrix of cond 6e10 differed by 3e-6).
+    cond = eigval[:, -1] / eigval[:, 0]
+    tolerance = 1e-6 + 8 * np.finfo(float).eps * cond
+    assert np.all(np.abs(got - want) <= tolerance * want), (got, want, cond)
     assert np.all(mahalanobis_distance(np.zeros((n, 2)), sigma) == 0.0)
 
 
