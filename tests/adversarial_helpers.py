@@ -42,6 +42,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import functools
+import gc
 import hashlib
 import json
 import os
@@ -226,8 +227,6 @@ def _child(argv: list[str], cwd: Path, fsize: int | None, drop_caps: bool,
     _preexec(fsize, drop_caps, as_limit=vsz + FORK_HEADROOM)()
     with _as_fresh_process(argv, cwd):
         code = cli.invoke(argv)
-        import gc
-
         gc.collect()  # what a real exit would finalise prints its "Exception ignored" now
     sys.stdout.flush()
     sys.stderr.flush()
@@ -259,7 +258,14 @@ def run_forked(
     sys.stdout.flush()
     sys.stderr.flush()
     start = time.monotonic()
+    # The objects that exist before the fork are frozen (kept out of every collection) in
+    # the child: its collections, and the one at its end that stands for a real exit's, see
+    # only what the command made. Walking pytest's whole heap instead cost ~85 ms a child
+    # (the collection, and a copy of every page it touched) of ~110 ms for `rlfd --version`.
+    gc.freeze()
     pid = os.fork()
+    if pid != 0:
+        gc.unfreeze()
     if pid == 0:  # the child never returns into pytest
         code = 1
         try:

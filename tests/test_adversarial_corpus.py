@@ -43,3 +43,28 @@ def test_every_class_is_there_and_large_enough():
                    if c.kind == "fail" and not c.overlaps]
     assert len(refused_new) >= 60, len(refused_new)
     assert sum(counts.values()) >= 215 + 127
+
+
+def test_a_forked_run_still_finalises_what_the_command_left_in_a_cycle(tmp_path, monkeypatch):
+    """run_forked freezes the test process's objects before the fork, so the child's last
+    collection (a real exit's) walks only what the command made: cyclic garbage the command
+    leaves, whose finaliser raises, is still collected and Python's note is printed, as a
+    fresh process would print it at exit."""
+    from adversarial_helpers import run_forked
+    from rlfd_cli import cli, interrupts
+
+    class Loud:
+        def __del__(self) -> None:
+            raise RuntimeError("finaliser of the command's garbage ran")
+
+    def invoke(argv: list[str]) -> int:
+        interrupts.install()  # as cli.invoke does: its hook prints what Python drops
+        a, b = Loud(), Loud()
+        a.other, b.other = b, a  # only the cycle collector can free them
+        return 0
+
+    monkeypatch.setattr(cli, "invoke", invoke)
+    done = run_forked(["--version"], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "Exception ignored" in done.stderr
+    assert "finaliser of the command's garbage ran" in done.stderr
