@@ -33,7 +33,8 @@ recomputed, so only the value checks can catch them.
 Each case's process is forked from the test process (:func:`run_forked`: its own pid, session,
 limits and descriptors, the state of a fresh ``python -m rlfd_cli``, but no interpreter start-up
 and imports, which cost about a second each), one after the other from each file's module
-fixture (:func:`corpus_outcomes`); what must be a real interpreter (dropped capabilities, the
+fixture (:func:`corpus_outcomes`); a permission case's child drops the DAC capabilities from
+its own sets (capset(2)) and from the bounding set. What must be a real interpreter (the
 10-million-row CSV whose peak RSS is judged) runs as ``python -m rlfd_cli`` (:func:`run_limited`).
 """
 
@@ -120,10 +121,37 @@ def _preexec(fsize: int | None, drop_caps: bool,
             signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit: EFBIG
             resource.setrlimit(resource.RLIMIT_FSIZE, (fsize, fsize))
         if drop_caps and IS_ROOT:
-            for cap in _DAC_CAPS:
+            for cap in _DAC_CAPS:  # what an exec could regain
                 _LIBC.prctl(_PR_CAPBSET_DROP, cap, 0, 0, 0)
+            _drop_own_caps(_DAC_CAPS)  # what this process has now (a fork, no exec)
 
     return preexec
+
+
+_CAP_VERSION_3 = 0x20080522  # _LINUX_CAPABILITY_VERSION_3: two 32-bit words per set
+
+
+class _CapHeader(ctypes.Structure):
+    _fields_ = [("version", ctypes.c_uint32), ("pid", ctypes.c_int)]
+
+
+class _CapData(ctypes.Structure):
+    _fields_ = [("effective", ctypes.c_uint32), ("permitted", ctypes.c_uint32),
+                ("inheritable", ctypes.c_uint32)]
+
+
+def _drop_own_caps(caps: tuple[int, ...]) -> None:
+    """Clear ``caps`` (each < 32) from this process's effective, permitted and inheritable
+    sets (capget/capset(2)), so that mode bits apply to it from now on; OSError if refused."""
+    header, data = _CapHeader(_CAP_VERSION_3, 0), (_CapData * 2)()
+    if _LIBC.capget(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capget")
+    mask = ~sum(1 << cap for cap in caps) & 0xFFFFFFFF
+    data[0].effective &= mask
+    data[0].permitted &= mask
+    data[0].inheritable &= mask
+    if _LIBC.capset(ctypes.byref(header), data) != 0:
+        raise OSError(ctypes.get_errno(), "capset")
 
 
 def run_limited(
@@ -922,9 +950,7 @@ def run_case(case: Case, root: Path, base: Path) -> Outcome:
     if case.prepare:
         case.prepare(folder)
     before = tree_state(folder)
-    # Capabilities are dropped from the bounding set, which only an exec applies.
-    runner = run_limited if case.drop_caps else run_forked
-    result = runner(
+    result = run_forked(
         case.argv,
         folder,
         timeout=case.timeout,
