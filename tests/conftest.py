@@ -25,6 +25,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+#: Hypothesis draws at random on every local run, so that new draws keep being explored; in
+#: CI (the environment variable CI set, as .ci/run sets it) the "ci" profile draws the same
+#: examples on every run (derandomize: a rare failing draw fails every CI run, or none,
+#: never one in N), with no example database and no per-example deadline (a timing, which a
+#: loaded machine would fail). A property's own @settings still set its example count.
+settings.register_profile("ci", derandomize=True, database=None, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 CORPUS = Path(__file__).parent / "corpus"
 #: The suite never meets a seal key installed on this machine (``rlfd key init`` under the

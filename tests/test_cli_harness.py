@@ -118,3 +118,14 @@ def test_module_state_a_command_changes_is_put_back(monkeypatch, tmp_path):
         assert line == console.COMMAND_LINE
     finally:
         identity._INPUTS.pop(identity.file_id(mine), None)
+
+
+def test_hypothesis_draws_the_same_examples_in_ci_and_at_random_elsewhere():
+    """conftest: with CI set (.ci/run exports CI=1) hypothesis runs the derandomised "ci"
+    profile, so a rare failing draw cannot fail one CI run in N; without it, the default
+    profile's random draws."""
+    from hypothesis import settings
+
+    ci = settings.get_profile("ci")
+    assert ci.derandomize and ci.database is None and ci.deadline is None
+    assert settings.default.derandomize == bool(os.environ.get("CI"))
