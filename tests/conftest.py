@@ -366,6 +366,17 @@ def corrupt_message(dataset: str) -> tuple[str, ...]:
     return (f"checksum mismatch in /{dataset}", f"cannot read /{dataset}")
 
 
+#: The bundled sample session (read only: tests copy it, :func:`sample_session`).
+SAMPLE_SESSION = Path(__file__).resolve().parents[1] / "sample_data" / "session.h5"
+
+
+@pytest.fixture
+def sample_session(tmp_path: Path) -> Path:
+    """``tmp_path``/s.h5, a copy of the bundled sample session, for a test that may write
+    into it (check, assist and note do)."""
+    return Path(shutil.copyfile(SAMPLE_SESSION, tmp_path / "s.h5"))
+
+
 @pytest.fixture(scope="session")
 def adversarial_base(tmp_path_factory) -> Path:
     """The adversarial corpora's shared session (adversarial_helpers.make_base_session: two

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -34,13 +33,6 @@ def sample():
         schedule = reader.model().schedule
         task = task_from_text(reader.task_text(), "sample")
     return schedule, task
-
-
-@pytest.fixture
-def session(tmp_path: Path) -> Path:
-    path = tmp_path / "s.h5"
-    shutil.copy(SAMPLE, path)
-    return path
 
 
 # -- statistics and scenarios ---------------------------------------------------------------
@@ -150,8 +142,8 @@ def test_tank_runs_generate_no_net_energy(sample) -> None:
 
 # -- the command ----------------------------------------------------------------------------
 @pytest.mark.slow
-def test_check_end_to_end_json_exit_codes_inspect_and_replay(session: Path) -> None:
-    proc = run_cli("check", session, "--runs", "6", "--seed", "1", "--json")
+def test_check_end_to_end_json_exit_codes_inspect_and_replay(sample_session: Path) -> None:
+    proc = run_cli("check", sample_session, "--runs", "6", "--seed", "1", "--json")
     doc = json.loads(proc.stdout)
     for key in ("runs", "collision_probability", "collision_ci95", "goal_rate",
                 "min_clearance_m", "per_gap", "worst"):
@@ -164,53 +156,53 @@ def test_check_end_to_end_json_exit_codes_inspect_and_replay(session: Path) -> N
     assert proc.returncode == (0 if doc["collisions"] == 0 else 8)
     if proc.returncode:
         assert proc.stderr.count("\n") == 1 and "collided" in proc.stderr
-    relaxed = run_cli("check", session, "--runs", "6", "--seed", "1", "--workers", "1",
+    relaxed = run_cli("check", sample_session, "--runs", "6", "--seed", "1", "--workers", "1",
                       "--max-collision-probability", "1")
     assert relaxed.returncode == 0 and "PASSED" in relaxed.stdout
-    inspected = json.loads(run_cli("inspect", session, "--json").stdout)
+    inspected = json.loads(run_cli("inspect", sample_session, "--json").stdout)
     assert inspected["latest_check"]["name"] == "check_002"
     assert inspected["latest_check"]["runs"] == 6
-    assert "latest check check_002" in run_cli("inspect", session).stdout
+    assert "latest check check_002" in run_cli("inspect", sample_session).stdout
     worst = doc["worst"][0]
-    replayed = json.loads(run_cli("check", session, "--replay", str(worst["run_index"]),
+    replayed = json.loads(run_cli("check", sample_session, "--replay", str(worst["run_index"]),
                                   "--json").stdout)
     for gap, value in worst["min_clearance_m"].items():
         assert replayed["min_clearance_m"][gap] == pytest.approx(value, abs=1e-12)
     assert replayed["push"] == worst["push"]
     # the stored replay is a valid run for every reader (verify, inspect, report)
-    verified = run_cli("inspect", session, "--verify", "--json")
+    verified = run_cli("inspect", sample_session, "--verify", "--json")
     assert verified.returncode == 0, verified.stderr
     runs = json.loads(verified.stdout)["assistance"]
     assert runs[-1]["name"] == replayed["run"] and runs[-1]["mode"] == "check_replay"
 
 
 @pytest.mark.slow
-def test_assist_refuses_and_uses_the_checked_settings(session: Path) -> None:
-    refused = run_cli("assist", session, "--trials", "1")
+def test_assist_refuses_and_uses_the_checked_settings(sample_session: Path) -> None:
+    refused = run_cli("assist", sample_session, "--trials", "1")
     assert refused.returncode == 8 and "refusing to assist" in refused.stderr
-    unchecked = run_cli("assist", session, "--trials", "1", "--unchecked")
+    unchecked = run_cli("assist", sample_session, "--trials", "1", "--unchecked")
     assert unchecked.returncode in (0, 7, 9) and "running unchecked" in unchecked.stderr
-    passed = run_cli("check", session, "--runs", "4", "--stiffness-rise-limit", "1000",
+    passed = run_cli("check", sample_session, "--runs", "4", "--stiffness-rise-limit", "1000",
                      "--max-collision-probability", "1", "--workers", "1")
     assert passed.returncode == 0, passed.stderr
-    used = run_cli("assist", session, "--trials", "1", "--json")
+    used = run_cli("assist", sample_session, "--trials", "1", "--json")
     assert used.returncode in (0, 7, 9), used.stderr
     assert "stiffness-rise limit 1000 N/m/s" in used.stderr
-    with read_session(session) as reader:
+    with read_session(sample_session) as reader:
         last = reader.run_attrs(reader.run_names()[-1])
     assert last["limits"]["stiffness_rise_limit"] == 1000.0
     assert set(last["min_clearance_m"]) == {"C", "D"} and "net_generated_j" in last["energy"]
 
 
 @pytest.mark.slow
-def test_tune_walks_the_ladder_and_records_what_passed(session: Path) -> None:
-    proc = run_cli("check", session, "--runs", "4", "--tune", "--json", "--workers", "1")
+def test_tune_walks_the_ladder_and_records_what_passed(sample_session: Path) -> None:
+    proc = run_cli("check", sample_session, "--runs", "4", "--tune", "--json", "--workers", "1")
     doc = json.loads(proc.stdout)
     tried = doc["tune"]["tried"]
     assert tried[0]["description"] == "none (the learnt schedule)"
     assert all(not t["passed"] for t in tried[:-1])  # stops at the first that passes
     assert proc.returncode == (0 if doc["tune"]["found"] else 8)
-    with read_session(session) as reader:
+    with read_session(sample_session) as reader:
         attrs = reader.check_attrs(reader.check_names()[-1])
     assert attrs["tuned"] and attrs["tuning"] == tried[-1]["tuning"]
 
@@ -227,27 +219,28 @@ def test_help_states_the_units() -> None:
     (["--replay", "3"], "no check to replay"),
     (["--max-collision-probability", "2"], "--max-collision-probability"),
 ])
-def test_bad_input_is_one_line_and_exit_2(session: Path, args: list[str], words: str) -> None:
-    proc = run_cli("check", session, *args)
+def test_bad_input_is_one_line_and_exit_2(sample_session: Path, args: list[str],
+                                          words: str) -> None:
+    proc = run_cli("check", sample_session, *args)
     assert proc.returncode == 2 and words in proc.stderr
     assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
 
 
 @pytest.mark.slow
-def test_a_check_counts_only_on_the_layout_it_checked(session: Path) -> None:
+def test_a_check_counts_only_on_the_layout_it_checked(sample_session: Path) -> None:
     """A plain model's schedule is the same on every layout, so fit id and schedule digest
     alone took a check on the session's layout for one on another (found by the layout
     study: assist --require-check on a layout whose walls the check never saw)."""
     other = ROOT / "sample_data" / "layouts" / "two-gaps-v03.yaml"
-    passed = run_cli("check", session, "--runs", "4", "--stiffness-rise-limit", "1000",
+    passed = run_cli("check", sample_session, "--runs", "4", "--stiffness-rise-limit", "1000",
                      "--max-collision-probability", "1", "--workers", "1")
     assert passed.returncode == 0, passed.stderr
-    refused = run_cli("assist", session, "--task", other, "--trials", "1")
+    refused = run_cli("assist", sample_session, "--task", other, "--trials", "1")
     assert refused.returncode == 8, refused.stderr
     assert "no check on layout two-gaps-v03" in refused.stderr
-    failed = run_cli("check", session, "--task", other, "--runs", "4",
+    failed = run_cli("check", sample_session, "--task", other, "--runs", "4",
                      "--max-collision-probability", "0", "--workers", "1")
     assert failed.returncode == 8, failed.stderr
-    own = run_cli("assist", session, "--trials", "1")  # still passes here
+    own = run_cli("assist", sample_session, "--trials", "1")  # still passes here
     assert own.returncode in (0, 7, 9), own.stderr
     assert "refusing" not in own.stderr

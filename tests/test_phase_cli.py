@@ -3,7 +3,6 @@ stored with runs and checks, a check counting only for its reference, and bad in
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
@@ -18,16 +17,6 @@ from rlfd_cli.workflow.assisting import AssistOptions, assist_session
 from rlfd_cli.workflow.checking import CheckOptions, check_session
 from rlfd_cli.workflow.gate import latest_check
 
-ROOT = Path(__file__).resolve().parents[1]
-SAMPLE = ROOT / "sample_data" / "session.h5"
-
-
-@pytest.fixture
-def session(tmp_path: Path) -> Path:
-    path = tmp_path / "s.h5"
-    shutil.copy(SAMPLE, path)
-    return path
-
 
 def _run(path: Path, name: str):
     with read_session(path) as reader:
@@ -36,12 +25,12 @@ def _run(path: Path, name: str):
 
 
 @pytest.mark.slow
-def test_assist_stores_reference_pace_and_phase(session: Path) -> None:
-    fast = assist_session(session, AssistOptions(trials=1, reference="progress",
-                                                 patient_pace=1.3, unchecked=True), ["test"])
-    clock = assist_session(session, AssistOptions(trials=1, reference="clock",
-                                                  patient_pace=1.3, unchecked=True), ["test"])
-    attrs, arrays = _run(session, fast[0].name)
+def test_assist_stores_reference_pace_and_phase(sample_session: Path) -> None:
+    fast = assist_session(sample_session, AssistOptions(
+        trials=1, reference="progress", patient_pace=1.3, unchecked=True), ["test"])
+    clock = assist_session(sample_session, AssistOptions(
+        trials=1, reference="clock", patient_pace=1.3, unchecked=True), ["test"])
+    attrs, arrays = _run(sample_session, fast[0].name)
     assert attrs["reference"]["kind"] == "progress"
     assert attrs["reference"]["r_max"] == PHASE_LAW.r_max
     assert attrs["patient_pace"] == 1.3 and attrs["person"]["pace"] == 1.3
@@ -50,7 +39,7 @@ def test_assist_stores_reference_pace_and_phase(session: Path) -> None:
     assert np.all(np.diff(phase) >= 0)  # the phase never runs backwards
     # the target stored is the mean path at the phase, which led the clock for this patient
     assert phase[6000] > arrays["t"][6000] + 0.5
-    attrs_c, arrays_c = _run(session, clock[0].name)
+    attrs_c, arrays_c = _run(sample_session, clock[0].name)
     assert attrs_c["reference"] == {"kind": "clock"} and "phase" not in arrays_c
     # A progress run may last the lag band longer than a clock run (every run ends the same
     # on the clock): same schedule, same hold.
@@ -58,11 +47,11 @@ def test_assist_stores_reference_pace_and_phase(session: Path) -> None:
 
 
 @pytest.mark.slow
-def test_a_check_counts_only_for_its_reference(session: Path) -> None:
-    out = check_session(session, CheckOptions(runs=4, reference="clock", workers=1,
-                                              max_collision_probability=1.0), ["test"])
+def test_a_check_counts_only_for_its_reference(sample_session: Path) -> None:
+    out = check_session(sample_session, CheckOptions(runs=4, reference="clock", workers=1,
+                                                     max_collision_probability=1.0), ["test"])
     assert out.doc["settings"]["reference"] == {"kind": "clock"}
-    with read_session(session) as reader:
+    with read_session(sample_session) as reader:
         model = reader.fitted_model()
         task = reader.task()
         stored = reader.check_attrs(out.name)
@@ -97,23 +86,23 @@ def test_bad_options_in_the_library_are_input_errors(options, message) -> None:
 
 @pytest.mark.parametrize("args", [["--reference", "wall"], ["--patient-pace", "0"],
                                   ["--patient-pace", "nan"]])
-def test_bad_options_on_the_command_line_exit_2(session: Path, args) -> None:
-    before = session.read_bytes()
-    result = run_cli("assist", session, *args)
+def test_bad_options_on_the_command_line_exit_2(sample_session: Path, args) -> None:
+    before = sample_session.read_bytes()
+    result = run_cli("assist", sample_session, *args)
     assert result.returncode == 2
     assert "Traceback" not in result.stderr
-    assert session.read_bytes() == before  # nothing written
+    assert sample_session.read_bytes() == before  # nothing written
 
 
 @pytest.mark.slow
-def test_practise_runs_on_the_reference_it_is_given(session: Path) -> None:
+def test_practise_runs_on_the_reference_it_is_given(sample_session: Path) -> None:
     from rlfd_cli.workflow.practising import practise_session
 
-    result = practise_session(session, 1, 0, 0, ["test"], reference="progress",
+    result = practise_session(sample_session, 1, 0, 0, ["test"], reference="progress",
                               unchecked=True)
-    attrs, arrays = _run(session, result.runs[0]["name"])
+    attrs, arrays = _run(sample_session, result.runs[0]["name"])
     assert attrs["reference"]["kind"] == "progress"
     assert "phase" in arrays and np.all(np.diff(arrays["phase"]) >= 0)
-    clock = practise_session(session, 1, 0, 0, ["test"], reference="clock", unchecked=True)
-    attrs, arrays = _run(session, clock.runs[0]["name"])
+    clock = practise_session(sample_session, 1, 0, 0, ["test"], reference="clock", unchecked=True)
+    attrs, arrays = _run(sample_session, clock.runs[0]["name"])
     assert attrs["reference"] == {"kind": "clock"} and "phase" not in arrays

@@ -5,7 +5,6 @@ runs Fig. 9 draws kept, with the report's numbers unchanged."""
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import h5py
@@ -23,20 +22,10 @@ from rlfd_cli.report import pdf
 from rlfd_cli.workflow import drawn
 from rlfd_cli.workflow.reporting import DRAWN_RUN_ARRAYS, session_report
 
-ROOT = Path(__file__).resolve().parents[1]
-SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
 
-
-@pytest.fixture()
-def session(tmp_path: Path) -> Path:
-    target = tmp_path / "s.h5"
-    shutil.copy(SAMPLE_SESSION, target)
-    return target
-
-
-def _spoil(session: Path, dataset: str) -> str:
+def _spoil(sample_session: Path, dataset: str) -> str:
     """Change one value of ``dataset`` of the first run (its checksum left as stored)."""
-    with h5py.File(session, "r+") as h5:
+    with h5py.File(sample_session, "r+") as h5:
         name = sorted(h5["assistance"])[0]
         data = h5[f"assistance/{name}/{dataset}"]
         values = data[()]
@@ -45,11 +34,11 @@ def _spoil(session: Path, dataset: str) -> str:
     return name
 
 
-def test_run_columns_reads_only_the_asked_columns_and_verifies_them(session: Path) -> None:
-    name = _spoil(session, "command")  # a column the report does not read
-    with h5py.File(session, "r") as h5:
+def test_run_columns_reads_only_the_asked_columns_and_verifies_them(sample_session: Path) -> None:
+    name = _spoil(sample_session, "command")  # a column the report does not read
+    with h5py.File(sample_session, "r") as h5:
         stored = set(h5[f"assistance/{name}"])
-    with read_session(session) as reader:
+    with read_session(sample_session) as reader:
         run = reader.run_columns(name, ("position", "force"))
         assert sorted(run.arrays) == ["force", "position", "t"]  # t always (its order checked)
         full_attrs = reader.run_attrs(name)
@@ -60,15 +49,15 @@ def test_run_columns_reads_only_the_asked_columns_and_verifies_them(session: Pat
             reader.run_columns(name, ("t", "speed"))
         optional = reader.run_columns(name, ("phase", "tank_energy")).arrays
         assert set(optional) == {"t"} | ({"phase", "tank_energy"} & stored)  # when stored
-    _spoil(session, "position")
-    with read_session(session) as reader, pytest.raises(IntegrityError,
-                                                        match=r"checksum mismatch.*position"):
+    _spoil(sample_session, "position")
+    with read_session(sample_session) as reader, pytest.raises(
+            IntegrityError, match=r"checksum mismatch.*position"):
         reader.run_columns(name, ("position",))
 
 
-def test_the_pdf_is_written_one_page_at_a_time(session: Path, tmp_path: Path,
+def test_the_pdf_is_written_one_page_at_a_time(sample_session: Path, tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
-    doc, data = session_report(session)
+    doc, data = session_report(sample_session)
     first = len(pdf.first_page(doc))
     for fig in plt.get_fignums():
         plt.close(fig)
@@ -90,13 +79,13 @@ def test_the_pdf_is_written_one_page_at_a_time(session: Path, tmp_path: Path,
     assert plt.get_fignums() == []
 
 
-def test_many_runs_keep_only_the_series_fig9_draws(session: Path, tmp_path: Path,
+def test_many_runs_keep_only_the_series_fig9_draws(sample_session: Path, tmp_path: Path,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    doc, data = session_report(session)
+    doc, data = session_report(sample_session)
     patient = [r for r in data.runs if r.attrs.get("mode") == "patient"]
     assert len(patient) >= 2 and all("position" in r.arrays for r in patient)
     monkeypatch.setattr(drawn, "MAX_DRAWN_RUNS", 1)  # "many" runs: more than one
-    capped_doc, capped = session_report(session)
+    capped_doc, capped = session_report(sample_session)
     kept = [r.name for r in capped.runs if "position" in r.arrays]
     rms = [e["metrics"]["rms_deviation_m"] for e in capped_doc["assisted"]]
     chosen = [capped_doc["assisted"][i]["name"] for i in drawn.runs_to_draw(rms)]

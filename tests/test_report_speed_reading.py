@@ -8,7 +8,6 @@ from __future__ import annotations
 import collections
 import inspect
 import os
-import shutil
 from pathlib import Path
 
 import h5py
@@ -25,17 +24,9 @@ from rlfd_cli.files.yaml_input import validate_text
 from rlfd_cli.report import mpl_setup  # noqa: F401  (as the report modules import it)
 
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
 
 
-@pytest.fixture
-def session(tmp_path: Path) -> Path:
-    path = tmp_path / "session.h5"
-    shutil.copyfile(SAMPLE_SESSION, path)
-    return path
-
-
-def test_each_group_seal_is_checked_once_per_report(session: Path, monkeypatch) -> None:
+def test_each_group_seal_is_checked_once_per_report(sample_session: Path, monkeypatch) -> None:
     from rlfd_cli.workflow.reporting import session_report
 
     checked: collections.Counter[str] = collections.Counter()
@@ -47,8 +38,8 @@ def test_each_group_seal_is_checked_once_per_report(session: Path, monkeypatch) 
         return real(obj, file_name)
 
     monkeypatch.setattr(session_module, "check_seal", counting)
-    session_report(session, None, with_progress=True)
-    with h5py.File(session, "r") as h5:
+    session_report(sample_session, None, with_progress=True)
+    with h5py.File(sample_session, "r") as h5:
         groups = {f"/{name}" for name, item in h5.items() if isinstance(item, h5py.Group)}
         trials = {item.name for kind in ("demonstrations", "unassisted", "assistance")
                   for item in h5[kind].values()}
@@ -59,20 +50,20 @@ def test_each_group_seal_is_checked_once_per_report(session: Path, monkeypatch) 
 
 
 @pytest.mark.parametrize("where", ["unassisted/alone_002", "assistance/run_001", "model/gmm"])
-def test_a_changed_group_attribute_is_still_refused(session: Path, where: str) -> None:
+def test_a_changed_group_attribute_is_still_refused(sample_session: Path, where: str) -> None:
     """The seal check is not skipped because a reader keeps what it read: an attribute
     changed without resealing is refused, whatever was read before it."""
     from rlfd_cli.workflow.reporting import session_report
 
-    with h5py.File(session, "r+") as h5:
+    with h5py.File(sample_session, "r+") as h5:
         h5[where].attrs["tampered"] = 1  # not resealed
     with pytest.raises(IntegrityError, match="checksum mismatch in the attributes of "
                                              f"/{where}"):
-        session_report(session, None)
+        session_report(sample_session, None)
 
 
-def test_a_reader_returns_fresh_attribute_dicts(session: Path) -> None:
-    with read_session(session) as reader:
+def test_a_reader_returns_fresh_attribute_dicts(sample_session: Path) -> None:
+    with read_session(sample_session) as reader:
         first = reader.group_attrs("unassisted/alone_001")
         first["success"] = "changed by the caller"
         again = reader.group_attrs("unassisted/alone_001")
@@ -82,13 +73,14 @@ def test_a_reader_returns_fresh_attribute_dicts(session: Path) -> None:
         assert reader.attrs["session_id"] != "x"
 
 
-def test_history_row_from_trials_already_read_equals_reading_them(session: Path) -> None:
+def test_history_row_from_trials_already_read_equals_reading_them(sample_session: Path) -> None:
     from rlfd_cli.workflow.history import entry_of
 
-    with read_session(session) as reader:
+    with read_session(sample_session) as reader:
         alone = reader.trials(UNASSISTED)
         assert alone  # the sample has trials alone
-        assert entry_of(session, reader, [], None, alone) == entry_of(session, reader, [])
+        assert entry_of(sample_session, reader, [], None, alone) == entry_of(sample_session,
+                                                                           reader, [])
 
 
 def test_a_snapshot_is_validated_once_and_a_failing_one_never_kept() -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import re
-import shutil
 from pathlib import Path
 
 import pytest
@@ -15,36 +14,28 @@ from conftest import run_cli
 from pdf_tools import pdf_page_texts
 
 ROOT = Path(__file__).resolve().parents[1]
-SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
 
 
 def _one_line(text: str) -> str:
     return re.sub(r"\s+", " ", text)
 
 
-def _report(session: Path, out: Path) -> tuple[list[str], dict]:
-    done = run_cli("report", session, "--out", out)
+def _report(sample_session: Path, out: Path) -> tuple[list[str], dict]:
+    done = run_cli("report", sample_session, "--out", out)
     assert done.returncode == 0, done.stderr
-    pages = pdf_page_texts(out / f"{session.stem}.pdf")
-    doc = json.loads((out / f"{session.stem}.json").read_text())
+    pages = pdf_page_texts(out / f"{sample_session.stem}.pdf")
+    doc = json.loads((out / f"{sample_session.stem}.json").read_text())
     return [_one_line(p) for p in pages], doc
 
 
-def _check(session: Path, *args: str) -> tuple[int, dict]:
-    done = run_cli("check", session, "--runs", "40", "--workers", "1", "--json", *args)
+def _check(sample_session: Path, *args: str) -> tuple[int, dict]:
+    done = run_cli("check", sample_session, "--runs", "40", "--workers", "1", "--json", *args)
     return done.returncode, json.loads(done.stdout)
 
 
-@pytest.fixture()
-def session(tmp_path: Path) -> Path:
-    target = tmp_path / "s.h5"
-    shutil.copy(SAMPLE_SESSION, target)
-    return target
-
-
 @pytest.mark.slow
-def test_page_one_says_the_check_was_not_run(session: Path, tmp_path: Path) -> None:
-    pages, doc = _report(session, tmp_path / "out")
+def test_page_one_says_the_check_was_not_run(sample_session: Path, tmp_path: Path) -> None:
+    pages, doc = _report(sample_session, tmp_path / "out")
     first = pages[0]
     assert "SAFETY CHECK NOT RUN" in first
     assert "rlfd check was never run on this session" in first
@@ -55,7 +46,7 @@ def test_page_one_says_the_check_was_not_run(session: Path, tmp_path: Path) -> N
 
 
 @pytest.mark.slow
-def test_page_one_says_the_check_failed_with_its_numbers(session: Path, tmp_path: Path,
+def test_page_one_says_the_check_failed_with_its_numbers(sample_session: Path, tmp_path: Path,
                                                          ) -> None:
     # The sample's model passes as learnt with its 5 mm handle; with a 10.5 mm handle on the
     # same layout (2 mm of clearance left at D) the learnt schedule collides.
@@ -63,9 +54,9 @@ def test_page_one_says_the_check_failed_with_its_numbers(session: Path, tmp_path
     big = tmp_path / "big-handle.yaml"
     big.write_text(task.replace("handle_radius: 0.005", "handle_radius: 0.0105"))
     assert big.read_text() != task
-    code, check = _check(session, "--task", str(big))
+    code, check = _check(sample_session, "--task", str(big))
     assert code != 0 and check["passed"] is False
-    pages, doc = _report(session, tmp_path / "out")
+    pages, doc = _report(sample_session, tmp_path / "out")
     first = pages[0]
     assert "SAFETY CHECK FAILED" in first and "PASSED" not in first
     n, k = check["runs"], check["collisions"]
@@ -79,10 +70,10 @@ def test_page_one_says_the_check_failed_with_its_numbers(session: Path, tmp_path
 
 
 @pytest.mark.slow
-def test_page_one_says_the_check_passed(session: Path, tmp_path: Path) -> None:
-    code, check = _check(session, "--max-collision-probability", "1")
+def test_page_one_says_the_check_passed(sample_session: Path, tmp_path: Path) -> None:
+    code, check = _check(sample_session, "--max-collision-probability", "1")
     assert code == 0 and check["passed"] is True
-    pages, doc = _report(session, tmp_path / "out")
+    pages, doc = _report(sample_session, tmp_path / "out")
     first = pages[0]
     assert "SAFETY CHECK PASSED" in first and "FAILED" not in first
     assert f"{check['collisions']} of {check['runs']} simulated runs" in first
@@ -91,18 +82,18 @@ def test_page_one_says_the_check_passed(session: Path, tmp_path: Path) -> None:
     # whose force each number is, and what the worst case is expected to do
     assert "patient's force" in first
     # a note added afterwards is printed on page 2 with who wrote it and when
-    done = run_cli("note", session, "Tired after run 2; pain 2/10.")
+    done = run_cli("note", sample_session, "Tired after run 2; pain 2/10.")
     assert done.returncode == 0, done.stderr
-    pages, doc = _report(session, tmp_path / "again")
+    pages, doc = _report(sample_session, tmp_path / "again")
     assert "Tired after run 2; pain 2/10." in pages[1]
     assert doc["notes"][-1]["text"] == "Tired after run 2; pain 2/10."
     assert re.search(r"\d{4}-\d\d-\d\d \d\d:\d\d [+-]\d\d:\d\d", pages[1])  # local + offset
 
 
-def test_note_refuses_bad_text(session: Path) -> None:
-    before = session.read_bytes()
+def test_note_refuses_bad_text(sample_session: Path) -> None:
+    before = sample_session.read_bytes()
     for text in ("", "   ", "a" * 2001, "bell\x07"):
-        done = run_cli("note", session, text)
+        done = run_cli("note", sample_session, text)
         assert done.returncode == 2, (text, done.stderr)
         assert done.stderr.startswith("error: ") and "Traceback" not in done.stderr
-    assert session.read_bytes() == before  # nothing written
+    assert sample_session.read_bytes() == before  # nothing written
