@@ -8,6 +8,7 @@ import json
 import math
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 from scipy.stats import binomtest
@@ -143,7 +144,10 @@ def test_tank_runs_generate_no_net_energy(sample) -> None:
 # -- the command ----------------------------------------------------------------------------
 @pytest.mark.slow
 def test_check_end_to_end_json_exit_codes_inspect_and_replay(sample_session: Path) -> None:
-    proc = run_cli("check", sample_session, "--runs", "6", "--seed", "1", "--json")
+    # Two simulation workers here (the tests' process shows rlfd one CPU: conftest), one
+    # below: the same runs, stored the same.
+    proc = run_cli("check", sample_session, "--runs", "6", "--seed", "1", "--json",
+                   "--workers", "2")
     doc = json.loads(proc.stdout)
     for key in ("runs", "collision_probability", "collision_ci95", "goal_rate",
                 "min_clearance_m", "per_gap", "worst"):
@@ -159,6 +163,11 @@ def test_check_end_to_end_json_exit_codes_inspect_and_replay(sample_session: Pat
     relaxed = run_cli("check", sample_session, "--runs", "6", "--seed", "1", "--workers", "1",
                       "--max-collision-probability", "1")
     assert relaxed.returncode == 0 and "PASSED" in relaxed.stdout
+    with h5py.File(sample_session, "r") as h5:
+        two, one = h5["checks/check_001"], h5["checks/check_002"]
+        assert sorted(two) == sorted(one) and "clearance" in two
+        for name in two:
+            np.testing.assert_array_equal(two[name][()], one[name][()], err_msg=name)
     inspected = json.loads(run_cli("inspect", sample_session, "--json").stdout)
     assert inspected["latest_check"]["name"] == "check_002"
     assert inspected["latest_check"]["runs"] == 6
