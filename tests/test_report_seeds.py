@@ -25,14 +25,25 @@ def _runs(path: Path) -> list[tuple[dict, np.ndarray, np.ndarray]]:
                 for n in sorted(group)]
 
 
-def test_assist_gives_the_same_runs_whatever_the_session_held(tmp_path: Path) -> None:
+@pytest.fixture(scope="module")
+def seed_3_runs(tmp_path_factory) -> Path:
+    """The sample after ``assist --unchecked --trials 2 --seed 3`` (read only here: tests
+    copy it), the history both the assist and the practise test start a used session from."""
+    path = tmp_path_factory.mktemp("seed3") / "used.h5"
+    shutil.copy(SAMPLE_SESSION, path)
+    done = run_cli("assist", "--unchecked", path, "--trials", "2", "--seed", "3")
+    assert done.returncode in (0, 9), done.stderr  # 9: a run touched a wall
+    return path
+
+
+def test_assist_gives_the_same_runs_whatever_the_session_held(tmp_path: Path,
+                                                              seed_3_runs: Path) -> None:
     fresh, used = tmp_path / "fresh.h5", tmp_path / "used.h5"
     shutil.copy(SAMPLE_SESSION, fresh)
-    shutil.copy(SAMPLE_SESSION, used)
+    shutil.copy(seed_3_runs, used)
     # a different history: runs of another seed, and worst-case runs, before the command
-    for args in (("--trials", "2", "--seed", "3"), ("--worst-case",)):
-        done = run_cli("assist", "--unchecked", used, *args)
-        assert done.returncode in (0, 9), done.stderr  # 9: a run touched a wall
+    done = run_cli("assist", "--unchecked", used, "--worst-case")
+    assert done.returncode in (0, 9), done.stderr  # 9: a run touched a wall
     before_fresh, before_used = len(_runs(fresh)), len(_runs(used))
     assert before_used > before_fresh
     for path in (fresh, used):
@@ -83,15 +94,14 @@ def _noise_of_practise(path: Path, first: int) -> list[tuple[int, np.ndarray]]:
         return [(int(group[n].attrs["run_index"]), group[n]["position"][()]) for n in names]
 
 
-def test_practise_numbers_its_runs_within_the_command(tmp_path: Path) -> None:
+def test_practise_numbers_its_runs_within_the_command(tmp_path: Path,
+                                                     seed_3_runs: Path) -> None:
     """Run k of ``practise --seed S`` draws from [S, k] whatever the session held: its
     run_index is k (the learning patient's state still carries over, so the paths differ,
     but the first run of a fresh and of a used session, same state, are the same)."""
     fresh, used = tmp_path / "fresh.h5", tmp_path / "used.h5"
     shutil.copy(SAMPLE_SESSION, fresh)
-    shutil.copy(SAMPLE_SESSION, used)
-    done = run_cli("assist", "--unchecked", used, "--trials", "2", "--seed", "3")
-    assert done.returncode in (0, 9), done.stderr
+    shutil.copy(seed_3_runs, used)
     counts = {p: len(_runs(p)) for p in (fresh, used)}
     for path in (fresh, used):
         done = run_cli("practise", "--unchecked", path, "--trials", "2", "--probes", "0",
