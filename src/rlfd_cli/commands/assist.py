@@ -82,8 +82,9 @@ def assist(
         bool,
         typer.Option(
             "--one-by-one",
-            help="Simulate runs one after the other instead of side by side as "
-            "arrays (same results, slower).",
+            help="Simulate runs one after the other on floats, never side by side as "
+            "arrays (by default side by side only when there are enough runs for it to "
+            "be faster). The results are the same bit for bit.",
         ),
     ] = False,
     tank: TankFlag = False,
@@ -146,7 +147,7 @@ def assist(
         max_speed=max_speed,
         stiffness_rise_limit=stiffness_rise_limit,
         force_trip=force_trip,
-        side_by_side=not one_by_one,
+        side_by_side=False if one_by_one else None,
         tank=TankSettings(enabled=True, t_max=tank_max) if tank else None,
         unchecked=unchecked,
         reference=reference,

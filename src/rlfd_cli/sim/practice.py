@@ -4,11 +4,13 @@ stiffness: the batch simulator of :mod:`rlfd_cli.sim.scenarios` with per-run tab
 The controller is the TNVIC itself (:class:`PerRunTNVIC` only swaps its per-tick 1/k lists
 for (n, B) arrays, so row i holds every run's stiffness at tick i); robot and hand are the
 same classes as everywhere else. Arrays: plans (n, B, 2) m, tremor (n, B, 2) N, noise (n, B)
-N, k (n, B) N/m.
+N, k (n, B) N/m. Fewer runs than make arrays pay (:func:`rlfd_cli.tickmath.on_arrays`) go
+one by one on floats, each through the TNVIC with its own table's k: the same bits.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -16,10 +18,16 @@ from numpy.typing import NDArray
 
 from rlfd_cli.control.safety import SafetyLimits
 from rlfd_cli.control.tnvic import TNVIC, ControlTable
-from rlfd_cli.robot.loop import AssistLog, TrialLog, record_transparent, run_assisted_batch
+from rlfd_cli.robot.loop import (
+    AssistLog,
+    TrialLog,
+    record_transparent,
+    run_assisted,
+    run_assisted_batch,
+)
 from rlfd_cli.sim.people import ImpedanceHand
 from rlfd_cli.sim.robot import RobotParameters, simulated_robot
-from rlfd_cli.tickmath import ArrayOps
+from rlfd_cli.tickmath import ArrayOps, ScalarOps, on_arrays
 
 FloatArray = NDArray[np.float64]
 
@@ -61,26 +69,55 @@ def _hand(plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
                          stiffness, damping, f_max, ArrayOps)
 
 
+def _hand_alone(b: int, plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
+                stiffness: FloatArray, damping: FloatArray, f_max: float) -> ImpedanceHand:
+    """Run b's hand on floats (the float tick): its columns as lists, its own K and B."""
+    return ImpedanceHand(tuple(a[:, b, axis].tolist() for a in (plan_pos, plan_vel)
+                               for axis in (0, 1)),  # x1, x2, v1, v2 as the array hand
+                         (shake[:, b, 0].tolist(), shake[:, b, 1].tolist()),
+                         float(stiffness[b]), float(damping[b]), f_max, ScalarOps)
+
+
 def practise_assisted(table: ControlTable, limits: SafetyLimits, k_t: FloatArray,
                       k_n: FloatArray, plan_pos: FloatArray, plan_vel: FloatArray,
                       shake: FloatArray, noise: tuple[FloatArray, FloatArray],
                       arm_stiffness: FloatArray, arm_damping: FloatArray, f_max: float,
-                      params: RobotParameters) -> list[AssistLog]:
-    """B assisted runs side by side; arm_stiffness, arm_damping (B,) N/m, N*s/m."""
+                      params: RobotParameters, side_by_side: bool | None = None
+                      ) -> list[AssistLog]:
+    """B assisted runs; arm_stiffness, arm_damping (B,) N/m, N*s/m; ``side_by_side`` as
+    :func:`rlfd_cli.tickmath.on_arrays` takes it (the same logs either way)."""
     n, batch = plan_pos.shape[0], plan_pos.shape[1]
+    state = ("j",) if table.phase is not None else ()
+    if not on_arrays(batch, side_by_side):  # one by one on floats, each with its own k
+        logs = []
+        for b in range(batch):
+            own = replace(table, k_t=np.minimum(k_t[:, b], limits.k_max),
+                          k_n=np.minimum(k_n[:, b], limits.k_max))
+            hand = _hand_alone(b, plan_pos, plan_vel, shake, arm_stiffness, arm_damping,
+                               f_max)
+            start = (float(table.mu[0, 0]), float(table.mu[0, 1]))
+            robot = simulated_robot(params, hand, start, (noise[0][:, b], noise[1][:, b]))
+            logs.append(run_assisted(robot, TNVIC(own, limits), n, state))
+        return logs
     hand = _hand(plan_pos, plan_vel, shake, arm_stiffness, arm_damping, f_max)
     start = (np.full(batch, table.mu[0, 0]), np.full(batch, table.mu[0, 1]))
     robot = simulated_robot(params, hand, start, noise)
-    state = ("j",) if table.phase is not None else ()
     return run_assisted_batch(robot, PerRunTNVIC(table, limits, k_t, k_n), n, batch, state)
 
 
 def practise_alone(start: Any, plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
                    noise: tuple[FloatArray, FloatArray], arm_stiffness: FloatArray,
-                   arm_damping: FloatArray, f_max: float,
-                   params: RobotParameters) -> list[TrialLog]:
-    """B trials of the patient alone (robot transparent), side by side."""
+                   arm_damping: FloatArray, f_max: float, params: RobotParameters,
+                   side_by_side: bool | None = None) -> list[TrialLog]:
+    """B trials of the patient alone (robot transparent); ``side_by_side`` as
+    :func:`rlfd_cli.tickmath.on_arrays` takes it (the same logs either way)."""
     n, batch = plan_pos.shape[0], plan_pos.shape[1]
+    if not on_arrays(batch, side_by_side):  # one by one on floats
+        return [record_transparent(simulated_robot(
+            params, _hand_alone(b, plan_pos, plan_vel, shake, arm_stiffness, arm_damping,
+                                f_max),
+            (float(start[0]), float(start[1])), (noise[0][:, b], noise[1][:, b])), n)
+            for b in range(batch)]
     hand = _hand(plan_pos, plan_vel, shake, arm_stiffness, arm_damping, f_max)
     begin = (np.full(batch, float(start[0])), np.full(batch, float(start[1])))
     robot = simulated_robot(params, hand, begin, noise)

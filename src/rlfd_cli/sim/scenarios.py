@@ -32,7 +32,7 @@ from rlfd_cli.sim.people import (
     tremor,
 )
 from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot, sensor_noise, simulated_robot
-from rlfd_cli.tickmath import ArrayOps, ScalarOps
+from rlfd_cli.tickmath import ArrayOps, ScalarOps, on_arrays
 
 #: After the schedule's end the final target is held this long (s) before the run ends.
 HOLD_TIME = 1.0
@@ -147,13 +147,15 @@ def simulate_assisted(table: ControlTable, limits: SafetyLimits, task: Any, f_ma
                       worst_case: list[tuple[float, float]] | None = None,
                       style: PatientStyle = PATIENT,
                       params: RobotParameters = ROBOT,
-                      side_by_side: bool = True,
+                      side_by_side: bool | None = None,
                       tank: TankSettings | None = None) -> list[AssistLog]:
     """Assisted runs (one per index): the simulated patient, or with ``worst_case`` a
     constant (F_T, F_N) force per run instead of the patient (Fig. 10). With an enabled
     ``tank`` the controller is :class:`rlfd_cli.control.energy.TankTNVIC` and each log's
     ``extra`` holds the applied k_t, k_n, k_tn (N/m) and the tank level (J) per tick; on the
-    progress reference ``extra["j"]`` the table index each tick read."""
+    progress reference ``extra["j"]`` the table index each tick read. ``side_by_side``:
+    the runs on (B,) arrays (True), one by one on floats (False), or whichever is faster
+    (None, :func:`rlfd_cli.tickmath.on_arrays`); the logs are the same bit for bit."""
     state = logged_state(table, tank)
     n = run_ticks(table, params)
     t = np.arange(n) * params.dt
@@ -167,7 +169,7 @@ def simulate_assisted(table: ControlTable, limits: SafetyLimits, task: Any, f_ma
             people.append(("force", *worst_case_force(table, n, *worst_case[k])))
     noises = [sensor_noise(rng, n, params.sensor_noise) for rng in rngs]
     starts = [start_position(task, rng) for rng in rngs]  # drawn last: other draws unchanged
-    if not side_by_side or len(indices) == 1:
+    if not on_arrays(len(indices), side_by_side):  # the same results either way
         return [run_assisted(_robot(p, nz, st, style, f_max, params, ScalarOps),
                              make_controller(table, limits, tank), n, state)
                 for p, nz, st in zip(people, noises, starts, strict=True)]

@@ -35,6 +35,7 @@ from rlfd_cli.sim.people import PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.sim.scenarios import WORST_CASE_SIGNS, run_ticks, simulate_assisted
 from rlfd_cli.task.model import Task
+from rlfd_cli.tickmath import on_arrays
 from rlfd_cli.workflow import gate
 from rlfd_cli.workflow.layout_schedules import PLAIN_MODEL_NOTE, layout_for_runs, schedule_on
 from rlfd_cli.workflow.memory import budget_bytes, describe
@@ -53,7 +54,7 @@ class AssistOptions:
     max_speed: float | None = None
     stiffness_rise_limit: float | None = None
     force_trip: float | None = None
-    side_by_side: bool = True
+    side_by_side: bool | None = None  # None: whichever is faster (tickmath.on_arrays)
     tank: TankSettings | None = None  # the energy tank (off: the paper's controller)
     # Run although the safety gate refuses (recorded in the audit and with every run).
     unchecked: bool = False
@@ -175,10 +176,10 @@ CHUNK_BYTES = 128 * 2**20
 BASELINE_BYTES = 200 * 2**20  # Python, numpy, h5py, the model
 
 
-def runs_per_chunk(n_ticks: int, n_runs: int, side_by_side: bool) -> int:
+def runs_per_chunk(n_ticks: int, n_runs: int, side_by_side: bool | None) -> int:
     """How many runs to simulate side by side at once: all of them when they fit, else
     chunks of balanced size (24 runs in chunks of at most 23 go as 12 + 12, not 23 + 1)."""
-    if not side_by_side or n_runs <= 1:
+    if side_by_side is False or n_runs <= 1:
         return 1
     cap = max(1, min(n_runs, CHUNK_BYTES // max(1, n_ticks * WORKING_BYTES_PER_TICK)))
     chunks = -(-n_runs // cap)
@@ -354,7 +355,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                     attrs, label, n_events = _run_attrs(
                         log, table, limits, task, task_source, model.attrs.get("fit_id"),
                         options, profile, mode, part[k], force, style, params,
-                        bool(options.side_by_side and len(logs) > 1))
+                        on_arrays(len(logs), options.side_by_side))
                     if floor_factor:
                         attrs["stiffness_floor_factor"] = floor_factor
                     attrs.update(decision.attrs())
