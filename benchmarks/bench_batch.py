@@ -77,6 +77,7 @@ def run(ctx: Context) -> list[Row]:
             extra={"speedup_side_by_side": s_med / b_med, "max_position_diff_m": diff},
         ),
     ]
+    rows.append(_crossover(ctx))
     if ctx.explain(status):
         ctx.detail("batch.side_by_side_100 profile (cProfile of one run, by tottime)",
                    common.profile_call(lambda: common.assisted(indices, True), top=25))
@@ -84,6 +85,44 @@ def run(ctx: Context) -> list[Row]:
                    _phases(n_trials, b_med, batch_logs, ctx.repeats(3, 1)))
         ctx.detail("numpy unit costs on (100,) float arrays vs Python floats", _unit_costs())
     return rows
+
+
+def _crossover(ctx: Context) -> Row:
+    """B runs side by side against the same B one by one, for a few B, in CPU seconds
+    (process time: the machine is shared): a line through each (floats a B, arrays c + d B)
+    gives where arrays start to pay, against the number rlfd uses."""
+    from rlfd_cli.tickmath import ARRAY_PATH_FROM_RUNS
+
+    sizes = (2, 6, 10, 14) if ctx.quick else (2, 4, 6, 8, 10, 12, 14, 16)
+
+    def cpu(indices: list[int], side_by_side: bool) -> float:
+        start = time.process_time()
+        common.assisted(indices, side_by_side)
+        return time.process_time() - start
+
+    arrays, floats = [], []
+    for b in sizes:  # alternately, so that both see the same load
+        indices = list(range(b))
+        arrays.append(min(cpu(indices, True) for _ in range(2)))
+        floats.append(min(cpu(indices, False) for _ in range(2)))
+    x = np.array(sizes, dtype=float)
+    per_run = float(np.dot(x, floats) / np.dot(x, x))  # floats: a B
+    d, c = (float(v) for v in np.polyfit(x, arrays, 1))  # arrays: c + d B
+    pays_from = c / (per_run - d) if per_run > d else float("inf")
+    return Row(
+        name="batch.arrays_pay_from",
+        measured=f"{pays_from:.1f} runs",
+        target=f"context: rlfd goes side by side from {ARRAY_PATH_FROM_RUNS} runs",
+        status="INFO",
+        notes=common.join_notes(
+            f"CPU s, min of 2: floats {per_run:.3f} s a run; arrays {c:.2f} s + {d:.3f} s "
+            "a run",
+            "B: floats / arrays " + ", ".join(f"{b}: {f:.2f}/{a:.2f}" for b, f, a in
+                                              zip(sizes, floats, arrays, strict=True))),
+        value=pays_from, unit="runs",
+        extra={"sizes": list(sizes), "floats_cpu_s": floats, "arrays_cpu_s": arrays,
+               "array_path_from_runs": ARRAY_PATH_FROM_RUNS},
+    )
 
 
 def _replica(batch: int):

@@ -126,7 +126,7 @@ def test_side_by_side_runs_equal_the_same_runs_alone(sample) -> None:
                    if draw_push(run_rng(0, k), k, F_MAX, task.movement_time).kind == "patient")
     indices = [0, 5, 6, patient]
     res = simulate_chunk(setup.table, setup.limits, task, schedule.f_max, 0, indices,
-                         (schedule.sigma_t, schedule.sigma_n))
+                         (schedule.sigma_t, schedule.sigma_n), side_by_side=True)
     assert res.pushes[-1].kind == "patient"
     for row, k in enumerate(indices):
         push, log, outcome = replay_one(setup, 0, k)

@@ -8,6 +8,7 @@ compared with ``np.array_equal``, not with a tolerance.
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -19,9 +20,11 @@ from rlfd_cli.control.phase import PHASE_LAW
 from rlfd_cli.control.safety import STOP_FORCE_TRIP, STOP_NONE, SafetyLimits
 from rlfd_cli.control.tnvic import control_table
 from rlfd_cli.files.task import load_task
+from rlfd_cli.sim.montecarlo import simulate_chunk
 from rlfd_cli.sim.practice import practise_alone, practise_assisted
+from rlfd_cli.sim.pushes import draw_push
 from rlfd_cli.sim.robot import RobotParameters
-from rlfd_cli.sim.scenarios import simulate_assisted
+from rlfd_cli.sim.scenarios import run_rng, simulate_assisted
 from rlfd_cli.tickmath import ARRAY_PATH_FROM_RUNS, ArrayOps, ScalarOps, on_arrays
 from sim_helpers import DT, SAMPLE_TASK, make_schedule
 
@@ -45,7 +48,8 @@ def _tables(task):
     lim = SafetyLimits(k_max=1800.0, force_trip=25.0,
                        workspace=(tuple(task.workspace.x1), tuple(task.workspace.x2)))
     return {"clock": (control_table(sched, lim), lim),
-            "progress": (control_table(sched, lim, PHASE_LAW), lim)}
+            "progress": (control_table(sched, lim, PHASE_LAW), lim),
+            "sigma": (sched.sigma_t, sched.sigma_n)}
 
 
 @pytest.fixture(scope="module")
@@ -125,3 +129,30 @@ def test_practising_runs_alone_equal_side_by_side(task, tables, reference):
     for x, y in zip(practise_alone(*alone, side_by_side=True),
                     practise_alone(*alone, side_by_side=False), strict=True):
         assert np.array_equal(x.position, y.position) and np.array_equal(x.force, y.force)
+
+
+@pytest.mark.parametrize("reference", ["clock", "progress"])
+def test_check_runs_alone_equal_side_by_side(task, tables, reference):
+    """A check's chunk of pushes and patients (runs 0-4 of seed 2 and its first patient run)
+    scores the same on floats as on arrays; the trip at 8 N stops the pushes at their own
+    ticks, so each run's log is held after a different stop."""
+    table, lim = tables[reference]
+    lim = replace(lim, force_trip=8.0)
+    tank = TankSettings(enabled=True, t_max=0.05) if reference == "progress" else None
+    patient = next(k for k in range(5, 200) if draw_push(run_rng(2, k), k, 10.0,
+                                                         task.movement_time).kind == "patient")
+    indices = [0, 1, 2, 3, 4, patient]
+    runs = [simulate_chunk(table, lim, task, 10.0, 2, indices, tables["sigma"], tank,
+                           side_by_side=way) for way in (True, False)]
+    assert len({p.kind for p in runs[0].pushes}) >= 3
+    stops = [r for r in runs[0].reasons if r != STOP_NONE]
+    assert 2 <= len(stops) < len(indices)
+    for name in ("indices", "pushes", "reasons"):
+        assert getattr(runs[0], name) == getattr(runs[1], name)
+    for name in ("clearance", "passage", "final_distance", "dev_sigma", "dev_sigma_free",
+                 "paths", "mean_k", "rms_dev", "rms_path_dev"):
+        assert np.array_equal(getattr(runs[0], name), getattr(runs[1], name),
+                              equal_nan=True), name
+    assert runs[0].audit.keys() == runs[1].audit.keys()
+    for key in runs[0].audit:
+        assert np.array_equal(runs[0].audit[key], runs[1].audit[key], equal_nan=True), key

@@ -245,7 +245,27 @@ def run_paths_batch(robot: RobotBackend, controller: Controller, n_ticks: int, b
     """Algorithm I on B runs side by side, logging only positions and ``state`` (the Monte
     Carlo check): the same loop as :func:`run_assisted_batch`. The position read at a run's
     stop tick is logged too (it is a measurement); after it the log holds."""
-    out = drive(robot, controller, n_ticks, ("x1", "x2", *state), batch)
+    return _paths(drive(robot, controller, n_ticks, ("x1", "x2", *state), batch), n_ticks,
+                  state)
+
+
+def run_paths_alone(runs: list[tuple[RobotBackend, Controller]], n_ticks: int,
+                    state: tuple[str, ...] = ("e1", "e2")) -> BatchPaths:
+    """:func:`run_paths_batch` for runs given one by one, each a (robot, controller) on
+    floats, driven one after the other: the same :class:`BatchPaths`, bit for bit, when
+    the runs are the same (tickmath's float and array paths agree)."""
+    names = ("x1", "x2", *state)
+    outs = [drive(robot, controller, n_ticks, names) for robot, controller in runs]
+    logs = {name: np.stack([out.logs[name] for out in outs], axis=1) for name in names}
+    stacked = LoopResult(logs, max(out.n_rows for out in outs),
+                         np.concatenate([out.stop_tick for out in outs]),
+                         [out.reasons[0] for out in outs],
+                         [out.stop_force[0] for out in outs], [out.details[0] for out in outs])
+    return _paths(stacked, n_ticks, state)
+
+
+def _paths(out: LoopResult, n_ticks: int, state: tuple[str, ...]) -> BatchPaths:
+    """The lean logs of B runs: each run's log held at its last value after its stop."""
     stopped = np.array([r != STOP_NONE for r in out.reasons])
     logged = np.minimum(np.where(stopped, out.stop_tick + 1, n_ticks), max(out.n_rows, 1))
     x1s, x2s = out.logs["x1"], out.logs["x2"]

@@ -22,12 +22,12 @@ from rlfd_cli.control.energy import TankSettings, energy_audit, make_controller
 from rlfd_cli.control.safety import SafetyLimits
 from rlfd_cli.control.tnvic import ControlTable
 from rlfd_cli.geometry import min_clearance_batch, wall_direction
-from rlfd_cli.robot.loop import BatchPaths, logged_state, run_paths_batch
+from rlfd_cli.robot.loop import BatchPaths, logged_state, run_paths_alone, run_paths_batch
 from rlfd_cli.sim.people import ImpedanceHand, PatientStyle, patient_intention
 from rlfd_cli.sim.pushes import Push, draw_push, push_force, push_tremor
 from rlfd_cli.sim.robot import RobotParameters, sensor_noise, simulated_robot
 from rlfd_cli.sim.scenarios import run_rng, run_ticks, start_position
-from rlfd_cli.tickmath import ArrayOps
+from rlfd_cli.tickmath import ArrayOps, ScalarOps, on_arrays
 
 FloatArray = NDArray[np.float64]
 
@@ -149,9 +149,24 @@ def hand_inputs(person: Any, push: Push, n: int) -> tuple[FloatArray, ...]:
 
 def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
               drawn: list, style: PatientStyle, f_max: float,
-              params: RobotParameters) -> BatchPaths:
-    """The closed loop of the drawn runs side by side (:func:`batch_loop`, then the loop)."""
-    return run_paths_batch(*batch_loop(table, limits, tank, drawn, style, f_max, params))
+              params: RobotParameters, side_by_side: bool | None = None) -> BatchPaths:
+    """The closed loop of the drawn runs: side by side (:func:`batch_loop`, then the loop),
+    or one by one on floats (``side_by_side`` as :func:`rlfd_cli.tickmath.on_arrays` takes
+    it: by default floats when the runs are too few for arrays to pay); the same paths."""
+    if on_arrays(len(drawn), side_by_side):
+        return run_paths_batch(*batch_loop(table, limits, tank, drawn, style, f_max, params))
+    n = n_ticks(table, params)
+    runs = []
+    for push, person, noise, start in drawn:
+        plan_x1, plan_x2, plan_v1, plan_v2, w1, w2 = (
+            v.tolist() for v in hand_inputs(person, push, n))
+        patient = push.kind == "patient"
+        hand = ImpedanceHand((plan_x1, plan_x2, plan_v1, plan_v2), (w1, w2),
+                             style.arm_stiffness if patient else 0.0,
+                             style.arm_damping if patient else 0.0, f_max, ScalarOps)
+        robot = simulated_robot(params, hand, (float(start[0]), float(start[1])), noise)
+        runs.append((robot, make_controller(table, limits, tank)))
+    return run_paths_alone(runs, n, _logged(table, tank))
 
 
 def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,
@@ -174,8 +189,13 @@ def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | N
     start = (np.array([d[3][0] for d in drawn]), np.array([d[3][1] for d in drawn]))
     robot = simulated_robot(params, hand, start, noise)
     controller = make_controller(table, limits, tank, ops=ArrayOps, batch=batch)
-    state = ("e1", "e2", *(x for x in logged_state(table, tank) if x != "tank"))
-    return robot, controller, n, batch, state
+    return robot, controller, n, batch, _logged(table, tank)
+
+
+def _logged(table: ControlTable, tank: TankSettings | None) -> tuple[str, ...]:
+    """What a check logs per tick besides the position: e1, e2 (m) and the controller's
+    stiffness and index state (not the tank level)."""
+    return ("e1", "e2", *(x for x in logged_state(table, tank) if x != "tank"))
 
 
 class RowBlocks:
@@ -444,9 +464,11 @@ def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: 
                    seed: int, indices: list[int], sigma: tuple[FloatArray, FloatArray],
                    tank: TankSettings | None = None,
                    style: PatientStyle | None = None,
-                   params: RobotParameters | None = None) -> ChunkResult:
+                   params: RobotParameters | None = None,
+                   side_by_side: bool | None = None) -> ChunkResult:
     """Simulate and score runs ``indices`` of seed ``seed`` side by side in one batch
-    (patients and pushes together, one hand model); results in the order of ``indices``.
+    (patients and pushes together, one hand model; ``side_by_side`` False, or None with
+    few runs: one by one on floats, the same results); results in the order of ``indices``.
     ``sigma``: the schedule's (sigma_t, sigma_n) (n,) m, for deviations in sigma units."""
     style = style or PatientStyle()
     params = params or RobotParameters()
@@ -454,7 +476,7 @@ def simulate_chunk(table: ControlTable, limits: SafetyLimits, task: Any, f_max: 
         frame = tick_frames(table, n_ticks(table, params))
         drawn = [scenario_inputs(table, task, f_max, seed, k, style, params, frame)
                  for k in indices]
-        paths = _simulate(table, limits, tank, drawn, style, f_max, params)
+        paths = _simulate(table, limits, tank, drawn, style, f_max, params, side_by_side)
         pushes = [d[0] for d in drawn]
         del drawn
         scored = score(paths, table, sigma, task, limits.k_max,
