@@ -17,6 +17,7 @@ outcomes) is computed afterwards, vectorised, so the 1 kHz tick stays lean.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -249,7 +250,7 @@ def run_paths_batch(robot: RobotBackend, controller: Controller, n_ticks: int, b
                   state)
 
 
-def run_paths_alone(runs: list[tuple[RobotBackend, Controller]], n_ticks: int,
+def run_paths_alone(runs: Sequence[tuple[RobotBackend, Controller]], n_ticks: int,
                     state: tuple[str, ...] = ("e1", "e2")) -> BatchPaths:
     """:func:`run_paths_batch` for runs given one by one, each a (robot, controller) on
     floats, driven one after the other: the same :class:`BatchPaths`, bit for bit, when

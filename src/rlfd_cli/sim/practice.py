@@ -95,8 +95,8 @@ def practise_assisted(table: ControlTable, limits: SafetyLimits, k_t: FloatArray
                           k_n=np.minimum(k_n[:, b], limits.k_max))
             hand = _hand_alone(b, plan_pos, plan_vel, shake, arm_stiffness, arm_damping,
                                f_max)
-            start = (float(table.mu[0, 0]), float(table.mu[0, 1]))
-            robot = simulated_robot(params, hand, start, (noise[0][:, b], noise[1][:, b]))
+            at = (float(table.mu[0, 0]), float(table.mu[0, 1]))
+            robot = simulated_robot(params, hand, at, (noise[0][:, b], noise[1][:, b]))
             logs.append(run_assisted(robot, TNVIC(own, limits), n, state))
         return logs
     hand = _hand(plan_pos, plan_vel, shake, arm_stiffness, arm_damping, f_max)
