@@ -61,9 +61,11 @@ class ArrayOps:
 
 
 #: From this many runs on, one tick on (B,) arrays costs less than B ticks on floats:
-#: a tick is ~140 numpy calls on arrays (~150 us, nearly whatever B up to a few hundred
-#: runs) against ~20 us per run on floats (`python benchmarks/run.py --only tick`).
-ARRAY_PATH_FROM_RUNS = 10
+#: a tick on arrays is ~140 numpy calls, whose cost hardly grows with B up to a few hundred
+#: runs. `python benchmarks/run.py --only batch` (row batch.arrays_pay_from) measured, in
+#: CPU s on the bundled model: floats 0.118 s a run, arrays 1.70 s + 0.001 s a run, so
+#: arrays pay from 14.5 runs (2026-12-21, load ~3).
+ARRAY_PATH_FROM_RUNS = 14
 
 
 def on_arrays(batch: int, side_by_side: bool | None = None) -> bool:
