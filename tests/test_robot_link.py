@@ -546,6 +546,10 @@ def test_recorded_demonstration_from_the_emulator_matches_the_simulated_one(tmp_
         position = g["position"][()]
         link = json.loads(g.attrs["link_json"])
         assert g.attrs["backend"] == url and g.attrs["stop_reason"] == "none"
+        assert g.attrs["source"] == f"robot:{url}"
+        last = json.loads(h5["audit"][-1])  # the audit names the robot, not a simulation
+    assert last["summary"] == f"trial from {url} (run 0)", last["summary"]
+    assert f"(demonstration, from {url}, run 0)" in out and "seed" not in out, out
     assert position.shape[0] == 3000 == link["ticks"]
     m = min(position.shape[0], alone.position.shape[0])
     assert np.max(np.hypot(*(position[:m] - alone.position[:m]).T)) <= 0.002

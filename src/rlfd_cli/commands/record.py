@@ -188,6 +188,7 @@ def record(
     assert task is not None  # refused above unless --from-csv, which has returned
     loaded_task = load_task(task)
     what = "patient-alone" if unassisted else "demonstration"
+    drawn = f"from {robot}" if robot else f"seed {seed}"  # a robot's trial draws nothing
     recorded = record_simulated(
         session,
         loaded,
@@ -196,7 +197,8 @@ def record(
         seed=seed,
         unassisted=unassisted,
         argv=console.COMMAND_LINE,
-        progress=lambda items, n: console.progress(items, n, f"simulating {what} trials"),
+        progress=lambda items, n: console.progress(
+            items, n, f"recording {what} trials" if robot else f"simulating {what} trials"),
         robot=robot_address(robot),
         duration=duration,
     )
@@ -210,6 +212,6 @@ def record(
             else (f"{r.collisions} collision(s), {r.final_distance * 1000:.0f} mm from B")
         )
         console.out(
-            f"{session}: {r.name} ({what}, seed {seed}, run {r.run_index}): "
+            f"{session}: {r.name} ({what}, {drawn}, run {r.run_index}): "
             f"{r.duration:.2f} s, {r.n_samples} samples; {verdict}"
         )

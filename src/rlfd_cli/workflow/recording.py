@@ -146,8 +146,9 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
                              robot={"backend": robot}, backend=robot, link=link,
                              stop_reason=log.stop_reason)
             on = f" on layout {task.task.task_id}" if other_layout else ""
-            with writer.change("record", f"simulated {source.split(':')[1]} trial (seed "
-                               f"{seed}, run {index}){on}", patient_id=patient) as h5:
+            what = (f"trial from {robot} (run {index})" if link is not None else
+                    f"simulated {source.split(':')[1]} trial (seed {seed}, run {index})")
+            with writer.change("record", f"{what}{on}", patient_id=patient) as h5:
                 ensure_profile(h5, profile, str(session))
                 ensure_task(h5, task)
                 if other_layout:
