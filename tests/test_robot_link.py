@@ -370,6 +370,9 @@ def test_assisted_run_through_the_emulator_matches_the_in_process_simulator(sess
         assert a_attrs[key] == b_attrs[key], key
     assert np.hypot(*(a_pos[-1] - b_pos[-1])) <= 0.002
     assert b_attrs["backend"] == url and link["ticks"] == a_pos.shape[0]
+    assert json.loads(out)["runs"][0]["label"] == f"patient at {url} run 0"  # not a seed
+    with h5py.File(linked, "r") as h5:
+        assert json.loads(h5["audit"][-1])["summary"].endswith(f"successful (at {url})")
     assert link["late_ticks"] <= 0.05 * link["ticks"], link
     assert {"period_p50_s", "period_p99_s", "period_p999_s", "max_period_s"} <= set(link)
     verify(linked, capsys)

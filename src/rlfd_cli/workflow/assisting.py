@@ -243,7 +243,8 @@ def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: 
         energy=run_energy(log, table), tank=(options.tank or TankSettings()).as_attrs(),
         **pace_or_push)
     label = (f"F_T={force[0]:+.2f} N, F_N={force[1]:+.2f} N" if force is not None
-             else f"patient seed {options.seed} run {index}")
+             else f"patient at {options.robot} run {index}" if options.robot is not None
+             else f"patient seed {options.seed} run {index}")  # a robot's run draws nothing
     return attrs, label, len(events)
 
 
@@ -323,8 +324,9 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
 
         def summary() -> str:
             successes = sum(r.success for r in summaries)
-            return (f"{len(summaries)} {mode} run(s), {successes} successful "
-                    f"(seed {options.seed})")
+            drawn = f"at {options.robot}" if options.robot is not None else \
+                f"seed {options.seed}"
+            return f"{len(summaries)} {mode} run(s), {successes} successful ({drawn})"
 
         # One atomic change for the whole command, as before; runs are simulated in chunks
         # and stored (compressed) as each chunk ends, so memory stays bounded by a chunk.
