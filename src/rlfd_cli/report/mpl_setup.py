@@ -1,5 +1,6 @@
-"""matplotlib as rlfd draws with it: the Agg backend (no display), and without the
-docstrings matplotlib builds at import for each artist class's ``set()``.
+"""matplotlib as rlfd draws with it: the Agg backend (no display), without the docstrings
+matplotlib builds at import for each artist class's ``set()``, and without executing
+fontTools' font subsetter until it is used.
 
 Import this module before any other matplotlib module (each drawing module of
 ``rlfd_cli.report`` does, first, behind ``# isort: split``). When ``matplotlib.artist`` is
@@ -9,13 +10,38 @@ every setter's docstring (``matplotlib.artist.kwdoc``): about 0.2 s of CPU on ea
 rlfd, for help text nobody reads in a CLI. Here ``kwdoc`` returns one line instead, before
 those classes exist. Only docstrings change: ``set()``'s signature, and drawing, are as
 before. With a matplotlib already imported (e.g. by a test) this does nothing.
+
+matplotlib's PDF backend imports ``fontTools.subset`` at import (with ``fontTools.ttLib``'s
+table classes and ``fontTools.varLib``: about 0.1 s of CPU), but uses it only to embed a
+TrueType font as Type 42 (``pdf.fonttype`` 42). rlfd's pages embed at most a few glyphs of
+DejaVu Sans, as Type 3 (matplotlib's default, without fontTools: report/pdf_text.py), so
+the module is loaded lazily (``importlib.util.LazyLoader``): it is executed on first use of
+any of its attributes, and never otherwise.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import sys
 
 import matplotlib
+
+
+def _import_lazily(name: str) -> None:
+    """Put module ``name`` in sys.modules (and on its package) unexecuted: it runs on first
+    use of an attribute (LazyLoader). Nothing changes when it is already imported or absent."""
+    if name in sys.modules:
+        return
+    spec = importlib.util.find_spec(name)
+    if spec is None or spec.loader is None:
+        return
+    spec.loader = importlib.util.LazyLoader(spec.loader)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    package, _, child = name.rpartition(".")
+    setattr(sys.modules[package], child, module)
+
 
 matplotlib.use("Agg")
 if "matplotlib.lines" not in sys.modules:  # the artist classes are not built yet
@@ -26,3 +52,4 @@ if "matplotlib.lines" not in sys.modules:  # the artist classes are not built ye
         return "Properties: see the set_* methods."
 
     matplotlib.artist.kwdoc = _short_kwdoc  # type: ignore[assignment]
+_import_lazily("fontTools.subset")  # before matplotlib.backends.backend_pdf (see above)

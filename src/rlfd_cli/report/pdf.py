@@ -6,6 +6,7 @@ Written atomically (temp file, then rename)."""
 
 from __future__ import annotations
 
+import gc
 import textwrap
 from collections.abc import Callable, Sequence
 from functools import partial
@@ -308,6 +309,17 @@ def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
     return pages
 
 
+#: The generations collected after each page is saved and closed, with the automatic collection
+#: off while a page is built and drawn. A page makes some 10^5 objects, most of them short-lived
+#: and many in reference cycles (figure, axes, artists, transforms): collected automatically,
+#: every 700 allocations, they were traversed again and again, some 140 collections and 10 %
+#: of a report's CPU. A page's garbage is young (generation 0, or 1 when something still held
+#: it at the previous page's collection), so collecting up to generation 1 frees it; the
+#: long-lived objects (the imported modules, the session's data) are not traversed. Memory
+#: stays bounded by one page.
+PAGE_COLLECTION = 1
+
+
 def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
                metadata: dict[str, str] | None = None,
                footer: tuple[str, str] | None = None) -> int:
@@ -317,6 +329,8 @@ def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
     pending: list[plt.Figure | PageMaker | None] = list(pages)
     n = len(pending)
     current = None
+    collecting = gc.isenabled()
+    gc.disable()  # collected once per page instead (PAGE_COLLECTION)
     try:
         with atomic_path(path) as temp, PdfPages(temp, metadata=metadata) as pdf:
             for i in range(n):
@@ -328,10 +342,13 @@ def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
                 current.savefig(pdf, format="pdf", backend=TEXT_BACKEND)  # core fonts
                 plt.close(current)
                 current = None
+                gc.collect(PAGE_COLLECTION)  # the closed page's artists (reference cycles)
     finally:
         for left in (current, *pending):
             if isinstance(left, plt.Figure):
                 plt.close(left)
+        if collecting:
+            gc.enable()
     return n
 
 
