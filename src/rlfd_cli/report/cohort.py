@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import gc
 import importlib
 import io
 import sys
@@ -199,17 +200,25 @@ def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int
     ``with_progress``: compare each with the patient's earlier visits (in ``history``, or
     beside each file when it is None)."""
     stems = output_stems(paths)
+    # imported once here, before any workers are forked, not once in each of them (about
+    # 1 s of CPU a worker; the cohort PDF needs them here anyway)
+    import_report_modules(json_only)
+    from rlfd_cli.workflow.history import read_each_once
+
+    with read_each_once():  # each earlier visit read once per process, not once per report
+        return _run_batch(paths, stems, out_dir, json_only, workers, progress, history,
+                          with_progress)
+
+
+def _run_batch(paths: list[Path], stems: list[str], out_dir: Path, json_only: bool,
+               workers: int, progress: Callable[[Iterable[Any], int], Iterable[Any]],
+               history: Path | None, with_progress: bool) -> list[dict[str, Any]]:
     if len(paths) <= 1 or workers <= 1:
         return [report_one(p, out_dir, s, json_only, history, with_progress)
                 for p, s in progress(list(zip(paths, stems, strict=True)), len(paths))]
     from rlfd_cli.files.atomic import remove_stale_temps
     from rlfd_cli.workflow.batch_pool import WorkerDied, run_jobs
 
-    # imported once here, before the workers are forked, not once in each of them (about
-    # 1 s of CPU a worker; the cohort PDF needs them here anyway)
-    for module in ("rlfd_cli.workflow.reporting",) + (() if json_only else
-                                                       ("rlfd_cli.report.pdf",)):
-        importlib.import_module(module)
     # Workers ignore Ctrl-C (the ones in flight finish: only whole reports are left); a
     # worker that dies fails its own session only; workers end when this process does.
     # Largest sessions first (their report takes longest): the workers take the next job
@@ -227,6 +236,24 @@ def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int
                 remove_stale_temps(out_dir / f"{stems[i]}{ext}")
             rows[i] = cohort_row(paths[i], None, error=row.describe())
     return rows
+
+
+def import_report_modules(json_only: bool) -> None:
+    """Import the reporting code (and the PDF's, unless ``json_only``) with the garbage
+    collector off: importing numpy, h5py and matplotlib makes some 10^5 long-lived objects
+    and no garbage to speak of, and the automatic collections that traversed them again and
+    again were about 0.15 s of the imports' 1 s of CPU. The collector is restored after."""
+    modules = ("rlfd_cli.workflow.reporting",) + (() if json_only else ("rlfd_cli.report.pdf",))
+    if all(module in sys.modules for module in modules):
+        return
+    collecting = gc.isenabled()
+    gc.disable()
+    try:
+        for module in modules:
+            importlib.import_module(module)
+    finally:
+        if collecting:
+            gc.enable()
 
 
 def largest_first(paths: list[Path]) -> list[int]:

@@ -9,7 +9,9 @@ and whether it was adapted, and which session it continued from. Sessions are li
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import contextlib
+import copy
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -225,9 +227,63 @@ def reaching_values(entries: list[dict[str, Any]]) -> dict[str, list[float]]:
             for key, *_ in REACHING}
 
 
+#: Sessions already read for the progress section while read_each_once is active, by file
+#: identity (_file_identity), as (what, identity) -> result: a batch with ``--history DIR``
+#: reads each of DIR's sessions once per worker instead of once per report (an earlier
+#: visit's measures are about 0.3 s of CPU, so a patient's 50 visits cost 50 reads, not
+#: 50 * 49 / 2). A file that changed (size, mtime or inode) is read again; at most
+#: _READ_ONCE_LIMIT are kept. None: not active (every call reads).
+_read_once: dict[tuple[str, tuple[Any, ...]], Any] | None = None
+_READ_ONCE_LIMIT = 1024
+
+
+@contextlib.contextmanager
+def read_each_once() -> Iterator[None]:
+    """Within it (one ``rlfd report`` command, whose sessions are opened read-only), each
+    unchanged session file is read at most once for the progress section (_once); the
+    cache is dropped on exit, so no later command sees what an earlier one read."""
+    global _read_once
+    before, _read_once = _read_once, {} if _read_once is None else _read_once
+    try:
+        yield
+    finally:
+        _read_once = before
+
+
+def _file_identity(path: Path) -> tuple[Any, ...] | None:
+    """(resolved path, device, inode, size, mtime ns) of ``path``; None if it cannot be
+    stat'ed (then it is never cached)."""
+    try:
+        st = path.stat()
+        return (str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+    except OSError:
+        return None
+
+
+def _once(what: str, path: Path, read: Callable[[Path], Any]) -> Any:
+    """``read(path)``, or, within read_each_once, a copy of what it returned for this
+    unchanged file before. An exception is not kept (raised again on the next call)."""
+    cache = _read_once
+    identity = _file_identity(path) if cache is not None else None
+    if cache is None or identity is None:
+        return read(path)
+    key = (what, identity)
+    if key in cache:
+        return copy.deepcopy(cache[key])
+    result = read(path)
+    if len(cache) >= _READ_ONCE_LIMIT:
+        cache.pop(next(iter(cache)))  # the oldest
+    cache[key] = copy.deepcopy(result)
+    return result
+
+
 def _session_header(path: Path) -> dict[str, Any] | None:
     """patient_id, session_id, created_utc and the continued-from link of a session file
-    (None when it cannot be read as a session)."""
+    (None when it cannot be read as a session); read once per unchanged file (_once)."""
+    return _once("header", path, _read_header)
+
+
+def _read_header(path: Path) -> dict[str, Any] | None:
     try:
         with read_session(path) as reader:
             a = reader.attrs
@@ -271,7 +327,11 @@ def visit_measures(path: Path) -> dict[str, Any]:
     """One earlier visit as the progress section needs it: the history row (assistance,
     outcomes), the reaching measures of its assisted patient runs and patient-alone trials
     (per run, for the MDC, computed as the report computes them) and its dose. Each run is
-    read once."""
+    read once, and the file once per unchanged file and process (_once)."""
+    return _once("visit", path, _read_visit)
+
+
+def _read_visit(path: Path) -> dict[str, Any]:
     from rlfd_cli.files.spec import UNASSISTED as ALONE
 
     groups: dict[str, list[dict[str, Any]]] = {"assisted": [], "unassisted": []}
