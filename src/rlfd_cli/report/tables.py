@@ -134,8 +134,11 @@ def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: 
     """Draw a table whose top-left corner is at (left, top) in figure fraction; returns its
     bottom. ``widths``: each column's share of ``width``. Drawn as one grid of lines, a
     grey header band and one text per cell (matplotlib's Table measures every cell's text
-    again on each draw, a fifth of a report's PDF time)."""
+    again on each draw, a fifth of a report's PDF time). Every cell shares one clip path
+    (the axes' own patch, as each axes text gets; an axes text is not clipped when drawn):
+    made for each cell, it was half of what building a cell cost."""
     from matplotlib.collections import LineCollection
+    from matplotlib.transforms import TransformedPatchPath
 
     height = row_height * (len(rows) + HEADER_ROWS)
     ax = fig.add_axes((left, top - height, width, height))
@@ -155,16 +158,17 @@ def draw_table(fig: plt.Figure, left: float, top: float, width: float, columns: 
     grid = [[(0, y), (1, y)] for y in ys] + [[(x, 0), (x, 1)] for x in edges]
     ax.add_collection(LineCollection(grid, colors="0.75", linewidths=0.8, zorder=1))
     pad = 0.02 * (edges[1] - edges[0])
+    clip = TransformedPatchPath(ax.patch)
     for col, label in enumerate(columns):
         ax.text((edges[col] + edges[col + 1]) / 2, 1 - header / 2, label, ha="center",
-                va="center", fontsize=font, weight="bold", zorder=2)
+                va="center", fontsize=font, weight="bold", zorder=2, clip_path=clip)
     for i, row in enumerate(rows):
         y = 1 - header - unit * (i + 0.5)
         for col, cell in enumerate(row):
             at_left = col == 0 and first_column_left
             x = edges[col] + pad if at_left else (edges[col] + edges[col + 1]) / 2
             ax.text(x, y, cell, ha="left" if at_left else "center", va="center",
-                    fontsize=font, zorder=2)
+                    fontsize=font, zorder=2, clip_path=clip)
     return top - height
 
 
