@@ -12,9 +12,10 @@ about 0.4 s).
 
 ``report.phases`` splits one report's CPU time, in a fresh process, into imports,
 reading and verifying the session with its metrics, building each page's figure and
-saving it; the saving is timed twice in that process, with the report's text in the PDF
-core fonts (report/pdf_text.py, what rlfd writes) and with matplotlib's own PDF text
-(DejaVu Sans laid out glyph by glyph), alternately, so that the two share the load.
+saving it (with the page's garbage collection, as ``report.pdf.save_pages`` collects);
+the saving is timed twice in that process, with the report's text in the PDF core fonts
+(report/pdf_text.py, what rlfd writes) and with matplotlib's own PDF text (DejaVu Sans
+laid out glyph by glyph), alternately, so that the two share the load.
 
 Before and after in one run: with ``RLFD_BENCH_BASE_SRC`` set to a folder holding another
 rlfd's ``rlfd_cli`` package (``git archive REV src | tar -x -C DIR``, then DIR/src), the
@@ -39,10 +40,12 @@ from common import Context, Row
 #: time) of the imports, session_report, each page's build and its save with each text
 #: path; printed as one JSON object.
 PHASES_SCRIPT = r"""
-import json, sys, time
+import gc, json, sys, time
 from pathlib import Path
 t0 = time.process_time()
 import rlfd_cli.cli
+from rlfd_cli.report.cohort import import_report_modules
+import_report_modules(False)  # as rlfd report imports them (the collector off)
 from rlfd_cli.workflow.reporting import session_report
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
@@ -60,6 +63,7 @@ for k in range(int(sys.argv[2])):
             plan, origin, where = pdf.report_plan(doc, data)  # builds page 1 (its figures)
             planned = time.process_time() - t
             builds, saves = [], []
+            gc.disable()  # as save_pages: one collection after each page
             for i, page in enumerate(plan):
                 t = time.process_time()
                 fig = page if isinstance(page, plt.Figure) else page()
@@ -68,7 +72,10 @@ for k in range(int(sys.argv[2])):
                 t = time.process_time()
                 fig.savefig(pages, format="pdf", backend=backend)
                 plt.close(fig)
+                del fig
+                gc.collect(pdf.PAGE_COLLECTION)
                 saves.append(time.process_time() - t)
+            gc.enable()
             t = time.process_time()
         saves.append(time.process_time() - t)  # the file's end: fonts, the page tree
         build.append(builds)
