@@ -17,7 +17,6 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
 # isort: split
 import matplotlib.pyplot as plt
-from matplotlib.backends.backend_pdf import PdfPages
 from matplotlib.colors import to_rgba
 from matplotlib.typing import RcKeyType
 
@@ -31,6 +30,7 @@ from rlfd_cli.report.figure_pages import (
     worst_case_page,
 )
 from rlfd_cli.report.pdf_text import BACKEND as TEXT_BACKEND
+from rlfd_cli.report.pdf_text import CorePdfPages
 from rlfd_cli.report.tables import (
     HEADER_ROWS,
     RUN_ROW_HEIGHT,
@@ -332,7 +332,7 @@ def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
     collecting = gc.isenabled()
     gc.disable()  # collected once per page instead (PAGE_COLLECTION)
     try:
-        with atomic_path(path) as temp, PdfPages(temp, metadata=metadata) as pdf:
+        with atomic_path(path) as temp, CorePdfPages(temp, metadata=metadata) as pdf:
             for i in range(n):
                 page, pending[i] = pending[i], None  # nothing keeps a saved page alive
                 assert page is not None

@@ -17,6 +17,7 @@ changes matplotlib's global state.
 
 from __future__ import annotations
 
+import re
 from functools import cache, lru_cache
 from pathlib import Path
 from typing import Any
@@ -24,7 +25,14 @@ from typing import Any
 from matplotlib import cbook
 from matplotlib._afm import AFM
 from matplotlib.backends.backend_mixed import MixedModeRenderer
-from matplotlib.backends.backend_pdf import FigureCanvasPdf, Op, PdfFile, PdfPages, RendererPdf
+from matplotlib.backends.backend_pdf import (
+    FigureCanvasPdf,
+    Name,
+    Op,
+    PdfFile,
+    PdfPages,
+    RendererPdf,
+)
 from matplotlib.font_manager import FontProperties
 
 #: savefig's ``backend`` for the report's pages (this module's FigureCanvas).
@@ -91,23 +99,32 @@ def _core_glyphs(name: str) -> dict[str, tuple[float, float, float]]:
     return glyphs
 
 
+@cache
+def _run_pattern(name: str) -> tuple[re.Pattern[str], dict[str, float]]:
+    """A pattern whose matches are the runs of a string (group 1: a run core font ``name``
+    shows, else a run it cannot), and each shown character's advance (1/1000 em)."""
+    glyphs = _core_glyphs(name)
+    shown = "".join(re.escape(c) for c in sorted(glyphs))
+    return (re.compile(f"([{shown}]+)|[^{shown}]+", re.DOTALL),
+            {c: g[0] for c, g in glyphs.items()})
+
+
 @lru_cache(maxsize=4096)
 def _runs(s: str, name: str) -> tuple[Run, ...]:
-    """``s`` split into runs in core font ``name`` and runs it cannot show."""
+    """``s`` split into runs in core font ``name`` and runs it cannot show (found by one
+    regular expression, each core run's advance summed in C: a report sets about 13 000
+    characters, and a loop over them in Python was a tenth of a first report's text)."""
+    pattern, advances = _run_pattern(name)
     glyphs = _core_glyphs(name)
     runs: list[Run] = []
-    start = 0
-    for i in range(1, len(s) + 1):
-        if i < len(s) and (s[i] in glyphs) == (s[start] in glyphs):
-            continue
-        text = s[start:i]
-        if text[0] in glyphs:
-            found = [glyphs[c] for c in text]
-            runs.append((True, text, sum(g[0] for g in found), min(0.0, *(g[1] for g in found)),
-                         max(0.0, *(g[2] for g in found))))
-        else:
+    for match in pattern.finditer(s):
+        text = match.group()
+        if match.group(1) is None:
             runs.append((False, text, 0.0, 0.0, 0.0))
-        start = i
+            continue
+        found = [glyphs[c] for c in set(text)]
+        runs.append((True, text, float(sum(map(advances.__getitem__, text))),
+                     min(0.0, *(g[1] for g in found)), max(0.0, *(g[2] for g in found))))
     return tuple(runs)
 
 
@@ -232,3 +249,34 @@ class FigureCanvas(FigureCanvasPdf):
                 file.endStream()
             else:
                 file.close()
+
+
+@cache
+def _afm_font_name(filename: str) -> str:
+    """The FontName of the AFM file ``filename``, parsed once per process."""
+    with open(filename, "rb") as fh:
+        return AFM(fh).get_fontname()
+
+
+class CorePdfFile(PdfFile):
+    """matplotlib's PdfFile, naming each core font from AFM metrics parsed once per process:
+    PdfFile parses a core font's whole AFM file (widths, kerning pairs) in each PDF that
+    uses it, to take only its name; four fonts in a report, about 0.05 s of every one."""
+
+    def _write_afm_font(self, filename: Any) -> Any:
+        """The font dictionary of a core font, as PdfFile writes it (Type 1, WinAnsi)."""
+        fontdict = {"Type": Name("Font"), "Subtype": Name("Type1"),
+                    "BaseFont": Name(_afm_font_name(str(filename))),
+                    "Encoding": Name("WinAnsiEncoding")}
+        fontdict_object = self.reserveObject("font dictionary")
+        self.writeObject(fontdict_object, fontdict)
+        return fontdict_object
+
+
+class CorePdfPages(PdfPages):
+    """PdfPages writing through CorePdfFile (the report's PDFs: report.pdf.save_pages)."""
+
+    def _ensure_file(self) -> PdfFile:
+        if self._file is None:
+            self._file = CorePdfFile(self._filename, metadata=self._metadata)
+        return self._file
