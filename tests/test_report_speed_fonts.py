@@ -1,7 +1,8 @@
 """The core-font text path's speed-ups keep what it computes: a string's runs (one regular
 expression) are those of a character-by-character split, with the same advances and
-extents; and the report's PDFs name the same core fonts as matplotlib's PdfFile, whose AFM
-files are parsed once per process rather than in each PDF."""
+extents; the metrics read from each core font's AFM file (up to its kerning pairs) are
+matplotlib's; and the report's PDFs name the same core fonts as matplotlib's PdfFile, their
+AFM files read once per process rather than in each PDF."""
 
 from __future__ import annotations
 
@@ -93,3 +94,17 @@ def test_core_fonts_named_as_pdffile_names_them_and_parsed_once(tmp_path: Path,
     save_pages([_page, _page], tmp_path / "again.pdf")
     assert parsed == []  # every font's metrics and name were parsed before, once
     assert _core_font_names(tmp_path / "again.pdf") == _core_font_names(theirs)
+
+
+def test_core_font_metrics_are_matplotlibs_for_every_core_font() -> None:
+    """The metrics read up to EndCharMetrics are what matplotlib's AFM reader finds: the
+    FontName and every glyph's advance and box, for each of the 14 core fonts."""
+    files = sorted(pdf_text._CORE_DIR.glob("*.afm"))
+    assert len(files) == 14
+    for path in files:
+        with path.open("rb") as fh:
+            theirs = matplotlib._afm.AFM(fh)
+        ours = pdf_text._read_afm(str(path))
+        assert ours.font_name == theirs.get_fontname()
+        assert ours.by_name == {name: (m.width, tuple(m.bbox))
+                                for name, m in theirs._metrics_by_name.items()}

@@ -20,10 +20,9 @@ from __future__ import annotations
 import re
 from functools import cache, lru_cache
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 from matplotlib import cbook
-from matplotlib._afm import AFM
 from matplotlib.backends.backend_mixed import MixedModeRenderer
 from matplotlib.backends.backend_pdf import (
     FigureCanvasPdf,
@@ -51,12 +50,42 @@ _CORE = {
 _GENERIC = {"sans-serif": "sans", "sans": "sans", "serif": "serif", "monospace": "mono"}
 
 
+class _CoreMetrics(NamedTuple):
+    """What the report uses of an AFM file: its FontName, and each glyph's advance (1/1000
+    em) and B field (four integers, as matplotlib's AFM reader keeps them), by glyph name."""
+
+    font_name: str
+    by_name: dict[str, tuple[float, tuple[int, ...]]]
+
+
 @cache
-def _afm(name: str) -> tuple[str, AFM]:
-    """(file path, parsed metrics) of the core font ``name``."""
-    path = _CORE_DIR / f"{name}.afm"
-    with path.open("rb") as fh:
-        return str(path), AFM(fh)
+def _read_afm(path: str) -> _CoreMetrics:
+    """The FontName and character metrics of the AFM file ``path``, read once per process
+    up to EndCharMetrics: the kerning pairs after it, most of the file, are not parsed
+    (core fonts are drawn unkerned); matplotlib's AFM reader parsed all of it, about 10 ms
+    a font."""
+    font_name, by_name, in_metrics = "", {}, False
+    with open(path, "rb") as fh:
+        for raw in fh:
+            line = raw.decode("latin-1").strip()
+            if not in_metrics:
+                if line.startswith("FontName "):
+                    font_name = line.split(" ", 1)[1].strip()
+                in_metrics = line.startswith("StartCharMetrics")
+                continue
+            if line.startswith("EndCharMetrics"):
+                break
+            fields = dict(part.strip().split(" ", 1) for part in line.split(";")
+                          if part.strip())
+            by_name[fields["N"]] = (float(fields["WX"].replace(",", ".")),
+                                    tuple(int(float(v)) for v in fields["B"].split()))
+    return _CoreMetrics(font_name, by_name)
+
+
+def _afm(name: str) -> tuple[str, _CoreMetrics]:
+    """(file path, metrics) of the core font ``name``."""
+    path = str(_CORE_DIR / f"{name}.afm")
+    return path, _read_afm(path)
 
 
 def _core_name(prop: FontProperties) -> str:
@@ -85,7 +114,7 @@ def _core_glyphs(name: str) -> dict[str, tuple[float, float, float]]:
     (its WinAnsi encoding, i.e. cp1252, and a glyph of that name in its metrics)."""
     from matplotlib._mathtext_data import uni2type1
 
-    metrics = _afm(name)[1]._metrics_by_name
+    metrics = _afm(name)[1].by_name
     glyphs = {}
     for code in range(32, 256):
         try:
@@ -94,7 +123,7 @@ def _core_glyphs(name: str) -> dict[str, tuple[float, float, float]]:
             continue
         found = metrics.get(uni2type1.get(ord(char), f"uni{ord(char):04X}"))
         if found is not None:
-            width, _, (_, bottom, _, height) = found
+            width, (_, bottom, _, height) = found
             glyphs[char] = (float(width), float(bottom), float(bottom + height))
     return glyphs
 
@@ -251,11 +280,9 @@ class FigureCanvas(FigureCanvasPdf):
                 file.close()
 
 
-@cache
 def _afm_font_name(filename: str) -> str:
-    """The FontName of the AFM file ``filename``, parsed once per process."""
-    with open(filename, "rb") as fh:
-        return AFM(fh).get_fontname()
+    """The FontName of the AFM file ``filename`` (read once per process: _read_afm)."""
+    return _read_afm(filename).font_name
 
 
 class CorePdfFile(PdfFile):
