@@ -32,7 +32,10 @@ def _import_lazily(name: str) -> None:
     use of an attribute (LazyLoader). Nothing changes when it is already imported or absent."""
     if name in sys.modules:
         return
-    spec = importlib.util.find_spec(name)
+    try:
+        spec = importlib.util.find_spec(name)
+    except ModuleNotFoundError:  # its package is absent: whoever imports it will say so
+        return
     if spec is None or spec.loader is None:
         return
     spec.loader = importlib.util.LazyLoader(spec.loader)
