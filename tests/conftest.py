@@ -60,25 +60,6 @@ if os.environ.get("RLFD_TEST_FSYNC") != "1":
     os.fsync = _checked_no_flush
 
 
-@pytest.fixture(scope="session", autouse=True)
-def _one_cpu() -> None:
-    """Show rlfd one CPU (os.cpu_count, os.sched_getaffinity) in the process that runs the
-    tests, as on a one-core machine: pytest already runs one worker per core, and a
-    command's own pool on top of that (check's simulation workers, the fit's EM workers,
-    both sized from the CPU count) cannot run faster there, only dearer (``check --runs
-    300``: 11.0 s CPU on two workers, 8.2 s on one). A test that shows a pool asks for it
-    (``--workers 2``); real processes (run_cli_process, the hardening suites) see the
-    machine's CPUs, and so does this process with RLFD_TEST_CPUS=all. A session fixture,
-    not an import-time patch, so that pytest's controller (``-n auto``) counts the
-    machine's."""
-    if os.environ.get("RLFD_TEST_CPUS") == "all":
-        return
-    one = min(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 0
-    os.cpu_count = lambda: 1
-    if hasattr(os, "sched_getaffinity"):
-        os.sched_getaffinity = lambda pid: {one}
-
-
 def _cache_command_tree() -> None:
     """Build rlfd's click command tree once per test process, as a real process builds it
     once: typer rebuilds it from every command's type hints on each ``cli.run`` (~40 ms, the

@@ -144,8 +144,7 @@ def test_tank_runs_generate_no_net_energy(sample) -> None:
 # -- the command ----------------------------------------------------------------------------
 @pytest.mark.slow
 def test_check_end_to_end_json_exit_codes_inspect_and_replay(sample_session: Path) -> None:
-    # Two simulation workers here (the tests' process shows rlfd one CPU: conftest), one
-    # below: the same runs, stored the same.
+    # Two simulation workers here, one below: the same runs, stored the same.
     proc = run_cli("check", sample_session, "--runs", "6", "--seed", "1", "--json",
                    "--workers", "2")
     doc = json.loads(proc.stdout)

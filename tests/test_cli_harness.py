@@ -130,16 +130,3 @@ def test_hypothesis_draws_the_same_examples_in_ci_and_at_random_elsewhere():
     assert ci.derandomize and ci.database is None and ci.deadline is None
     assert settings.default.derandomize == bool(os.environ.get("CI"))
 
-
-def test_rlfd_sees_one_cpu_in_the_tests_process():
-    """conftest._one_cpu: check's and the fit's default pools are of one process here (a
-    test that shows a pool asks for --workers 2); RLFD_TEST_CPUS=all keeps the machine's."""
-    import numpy as np
-
-    from rlfd_cli.model import em
-    from rlfd_cli.workflow.checking import default_workers
-
-    if os.environ.get("RLFD_TEST_CPUS") == "all":
-        pytest.skip("RLFD_TEST_CPUS=all: the machine's CPU count")
-    assert default_workers() == 1
-    assert em.default_workers(np.ones((8, 10**4)), 20, 4) == 1  # 2 with two CPUs
