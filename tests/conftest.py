@@ -25,6 +25,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import settings
+
+#: Hypothesis draws at random on every local run, so that new draws keep being explored; in
+#: CI (the environment variable CI set, as .ci/run sets it) the "ci" profile draws the same
+#: examples on every run (derandomize: a rare failing draw fails every CI run, or none,
+#: never one in N), with no example database and no per-example deadline (a timing, which a
+#: loaded machine would fail). A property's own @settings still set its example count.
+settings.register_profile("ci", derandomize=True, database=None, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 CORPUS = Path(__file__).parent / "corpus"
 #: The suite never meets a seal key installed on this machine (``rlfd key init`` under the
@@ -354,6 +364,17 @@ def corrupt_message(dataset: str) -> tuple[str, ...]:
     """The IntegrityError texts a damaged dataset may give: checksum mismatch for raw data,
     or a read failure when the damage breaks a compressed chunk."""
     return (f"checksum mismatch in /{dataset}", f"cannot read /{dataset}")
+
+
+#: The bundled sample session (read only: tests copy it, :func:`sample_session`).
+SAMPLE_SESSION = Path(__file__).resolve().parents[1] / "sample_data" / "session.h5"
+
+
+@pytest.fixture
+def sample_session(tmp_path: Path) -> Path:
+    """``tmp_path``/s.h5, a copy of the bundled sample session, for a test that may write
+    into it (check, assist and note do)."""
+    return Path(shutil.copyfile(SAMPLE_SESSION, tmp_path / "s.h5"))
 
 
 @pytest.fixture(scope="session")
