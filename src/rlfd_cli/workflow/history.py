@@ -326,8 +326,9 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
 def visit_measures(path: Path) -> dict[str, Any]:
     """One earlier visit as the progress section needs it: the history row (assistance,
     outcomes), the reaching measures of its assisted patient runs and patient-alone trials
-    (per run, for the MDC, computed as the report computes them) and its dose. Each run is
-    read once, and the file once per unchanged file and process (_once)."""
+    (per run, for the MDC, computed as the report computes them) and its dose. Each run,
+    trial and the model are read once, and the file once per unchanged file and process
+    (_once)."""
     return _once("visit", path, _read_visit)
 
 
@@ -337,7 +338,9 @@ def _read_visit(path: Path) -> dict[str, Any]:
     groups: dict[str, list[dict[str, Any]]] = {"assisted": [], "unassisted": []}
     with read_session(path) as reader:
         task = reader.task() if reader.task_text() else None
-        schedule = reader.model().schedule if reader.has_model() else None
+        model = reader.model() if reader.has_model() else None  # read once for all uses
+        models = {} if model is None else {"model": model}
+        schedule = None if model is None else model.schedule
         fits: list[str] = []
         rows: list[dict[str, Any]] = []
         cache: dict[str, np.ndarray | None] = {}
@@ -345,19 +348,19 @@ def _read_visit(path: Path) -> dict[str, Any]:
             if reader.run_attrs(name).get("mode") != "patient":
                 continue
             run = reader.run_columns(name, RUN_ROW_COLUMNS)
-            rows.append(run_row(run, reader, cache))
+            rows.append(run_row(run, reader, cache, models))
             if str(run.attrs.get("fit_id")) not in fits:
                 fits.append(str(run.attrs.get("fit_id")))
             a = run.arrays
             if a["t"].shape[0] >= 2:
                 groups["assisted"].append({"metrics": movement_metrics(
                     a["t"], a["position"], a["force"], task, None)})
-        for name in reader.trial_names(ALONE):
-            trial = reader.trial(name, ALONE)
+        alone = [reader.trial(name, ALONE) for name in reader.trial_names(ALONE)]
+        for trial in alone:
             if trial.t.shape[0] >= 2:
                 groups["unassisted"].append({"metrics": movement_metrics(
                     trial.t, trial.position, trial.force, task, None)})
-        row = entry_of(path, reader, rows)
+        row = entry_of(path, reader, rows, model, alone)
     return {**row, "reaching": {g: reaching_values(e) for g, e in groups.items()},
             "dose": dose(groups["assisted"], groups["unassisted"]), "run_fit_ids": fits,
             "schedule": None if schedule is None else stiffness_schedule(schedule)}
