@@ -25,7 +25,7 @@ from rlfd_cli.geometry import min_clearance_batch, wall_direction
 from rlfd_cli.robot.loop import BatchPaths, logged_state, run_paths_alone, run_paths_batch
 from rlfd_cli.sim.people import ImpedanceHand, PatientStyle, patient_intention
 from rlfd_cli.sim.pushes import Push, draw_push, push_force, push_tremor
-from rlfd_cli.sim.robot import RobotParameters, sensor_noise, simulated_robot
+from rlfd_cli.sim.robot import RobotParameters, SimulatedRobot, sensor_noise, simulated_robot
 from rlfd_cli.sim.scenarios import run_rng, run_ticks, start_position
 from rlfd_cli.tickmath import ArrayOps, ScalarOps, on_arrays
 
@@ -156,17 +156,22 @@ def _simulate(table: ControlTable, limits: SafetyLimits, tank: TankSettings | No
     if on_arrays(len(drawn), side_by_side):
         return run_paths_batch(*batch_loop(table, limits, tank, drawn, style, f_max, params))
     n = n_ticks(table, params)
-    runs = []
-    for push, person, noise, start in drawn:
-        plan_x1, plan_x2, plan_v1, plan_v2, w1, w2 = (
-            v.tolist() for v in hand_inputs(person, push, n))
-        patient = push.kind == "patient"
-        hand = ImpedanceHand((plan_x1, plan_x2, plan_v1, plan_v2), (w1, w2),
-                             style.arm_stiffness if patient else 0.0,
-                             style.arm_damping if patient else 0.0, f_max, ScalarOps)
-        robot = simulated_robot(params, hand, (float(start[0]), float(start[1])), noise)
-        runs.append((robot, make_controller(table, limits, tank)))
+    runs = [(robot_alone(push, person, noise, start, n, style, f_max, params),
+             make_controller(table, limits, tank)) for push, person, noise, start in drawn]
     return run_paths_alone(runs, n, _logged(table, tank))
+
+
+def robot_alone(push: Push, person: Any, noise: Any, start: Any, n: int, style: PatientStyle,
+                f_max: float, params: RobotParameters) -> SimulatedRobot:
+    """The robot of one drawn run on floats (the float tick), the hand holding it: the run
+    exactly as its column of :func:`batch_loop`'s arrays (a push: no plan, no impedance)."""
+    plan_x1, plan_x2, plan_v1, plan_v2, w1, w2 = (
+        v.tolist() for v in hand_inputs(person, push, n))
+    patient = push.kind == "patient"
+    hand = ImpedanceHand((plan_x1, plan_x2, plan_v1, plan_v2), (w1, w2),
+                         style.arm_stiffness if patient else 0.0,
+                         style.arm_damping if patient else 0.0, f_max, ScalarOps)
+    return simulated_robot(params, hand, (float(start[0]), float(start[1])), noise)
 
 
 def batch_loop(table: ControlTable, limits: SafetyLimits, tank: TankSettings | None,

@@ -211,6 +211,21 @@ class ImpedanceHand:
         self.ops = ops
         self._limit = None if force_limit is None else ops.const(force_limit)
 
+    @classmethod
+    def following(cls, pos: NDArray, vel: NDArray, shake: NDArray, stiffness: Any,
+                  damping: Any, force_limit: float | None = None,
+                  ops: Any = ScalarOps) -> ImpedanceHand:
+        """The hand of a plan given as arrays: pos (m), vel (m/s) and the tremor force shake
+        (N), each (n, 2) for one run, whose columns become lists (the float tick), or
+        (n, B, 2) for B runs side by side, whose columns stay arrays (``ops`` ArrayOps)."""
+
+        def columns(a: NDArray) -> tuple[Any, Any]:
+            return (a[:, 0].tolist(), a[:, 1].tolist()) if a.ndim == 2 else (a[..., 0],
+                                                                              a[..., 1])
+
+        return cls((*columns(pos), *columns(vel)), columns(shake), stiffness, damping,
+                   force_limit, ops)
+
     def force(self, i: int, x1: Any, x2: Any, v1: Any, v2: Any) -> tuple[Any, Any]:
         j = i if i < self._n else self._n - 1
         f1 = self.k * (self._x1[j] - x1) + self.b * (self._v1[j] - v1) + self._w1[j]

@@ -64,18 +64,15 @@ class _PerRunColumn:
 
 def _hand(plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
           stiffness: FloatArray, damping: FloatArray, f_max: float) -> ImpedanceHand:
-    return ImpedanceHand((plan_pos[..., 0], plan_pos[..., 1], plan_vel[..., 0],
-                          plan_vel[..., 1]), (shake[..., 0], shake[..., 1]),
-                         stiffness, damping, f_max, ArrayOps)
+    return ImpedanceHand.following(plan_pos, plan_vel, shake, stiffness, damping, f_max,
+                                   ArrayOps)
 
 
 def _hand_alone(b: int, plan_pos: FloatArray, plan_vel: FloatArray, shake: FloatArray,
                 stiffness: FloatArray, damping: FloatArray, f_max: float) -> ImpedanceHand:
     """Run b's hand on floats (the float tick): its columns as lists, its own K and B."""
-    return ImpedanceHand(tuple(a[:, b, axis].tolist() for a in (plan_pos, plan_vel)
-                               for axis in (0, 1)),  # x1, x2, v1, v2 as the array hand
-                         (shake[:, b, 0].tolist(), shake[:, b, 1].tolist()),
-                         float(stiffness[b]), float(damping[b]), f_max, ScalarOps)
+    return ImpedanceHand.following(plan_pos[:, b], plan_vel[:, b], shake[:, b],
+                                   float(stiffness[b]), float(damping[b]), f_max, ScalarOps)
 
 
 def practise_assisted(table: ControlTable, limits: SafetyLimits, k_t: FloatArray,

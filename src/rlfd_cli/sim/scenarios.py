@@ -72,9 +72,7 @@ def demonstration_robot(task: Any, seed: int, index: int,
     rng = run_rng(seed, index)
     t, pos, vel = demonstration_plan(task, style, rng, params.dt)
     shake = tremor(rng, t, style.tremor_amplitude, PATIENT.tremor_hz)
-    hand = ImpedanceHand((_seq(pos[:, 0]), _seq(pos[:, 1]), _seq(vel[:, 0]), _seq(vel[:, 1])),
-                         (_seq(shake[:, 0]), _seq(shake[:, 1])),
-                         style.guide_stiffness, style.guide_damping)
+    hand = ImpedanceHand.following(pos, vel, shake, style.guide_stiffness, style.guide_damping)
     noise = sensor_noise(rng, t.shape[0], params.sensor_noise)
     robot = simulated_robot(params, hand, (float(pos[0, 0]), float(pos[0, 1])), noise)
     return robot, int(t.shape[0])
@@ -95,9 +93,8 @@ def simulate_unassisted(task: Any, f_max: float, seed: int, index: int,
     n = round((task.movement_time + HOLD_TIME) / params.dt) + 1
     t = np.arange(n) * params.dt
     pos, vel, shake = _patient_arrays(task, f_max, style, rng, t)
-    hand = ImpedanceHand((_seq(pos[:, 0]), _seq(pos[:, 1]), _seq(vel[:, 0]), _seq(vel[:, 1])),
-                         (_seq(shake[:, 0]), _seq(shake[:, 1])), style.arm_stiffness,
-                         style.arm_damping, f_max)
+    hand = ImpedanceHand.following(pos, vel, shake, style.arm_stiffness, style.arm_damping,
+                                   f_max)
     noise = sensor_noise(rng, n, params.sensor_noise)
     start = np.asarray(task.start, dtype=float)
     robot = simulated_robot(params, hand, (float(start[0]), float(start[1])), noise)
@@ -190,10 +187,8 @@ def _robot(person: tuple, noise: Any, start: Any, style: PatientStyle, f_max: fl
     """Build the robot with the person holding it (arrays are (n,) or (n, B, ...))."""
     if person[0] == "hand":
         _, pos, vel, shake = person
-        hand: Any = ImpedanceHand(
-            (_seq(pos[..., 0]), _seq(pos[..., 1]), _seq(vel[..., 0]), _seq(vel[..., 1])),
-            (_seq(shake[..., 0]), _seq(shake[..., 1])), style.arm_stiffness, style.arm_damping,
-            f_max, ops)
+        hand: Any = ImpedanceHand.following(pos, vel, shake, style.arm_stiffness,
+                                            style.arm_damping, f_max, ops)
     else:
         hand = ConstantForce(_seq(person[1]), _seq(person[2]))
     return simulated_robot(params, hand, start, noise)

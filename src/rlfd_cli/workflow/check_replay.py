@@ -21,9 +21,9 @@ from rlfd_cli.geometry import evaluate_path
 from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import schedule_digest
 from rlfd_cli.robot.loop import logged_state, run_assisted
-from rlfd_cli.sim.montecarlo import hand_inputs, n_ticks, scenario_inputs
-from rlfd_cli.sim.people import ImpedanceHand, PatientStyle
-from rlfd_cli.sim.robot import RobotParameters, simulated_robot
+from rlfd_cli.sim.montecarlo import n_ticks, robot_alone, scenario_inputs
+from rlfd_cli.sim.people import PatientStyle
+from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.workflow.assisting import run_arrays
 from rlfd_cli.workflow.checking import (
     CheckOptions,
@@ -104,12 +104,7 @@ def replay_one(setup: Setup, seed: int, index: int):
     push, person, noise, start = scenario_inputs(setup.table, setup.task, s.f_max, seed,
                                                  index, style, params)
     n = n_ticks(setup.table, params)
-    series = [np.asarray(c).tolist() for c in hand_inputs(person, push, n)]
-    patient = push.kind == "patient"
-    hand = ImpedanceHand(tuple(series[:4]), tuple(series[4:]),
-                         style.arm_stiffness if patient else 0.0,
-                         style.arm_damping if patient else 0.0, s.f_max)
-    robot = simulated_robot(params, hand, start, noise)
+    robot = robot_alone(push, person, noise, start, n, style, s.f_max, params)
     controller = make_controller(setup.table, setup.limits, setup.tank)
     log = run_assisted(robot, controller, n_ticks(setup.table, params),
                        logged_state(setup.table, setup.tank))
