@@ -1,0 +1,149 @@
+"""Issue 18, "faithful in space": two changes to what the GMM is fitted on, probed (not in rlfd).
+
+Where the default fit misses (experiments/faithful_in_space.py: the mean path 2-6 mm from
+the true curve on the fast bends of the s-curve and the hook), GMR's mean is piecewise
+linear in canonical time (eq. 3: each component's conditional mean is a line in t), so a
+bend taken fast is cut by about its sagitta. Both variants keep the alignment, the folds
+(each fold's rows built from its own warps, its pilot from its training trials only), the
+held-out K rule and GMR as ``rlfd fit`` uses them, and change the rows:
+
+* ``residual``: rows (tau, x - m(tau)), m the average of the aligned trials (their samples
+  nearest to each canonical instant at the fit rate); mu(t) = m(t) + the GMR mean of the
+  residual, Sigma(t) the GMR covariance. The curve is then m's, not the components' lines.
+* ``progress``: the GMM's input is u = T (a s + (1 - a) tau / T), s the arc length of m
+  over its total; rows equally spaced in u; GMR at u(t). a = 1 is pure arc length.
+
+Per set: K, the largest distance of the mean path from the true curve (target <= 2 mm) and
+sigma_n where it passes the pinch over the true spread (target <= 1.5x), as
+tests/paced_demos.py defines them. Usage (from the repository root):
+
+    python experiments/mean_path_probe.py [--variant residual progress] [--n 5 8]
+        [--seeds 0 1 2] [--alpha 0.5 1.0] [--kmax 12]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+
+import paced_demos  # noqa: E402
+from rlfd_cli.model.gmm import select_k  # noqa: E402
+from rlfd_cli.model.gmr import gmr  # noqa: E402
+from rlfd_cli.model.pipeline import FIT_RATE_HZ, FitOptions, prepare_fit  # noqa: E402
+from rlfd_cli.model.schedule import heading, time_grid  # noqa: E402
+
+
+def nearest(tau: NDArray, grid: NDArray) -> NDArray[np.intp]:
+    """Index of the sample of ``tau`` (increasing, s) nearest to each of ``grid``."""
+    grid = np.clip(grid, tau[0], tau[-1])
+    i = np.clip(np.searchsorted(tau, grid), 1, len(tau) - 1)
+    return i - ((grid - tau[i - 1]) < (tau[i] - grid))
+
+
+def pilot(aligned: list[NDArray], positions: list[NDArray], t_end: float, count: int,
+          use: list[int]) -> tuple[NDArray, list[NDArray], NDArray]:
+    """The canonical grid g of ``count`` instants over [0, t_end], every trial's samples
+    nearest to it (count, 2) and their average over the trials ``use``, m(g)."""
+    g = np.linspace(0.0, t_end, count)
+    xs = [x[nearest(tau, g)] for tau, x in zip(aligned, positions, strict=True)]
+    return g, xs, np.mean([xs[j] for j in use], axis=0)
+
+
+def rows(variant: str, alpha: float, aligned: list[NDArray], positions: list[NDArray],
+         t_end: float, count: int, use: list[int]) -> tuple[NDArray, NDArray, tuple]:
+    """The fit rows (count per trial, 3), the trial of each, and what maps the control
+    grid to the input and back to positions."""
+    g, xs, m = pilot(aligned, positions, t_end, count, use)
+    groups = np.repeat(np.arange(len(xs)), g.size)
+    if variant == "residual":
+        return np.vstack([np.column_stack([g, x - m]) for x in xs]), groups, (g, m)
+    length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(m, axis=0), axis=1))])
+    u = t_end * (alpha * length / length[-1] + (1.0 - alpha) * g / t_end)
+    u = np.maximum.accumulate(u + 1e-12 * np.arange(u.size))  # strictly increasing
+    grid = np.linspace(u[0], u[-1], g.size)
+    tau_at = np.interp(grid, u, g)  # the canonical instant of each equally spaced input
+    out = [np.column_stack([grid, x[nearest(tau, tau_at)]])
+           for tau, x in zip(aligned, positions, strict=True)]
+    return np.vstack(out), groups, (g, u)
+
+
+def fit(demos: paced_demos.PacedDemos, variant: str, alpha: float, kmax: int):
+    """K, mu (n, 2) m and Sigma (n, 2, 2) m^2 on the 1 kHz canonical grid."""
+    prepared = prepare_fit(demos.times, demos.positions, FitOptions(k_range=(1, kmax)))
+    n = len(demos.times)
+    count = max(2, round(prepared.t_end * FIT_RATE_HZ) + 1)  # the fit rate, every fold too
+    samples, groups, mapping = rows(variant, alpha, prepared.aligned, demos.positions,
+                                    prepared.t_end, count, list(range(n)))
+    folds = []
+    assert prepared.alignment is not None and prepared.alignment.fold_warps is not None
+    for held, warps in enumerate(prepared.alignment.fold_warps):
+        fold_aligned = [w(t - t[0]) for w, t in zip(warps, demos.times, strict=True)]
+        folds.append(rows(variant, alpha, fold_aligned, demos.positions,
+                          float(warps[0].tau[-1]), count,
+                          [j for j in range(n) if j != held])[0])
+    gmm, selection = select_k(samples, list(range(1, kmax + 1)), groups=groups, rule="cv",
+                              rate_hz=FIT_RATE_HZ, fold_samples=folds)
+    t = time_grid(prepared.t_end)
+    g, second = mapping
+    inputs = t if variant == "residual" else np.interp(t, g, second)
+    mu, sigma = gmr(gmm.weights, gmm.means, gmm.covariances, inputs)
+    if variant == "residual":
+        mu = mu + np.column_stack([np.interp(t, g, second[:, 0]), np.interp(t, g, second[:, 1])])
+    return selection.chosen, mu, sigma
+
+
+def fidelity(mu: NDArray, sigma: NDArray, demos: paced_demos.PacedDemos) -> tuple[float, float]:
+    """paced_demos.fidelity on (mu, Sigma): mm from the true curve, sigma_n at the pinch /
+    its true spread (the normal of the mean path's heading, eq. 6)."""
+    theta = heading(mu, 1e-3)
+    normal = np.column_stack([-np.sin(theta), np.cos(theta)])
+    sigma_n = np.sqrt(np.einsum("ni,nij,nj->n", normal, sigma, normal))
+    near = int(np.argmin(np.linalg.norm(mu - demos.pinch, axis=1)))
+    return (float(paced_demos.curve_distance(mu, demos.curve).max()) * 1e3,
+            float(sigma_n[near] / demos.pinch_sd))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variant", nargs="+", choices=("residual", "progress"),
+                        default=["residual"])
+    parser.add_argument("--n", type=int, nargs="+", default=[5, 8])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--alpha", type=float, nargs="+", default=[1.0],
+                        help="progress: the weight of arc length in the input")
+    parser.add_argument("--kmax", type=int, default=12)
+    args = parser.parse_args()
+    setups = [(v, a) for v in args.variant for a in (args.alpha if v == "progress" else [0.0])]
+    met = {s: [0, 0, 0] for s in setups}  # mean met, band met, both
+    total = 0
+    for n in args.n:
+        for shape in paced_demos.SHAPES:
+            for seed in args.seeds:
+                demos = paced_demos.make(n, shape=shape, seed=seed)
+                cells = []
+                for variant, alpha in setups:
+                    k, mu, sigma = fit(demos, variant, alpha, args.kmax)
+                    dist, ratio = fidelity(mu, sigma, demos)
+                    ok = (dist <= 2.0, ratio <= 1.5)
+                    for i, hit in enumerate((*ok, all(ok))):
+                        met[(variant, alpha)][i] += hit
+                    name = variant if variant == "residual" else f"progress a={alpha}"
+                    cells.append(f"{name}: K={k:2d} {dist:5.2f} mm x{ratio:4.2f} "
+                                 f"{'ok' if all(ok) else '--'}")
+                total += 1
+                print(f"{shape:8s} n={n} seed={seed} | " + " | ".join(cells), flush=True)
+    for (variant, alpha), (mean, band, both) in met.items():
+        name = variant if variant == "residual" else f"progress a={alpha}"
+        print(f"{name}: mean <= 2 mm on {mean}/{total}, band <= 1.5x on {band}/{total}, "
+              f"both on {both}/{total}")
+
+
+if __name__ == "__main__":
+    main()
