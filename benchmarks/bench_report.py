@@ -98,6 +98,8 @@ BATCH_SIZE = 50
 #: of a file of more objects. Making the 1000-run session takes about 8 min of CPU.
 MEMORY_RUNS = (10, 100, 1000)
 MEMORY_PER_RUN_TARGET_MB = 0.05
+#: Earlier visits beside the session whose report's cost per visit is measured (quick: 2).
+EARLIER_VISITS = 6
 
 
 BASE_ENV = "RLFD_BENCH_BASE_SRC"
@@ -140,6 +142,23 @@ def _session(folder: Path) -> Path:
                  ["assist", str(session), "--worst-case", "--unchecked"]):
         common.run_command(common.command_argv(*args), ok=(0, 9))  # 9: a run hit a wall
     return session
+
+
+def _visits(session: Path, folder: Path, count: int) -> Path:
+    """A chain of ``count`` visits after ``session`` in ``folder`` (each ``record
+    --continue-from`` the one before, then 3 assisted runs), with ``session`` as the first;
+    returns the last, whose report compares it with all the earlier ones beside it."""
+    folder.mkdir()
+    previous = folder / "visit_00.h5"
+    shutil.copyfile(session, previous)
+    for i in range(1, count + 1):
+        visit = folder / f"visit_{i:02d}.h5"
+        common.run_command(common.command_argv("record", str(visit), "--continue-from",
+                                               str(previous)))
+        common.run_command(common.command_argv("assist", str(visit), "--unchecked",
+                                               "--trials", "3", "--seed", str(i)), ok=(0, 9))
+        previous = visit
+    return previous
 
 
 def _phases(session: Path, work: Path, repeats: int) -> dict:
@@ -255,7 +274,15 @@ def _run(ctx: Context, work: Path) -> list[Row]:
         shutil.rmtree(work / "mem", ignore_errors=True)
         memory.append(_rusage_run([sys.executable, "-m", "rlfd_cli", "report", str(big),
                                    "--out", str(work / "mem")]))
+    visits = 2 if ctx.quick else EARLIER_VISITS
+    last = _visits(session, work / "visits", visits)
+    visits_out = work / "visits-out"
+    with_history = common.time_command(
+        common.command_argv("report", str(last), "--out", str(visits_out)),
+        ctx.repeats(3, 1), warmup=0, before=lambda: shutil.rmtree(visits_out,
+                                                                  ignore_errors=True))
     med_single, med_batch = common.median(single), common.median(batch)
+    per_visit = (common.median(with_history) - med_single) / visits
     projected = med_batch * BATCH_SIZE / n
     (_, _, mem_lo), (_, _, mem_hi) = memory[-2], memory[-1]
     per_run = (mem_hi - mem_lo) / (sizes[-1] - sizes[-2])
@@ -285,6 +312,11 @@ def _run(ctx: Context, work: Path) -> list[Row]:
                 + ("" if n == BATCH_SIZE else f"; projected {projected:.1f} s for "
                                                f"{BATCH_SIZE} (quick mode)")),
             value=projected, unit="s", samples=batch),
+        Row(name=f"report.earlier_visits_{visits}", measured=common.fmt_median_min(
+            with_history), target="-", status="INFO",
+            notes=f"one report of the last of {visits + 1} visits of a patient, the earlier "
+                  f"{visits} beside it (each read for progress over visits, 3 assisted runs "
+                  f"each): {per_visit:.2f} s more per earlier visit than report.single"),
         *_phase_rows(phases),
         *base_rows,
     ]
