@@ -97,3 +97,16 @@ def test_note_refuses_bad_text(sample_session: Path) -> None:
         assert done.returncode == 2, (text, done.stderr)
         assert done.stderr.startswith("error: ") and "Traceback" not in done.stderr
     assert sample_session.read_bytes() == before  # nothing written
+
+
+@pytest.mark.slow
+def test_a_note_in_any_script_is_reported(sample_session: Path, tmp_path: Path) -> None:
+    """Characters no font of the report has (CJK, emoji, math letters, outside the Basic
+    Multilingual Plane too) are drawn as matplotlib's missing-glyph box, and the PDF's text
+    and the JSON keep them exactly; the report does not fail (it did: exit 6)."""
+    text = "Ünïcode – ✓ 日本 🙂 𝛼 σ"
+    done = run_cli("note", sample_session, text)
+    assert done.returncode == 0, done.stderr
+    pages, doc = _report(sample_session, tmp_path / "out")
+    assert text in pages[1]
+    assert doc["notes"][-1]["text"] == text

@@ -189,6 +189,16 @@ def _prop_line_metrics(prop: FontProperties) -> tuple[float, float, float] | Non
                          prop.get_size_in_points())
 
 
+def _advance(font: Any, char: str) -> int:
+    """The unhinted advance (1/65536 points) of ``char`` in ``font``; for a character that
+    neither the font nor its fallbacks have (CJK, emoji, math letters in DejaVu Sans), that of
+    the missing-glyph box matplotlib draws in its place (its load_char raises there)."""
+    try:
+        return int(font.load_char(ord(char)).linearHoriAdvance)
+    except RuntimeError:
+        return int(font.load_glyph(0).linearHoriAdvance)
+
+
 class CoreTextRenderer(RendererPdf):
     """matplotlib's PDF renderer, with plain (not math) text set in the core fonts."""
 
@@ -204,7 +214,7 @@ class CoreTextRenderer(RendererPdf):
         """(advance, ascent, descent) in points of ``text`` in the TrueType font."""
         w, h, d = super().get_text_width_height_descent(text, prop, False)
         font = self._get_font_ttf(prop)
-        advance = sum(font.load_char(ord(c)).linearHoriAdvance for c in text) / 65536
+        advance = sum(_advance(font, c) for c in text) / 65536
         return max(advance, w), h - d, d
 
     def _measured_runs(self, s: str, prop: FontProperties
