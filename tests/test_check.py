@@ -252,3 +252,30 @@ def test_a_check_counts_only_on_the_layout_it_checked(sample_session: Path) -> N
     own = run_cli("assist", sample_session, "--trials", "1")  # still passes here
     assert own.returncode in (0, 7, 9), own.stderr
     assert "refusing" not in own.stderr
+
+
+@pytest.mark.slow
+def test_replay_keeps_the_checks_force_trip(sample_session: Path) -> None:
+    """A replay runs under the limits its check ran with (the stored ``limits``): a run the
+    check's 9 N trip stopped stops again (it went on to B under the default 25 N trip), and
+    comes as close to each wall as in the check, to within the one reading at the stop tick
+    that the check's paths keep and a stored run does not (0.1 mm)."""
+    done = run_cli("check", sample_session, "--runs", "7", "--seed", "3", "--force-trip", "9",
+                   "--tank", "--workers", "1", "--max-collision-probability", "1")
+    assert done.returncode == 0, done.stderr
+    with h5py.File(sample_session, "r") as h5:
+        check = h5["checks"][sorted(h5["checks"])[-1]]
+        stopped = [int(i) for i, ok, hit in zip(check["run_index"][()], check["success"][()],
+                                               check["collided"][()], strict=True)
+                   if not ok and not hit]
+        clearance = {int(i): row for i, row in zip(check["run_index"][()],
+                                                   check["clearance"][()], strict=True)}
+    assert stopped, "no run of this check was stopped by the trip"
+    replayed = json.loads(run_cli("check", sample_session, "--replay", str(stopped[0]),
+                                  "--json").stdout)
+    assert replayed["goal_reached"] is False and replayed["collisions"] == 0
+    for j, gap in enumerate(replayed["check_min_clearance_m"]):  # the task's gap order
+        assert replayed["check_min_clearance_m"][gap] == pytest.approx(
+            clearance[stopped[0]][j], abs=1e-12)
+        assert replayed["min_clearance_m"][gap] == pytest.approx(clearance[stopped[0]][j],
+                                                                 abs=1e-4)

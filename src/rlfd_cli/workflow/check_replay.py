@@ -10,8 +10,6 @@ from typing import Any
 import numpy as np
 
 from rlfd_cli.control.energy import make_controller
-from rlfd_cli.control.phase import checked_reference
-from rlfd_cli.control.tuning import Tuning
 from rlfd_cli.errors import InputError
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
@@ -26,12 +24,11 @@ from rlfd_cli.sim.people import PatientStyle
 from rlfd_cli.sim.robot import RobotParameters
 from rlfd_cli.workflow.assisting import run_arrays
 from rlfd_cli.workflow.checking import (
-    CheckOptions,
     Setup,
     latest_check,
     load_for_check,
     make_setup,
-    tank_from_attrs,
+    options_of_check,
 )
 from rlfd_cli.workflow.layout_schedules import layout_for_runs, schedule_on
 from rlfd_cli.workflow.outcomes import run_attrs
@@ -65,10 +62,7 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         if attrs.get("fit_id") != model.attrs.get("fit_id"):
             raise InputError(f"--replay: {name} checked {attrs.get('fit_id')}, but the current "
                              f"model is {model.attrs.get('fit_id')}", path=session)
-        options = CheckOptions(runs=runs, seed=int(attrs["seed"]),
-                               tuning=Tuning.from_attrs(attrs.get("tuning")),
-                               tank=tank_from_attrs(attrs.get("tank")),
-                               reference=checked_reference(attrs))
+        options = options_of_check(attrs)  # its seed, tuning, tank, reference and limits
         if of_stored(model).layout_dependent and attrs.get("schedule_sha256") not in (
                 None, schedule_digest(schedule)):
             raise InputError(f"--replay: {name} checked another schedule than the one "

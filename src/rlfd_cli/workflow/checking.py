@@ -26,6 +26,7 @@ from rlfd_cli import bounds
 from rlfd_cli.control.energy import TankSettings, kronander_billard
 from rlfd_cli.control.phase import (
     DEFAULT_REFERENCE,
+    checked_reference,
     phase_law,
     rate_bounds,
     reference_attrs,
@@ -437,6 +438,20 @@ def latest_check(reader: SessionReader) -> tuple[str, dict[str, Any]] | None:
     """(name, attrs) of the session's most recent check, or None."""
     names = reader.check_names()
     return (names[-1], reader.check_attrs(names[-1])) if names else None
+
+
+def options_of_check(attrs: dict[str, Any]) -> CheckOptions:
+    """The options a stored check ran with (its /checks attributes), as far as they decide
+    its runs: runs, seed, tuning, tank, reference, and the safety layer's speed limit and
+    force trip (``limits``; a check stored without them ran with the defaults)."""
+    limits = attrs.get("limits") or {}
+    trip = limits.get("force_trip")
+    return CheckOptions(runs=int(attrs.get("runs", 0)), seed=int(attrs["seed"]),
+                        tuning=Tuning.from_attrs(attrs.get("tuning")),
+                        tank=tank_from_attrs(attrs.get("tank")),
+                        max_speed=float(limits.get("max_speed", MAX_SPEED_DEFAULT)),
+                        force_trip=None if trip is None else float(trip),
+                        reference=checked_reference(attrs))
 
 
 def tank_from_attrs(attrs: dict[str, Any] | None) -> TankSettings:
