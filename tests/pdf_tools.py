@@ -24,6 +24,21 @@ def pdf_page_texts(path: Path) -> list[str]:
             for page in pypdf.PdfReader(str(path)).pages]
 
 
+def pdf_page_texts_drawn(path: Path) -> list[str]:
+    """The text of each page in the order it was drawn (pypdfium2), whitespace collapsed:
+    a text that two columns share row by row reads out whole, unlike ``pdf_page_texts``."""
+    import re
+
+    import pypdfium2 as pdfium
+
+    document = pdfium.PdfDocument(str(path))
+    try:
+        return [re.sub(r"\s+", " ", page.get_textpage().get_text_range()).strip()
+                for page in document]
+    finally:
+        document.close()
+
+
 def pdf_text(path: Path) -> str:
     """The whole document's text, pages separated by form feeds."""
     return "\f".join(pdf_page_texts(path))

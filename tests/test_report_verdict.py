@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from conftest import run_cli
-from pdf_tools import pdf_page_texts
+from pdf_tools import pdf_page_texts, pdf_page_texts_drawn
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -110,3 +110,27 @@ def test_a_note_in_any_script_is_reported(sample_session: Path, tmp_path: Path) 
     pages, doc = _report(sample_session, tmp_path / "out")
     assert text in pages[1]
     assert doc["notes"][-1]["text"] == text
+
+
+@pytest.mark.slow
+def test_every_note_is_in_the_pdf_newest_first(sample_session: Path, tmp_path: Path) -> None:
+    """Notes that do not fit on page 2 go on notes pages after it, all of them, newest first
+    (page 2 used to draw the last 8 and stop at the page's bottom: a 2000-character note ran
+    off it and the newest notes were left out); a note's own line breaks are kept."""
+    long_note = " ".join(f"w{i:03d}" for i in range(399))  # 1995 characters
+    texts = [long_note, *(f"short note {i}" for i in range(1, 11)), "line one\nline two"]
+    for text in texts:
+        done = run_cli("note", sample_session, text)
+        assert done.returncode == 0, done.stderr
+    _, doc = _report(sample_session, tmp_path / "out")
+    assert [n["text"] for n in doc["notes"][-len(texts):]] == texts
+    pages = pdf_page_texts_drawn(tmp_path / "out" / f"{sample_session.stem}.pdf")
+    assert "on the notes page after this one" in pages[1]
+    notes = [p for p in pages if p.startswith("Therapist's notes (newest first)")]
+    assert notes, "no notes page"
+    joined = " ".join(notes)
+    for i in range(399):
+        assert f"w{i:03d}" in joined
+    order = [joined.index(f"short note {i} ") for i in range(10, 0, -1)]
+    assert order == sorted(order)  # newest first
+    assert joined.index("line one line two") < order[0]

@@ -23,7 +23,8 @@ def note(
     """Add a therapist's note to SESSION.
 
     The note is one audited change (who, when, on which host; part of the audit log's hash
-    chain), and rlfd report prints every note on its second page. Notes are never edited or
+    chain), and rlfd report prints every note, newest first, on its second page (on
+    pages after it when they do not fit there). Notes are never edited or
     removed: add another one to correct an earlier one.
     """
     from rlfd_cli.workflow.notes import add_note

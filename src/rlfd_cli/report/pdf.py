@@ -284,16 +284,17 @@ def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure 
     many) built, every other page a PageMaker; and the footer's origin text and place.
 
     Order: page 1 (safety verdict, outcomes, comparison, notes), page 2 (assistance,
-    progress over visits, reaching measures, therapist's notes), the trial and run table,
+    progress over visits, reaching measures, therapist's notes), the notes pages when page 2
+    has no room for every note, the trial and run table,
     the latest ``rlfd check`` when there is one, then the figures.
     """
-    from rlfd_cli.report.visits_page import visits_page
+    from rlfd_cli.report.visits_page import notes_pages, visits_page
 
     check: list[PageMaker] = ([partial(check_page, data.check, data.task,
                                        data.model.schedule.mu if data.model else None, PAGE)]
                               if data.check is not None else [])
     pages: list[plt.Figure | PageMaker] = [*first_page(doc), partial(visits_page, doc),
-                                           *run_table_pages(doc), *check,
+                                           *notes_pages(doc), *run_table_pages(doc), *check,
                                            *figure_pages(doc, data)]
     return (pages, short_origin(doc.get("data_origin")),
             f"session {str(doc['session']['session_id'] or '?')[:8]}")

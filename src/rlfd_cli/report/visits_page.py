@@ -8,6 +8,9 @@ computed there; this module only words and draws them.
 
 from __future__ import annotations
 
+import textwrap
+from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
@@ -201,17 +204,73 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
     if len(trend) >= 2:
         _trend_axes(fig, (x0 + 0.02, 0.5, 0.93 - x0 - 0.02, 0.25), trend)
     notes = doc.get("notes") or []
-    ny = 0.36 if len(trend) >= 2 else y
-    fig.text(x0, ny, "Therapist's notes", fontsize=11, weight="bold")
+    ny = NOTES_TOP if len(trend) >= 2 else y  # below the trend chart, or under the text
+    fig.text(x0, ny, "Therapist's notes" + (" (newest first)" if len(notes) > 1 else ""),
+             fontsize=11, weight="bold")
     ny -= 0.028
+    lines = note_lines(notes)
     if not notes:
-        ny = wrapped_text(fig, x0, ny, 'None yet (add one with rlfd note SESSION "text").', 60,
-                   8.5, 0.02, color="0.3")
-    for n in notes[-8:]:
-        ny = wrapped_text(fig, x0, ny, f"{local_time(n['utc'], seconds=False)}, {n['user']}:", 60,
-                   8, 0.019, weight="bold")
-        ny = wrapped_text(fig, x0 + 0.01, ny, str(n["text"]), 58, 8, 0.019) - 0.006
-        if ny < 0.07:
-            break
+        wrapped_text(fig, x0, ny, 'None yet (add one with rlfd note SESSION "text").', 60,
+                     8.5, 0.02, color="0.3")
+    elif len(lines) <= NOTE_LINES_ON_PAGE_2:
+        _draw_note_lines(fig, x0, ny, lines)
+    else:
+        where = "page" if len(notes_pages(doc)) == 1 else "pages"
+        wrapped_text(fig, x0, ny, f"{len(notes)} notes: all of them, newest first, on the "
+                     f"notes {where} after this one.", 60, 8.5, 0.02, color="0.3")
     return fig
+
+
+#: A note's lines: characters per line, the line step (figure fraction), the top of the
+#: notes on page 2 under the trend chart and how many lines fit below it (above the footer,
+#: y = 0.07); without the chart they start higher, and the same count fits.
+NOTE_WIDTH = 58
+NOTE_STEP = 0.019
+NOTES_TOP = 0.36
+NOTE_LINES_ON_PAGE_2 = int((NOTES_TOP - 0.028 - 0.07) / NOTE_STEP)
+#: The notes pages (when page 2 has no room for them all): two columns of this many lines.
+NOTES_PAGE_COLUMNS = (0.04, 0.52)
+NOTE_LINES_PER_COLUMN = int((0.9 - 0.07) / NOTE_STEP)
+
+
+def note_lines(notes: list[dict[str, Any]]) -> list[tuple[str, bool]]:
+    """Every note, newest first, as (line, is_header) lines: its time and author, then its
+    text wrapped at NOTE_WIDTH with its own line breaks kept; a blank line between notes."""
+    out: list[tuple[str, bool]] = []
+    for n in reversed(notes):
+        if out:
+            out.append(("", False))
+        out.append((f"{local_time(n['utc'], seconds=False)}, {n['user']}:", True))
+        for paragraph in str(n["text"]).split("\n"):
+            out.extend((line, False) for line in textwrap.wrap(paragraph, NOTE_WIDTH) or [""])
+    return out
+
+
+def _draw_note_lines(fig: plt.Figure, x: float, y: float,
+                     lines: list[tuple[str, bool]]) -> None:
+    for text, header in lines:
+        if text:
+            fig.text(x if header else x + 0.01, y, text, fontsize=8,
+                     weight="bold" if header else "normal")
+        y -= NOTE_STEP
+
+
+def notes_pages(doc: dict[str, Any]) -> list[Callable[[], plt.Figure]]:
+    """The pages after page 2 holding every note, newest first, when page 2 has no room
+    for them all (none otherwise): two columns a page, a note continuing where it breaks."""
+    lines = note_lines(doc.get("notes") or [])
+    if len(lines) <= NOTE_LINES_ON_PAGE_2:
+        return []
+    per_page = NOTE_LINES_PER_COLUMN * len(NOTES_PAGE_COLUMNS)
+
+    def page(start: int) -> plt.Figure:
+        fig = plt.figure(figsize=PAGE)
+        title = "Therapist's notes (newest first)" + (" (continued)" if start else "")
+        fig.text(0.04, 0.95, title, fontsize=13, weight="bold")
+        for k, x in enumerate(NOTES_PAGE_COLUMNS):
+            first = start + k * NOTE_LINES_PER_COLUMN
+            _draw_note_lines(fig, x, 0.9, lines[first:first + NOTE_LINES_PER_COLUMN])
+        return fig
+
+    return [partial(page, start) for start in range(0, len(lines), per_page)]
 
