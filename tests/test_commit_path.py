@@ -37,6 +37,7 @@ from rlfd_cli.files.writer import add_run, add_trial
 from rlfd_cli.workflow.importing import import_csv_trials
 
 ARGV = ["rlfd", "test"]
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture
@@ -262,3 +263,35 @@ def test_forked_batch_workers_do_not_inherit_a_held_stderr_lock(tmp_path: Path) 
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "[1, 2, 3]"
     assert sorted(done.stderr.splitlines()) == [f"warning: job {i}" for i in (1, 2, 3)]
+
+
+def test_a_record_that_fails_part_way_names_the_trials_it_kept(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The disk fills after the first of three simulated trials is committed: exit 5, and the
+    one line says that trial is kept (it used to say "the session is unchanged", so a
+    therapist would record again and store the trial twice); the session verifies."""
+    real_write, real_rename = session_store.os.pwrite, session_store._rename_into_place
+    committed: list[str] = []
+
+    def rename(temp: Path, path: Path, what: str) -> None:
+        real_rename(temp, path, what)
+        committed.append(what)
+
+    def pwrite(fd: int, data: bytes, offset: int) -> int:
+        if committed:  # after the first commit the disk is full
+            raise OSError(errno.ENOSPC, "no room")
+        return real_write(fd, data, offset)
+
+    monkeypatch.setattr(session_store, "_rename_into_place", rename)
+    monkeypatch.setattr(session_store.os, "pwrite", pwrite)
+    session = tmp_path / "s.h5"
+    done = run_cli("record", session, "--profile", ROOT / "profiles" / "paper.yaml", "--task",
+                   ROOT / "sample_data" / "task_two_gaps.yaml", "--trials", "3", "--seed", "4")
+    monkeypatch.setattr(session_store.os, "pwrite", real_write)
+    assert done.returncode == 5, done.stderr
+    assert done.stderr.count("\n") == 1 and "Traceback" not in done.stderr
+    assert "disk full" in done.stderr and "unchanged" not in done.stderr
+    assert "the trials kept: demo_001 (1 of 3)" in done.stderr
+    _verifies(session)
+    with read_session(session) as reader:
+        assert reader.trial_names() == ["demo_001"]

@@ -35,6 +35,7 @@ class RlfdError(Exception):
         self, message: str, *, path: str | Path | None = None, line: int | None = None
     ) -> None:
         self.path = None if path is None else str(path)
+        self.message = message  # without the path
         where = self.path if line is None or self.path is None else f"{self.path}:{line}"
         super().__init__(f"{where}: {message}" if where else message)
 

@@ -155,6 +155,7 @@ def _unraisable(info: Any) -> None:
 def install() -> None:
     global _finished
     _finished = False
+    _COMMITTED.clear()  # one command's changes (tests run many commands in one process)
     signal.signal(signal.SIGINT, _on_sigint)
     signal.signal(signal.SIGALRM, _on_retry)
     sys.unraisablehook = _unraisable

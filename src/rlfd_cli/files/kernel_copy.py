@@ -158,7 +158,9 @@ def is_write_failure(exc: BaseException) -> bool:
     text = str(exc)
     return any(hint in text for hint in ("Unable to", "HDF5", "Can't", "flush", "write"))
 
-def storage_error(exc: OSError | RuntimeError, path: Path) -> StorageError:
+def storage_error(exc: OSError | RuntimeError, path: Path, earlier: int = 0) -> StorageError:
+    """The one-line error of a change that could not be written; ``earlier``: the changes
+    the same writer (one command) committed before it, which are kept."""
     code = getattr(exc, "errno", None)
     text = str(exc)
     if code in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG) or any(
@@ -170,5 +172,7 @@ def storage_error(exc: OSError | RuntimeError, path: Path) -> StorageError:
         reason = "read-only file system"
     else:
         reason = getattr(exc, "strerror", None) or text.splitlines()[0][:200]
-    return StorageError(f"cannot write the session: {reason}; the session is unchanged",
-                        path=path)
+    kept = ("the session is unchanged" if not earlier else
+            f"this change was not written; the command's {earlier} earlier "
+            f"{'change is' if earlier == 1 else 'changes are'} kept")
+    return StorageError(f"cannot write the session: {reason}; {kept}", path=path)

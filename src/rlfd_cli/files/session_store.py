@@ -353,7 +353,7 @@ class SessionWriter:
                 except (OSError, RuntimeError) as exc:
                     if not is_write_failure(exc):
                         raise
-                    raise storage_error(exc, self.given) from None
+                    raise storage_error(exc, self.given, self.commits) from None
             finally:
                 if h5 is not None:
                     with contextlib.suppress(Exception):

@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from rlfd_cli.console import warn
-from rlfd_cli.errors import InputError, RunStoppedError
+from rlfd_cli.errors import InputError, RunStoppedError, StorageError
 from rlfd_cli.files.profile import LoadedProfile
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
@@ -117,7 +117,7 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
         if repeats:
             warn(f"{kind} {', '.join(repeats)} were drawn with --seed {seed} already: these "
                  "trials repeat them (give another --seed for new trials)")
-        recorded = []
+        recorded: list[RecordedTrial] = []
         stopped = ""
         for index in progress(range(trials), trials):
             link: dict | None = None
@@ -148,13 +148,20 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
             on = f" on layout {task.task.task_id}" if other_layout else ""
             what = (f"trial from {robot} (run {index})" if link is not None else
                     f"simulated {source.split(':')[1]} trial (seed {seed}, run {index})")
-            with writer.change("record", f"{what}{on}", patient_id=patient) as h5:
-                ensure_profile(h5, profile, str(session))
-                ensure_task(h5, task)
-                if other_layout:
-                    mark_multi_layout(h5)
-                name = add_trial(h5, kind, log.t, log.position, log.force, attrs,
-                                 task_text=task.text)
+            try:
+                with writer.change("record", f"{what}{on}", patient_id=patient) as h5:
+                    ensure_profile(h5, profile, str(session))
+                    ensure_task(h5, task)
+                    if other_layout:
+                        mark_multi_layout(h5)
+                    name = add_trial(h5, kind, log.t, log.position, log.force, attrs,
+                                     task_text=task.text)
+            except StorageError as exc:
+                if not recorded:
+                    raise
+                kept = ", ".join(r.name for r in recorded)  # say which trials are safe
+                raise StorageError(f"{exc.message}; the trials kept: {kept} ({len(recorded)} "
+                                   f"of {trials})", path=exc.path) from None
             patient = None
             recorded.append(RecordedTrial(name, kind, index, float(log.t[-1]),
                                           int(log.t.shape[0]), outcome.success,
