@@ -8,6 +8,7 @@ Command modules import numpy, scikit-learn and matplotlib inside their functions
 from __future__ import annotations
 
 import copy
+import errno
 import os
 import sys
 import traceback
@@ -264,15 +265,29 @@ def run(args: list[str], *, debug: bool = False) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return ExitCode.OK
+    except OSError as exc:
+        if exc.errno != errno.ENAMETOOLONG:  # not the user's input: handled below
+            return _internal(exc, debug)
+        name = os.path.basename(os.fsdecode(exc.filename or "")) or "?"
+        short = name if len(name) <= 40 else f"{name[:24]}…{name[-8:]}"
+        sys.stderr.write(f"error: {short}: the file name is too long for the file system "
+                         f"({len(os.fsencode(name))} bytes)\n")
+        return int(ExitCode.INVALID_INPUT)
     except Exception as exc:
-        if interrupts.caused_by_ctrl_c(exc):
-            return _interrupted()
-        if debug:
-            traceback.print_exc()
-        sys.stderr.write(
-            f"internal error: {type(exc).__name__}: {exc}\n"
-            "This is a bug in rlfd; run again with --debug for the traceback and report it.\n")
-        return int(ExitCode.INTERNAL)
+        return _internal(exc, debug)
+
+
+def _internal(exc: Exception, debug: bool) -> int:
+    """An exception rlfd did not expect: one line (a Ctrl-C that surfaced as another
+    error is an interruption), the traceback only with --debug."""
+    if interrupts.caused_by_ctrl_c(exc):
+        return _interrupted()
+    if debug:
+        traceback.print_exc()
+    sys.stderr.write(
+        f"internal error: {type(exc).__name__}: {exc}\n"
+        "This is a bug in rlfd; run again with --debug for the traceback and report it.\n")
+    return int(ExitCode.INTERNAL)
 
 
 def _interrupted() -> int:

@@ -9,8 +9,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from rlfd_cli.errors import InputError, StorageError
-from rlfd_cli.files.atomic import write_atomic
+from rlfd_cli.errors import InputError
+from rlfd_cli.files.atomic import output_folder, write_atomic
 from rlfd_cli.files.profile import load_profile
 from rlfd_cli.files.task import load_task
 from rlfd_cli.model.pipeline import FitOptions
@@ -70,10 +70,7 @@ def run_demo(folder: Path, seed: int, argv: list[str],
     the worst-case test) and report, all under ``folder``.
     ``say`` receives one line as each step starts and one as it ends (the CLI prints them
     to stderr as they come)."""
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create the demo folder: {exc.strerror}", path=folder) from None
+    output_folder(folder, "the demo folder")
     session = folder / "session.h5"
     if session.exists():
         raise InputError("exists already: the demo never adds to an existing session; choose "

@@ -8,7 +8,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
-from rlfd_cli.errors import InputError, PartialFailureError, StorageError
+from rlfd_cli.errors import InputError, PartialFailureError
 from rlfd_cli.options import bounded
 
 
@@ -62,7 +62,7 @@ def report(
     cannot be read is listed with its error; the exit code is then 6. A file that does not
     exist stops the command before anything is written (exit 2).
     """
-    from rlfd_cli.files.atomic import remove_stale_temps, write_atomic
+    from rlfd_cli.files.atomic import output_folder, remove_stale_temps, write_atomic
     from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.report.cohort import (
         cohort_csv,
@@ -89,10 +89,7 @@ def report(
     check_outputs(planned, paths)  # no output may replace a session (exit 2, nothing written)
     for output in planned + [out / f"{stem}.pdf" for stem in output_stems(paths)]:
         remove_stale_temps(output)  # left by a killed earlier run (its process is gone)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create the output folder: {exc.strerror}", path=out) from None
+    output_folder(out, "the output folder")
     console.detail(f"reporting {len(paths)} session(s) into {out}/")
     rows = run_batch(
         paths,

@@ -8,13 +8,14 @@ removes it before it is raised: :func:`rlfd_cli.interrupts.working_copy`).
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
 
 from rlfd_cli import interrupts
-from rlfd_cli.errors import StorageError
+from rlfd_cli.errors import InputError, StorageError
 from rlfd_cli.files.identity import refuse_if_input
 
 
@@ -69,3 +70,19 @@ def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path`` through a temporary file in the same folder."""
     with atomic_path(path) as temp:
         temp.write_bytes(data)
+
+
+def output_folder(folder: Path, what: str = "the folder") -> Path:
+    """Create the output folder ``folder`` (and its parents) unless it exists. A path that
+    cannot name a folder (a file is in the way, a part is not a folder, too long a name) is
+    the user's input (exit 2); a folder the system will not make (permissions, a read-only
+    or full disk) is a storage error (exit 5)."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        mistake = exc.errno in (errno.EEXIST, errno.ENOTDIR, errno.ENAMETOOLONG)
+        error = InputError if mistake else StorageError
+        why = ("a file of that name is in the way" if exc.errno == errno.EEXIST
+               else exc.strerror or str(exc))
+        raise error(f"cannot create {what}: {why}", path=folder) from None
+    return folder

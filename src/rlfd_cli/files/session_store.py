@@ -420,9 +420,30 @@ def _extended_problems(h5: h5py.File, file_name: str) -> list[str]:
         problems.append(f"{file_name}: damaged HDF5 structure: {exc}")
     return problems
 
+#: Bytes a session's name leaves for what rlfd keeps beside it, named after it: the lock
+#: file ".NAME.lock" and the working copy ".NAME.<pid>.tmp" (a pid has at most 7 digits).
+NAME_ROOM = len("..") + 7 + len(".tmp")
+
+
+def check_name_length(path: Path) -> None:
+    """Refuse (exit 2) a session whose name leaves no room for its lock file and working copy
+    within the file system's limit on a name (usually 255 bytes)."""
+    size = len(os.fsencode(path.name))
+    try:
+        limit = os.pathconf(path.parent if path.parent.is_dir() else ".", "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if size > limit - NAME_ROOM:
+        raise InputError(f"the file name is {size} bytes long; a session's may be at most "
+                         f"{limit - NAME_ROOM} (rlfd keeps a lock file and a working copy "
+                         "beside it, named after it)",
+                         path=path.parent / f"{path.name[:24]}…{path.name[-8:]}")
+
+
 def _real_session_path(path: Path) -> Path:
     """Where to write: through a symbolic link to its target (so the link stays a link);
-    a dangling link or a loop is refused."""
+    a dangling link or a loop is refused, and so is a name too long to write beside."""
+    check_name_length(path)
     if not path.is_symlink():
         return path
     try:

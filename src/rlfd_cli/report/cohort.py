@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import gc
 import importlib
 import io
@@ -169,8 +170,10 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
                 done.unlink()
         failed_write = write_failure(exc, handling)
         if failed_write is not None:  # only a real write failure stops the batch (exit 5)
+            full = failed_write.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
             raise StorageError(f"cannot write the report: {failed_write.strerror or failed_write}"
-                               " (disk full or file size limit?)", path=pdf_path) from None
+                               + (" (disk full or file size limit?)" if full else ""),
+                               path=json_path if json_only else pdf_path) from None
         if isinstance(exc, RlfdError) or not isinstance(exc, Exception):
             raise
         return cohort_row(path, None, error=unexpected(path, "drawing its report", exc))

@@ -9,8 +9,7 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 # isort: split
 import matplotlib.pyplot as plt
 
-from rlfd_cli.errors import StorageError
-from rlfd_cli.files.atomic import atomic_path
+from rlfd_cli.files.atomic import atomic_path, output_folder
 from rlfd_cli.files.identity import refuse_if_input
 from rlfd_cli.files.session import SessionReader
 from rlfd_cli.report.figures import plot_demonstrations, plot_gmr_band
@@ -30,10 +29,7 @@ def save_figure(fig: plt.Figure, path: Path) -> Path:
 def write_session_figures(reader: SessionReader, folder: Path) -> list[Path]:
     """The PNGs of ``rlfd inspect --plot``; figures that need a model are skipped without."""
     refuse_if_input(folder)  # --plot naming the session itself (or a link to it): exit 2
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create folder: {exc.strerror}", path=folder) from None
+    output_folder(folder)
     trials = reader.trials()
     model = reader.model() if reader.has_model() else None
     written = []

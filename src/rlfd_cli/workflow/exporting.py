@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from rlfd_cli.errors import InputError, StorageError
-from rlfd_cli.files.atomic import write_atomic
+from rlfd_cli.errors import InputError
+from rlfd_cli.files.atomic import output_folder, write_atomic
 from rlfd_cli.files.csv_trials import trial_csv_text
 from rlfd_cli.files.identity import check_outputs
 from rlfd_cli.files.session import read_session
@@ -107,10 +107,7 @@ def export_session(session: Path, out: Path, *, unassisted: bool = False,
     if not items:
         what = "assisted runs" if assisted else f"{kind} trials"
         raise InputError(f"no {what} to export", path=session)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create the folder: {exc.strerror}", path=out) from None
+    output_folder(out)
     targets = [out / export_file_name(kind, item.name) for item in items]
     extra = [out / MEASURES_FILE.format(kind=kind)] if measures else []
     existing = [str(p) for p in [*targets, *extra] if p.exists()]

@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from rlfd_cli.errors import InputError, StorageError
+from rlfd_cli.errors import InputError
 from rlfd_cli.task.variants import Variant, VariantRanges, make_variants
 
 
@@ -40,7 +40,7 @@ def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
     """Make ``count`` variants of the task in ``task_path`` and write each atomically to
     ``out`` (created if needed). An existing file is replaced only with ``force``; every
     target is checked before the first is written, so a refusal writes nothing."""
-    from rlfd_cli.files.atomic import write_atomic
+    from rlfd_cli.files.atomic import output_folder, write_atomic
     from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.files.task import load_task, task_yaml
 
@@ -60,10 +60,7 @@ def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
             raise InputError("already exists; nothing was written (--force replaces it)",
                              path=target)
     check_outputs(targets, [task_path])  # never replace the base task file itself
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise StorageError(f"cannot create the folder: {exc.strerror}", path=out) from None
+    output_folder(out)
     written = []
     for variant, target in zip(variants, targets, strict=True):
         header = layout_header(task_path.name, loaded.task.task_id, variant, seed, ranges)

@@ -1,0 +1,47 @@
+"""File names near the file system's limit (issue 22 item 9's "clear one-line errors"): a
+session whose name leaves no room for the lock file and working copy rlfd keeps beside it is
+refused before anything is written (exit 2, no lock file left); one at the limit works; a
+name the file system cannot hold at all is an input error for readers and --out too."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from conftest import run_cli
+from rlfd_cli.files.session_store import NAME_ROOM
+
+ROOT = Path(__file__).resolve().parents[1]
+TASK = ROOT / "sample_data" / "task_two_gaps.yaml"
+PROFILE = ROOT / "profiles" / "paper.yaml"
+
+
+def _record(path: Path):
+    return run_cli("record", path, "--profile", PROFILE, "--task", TASK, "--trials", "1",
+                   "-q")
+
+
+@pytest.mark.slow
+def test_a_session_name_at_the_limit_works_and_one_past_it_is_refused(tmp_path: Path):
+    most = os.pathconf(tmp_path, "PC_NAME_MAX") - NAME_ROOM
+    fits = tmp_path / ("a" * (most - 3) + ".h5")
+    done = _record(fits)
+    assert done.returncode == 0, done.stderr
+    assert run_cli("note", fits, "fits").returncode == 0
+    too_long = tmp_path / ("b" * (most - 2) + ".h5")
+    done = _record(too_long)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert f"at most {most}" in done.stderr and "Traceback" not in done.stderr
+    assert not [p for p in tmp_path.iterdir() if "bbb" in p.name]  # no lock, no copy
+
+
+def test_a_name_the_file_system_cannot_hold_is_an_input_error(tmp_path: Path):
+    name = "c" * 300 + ".h5"
+    for args in (("inspect", tmp_path / name), ("fit", tmp_path / name),
+                 ("export", ROOT / "sample_data" / "session.h5", "--out", tmp_path / name)):
+        done = run_cli(*args)
+        assert done.returncode == 2, (args[0], done.stderr)
+        assert done.stderr.startswith("error: ") and "long" in done.stderr, done.stderr
+        assert "Traceback" not in done.stderr and "internal error" not in done.stderr
