@@ -134,3 +134,28 @@ def test_every_note_is_in_the_pdf_newest_first(sample_session: Path, tmp_path: P
     order = [joined.index(f"short note {i} ") for i in range(10, 0, -1)]
     assert order == sorted(order)  # newest first
     assert joined.index("line one line two") < order[0]
+
+
+def test_note_takes_ordinary_text_as_written(sample_session: Path) -> None:
+    """Bulleted notes (a leading "-") are text, not options; a Windows line break is one
+    line break and a leading byte-order mark is dropped; the joiners, marks and soft hyphen
+    of ordinary writing are kept; a directional override is refused, naming the session."""
+    from rlfd_cli.files.session import read_session
+
+    cases = {"- tired after run 2\n- mild spasm": "- tired after run 2\n- mild spasm",
+             "-5° wrist extension": "-5° wrist extension",
+             "pasted\r\nfrom Windows": "pasted\nfrom Windows",
+             "\ufeffafter a BOM": "after a BOM",
+             "می\u200cخواهم; 👩\u200d⚕️; re\u00adport; \u200fשלום": None}
+    for given, stored in cases.items():
+        done = run_cli("note", sample_session, given, "--json")
+        assert done.returncode == 0, (given, done.stderr)
+        assert json.loads(done.stdout)["text"] == (given if stored is None else stored)
+    with read_session(sample_session) as reader:
+        kept = [e["details"]["text"] for e in reader.audit() if e["action"] == "note"]
+    assert kept[-len(cases):] == [given if stored is None else stored
+                                  for given, stored in cases.items()]
+    refused = run_cli("note", sample_session, "evil \u202e txt")
+    assert refused.returncode == 2
+    assert refused.stderr.startswith(f"error: {sample_session}: the note holds a directional "
+                                     "override (U+202E")

@@ -131,7 +131,9 @@ for _name, _function in (("record", record.record), ("fit", fit.fit),
                          ("adapt", adapt.adapt), ("history", history.history),
                          ("note", note.note),
                          ("layouts", layouts.layouts)):
-    app.command(_name, epilog=epilog(_name))(_function)
+    # A note may begin with "-" (a bulleted list, "-5° extension"): as text, not an option.
+    app.command(_name, epilog=epilog(_name), context_settings=(
+        {"ignore_unknown_options": True} if _name == "note" else None))(_function)
 #: Runs until SIGINT/SIGTERM, so its example is not in EXAMPLES (they run as a test).
 app.command("robot-emulator", epilog="\b\nExample (then connect with --robot "
             "udp://127.0.0.1:9870):\n  rlfd robot-emulator --port 9870 --seed 2")(

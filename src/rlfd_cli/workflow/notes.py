@@ -18,27 +18,49 @@ from rlfd_cli.files.session_store import SessionWriter
 MAX_NOTE_CHARS = 2000
 
 
+#: Format characters that belong to ordinary text, kept in a note: the soft hyphen, the
+#: zero-width space, non-joiner and joiner (Persian and Indic spelling, emoji sequences),
+#: the word joiner, the left-to-right, right-to-left and Arabic letter marks, the
+#: directional isolates, and the tag characters of subdivision flag emoji. The embeddings
+#: and overrides (U+202A-U+202E) are refused: they make text display in another order than
+#: the one it is stored and read in.
+TEXT_FORMAT_CHARACTERS = frozenset(
+    [0x00AD, 0x061C, 0x200B, 0x200C, 0x200D, 0x200E, 0x200F, 0x2060,
+     *range(0x2066, 0x206A), *range(0xE0020, 0xE0080)])
+
+
 def clean_note(text: str) -> str:
-    """The note's text, stripped; refused (exit 2) when empty, too long or holding control
-    characters other than line breaks and tabs."""
-    text = text.strip()
+    """The note's text: line breaks made "\\n" (a note pasted from Windows has "\\r\\n"), a
+    leading byte-order mark dropped, stripped; refused (exit 2) when empty, too long or
+    holding a control character other than line breaks and tabs (or a format character
+    that is not part of ordinary text: TEXT_FORMAT_CHARACTERS)."""
+    text = text.replace("\r\n", "\n").replace("\r", "\n").lstrip("\ufeff").strip()
     if not text:
         raise InputError("the note is empty: give its text in quotes")
     if len(text) > MAX_NOTE_CHARS:
         raise InputError(f"the note has {len(text)} characters, at most {MAX_NOTE_CHARS}")
-    bad = [c for c in text if unicodedata.category(c) in ("Cc", "Cf", "Cs", "Co")
-           and c not in "\n\t"]
-    if bad:
-        raise InputError(f"the note holds a control character (U+{ord(bad[0]):04X})")
+    for c in text:
+        category = unicodedata.category(c)
+        if (category == "Cf" and ord(c) in TEXT_FORMAT_CHARACTERS) or c in "\n\t":
+            continue
+        if category in ("Cc", "Cf", "Cs", "Co"):
+            what = ("a directional override" if 0x202A <= ord(c) <= 0x202E else
+                    "a control character")
+            name = unicodedata.name(c, "")
+            raise InputError(f"the note holds {what} (U+{ord(c):04X}"
+                             f"{', ' + name if name else ''})")
     return text
 
 
 def add_note(session: Path, text: str, argv: list[str]) -> dict[str, Any]:
     """Append the note to ``session`` (one atomic commit with its audit entry)."""
-    text = clean_note(text)
+    try:
+        text = clean_note(text)
+    except InputError as exc:  # name the session the note was for
+        raise InputError(exc.message, path=session) from None
     first = text.splitlines()[0]
     more = len(first) > 80 or len(text) > len(first)
-    summary = f"note: {first[:80]}{'...' if more else ''}"
+    summary = f"{first[:80]}{'...' if more else ''}"  # inspect shows "note: " + it
     with SessionWriter(session, argv, must_exist=True) as writer, \
             writer.change("note", summary, details={"text": text}):
         pass  # the commit is the audit entry itself
