@@ -16,11 +16,14 @@ MAX_LINE_POINTS = 1500
 
 
 def thin(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Every k-th row of each array (same k) so that at most MAX_LINE_POINTS remain, keeping
-    the last row: for drawing only."""
+    """Every k-th row of each array (same k) so that at most MAX_LINE_POINTS remain, and the
+    last row once (not twice when it is a k-th row: a repeated time makes a derivative of
+    the drawn series infinite): for drawing only."""
     n = arrays[0].shape[0]
     step = max(1, -(-n // MAX_LINE_POINTS))
-    idx = np.r_[np.arange(0, n, step), n - 1] if n else np.arange(0)
+    idx = np.arange(0, n, step)
+    if n and idx[-1] != n - 1:
+        idx = np.r_[idx, n - 1]
     return tuple(a[idx] for a in arrays)
 
 
