@@ -279,3 +279,14 @@ def test_replay_keeps_the_checks_force_trip(sample_session: Path) -> None:
             clearance[stopped[0]][j], abs=1e-12)
         assert replayed["min_clearance_m"][gap] == pytest.approx(clearance[stopped[0]][j],
                                                                  abs=1e-4)
+
+
+def test_a_check_whose_runs_do_not_reach_b_warns(sample_session: Path) -> None:
+    """A check can pass on collisions while its runs only stopped (a 0.1 N force trip stops
+    every one at once): it says so, with the settings that assist would then use."""
+    done = run_cli("check", sample_session, "--runs", "4", "--force-trip", "0.1",
+                   "--workers", "1")
+    assert done.returncode == 0 and "PASSED" in done.stdout, done.stderr
+    assert "protective stops 4" in done.stdout
+    assert "warning: " in done.stderr and "only 0% of the runs reached B" in done.stderr
+    assert "force trip 0.1 N" in done.stderr

@@ -10,6 +10,10 @@ import typer
 from rlfd_cli import console
 from rlfd_cli.options import ReferenceOption, TankFlag, TankMax, bounded
 
+#: Below this share of runs reaching B a passed check is said to verify little (issue 18's
+#: "the goal reached in >= 90 % of runs").
+GOAL_RATE_EXPECTED = 0.9
+
 
 def check(
     session: Annotated[
@@ -129,6 +133,14 @@ def check(
 
         console.out(f"{session}: {doc['check']}")
         console.out(format_check(doc))
+    if doc["passed"] and doc["goal_rate"] < GOAL_RATE_EXPECTED:
+        limits = (doc.get("settings") or {}).get("limits") or {}
+        console.warn(
+            f"{session}: passed on collisions, but only {doc['goal_rate']:.0%} of the runs "
+            f"reached B ({doc.get('protective_stops', 0)} of {doc['runs']} ended in a "
+            f"protective stop): the check says little about the assistance; look at its "
+            f"settings (force trip {limits.get('force_trip', 0):g} N, speed limit "
+            f"{limits.get('max_speed', 0):g} m/s), which assist then uses")
     if not doc["passed"]:
         from rlfd_cli.control.tuning import capacity_problems
 

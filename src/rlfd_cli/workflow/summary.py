@@ -357,7 +357,8 @@ def format_check(doc: dict[str, Any]) -> str:
         f" -> {'PASSED' if doc['passed'] else 'FAILED'} (limit "
         f"{doc['max_collision_probability']:g})",
         "  per gap        " + ", ".join(f"{g} {p:.4f}" for g, p in doc["per_gap"].items()),
-        f"  goal reached   {doc['goal_rate']:.1%} of runs; success {doc['success_rate']:.1%}",
+        f"  goal reached   {doc['goal_rate']:.1%} of runs; success {doc['success_rate']:.1%}"
+        f"; protective stops {doc.get('protective_stops', 0)}",
         f"  clearance      p0 {clear['p0'] * 1000:.2f} mm, p1 {clear['p1'] * 1000:.2f} mm, "
         f"p50 {clear['p50'] * 1000:.2f} mm",
         f"  deviation      max {doc['max_deviation_sigma']:.2f} sigma (measured on the robot);"
