@@ -45,3 +45,20 @@ def test_a_name_the_file_system_cannot_hold_is_an_input_error(tmp_path: Path):
         assert done.returncode == 2, (args[0], done.stderr)
         assert done.stderr.startswith("error: ") and "long" in done.stderr, done.stderr
         assert "Traceback" not in done.stderr and "internal error" not in done.stderr
+
+
+@pytest.mark.slow
+def test_suggested_commands_quote_a_path_with_spaces(tmp_path: Path) -> None:
+    """A next step rlfd suggests can be pasted into a shell as it is ("Sitzung Müller.h5")."""
+    from rlfd_cli.console import shell_word
+
+    assert shell_word(tmp_path / "Sitzung Müller.h5") == f"'{tmp_path}/Sitzung Müller.h5'"
+    assert shell_word("plain.h5") == "plain.h5"
+    session = tmp_path / "Sitzung Müller.h5"
+    done = run_cli("record", session, "--profile", PROFILE, "--task", TASK, "--trials", "2",
+                   "-q")
+    assert done.returncode == 0, done.stderr
+    assert run_cli("fit", session, "-q").returncode == 0
+    done = run_cli("assist", session, "--trials", "1")
+    assert done.returncode == 8  # not checked yet: refused, with the command to run
+    assert f"rlfd check '{session}'" in done.stderr

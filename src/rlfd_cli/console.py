@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 import sys
 from collections.abc import Iterable, Iterator
 from typing import Any, TypeVar
@@ -48,6 +49,12 @@ def to_json(document: Any) -> str:
 def emit_json(document: Any) -> None:
     """Print one JSON document to stdout."""
     sys.stdout.write(to_json(document) + "\n")
+
+
+def shell_word(value: Any) -> str:
+    """``value`` (a path) as one word of a command a user can paste into a shell: quoted
+    when it holds spaces or other shell characters ("Sitzung Müller.h5")."""
+    return shlex.quote(str(value))
 
 
 def out(text: str = "") -> None:

@@ -66,7 +66,7 @@ def adapt(
             "scale_t": step.scale_t, "scale_n": step.scale_n, "law": law.as_attrs(),
             "k_t_n_per_m": {"min": float(step.k_t.min()), "max": float(step.k_t.max())},
             "k_n_n_per_m": {"min": float(step.k_n.min()), "max": float(step.k_n.max())},
-            "next_step": f"rlfd check {session}"})
+            "next_step": f"rlfd check {console.shell_word(session)}"})
         return
     console.out(f"{session}: {result.new_fit_id} adapted from {result.from_fit_id} "
                 f"(learnt {result.base_fit_id}) using {len(result.runs)} run(s)")

@@ -244,4 +244,5 @@ def check_runs_ended_cleanly(summaries, session: Path) -> None:
     if collided:
         raise RunCollidedError(
             f"touched a wall in {', '.join(collided)} (the runs are stored; see rlfd inspect; "
-            f"check the model again: rlfd check {session} --tune)", path=session)
+            f"check the model again: rlfd check {console.shell_word(session)} --tune)",
+            path=session)

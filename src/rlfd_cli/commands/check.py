@@ -150,7 +150,8 @@ def check(
         step = (beyond[0] if beyond
                 else "record more demonstrations (rlfd record), fit again and check again"
                 if tune
-                else f"try rlfd check {session} --tune (safer settings, smallest change first), "
+                else f"try rlfd check {console.shell_word(session)} --tune (safer settings, "
+                "smallest change first), "
                 "or record more demonstrations and fit again")
         raise CheckFailedError(
             f"{doc['collisions']} of {doc['runs']} runs collided (probability "

@@ -85,6 +85,6 @@ def demo(
         f"  time             {total:.1f} s in all ("
         + ", ".join(f"{k} {v:.1f} s" for k, v in result.seconds.items()) + ")",
         f"Open first: {result.report_pdf} (page 1 is the verdict; all data are simulated)",
-        f"Next: rlfd inspect {result.session}",
+        f"Next: rlfd inspect {console.shell_word(result.session)}",
     ]
     console.out("\n".join(lines))

@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
-from rlfd_cli.console import to_json
+from rlfd_cli.console import shell_word, to_json
 from rlfd_cli.errors import RlfdError, StorageError, find_cause
 from rlfd_cli.files.atomic import write_atomic
 
@@ -192,7 +192,7 @@ def unexpected(path: Path, doing: str, exc: BaseException) -> str:
     """The error-row text for an exception rlfd did not expect (a bug), on one line."""
     detail = (str(exc).splitlines() or [""])[0].strip("'\" ")[:120]
     return (f"internal error while {doing} ({detail or 'no detail'}): a bug in rlfd; run "
-            f"'rlfd --debug report {path}' and report it")
+            f"'rlfd --debug report {shell_word(path)}' and report it")
 
 
 def run_batch(paths: list[Path], out_dir: Path, *, json_only: bool, workers: int = 2,

@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from rlfd_cli.console import shell_word
 from rlfd_cli.control.energy import TankSettings
 from rlfd_cli.control.phase import CLOCK, checked_reference
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT
@@ -224,7 +225,8 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
                 path=reader.path)
     where = ("" if task == reader.task() else f" on layout {task.task_id}") + \
         f" with --reference {request.reference}"
-    hint = (f"run rlfd check {session}" + ("" if task == reader.task() else " --task TASK.yaml")
+    hint = (f"run rlfd check {shell_word(session)}"
+            + ("" if task == reader.task() else " --task TASK.yaml")
             + f" --reference {request.reference} first")
     unchecked_hint = ", or give --unchecked to run anyway (recorded)"
     defaults = Settings(
@@ -241,7 +243,7 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
         summary = found[1].get("summary") or {}
         refusal = (f"the latest check of model {fit_id}{where}, {found[0]}, failed "
                    f"({summary.get('collisions', '?')} of {summary.get('runs', '?')} runs "
-                   f"collided): run rlfd check {session} --tune, or record more "
+                   f"collided): run rlfd check {shell_word(session)} --tune, or record more "
                    "demonstrations and fit again")
     else:
         name, attrs = found
@@ -262,7 +264,7 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
             return Decision(run, name, f"{name} passed with settings at least as strict")
         option, value, checked = looser
         refusal = (f"{option} {value} is looser than {name} tested ({checked}); check "
-                   f"these settings first (rlfd check {session} with them)")
+                   f"these settings first (rlfd check {shell_word(session)} with them)")
     if not request.unchecked:
         raise CheckFailedError(f"refusing to {command}: {refusal}{unchecked_hint}",
                                path=session)
