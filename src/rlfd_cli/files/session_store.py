@@ -451,6 +451,7 @@ def _real_session_path(path: Path) -> Path:
     except (OSError, RuntimeError):
         raise InputError("is a symbolic link that leads nowhere (dangling or a loop)",
                          path=path) from None
+    check_name_length(target)  # the lock file and working copy are named after the target
     return target
 
 def _fsync_dir(path: Path) -> None:
