@@ -314,7 +314,7 @@ CASES: list[Case] = [
                                    "--from-csv", "good.csv"], ["no/such/dir", "does not exist"],
          files={"profile.yaml": VALID_PROFILE, "good.csv": csv_text()}),
     Case("inspect-plot-into-a-file", ["inspect", "S", "--plot", "profile.yaml"],
-         ["profile.yaml", "cannot create folder"], code=5, session=True,
+         ["profile.yaml", "cannot create the folder", "in the way"], code=2, session=True,
          files={"profile.yaml": VALID_PROFILE}),
 ]
 
