@@ -340,3 +340,19 @@ def test_export_text_round_trips_through_every_reading(tmp_path):
     np.testing.assert_array_equal(trial.t, demo.t + 1.7e9)
     np.testing.assert_array_equal(trial.position, demo.position)
     np.testing.assert_array_equal(trial.force, demo.force)
+
+
+def test_an_unnamed_index_column_is_left_out_with_an_empty_name(tmp_path):
+    """pandas' to_csv writes its index first, under an empty header name: refused with how to
+    leave it out, and --columns '=-' does (an empty name maps to nothing else)."""
+    rows = [f"{i},{r}" for i, r in enumerate(GOOD_ROWS)]
+    path = write(tmp_path, csv_text(",t,x1,x2", rows))
+    with pytest.raises(InputError) as info:
+        read_trial_csv(path)
+    assert "unknown column ''" in str(info.value) and "--columns '=-'" in str(info.value)
+    trial = read_trial_csv(path, columns=parse_columns("=-"))
+    expected = good_values()
+    np.testing.assert_array_equal(trial.t, expected[:, 0])
+    np.testing.assert_array_equal(trial.position, expected[:, 1:])
+    with pytest.raises(InputError, match="is not NAME=COLUMN"):
+        parse_columns("=x1")

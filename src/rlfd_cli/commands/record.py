@@ -92,7 +92,8 @@ def record(
             metavar="NAME=COL,...",
             help="With --from-csv: map the file's header names to rlfd's columns, e.g. "
             "--columns time=t,x=x1,y=x2 (COL is t, x1, x2, f1 or f2, or - to ignore a "
-            "column; names are case-insensitive).",
+            "column; names are case-insensitive; '=-' ignores a column with no name, "
+            "e.g. pandas' index).",
         ),
     ] = None,
     strict: Annotated[

@@ -90,12 +90,13 @@ class _Decimal:
 
 def parse_columns(text: str) -> dict[str, str]:
     """``--columns NAME=COLUMN,...``: the file's header NAME (case-insensitive) holds rlfd's
-    COLUMN (t, x1, x2, f1, f2), or ``-`` to ignore it. E.g. ``time=t,x=x1,y=x2``."""
+    COLUMN (t, x1, x2, f1, f2), or ``-`` to ignore it. E.g. ``time=t,x=x1,y=x2``; ``=-``
+    ignores a column with an empty name (the index pandas' ``to_csv`` writes first)."""
     mapping: dict[str, str] = {}
     allowed = (*REQUIRED, *OPTIONAL, IGNORE)
     for item in text.split(","):
         name, sep, column = (part.strip().lower() for part in item.partition("="))
-        if not sep or not name or column not in allowed:
+        if not sep or (not name and column != IGNORE) or column not in allowed:
             raise InputError(f"--columns: {_shown(item.strip())} is not NAME=COLUMN with COLUMN "
                              f"one of {', '.join(allowed)} (e.g. --columns time=t,x=x1,y=x2)")
         if name in mapping:
@@ -151,9 +152,11 @@ def _columns(fields: list[str], mapping: Mapping[str, str], path: Path) -> list[
     unknown = [g for g, n in zip(given, names, strict=True)
                if n not in REQUIRED + OPTIONAL + (IGNORE,)]
     if unknown:
+        unnamed = ("; a column with no name, e.g. the index pandas' to_csv writes first, is "
+                   "left out with --columns '=-'" if not unknown[0] else "")
         raise InputError(
             f"header: unknown column {_shown(unknown[0])} (allowed: t,x1,x2 and optionally "
-            "f1,f2; map other names with --columns, e.g. --columns time=t,x=x1,y=x2)",
+            f"f1,f2; map other names with --columns, e.g. --columns time=t,x=x1,y=x2{unnamed})",
             path=path, line=1,
         )
     seen: set[str] = set()
