@@ -108,7 +108,7 @@ def test_corpus_trial_loads():
     (csv_text(rows=with_row(4, "0.04,abc,0.0")), 6, "column x1: 'abc' is not a number"),
     (csv_text(rows=with_row(4, "0.04,,0.0")), 6, "column x1: '(empty)' is not a number"),
     (csv_text(rows=with_row(4, "0.04,0.0,")), 6, "column x2: '(empty)' is not a number"),
-    (csv_text(rows=with_row(4, '0.04,"0.1",0.0')), 6, "not a number"),
+    (csv_text(rows=with_row(4, '0.04,"0.1x",0.0')), 6, "column x1: '0.1x' is not a number"),
     (csv_text(rows=with_row(4, "0.04,0.1,nan")), 6, "column x2: 'nan' is not finite"),
     (csv_text(rows=with_row(4, "0.04,inf,0.0")), 6, "column x1: 'inf' is not finite"),
     (csv_text(rows=with_row(4, "0.04,-Infinity,0.0")), 6, "not finite"),
@@ -356,3 +356,33 @@ def test_an_unnamed_index_column_is_left_out_with_an_empty_name(tmp_path):
     np.testing.assert_array_equal(trial.position, expected[:, 1:])
     with pytest.raises(InputError, match="is not NAME=COLUMN"):
         parse_columns("=x1")
+
+
+def test_quoted_names_and_numbers_as_spreadsheets_write_them(tmp_path):
+    """A header whose names hold the delimiter, quoted (Excel, R's write.csv), maps with
+    --columns quoting the name the same way; quoted numbers read as numbers; the delimiter
+    is the one outside the quotes (a ';' file with "x, mm" is not "both ',' and ';'")."""
+    expected = good_values()
+    rows = [f'"{float(t)!r}",{float(x)!r},{float(y)!r},"ok, {i}"'
+            for i, (t, x, y) in enumerate(expected)]
+    path = write(tmp_path, csv_text('"time, s","x, m","y, m",note', rows))
+    trial = read_trial_csv(path, columns=parse_columns(
+        '"time, s"=t, "x, m"=x1,"y, m"=x2,note=-'))
+    np.testing.assert_array_equal(trial.t, expected[:, 0])
+    np.testing.assert_array_equal(trial.position, expected[:, 1:])
+    semi = write(tmp_path, csv_text('"t";"x, m";"x2"', [r.replace(",", ";")
+                                                       for r in GOOD_ROWS]), "semi.csv")
+    trial = read_trial_csv(semi, columns=parse_columns('"x, m"=x1'))
+    np.testing.assert_array_equal(trial.position, expected[:, 1:])
+    assert trial.reading["delimiter"] == ";"
+
+
+def test_a_wide_export_reads_with_its_extra_columns_left_out(tmp_path):
+    """A lab system's export of 200 columns (rows of about 2 kB) is a trial once --columns
+    leaves the extra ones out."""
+    extra = [f"channel_{k}" for k in range(197)]
+    rows = [",".join([r, *(f"{0.123456789 * k!r}" for k in range(197))]) for r in GOOD_ROWS]
+    assert len(rows[-1]) > 2000
+    path = write(tmp_path, csv_text(",".join(["t", "x1", "x2", *extra]), rows))
+    trial = read_trial_csv(path, columns=parse_columns(",".join(f"{n}=-" for n in extra)))
+    np.testing.assert_array_equal(trial.position, good_values()[:, 1:])

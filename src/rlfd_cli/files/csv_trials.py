@@ -8,14 +8,16 @@ Format: a header row naming the columns, then one sample per row::
 Columns may come in any order; no other columns are allowed unless ``columns`` maps them
 (:func:`parse_columns`). The delimiter is read from the header: ``,``, ``;`` or a tab. With
 ``;`` or a tab, decimal commas (``0,05``) are accepted too, as long as the file does not mix
-them with decimal points. Positions may be given in mm or cm (``units``); they are stored in
-m. Every value must be a finite number, time strictly increasing. The file is streamed, so
-memory stays bounded: a trial longer than :data:`MAX_SAMPLES` is refused as soon as the
-limit is passed.
+them with decimal points. Header names may be quoted (``"x, mm"``, as spreadsheets and R
+write them), and so may numbers (``"0.05"``). Positions may be given in mm or cm
+(``units``); they are stored in m. Every value must be a finite number, time strictly
+increasing. The file is streamed, so memory stays bounded: a trial longer than
+:data:`MAX_SAMPLES` is refused as soon as the limit is passed.
 """
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import math
 import re
@@ -35,7 +37,10 @@ MIN_SAMPLES = 10  # fewer cannot describe a movement (and gives no usable sample
 MAX_SAMPLES = 1_000_000  # 1000 s at 1 kHz: far beyond any reaching demonstration
 MAX_BYTES = 256 * 1024 * 1024
 MAX_ABS_POSITION = 5.0  # m: a planar rehabilitation workspace is well under 1 m
-MAX_LINE_BYTES = 1024  # a row of 5 numbers is under 120 bytes; the header under 30
+#: A row of 5 numbers is under 120 bytes, but a lab system's export may have hundreds of
+#: columns (the unused ones left out with --columns NAME=-); the bound keeps memory and
+#: messages bounded for a file that is not a CSV at all.
+MAX_LINE_BYTES = 64 * 1024
 SHOW = 40  # characters of a bad value or name shown in a message
 MAX_TIME_STEP = 0.5  # s: a movement sampled below 2 Hz cannot be learnt (t in ms looks so)
 MIN_TIME_STEP = 1e-6  # s: no handle is sampled above 1 MHz; smaller steps are clock faults
@@ -94,7 +99,9 @@ def parse_columns(text: str) -> dict[str, str]:
     ignores a column with an empty name (the index pandas' ``to_csv`` writes first)."""
     mapping: dict[str, str] = {}
     allowed = (*REQUIRED, *OPTIONAL, IGNORE)
-    for item in text.split(","):
+    # Items are split as CSV fields, so a name holding a comma can be quoted:
+    # --columns '"x, mm"=x1,"y, mm"=x2'.
+    for item in next(csv.reader([text], skipinitialspace=True), []):
         name, sep, column = (part.strip().lower() for part in item.partition("="))
         if not sep or (not name and column != IGNORE) or column not in allowed:
             raise InputError(f"--columns: {_shown(item.strip())} is not NAME=COLUMN with COLUMN "
@@ -236,8 +243,10 @@ def _read_rows(handle: Any, path: Path, digest: Any, mapping: Mapping[str, str],
         raise InputError("first line is blank: expected a header row t,x1,x2[,f1,f2]",
                          path=path, line=1)
     _refuse_numbers_as_header(header, path)
-    delimiter = _delimiter(header, path)
-    names = _columns(header.split(delimiter), mapping, path)
+    # The delimiter is the one outside quoted names; the names are read as CSV fields.
+    delimiter = _delimiter(re.sub(r'"[^"]*"', "", header), path)
+    fields = next(csv.reader([header], delimiter=delimiter, skipinitialspace=True))
+    names = _columns(fields, mapping, path)
     decimal = None if delimiter == "," else _Decimal()
     rows: list[list[float]] = []
     line_no = 1
@@ -302,7 +311,10 @@ def _decode(raw: bytes, path: Path, line_no: int) -> str:
 
 def _row(text: str, names: list[str], delimiter: str, decimal: _Decimal | None, path: Path,
          line_no: int) -> list[float]:
-    fields = text.split(delimiter)
+    # A row with quotes (a quoted number, or a text column --columns ignores that holds
+    # the delimiter) is read as CSV fields; the plain rows of numbers are simply split.
+    fields = (next(csv.reader([text], delimiter=delimiter, skipinitialspace=True))
+              if '"' in text else text.split(delimiter))
     if len(fields) != len(names):
         raise InputError(f"{len(fields)} values but the header has {len(names)} columns"
                          f"{_count_hint(text, delimiter, len(fields), len(names))}",
