@@ -255,9 +255,9 @@ def _finished(code: int | None, args: list) -> bool:
     return code == 0 or (code == 9 and "assist" in map(str, args))
 
 
-def _interrupt_message_ok(stderr: str) -> bool:
+def _interrupt_message_ok(stderr: str, first_word: str = "interrupted:") -> bool:
     lines = [ln for ln in stderr.splitlines() if ln.strip() and not ln.startswith("warning:")]
-    return len(lines) == 1 and lines[0].startswith("interrupted:")
+    return len(lines) == 1 and lines[0].startswith(first_word)
 
 
 def _late_signal_noise(stderr: str) -> bool:
@@ -328,18 +328,26 @@ def test_ctrl_c_at_random_moments_stops_cleanly(command: str, references: dict[s
           f"pace x{pace.factor:.1f} of the reference")
 
 
+@pytest.mark.parametrize(("sig", "code", "first_word"), [
+    (signal.SIGINT, 130, "interrupted:"),
+    (signal.SIGTERM, 143, "terminated (SIGTERM):"),
+    (signal.SIGHUP, 129, "hung up (SIGHUP: the terminal closed):")])
 def test_ctrl_c_mid_command_prints_the_message(references: dict[str, Reference],
-                                               tmp_path: Path) -> None:
-    """Deterministic: SIGINT just as the 2nd commit's copy appears, in a 20-trial record."""
+                                               tmp_path: Path, sig: int, code: int,
+                                               first_word: str) -> None:
+    """Deterministic: the signal just as the 2nd commit's copy appears, in a 20-trial
+    record. SIGTERM and SIGHUP stop it as Ctrl-C does (before, SIGTERM killed it silently
+    and left the working copy), with their own word and exit code 128 + the signal."""
     ref = references["record"]
     session, before = _start(tmp_path / "s", ref.bases[1])
     args = record_args(SESSION, 20)
-    seen = watch(args, session.parent, session, Plan("appear", k=2), signal.SIGINT,
+    seen = watch(args, session.parent, session, Plan("appear", k=2), sig,
                  exit_timeout=PROMPT_S)
     assert seen.signalled
-    assert seen.returncode in (130, -signal.SIGINT), seen.stderr
+    assert seen.returncode in (code, -signal.SIGINT), seen.stderr
     assert not has_traceback(seen.stderr)
-    assert _interrupt_message_ok(seen.stderr), f"stderr was {seen.stderr!r}"
+    assert _interrupt_message_ok(seen.stderr, first_word), f"stderr was {seen.stderr!r}"
+    assert "committed before the interrupt and kept: " in seen.stderr
     assert stale_copies(session) == []
     check_transition(before, read_state(session), "record", max_commits=2, min_commits=1,
                      reference=ref.items)

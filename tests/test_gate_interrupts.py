@@ -3,7 +3,7 @@
 The random-moment suite (tests/test_crash_safety.py) sends SIGINT at a random time: it found
 a window (a Ctrl-C raised inside a writer's own clean-up skips the removal of its working
 copy) one run in N, so it could neither show the window closed nor stay deterministic. Here
-the Ctrl-C is raised, through rlfd's real handler (``interrupts._on_sigint``), at every line
+the Ctrl-C is raised, through rlfd's real handler (``interrupts._on_stop_signal``), at every line
 the commit path executes in the modules that make and remove working copies (the session
 writer, atomic output files, the interrupt module itself): line event k of the clean run for
 each chosen k (below).
@@ -67,7 +67,7 @@ class Injector:
                 self.paths.append(call_path(frame))
             if self.at and self.count >= self.at and not interrupts.unsafe(frame):
                 self.fired = True
-                interrupts._on_sigint(signal.SIGINT, frame)  # raises KeyboardInterrupt
+                interrupts._on_stop_signal(signal.SIGINT, frame)  # raises KeyboardInterrupt
         return self.local
 
 

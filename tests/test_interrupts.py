@@ -20,7 +20,7 @@ from rlfd_cli import interrupts
 @pytest.fixture
 def handlers():
     """rlfd's handlers installed for the test, the previous ones restored after it."""
-    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGALRM)}
+    old = {s: signal.getsignal(s) for s in (*interrupts.STOP_SIGNALS, signal.SIGALRM)}
     old_hook = sys.unraisablehook
     interrupts.install()
     interrupts.pressed = False
@@ -28,6 +28,7 @@ def handlers():
     signal.setitimer(signal.ITIMER_REAL, 0)
     for s, handler in old.items():
         signal.signal(s, handler)
+    interrupts._previous.clear()
     sys.unraisablehook = old_hook
     interrupts.pressed = False
 
@@ -114,8 +115,40 @@ def test_after_finish_no_ctrl_c_raises(handlers) -> None:
     os.kill(os.getpid(), signal.SIGINT)
     assert not _raised_within(0.05)
     interrupts._on_retry(signal.SIGALRM, None)  # a timer already due when finish() ran
-    interrupts._on_sigint(signal.SIGINT, None)
+    interrupts._on_stop_signal(signal.SIGINT, None)
     interrupts.install()
     with pytest.raises(KeyboardInterrupt):
         os.kill(os.getpid(), signal.SIGINT)
         _spin(1.0)
+
+
+def test_sigterm_and_sighup_stop_as_ctrl_c_and_finish_gives_their_handlers_back() -> None:
+    """SIGTERM and SIGHUP raise the same clean stop as Ctrl-C, named by the signal (exit
+    128 + its number in cli); once the command is over their earlier handlers are back, so a
+    process that ran rlfd in-process (a test runner) still ends on SIGTERM."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGALRM, signal.SIGTERM,
+                                            signal.SIGHUP)}
+    mine = lambda signum, frame: None  # noqa: E731 - a handler to be given back
+    signal.signal(signal.SIGTERM, mine)
+    try:
+        for sig, word in ((signal.SIGTERM, "terminated (SIGTERM)"),
+                          (signal.SIGHUP, "hung up (SIGHUP")):
+            interrupts.install()
+            interrupts.pressed = False
+            with pytest.raises(KeyboardInterrupt):
+                os.kill(os.getpid(), sig)
+                _spin(1.0)
+            assert interrupts.stop_signal() == sig
+            assert interrupts.stopped_by().startswith(word)
+            interrupts.finish()
+            assert signal.getsignal(signal.SIGTERM) is mine
+            assert signal.getsignal(signal.SIGHUP) is old[signal.SIGHUP]
+        interrupts.install()  # a new command: SIGINT until told otherwise
+        assert interrupts.stop_signal() == signal.SIGINT
+        assert interrupts.stopped_by() == "interrupted"
+        interrupts.finish()
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        interrupts.pressed = False

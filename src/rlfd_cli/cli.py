@@ -7,6 +7,7 @@ Command modules import numpy, scikit-learn and matplotlib inside their functions
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import errno
 import os
@@ -212,9 +213,10 @@ def main(argv: list[str] | None = None) -> None:
     except KeyboardInterrupt:  # a Ctrl-C in the instant between the command's end and finish()
         interrupts.finish()
         code = _interrupted()
-    if code == ExitCode.INTERRUPTED:
+    if code in (ExitCode.INTERRUPTED, ExitCode.TERMINATED, ExitCode.HUNG_UP):
         # CPython re-raises SIGINT at exit once a KeyboardInterrupt escaped an exec() (even
-        # one rlfd caught); leave without that finalisation so the exit status is 130.
+        # one rlfd caught); leave without that finalisation so the exit status is 130 (143,
+        # 129 for SIGTERM, SIGHUP).
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)
@@ -293,7 +295,10 @@ def _internal(exc: Exception, debug: bool) -> int:
 
 
 def _interrupted() -> int:
+    """The message and exit code of a stop signal (Ctrl-C, SIGTERM, SIGHUP): 128 + its
+    number. A closed terminal may no longer take the message; the exit code stays."""
     interrupts.finish()  # stopping: a second Ctrl-C must not cut the message short
-    sys.stderr.write(f"\ninterrupted: stopped cleanly; {interrupts.kept_note()}, "
-                     "nothing half-written\n")
-    return int(ExitCode.INTERRUPTED)
+    with contextlib.suppress(OSError):
+        sys.stderr.write(f"\n{interrupts.stopped_by()}: stopped cleanly; "
+                         f"{interrupts.kept_note()}, nothing half-written\n")
+    return 128 + int(interrupts.stop_signal())

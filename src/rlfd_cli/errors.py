@@ -23,7 +23,9 @@ class ExitCode(IntEnum):
     RUN_STOPPED = 7  # a run ended with a protective stop or without a valid final position
     CHECK_FAILED = 8  # rlfd check failed, or the safety gate refused a run (no passing check)
     RUN_COLLIDED = 9  # rlfd assist: a run touched a wall (runs stored; 7 wins when both)
+    HUNG_UP = 129  # SIGHUP (the terminal closed): stopped as for Ctrl-C
     INTERRUPTED = 130  # Ctrl-C (SIGINT): stopped cleanly, nothing half-written
+    TERMINATED = 143  # SIGTERM (kill, a batch runner, a service manager): as for Ctrl-C
 
 
 class RlfdError(Exception):

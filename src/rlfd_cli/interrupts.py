@@ -1,5 +1,9 @@
 """Ctrl-C that stops a command cleanly, never inside HDF5.
 
+SIGTERM (a batch runner, ``kill``, a service manager) and SIGHUP (the terminal closed) stop a
+command the same way as Ctrl-C (SIGINT): everything below holds for each of the three, and
+:func:`stop_signal` says which one arrived (the exit code is 128 + its number).
+
 * A KeyboardInterrupt raised while a weakref callback or finalizer runs cannot propagate:
   Python prints "Exception ignored ..." and goes on. The handler also sets a flag, writers
   call :func:`check` before every commit so such a Ctrl-C still stops the command cleanly,
@@ -33,6 +37,12 @@ from types import CodeType, FrameType
 from typing import Any
 
 pressed = False
+#: The stop signals handled as Ctrl-C, and the one that arrived first (:func:`stop_signal`).
+STOP_SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+                     if hasattr(signal, name))
+_received: int = signal.SIGINT
+#: The handlers of SIGTERM and SIGHUP before :func:`install`, given back by :func:`finish`.
+_previous: dict[int, Any] = {}
 #: Set by :func:`finish` once the command is over: a later Ctrl-C raises nothing.
 _finished = False
 RETRY_S = 0.005
@@ -126,10 +136,12 @@ def unsafe(frame: FrameType | None) -> bool:
     return False
 
 
-def _on_sigint(signum: int, frame: FrameType | None) -> None:
-    global pressed
+def _on_stop_signal(signum: int, frame: FrameType | None) -> None:
+    global pressed, _received
     if _finished:
         return
+    if not pressed:
+        _received = signum
     pressed = True
     if unsafe(frame):
         signal.setitimer(signal.ITIMER_REAL, RETRY_S)  # _on_retry raises it outside h5py
@@ -153,10 +165,14 @@ def _unraisable(info: Any) -> None:
 
 
 def install() -> None:
-    global _finished
+    global _finished, _received
     _finished = False
+    _received = signal.SIGINT
     _COMMITTED.clear()  # one command's changes (tests run many commands in one process)
-    signal.signal(signal.SIGINT, _on_sigint)
+    for signum in STOP_SIGNALS:
+        old = signal.signal(signum, _on_stop_signal)
+        if signum != signal.SIGINT and old is not _on_stop_signal:
+            _previous[signum] = old
     signal.signal(signal.SIGALRM, _on_retry)
     sys.unraisablehook = _unraisable
 
@@ -169,6 +185,28 @@ def finish() -> None:
     _finished = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.setitimer(signal.ITIMER_REAL, 0)
+    # SIGTERM and SIGHUP get their earlier handlers back (the default ends the process):
+    # a command that is over has nothing left to keep whole, and ignoring them would leave
+    # an exiting process unkillable but by SIGKILL (or a test runner that calls rlfd
+    # in-process deaf to them).
+    for signum, old in _previous.items():
+        signal.signal(signum, old if old is not None else signal.SIG_DFL)
+    _previous.clear()
+
+
+def stop_signal() -> int:
+    """The stop signal that ended the command (SIGINT when none did, e.g. typer's Abort)."""
+    return _received
+
+
+def stopped_by() -> str:
+    """How the stop is named in its message: "interrupted (Ctrl-C)", "terminated (SIGTERM)"
+    or "hung up (SIGHUP: the terminal closed)"."""
+    if _received == getattr(signal, "SIGTERM", None):
+        return "terminated (SIGTERM)"
+    if _received == getattr(signal, "SIGHUP", None):
+        return "hung up (SIGHUP: the terminal closed)"
+    return "interrupted"
 
 
 def check() -> None:

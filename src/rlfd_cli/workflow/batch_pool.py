@@ -8,7 +8,8 @@ their parent.
   (``PR_SET_PDEATHSIG``); elsewhere, and for a parent that died before that was set, a
   watchdog thread checks the parent once a second. A worker blocked on its pipe also ends
   when the pipe closes.
-* Workers ignore Ctrl-C; on an interrupt the parent hands out no more jobs, lets the ones in
+* Workers ignore Ctrl-C, SIGTERM and SIGHUP (a signal sent to the whole process group
+  reaches them too); on such a stop the parent hands out no more jobs, lets the ones in
   flight finish, then raises KeyboardInterrupt.
 * Workers are forked, possibly while the parent's progress bar thread runs: they write to
   the process's own stdout and stderr, never through the bar's redirection (whose lock a
@@ -31,7 +32,7 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
-from rlfd_cli import errors
+from rlfd_cli import errors, interrupts
 
 PR_SET_PDEATHSIG = 1
 WATCHDOG_PERIOD_S = 1.0
@@ -88,7 +89,8 @@ def _worker(conn: Connection, function: Callable[..., Any], parent_pid: int) -> 
     if sys.__stdout__ is not None and sys.__stderr__ is not None:
         sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
     exit_with_parent(parent_pid)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for signum in interrupts.STOP_SIGNALS:
+        signal.signal(signum, signal.SIG_IGN)
     while True:
         try:
             message = conn.recv()
