@@ -108,8 +108,11 @@ def test_history_lists_the_patient_in_time_order(chain):
     doc = json.loads(ok("history", ".", "--json", cwd=folder).stdout)
     (group,) = doc["patients"]
     files = [s["file"].rsplit("/", 1)[-1] for s in group["sessions"]]
-    # fitted.h5 is a copy of s1 before its runs: same creation time, ordered by file name
-    assert files == ["fitted.h5", "s1.h5", "s2.h5"]
+    # fitted.h5 is a copy of s1 before its runs: the same session (id), listed once, as
+    # the file with the more changes (s1), and named as a copy
+    assert files == ["s1.h5", "s2.h5"]
+    assert [(c["file"].rsplit("/", 1)[-1], c["copy_of"].rsplit("/", 1)[-1])
+            for c in group["copies"]] == [("fitted.h5", "s1.h5")]
     s2 = group["sessions"][-1]
     assert s2["n_assisted"] == 2 and 0 < s2["assistance_level"] < 1
     assert s2["assisted_success_rate"] in (0.0, 0.5, 1.0)

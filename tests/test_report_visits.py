@@ -98,3 +98,31 @@ def test_cohort_csv_has_the_reaching_measures_and_the_verdict(visits, tmp_path: 
     assert float(rows[1]["assisted_mean_reaction_time_s"]) == pytest.approx(mean)
     # visit 2 continues visit 1: one patient line, not two
     assert rows[1]["continued_from_session_id"] == rows[0]["session_id"]
+
+
+def test_a_copied_session_is_one_visit(visits, tmp_path: Path) -> None:
+    """A backup of a visit beside it is the same session (same session id): one visit in the
+    report's progress and one row in ``rlfd history``, the file with the most changes kept
+    (here the copy a note was added to), the others named as copies."""
+    beside = tmp_path / "beside"
+    beside.mkdir()
+    for name in ("visit1.h5", "visit1-backup.h5", "visit1-noted.h5"):
+        shutil.copy(visits["v1"], beside / name)
+    shutil.copy(visits["v2"], beside / "visit2.h5")
+    assert run_cli("note", beside / "visit1-noted.h5", "tired today").returncode == 0
+    progress = _json_report(beside / "visit2.h5", tmp_path / "out")["progress"]
+    noted = str((beside / "visit1-noted.h5").resolve())
+    assert progress["visits"] == 2 and len(progress["trend"]) == 2
+    assert progress["previous"]["file"] == noted
+    assert sorted(Path(c["file"]).name for c in progress["copies"]) == [
+        "visit1-backup.h5", "visit1.h5"]
+    assert {c["copy_of"] for c in progress["copies"]} == {noted}
+    done = run_cli("history", beside, "--json")
+    assert done.returncode == 0, done.stderr
+    (patient,) = json.loads(done.stdout)["patients"]
+    assert [Path(s["file"]).name for s in patient["sessions"]] == [
+        "visit1-noted.h5", "visit2.h5"]
+    assert len({s["session_id"] for s in patient["sessions"]}) == 2
+    assert len(patient["copies"]) == 2
+    text = run_cli("history", beside).stdout
+    assert "also found: visit1.h5, a copy of visit1-noted.h5" in text

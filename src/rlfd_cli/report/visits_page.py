@@ -165,6 +165,8 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
                  "compared with the previous one")
     else:
         found = f"no earlier visit of this patient found ({progress['searched']})"
+    if progress and progress.get("copies"):
+        found += (f"; {len(progress['copies'])} copied file(s) of a visit counted once")
     if progress and progress.get("caution"):
         found += f"; note: {progress['caution']}"
     y = wrapped_text(fig, 0.04, 0.925, found, None, 8.5, 0.02, color="0.25")

@@ -118,6 +118,7 @@ def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
         "file": str(path), "patient_id": attrs.get("patient_id"),
         "session_id": attrs.get("session_id"), "created_utc": attrs.get("created_utc"),
         "continued_from_session_id": attrs.get("continued_from_session_id"),
+        "audit_entries": int(attrs.get("audit_entries", 0)),
         "n_assisted": len(runs),
         "assisted_success_rate": _mean([float(r["success"]) for r in runs]),
         "assisted_mean_collisions": _mean([float(r["collisions"]) for r in runs]),
@@ -129,6 +130,27 @@ def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
         "unassisted_success_rate": _mean([float(s) for s in alone]),
         "model_fit_id": model_id, "model_adapted": adapted,
     }
+
+
+def one_per_session(rows: list[dict[str, Any]],
+                    ) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
+    """One row per session id, in the order given, and the files left out as copies
+    ({"file", "copy_of"}). A copied session file (a backup beside the original) is one
+    visit, not two: of the files with one session id, the one with the most audit entries
+    is kept (a session only grows, so that is its latest state; exact copies: the first
+    given). Rows need "file", "session_id" and "audit_entries"; a row without a session id
+    is kept as it is."""
+    best: dict[str, dict[str, Any]] = {}
+    for row in rows:
+        sid = row.get("session_id")
+        if sid is not None and (sid not in best
+                                or row["audit_entries"] > best[sid]["audit_entries"]):
+            best[sid] = row
+    kept = [r for r in rows if r.get("session_id") is None or best[r["session_id"]] is r]
+    copies = [{"file": str(r["file"]), "copy_of": str(best[r["session_id"]]["file"])}
+              for r in rows if r.get("session_id") is not None
+              and best[r["session_id"]] is not r]
+    return kept, copies
 
 
 def session_entry(path: Path) -> dict[str, Any]:
@@ -158,11 +180,15 @@ def patient_histories(paths: Iterable[Path],
             failed.append({"file": printable(str(path)), "error": printable(str(exc))})
     if not entries and not failed:
         raise InputError("no session files (*.h5) found in the paths given")
+    entries, copies = one_per_session(entries)
+    copy_patient = {c["file"]: next(e["patient_id"] for e in entries
+                                    if e["file"] == c["copy_of"]) for c in copies}
     groups: dict[str, list[dict[str, Any]]] = {}
     for entry in entries:
         groups.setdefault(str(entry["patient_id"]), []).append(entry)
     return [{"patient_id": pid,
-             "sessions": sorted(rows, key=lambda r: (str(r["created_utc"]), r["file"]))}
+             "sessions": sorted(rows, key=lambda r: (str(r["created_utc"]), r["file"])),
+             "copies": [c for c in copies if str(copy_patient[c["file"]]) == pid]}
             for pid, rows in sorted(groups.items())]
 
 
@@ -198,6 +224,9 @@ def format_history(groups: list[dict[str, Any]]) -> str:
                 f"{_cell(s['assistance_level'], pct=True):>6} "
                 f"{_cell(s['unassisted_success_rate'], pct=True):>6}  "
                 f"{s['model_fit_id'] or '-'}{' (adapted)' if s['model_adapted'] else ''}")
+        for c in group.get("copies", []):
+            lines.append(f"      also found: {Path(c['file']).name}, a copy of "
+                         f"{Path(c['copy_of']).name} (the same session id), listed once")
     return "\n".join(lines)
 
 
@@ -289,17 +318,20 @@ def _read_header(path: Path) -> dict[str, Any] | None:
             a = reader.attrs
             return {"file": str(path), "patient_id": a.get("patient_id"),
                     "session_id": a.get("session_id"), "created_utc": a.get("created_utc"),
-                    "continued_from_session_id": a.get("continued_from_session_id")}
+                    "continued_from_session_id": a.get("continued_from_session_id"),
+                    "audit_entries": int(a.get("audit_entries", 0))}
     except (RlfdError, OSError):  # not a session, or damaged: listed as skipped
         return None
 
 
 def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
-                   ) -> tuple[list[dict[str, Any]], list[str], str]:
-    """The patient's earlier sessions (oldest first), the files skipped, and how they were
-    found. Candidates: the *.h5 files in ``history`` (``--history DIR``) or, without it,
-    beside ``path``. An earlier visit has the same patient_id and an earlier created_utc;
-    the one this session was continued from (rlfd adapt --continue-from) always counts."""
+                   ) -> tuple[list[dict[str, Any]], list[str], list[dict[str, str]], str]:
+    """The patient's earlier sessions (oldest first), the files skipped (unreadable), the
+    files left out as copies of a visit already counted (:func:`one_per_session`), and how
+    they were found. Candidates: the *.h5 files in ``history`` (``--history DIR``) or,
+    without it, beside ``path``. An earlier visit has the same patient_id and an earlier
+    created_utc; the one this session was continued from (rlfd adapt --continue-from) always
+    counts."""
     folder = (history if history is not None else path.parent).resolve()
     how = (f"sessions in {folder}" if history is not None
            else f"sessions beside the file ({folder})")
@@ -319,8 +351,9 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
         earlier = str(header["created_utc"]) < str(session.get("created_utc"))
         if linked or (same and earlier):
             found.append(header)
+    found, copies = one_per_session(found)
     found.sort(key=lambda h: (str(h["created_utc"]), h["file"]))
-    return found, skipped, how
+    return found, skipped, copies, how
 
 
 def visit_measures(path: Path) -> dict[str, Any]:

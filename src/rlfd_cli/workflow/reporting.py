@@ -339,8 +339,9 @@ def progress(path: Path, doc: dict[str, Any], history: Path | None) -> dict[str,
         visit_measures,
     )
 
-    found, skipped, how = earlier_visits(path, doc["session"], history)
-    out: dict[str, Any] = {"searched": how, "skipped_files": skipped, "visits": len(found) + 1,
+    found, skipped, copies, how = earlier_visits(path, doc["session"], history)
+    out: dict[str, Any] = {"searched": how, "skipped_files": skipped, "copies": copies,
+                           "visits": len(found) + 1,
                            "previous": None, "changes": {}, "trend": []}
     if doc["session"].get("patient_id") == BUNDLED_PATIENT_ID and found:
         out["caution"] = (f"patient id {BUNDLED_PATIENT_ID} is the bundled profile's: "
