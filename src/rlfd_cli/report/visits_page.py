@@ -217,7 +217,7 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
     elif len(lines) <= NOTE_LINES_ON_PAGE_2:
         _draw_note_lines(fig, x0, ny, lines)
     else:
-        where = "page" if len(notes_pages(doc)) == 1 else "pages"
+        where = "page" if _notes_page_count(lines) == 1 else "pages"
         wrapped_text(fig, x0, ny, f"{len(notes)} notes: all of them, newest first, on the "
                      f"notes {where} after this one.", 60, 8.5, 0.02, color="0.3")
     return fig
@@ -257,12 +257,17 @@ def _draw_note_lines(fig: plt.Figure, x: float, y: float,
         y -= NOTE_STEP
 
 
+def _notes_page_count(lines: list[tuple[str, bool]]) -> int:
+    """How many notes pages ``lines`` (:func:`note_lines`) take: 0 when page 2 holds them."""
+    if len(lines) <= NOTE_LINES_ON_PAGE_2:
+        return 0
+    return -(-len(lines) // (NOTE_LINES_PER_COLUMN * len(NOTES_PAGE_COLUMNS)))
+
+
 def notes_pages(doc: dict[str, Any]) -> list[Callable[[], plt.Figure]]:
     """The pages after page 2 holding every note, newest first, when page 2 has no room
     for them all (none otherwise): two columns a page, a note continuing where it breaks."""
     lines = note_lines(doc.get("notes") or [])
-    if len(lines) <= NOTE_LINES_ON_PAGE_2:
-        return []
     per_page = NOTE_LINES_PER_COLUMN * len(NOTES_PAGE_COLUMNS)
 
     def page(start: int) -> plt.Figure:
@@ -274,5 +279,5 @@ def notes_pages(doc: dict[str, Any]) -> list[Callable[[], plt.Figure]]:
             _draw_note_lines(fig, x, 0.9, lines[first:first + NOTE_LINES_PER_COLUMN])
         return fig
 
-    return [partial(page, start) for start in range(0, len(lines), per_page)]
+    return [partial(page, k * per_page) for k in range(_notes_page_count(lines))]
 
