@@ -274,8 +274,8 @@ def test_batch_controller_with_stops_equals_each_run_alone(reference: str, tank:
 @pytest.mark.parametrize("reference", ["clock", "progress"])
 def test_batch_robot_with_stops_follows_each_run_alone(reference: str) -> None:
     """The simulated robot and hand (constants as 0-d arrays on the array path) on B runs
-    side by side stop at the same ticks as each run alone on floats and follow it to
-    rounding (numpy's tanh and math.tanh may differ in the last bit)."""
+    side by side stop at the same ticks as each run alone on floats and follow it bit for
+    bit (both paths take numpy's tanh: rlfd_cli.tickmath)."""
     from rlfd_cli.control.energy import TankSettings, make_controller
     from rlfd_cli.robot.loop import run_assisted, run_assisted_batch
     from rlfd_cli.sim.people import ImpedanceHand
