@@ -10,6 +10,15 @@ held-out K rule and GMR as ``rlfd fit`` uses them, and change the rows:
 * ``residual``: rows (tau, x - m(tau)), m the average of the aligned trials (their samples
   nearest to each canonical instant at the fit rate); mu(t) = m(t) + the GMR mean of the
   residual, Sigma(t) the GMR covariance. The curve is then m's, not the components' lines.
+* ``residual-raw-k``: the residual rows, with K fixed at the K the default fit chooses
+  on today's rows (canonical t, x), so the held-out rule decides K where it is measured
+  (docs/method.md section 2) and the residual rows only change what the components fit.
+* ``normal``: rows (tau, r_n, w): r_n the offset from m along m's normal, w white noise
+  (0.5 mm, the same for every trial and fold), so the components fit only the normal
+  spread; the timing residual along the path, which a held-out trial does not share with
+  the training ones, is left out. Sigma(t) = n n^T var_n(t) + t t^T var_w.
+* ``aligned``: no GMM, the reference of what the aligned trials themselves say: mu = m and
+  Sigma their sample covariance (ddof 1) at each canonical instant, interpolated to 1 kHz.
 * ``progress``: the GMM's input is u = T (a s + (1 - a) tau / T), s the arc length of m
   over its total; rows equally spaced in u; GMR at u(t). a = 1 is pure arc length.
 
@@ -36,8 +45,16 @@ sys.path.insert(0, str(ROOT / "tests"))
 import paced_demos  # noqa: E402
 from rlfd_cli.model.gmm import select_k  # noqa: E402
 from rlfd_cli.model.gmr import gmr  # noqa: E402
-from rlfd_cli.model.pipeline import FIT_RATE_HZ, FitOptions, prepare_fit  # noqa: E402
+from rlfd_cli.model.pipeline import (  # noqa: E402
+    FIT_RATE_HZ,
+    FitOptions,
+    fit_demonstrations,
+    prepare_fit,
+)
 from rlfd_cli.model.schedule import heading, time_grid  # noqa: E402
+
+#: The white noise of the ``normal`` variant's second column (m).
+WHITE_M = 5e-4
 
 
 def nearest(tau: NDArray, grid: NDArray) -> NDArray[np.intp]:
@@ -62,8 +79,14 @@ def rows(variant: str, alpha: float, aligned: list[NDArray], positions: list[NDA
     grid to the input and back to positions."""
     g, xs, m = pilot(aligned, positions, t_end, count, use)
     groups = np.repeat(np.arange(len(xs)), g.size)
-    if variant == "residual":
+    if variant.startswith("residual"):
         return np.vstack([np.column_stack([g, x - m]) for x in xs]), groups, (g, m)
+    if variant == "normal":
+        theta = heading(m, float(g[1] - g[0]))
+        nrm = np.column_stack([-np.sin(theta), np.cos(theta)])
+        noise = np.random.default_rng(0).normal(0.0, WHITE_M, (len(xs), g.size))
+        return np.vstack([np.column_stack([g, np.einsum("ci,ci->c", x - m, nrm), w])
+                          for x, w in zip(xs, noise, strict=True)]), groups, (g, m)
     length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(m, axis=0), axis=1))])
     u = t_end * (alpha * length / length[-1] + (1.0 - alpha) * g / t_end)
     u = np.maximum.accumulate(u + 1e-12 * np.arange(u.size))  # strictly increasing
@@ -88,13 +111,39 @@ def fit(demos: paced_demos.PacedDemos, variant: str, alpha: float, kmax: int):
         folds.append(rows(variant, alpha, fold_aligned, demos.positions,
                           float(warps[0].tau[-1]), count,
                           [j for j in range(n) if j != held])[0])
-    gmm, selection = select_k(samples, list(range(1, kmax + 1)), groups=groups, rule="cv",
+    if variant == "aligned":
+        g, xs, m = pilot(prepared.aligned, demos.positions, prepared.t_end, count,
+                         list(range(n)))
+        d = np.stack(xs) - m  # (trials, count, 2)
+        cov = np.einsum("jci,jck->cik", d, d) / (n - 1)
+        t = time_grid(prepared.t_end)
+        at = [np.interp(t, g, a) for a in (m[:, 0], m[:, 1], cov[:, 0, 0], cov[:, 0, 1],
+                                           cov[:, 1, 1])]
+        sigma = np.stack([np.stack([at[2], at[3]], -1), np.stack([at[3], at[4]], -1)], -2)
+        return 0, np.column_stack(at[:2]), sigma
+    candidates = list(range(1, kmax + 1))
+    if variant == "residual-raw-k":  # K as the default fit chooses it on today's rows
+        candidates = [fit_demonstrations(demos.times, demos.positions, f_max=10.0,
+                                         k_max=1800.0, tau=0.15,
+                                         options=FitOptions(k_range=(1, kmax))
+                                         ).gmm.n_components]
+    gmm, selection = select_k(samples, candidates, groups=groups, rule="cv",
                               rate_hz=FIT_RATE_HZ, fold_samples=folds)
     t = time_grid(prepared.t_end)
     g, second = mapping
-    inputs = t if variant == "residual" else np.interp(t, g, second)
+    inputs = t if variant.startswith("residual") or variant == "normal" else np.interp(
+        t, g, second)
     mu, sigma = gmr(gmm.weights, gmm.means, gmm.covariances, inputs)
-    if variant == "residual":
+    if variant == "normal":
+        m = np.column_stack([np.interp(t, g, second[:, 0]), np.interp(t, g, second[:, 1])])
+        theta = heading(m, 1e-3)
+        nrm = np.column_stack([-np.sin(theta), np.cos(theta)])
+        tan = np.column_stack([np.cos(theta), np.sin(theta)])
+        mu_n = mu[:, 0]
+        sigma = (sigma[:, 0, 0, None, None] * np.einsum("ni,nj->nij", nrm, nrm)
+                 + WHITE_M ** 2 * np.einsum("ni,nj->nij", tan, tan))
+        return selection.chosen, m + mu_n[:, None] * nrm, sigma
+    if variant.startswith("residual"):
         mu = mu + np.column_stack([np.interp(t, g, second[:, 0]), np.interp(t, g, second[:, 1])])
     return selection.chosen, mu, sigma
 
@@ -112,7 +161,9 @@ def fidelity(mu: NDArray, sigma: NDArray, demos: paced_demos.PacedDemos) -> tupl
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--variant", nargs="+", choices=("residual", "progress"),
+    parser.add_argument("--variant", nargs="+",
+                        choices=("residual", "residual-raw-k", "normal", "aligned",
+                                 "progress"),
                         default=["residual"])
     parser.add_argument("--n", type=int, nargs="+", default=[5, 8])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -121,6 +172,10 @@ def main() -> None:
     parser.add_argument("--kmax", type=int, default=12)
     args = parser.parse_args()
     setups = [(v, a) for v in args.variant for a in (args.alpha if v == "progress" else [0.0])]
+
+    def label(variant: str, alpha: float) -> str:
+        return f"progress a={alpha}" if variant == "progress" else variant
+
     met = {s: [0, 0, 0] for s in setups}  # mean met, band met, both
     total = 0
     for n in args.n:
@@ -134,13 +189,13 @@ def main() -> None:
                     ok = (dist <= 2.0, ratio <= 1.5)
                     for i, hit in enumerate((*ok, all(ok))):
                         met[(variant, alpha)][i] += hit
-                    name = variant if variant == "residual" else f"progress a={alpha}"
+                    name = label(variant, alpha)
                     cells.append(f"{name}: K={k:2d} {dist:5.2f} mm x{ratio:4.2f} "
                                  f"{'ok' if all(ok) else '--'}")
                 total += 1
                 print(f"{shape:8s} n={n} seed={seed} | " + " | ".join(cells), flush=True)
     for (variant, alpha), (mean, band, both) in met.items():
-        name = variant if variant == "residual" else f"progress a={alpha}"
+        name = label(variant, alpha)
         print(f"{name}: mean <= 2 mm on {mean}/{total}, band <= 1.5x on {band}/{total}, "
               f"both on {both}/{total}")
 
