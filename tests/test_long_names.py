@@ -62,3 +62,25 @@ def test_suggested_commands_quote_a_path_with_spaces(tmp_path: Path) -> None:
     done = run_cli("assist", session, "--trials", "1")
     assert done.returncode == 8  # not checked yet: refused, with the command to run
     assert f"rlfd check '{session}'" in done.stderr
+
+
+def test_a_session_name_ending_in_a_separator_is_a_folder_and_refused(tmp_path: Path):
+    """``rlfd record trail/`` used to write a session file named "trail"; it names a folder,
+    so it is refused (exit 2) before anything is written, with the file name to give."""
+    done = run_cli("record", f"{tmp_path / 'trail'}/", "--profile", PROFILE, "--task", TASK,
+                   "--trials", "1", "-q")
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.count("\n") == 1 and "names a folder" in done.stderr, done.stderr
+    assert os.path.join(str(tmp_path / "trail"), "session.h5") in done.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.slow
+def test_a_new_session_not_named_h5_is_written_with_a_warning(tmp_path: Path):
+    done = _record(tmp_path / "visit-3")
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.startswith("warning: ") and "should end in .h5" in done.stderr
+    assert (tmp_path / "visit-3").is_file()
+    again = run_cli("record", tmp_path / "visit-3", "--task", TASK, "--trials", "1",
+                    "--seed", "5", "-q")  # adding to it: no warning again
+    assert again.returncode == 0 and again.stderr == "", again.stderr

@@ -13,8 +13,8 @@ from rlfd_cli.options import bounded, chosen
 
 
 def record(
-    session: Annotated[
-        Path,
+    session_name: Annotated[
+        str,
         typer.Argument(
             help="Session file (.h5); created if it does not exist.",
             show_default=False,
@@ -132,7 +132,12 @@ def record(
     alone_001, ... (a version-1 session keeps its trial_001, ... naming).
     """
     from rlfd_cli.files.profile import load_profile
+    from rlfd_cli.files.session_store import new_session_path
 
+    session = new_session_path(session_name)
+    if session.suffix.lower() != ".h5" and not session.exists():
+        console.warn(f"{session}: a session's name should end in .h5; rlfd report DIR and "
+                     "rlfd history DIR look for *.h5 and will not find this one")
     if continue_from is not None:
         from rlfd_cli.workflow.adapting import continue_session
 

@@ -425,6 +425,17 @@ def _extended_problems(h5: h5py.File, file_name: str) -> list[str]:
 NAME_ROOM = len("..") + 7 + len(".tmp")
 
 
+def new_session_path(name: str) -> Path:
+    """The session file ``rlfd record`` writes, from its argument as typed: a name ending
+    in a path separator names a folder and is refused (exit 2; it used to be written as a
+    file of that name)."""
+    if name.endswith(("/", os.sep)) or (os.altsep and name.endswith(os.altsep)):
+        raise InputError("ends in a path separator, so it names a folder: give the "
+                         f"session's file name (e.g. {os.path.join(name, 'session.h5')})",
+                         path=name)
+    return Path(name)
+
+
 def check_name_length(path: Path) -> None:
     """Refuse (exit 2) a session whose name leaves no room for its lock file and working copy
     within the file system's limit on a name (usually 255 bytes)."""
