@@ -386,3 +386,30 @@ def test_a_wide_export_reads_with_its_extra_columns_left_out(tmp_path):
     path = write(tmp_path, csv_text(",".join(["t", "x1", "x2", *extra]), rows))
     trial = read_trial_csv(path, columns=parse_columns(",".join(f"{n}=-" for n in extra)))
     np.testing.assert_array_equal(trial.position, good_values()[:, 1:])
+
+
+@pytest.mark.parametrize("content,where,fragment", [
+    # 'CSV (Macintosh)': every line ends in a bare carriage return
+    ("t,x1,x2\r" + "\r".join(GOOD_ROWS) + "\r", 1, "carriage return alone"),
+    # a stray carriage return inside a quoted row
+    (csv_text(rows=with_row(4, '0.04,"0.1\r",0.0')), 6, "carriage return alone"),
+    # an unbalanced quote is refused, not read up to the end of the line
+    (csv_text(rows=with_row(4, '0.04,0.1,"0.0')), 6, "quotes must open and close"),
+    (csv_text('"t,x1,x2'), 1, "quotes must open and close"),
+    # a first row of quoted numbers is still a file without its header
+    (csv_text('"0.0","0.05","0.05"'), 1, "the first row must be a header"),
+])
+def test_refused_quotes_and_line_endings(tmp_path, content, where, fragment):
+    """Found by review: these raised csv.Error (exit 1, "internal error") or were misread."""
+    path = write(tmp_path, content)
+    message = refused(path)
+    assert message.startswith(f"{path}:{where}: "), message
+    assert fragment in message, message
+
+
+def test_columns_quoting_and_empty(tmp_path):
+    assert parse_columns('"a=b"=t, x=x1') == {"a=b": "t", "x": "x1"}  # a name holding '='
+    for text in ("", " ", '"a\nb"=t'):
+        with pytest.raises(InputError) as info:
+            parse_columns(text)
+        assert str(info.value).startswith("--columns: ")

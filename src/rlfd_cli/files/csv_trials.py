@@ -99,10 +99,14 @@ def parse_columns(text: str) -> dict[str, str]:
     ignores a column with an empty name (the index pandas' ``to_csv`` writes first)."""
     mapping: dict[str, str] = {}
     allowed = (*REQUIRED, *OPTIONAL, IGNORE)
-    # Items are split as CSV fields, so a name holding a comma can be quoted:
+    # Items are split as CSV fields, so a name holding a comma (or '=') can be quoted:
     # --columns '"x, mm"=x1,"y, mm"=x2'.
-    for item in next(csv.reader([text], skipinitialspace=True), []):
-        name, sep, column = (part.strip().lower() for part in item.partition("="))
+    items = _fields(text, ",", "--columns", None, None, strict=False)  # "x, mm"=x1
+    if not text.strip():
+        raise InputError("--columns: empty; give NAME=COLUMN,... (e.g. --columns "
+                         "time=t,x=x1,y=x2)")
+    for item in items:
+        name, sep, column = (part.strip().lower() for part in item.rpartition("="))
         if not sep or (not name and column != IGNORE) or column not in allowed:
             raise InputError(f"--columns: {_shown(item.strip())} is not NAME=COLUMN with COLUMN "
                              f"one of {', '.join(allowed)} (e.g. --columns time=t,x=x1,y=x2)")
@@ -112,6 +116,23 @@ def parse_columns(text: str) -> dict[str, str]:
             raise InputError(f"--columns: two file columns are mapped to {column!r}")
         mapping[name] = column
     return mapping
+
+
+def _fields(text: str, delimiter: str, what: str, path: Path | None,
+            line_no: int | None, strict: bool = True) -> list[str]:
+    """``text`` split as one CSV record (quotes as spreadsheets write them; ``strict``: an
+    unbalanced quote, or text after a closing one, is refused); a problem is an InputError
+    naming ``what``."""
+    if "\r" in text or "\n" in text:
+        raise InputError(f"{what}: a line break inside a line (a carriage return alone ends "
+                         "the lines of 'CSV (Macintosh)' files: save it with LF or CRLF line "
+                         "endings)", path=path, line=line_no)
+    try:
+        return next(csv.reader([text], delimiter=delimiter, skipinitialspace=True,
+                               strict=strict), [])
+    except csv.Error as exc:
+        raise InputError(f"{what}: {exc} (quotes must open and close a whole field)",
+                         path=path, line=line_no) from None
 
 
 def _shown(text: str) -> str:
@@ -130,6 +151,8 @@ def _delimiter(header: str, path: Path) -> str:
 
 def _is_number(text: str) -> bool:
     text = text.strip()
+    if len(text) > 1 and text[0] == text[-1] == '"':
+        text = text[1:-1].strip()
     if _DECIMAL_COMMA.match(text):
         text = text.replace(",", ".")
     try:
@@ -245,8 +268,7 @@ def _read_rows(handle: Any, path: Path, digest: Any, mapping: Mapping[str, str],
     _refuse_numbers_as_header(header, path)
     # The delimiter is the one outside quoted names; the names are read as CSV fields.
     delimiter = _delimiter(re.sub(r'"[^"]*"', "", header), path)
-    fields = next(csv.reader([header], delimiter=delimiter, skipinitialspace=True))
-    names = _columns(fields, mapping, path)
+    names = _columns(_fields(header, delimiter, "header", path, 1), mapping, path)
     decimal = None if delimiter == "," else _Decimal()
     rows: list[list[float]] = []
     line_no = 1
@@ -294,6 +316,9 @@ def _check_time(t: NDArray, path: Path) -> None:
 def _line(handle: Any, path: Path, line_no: int) -> bytes:
     """The next line, refused if longer than MAX_LINE_BYTES (bounded memory and messages)."""
     raw = handle.readline(MAX_LINE_BYTES + 1)
+    if b"\r" in raw.rstrip(b"\r\n"):
+        raise InputError("lines end in a carriage return alone (as 'CSV (Macintosh)' files "
+                         "do): save it with LF or CRLF line endings", path=path, line=line_no)
     if len(raw) > MAX_LINE_BYTES and not raw.endswith(b"\n"):
         raise InputError(f"line longer than {MAX_LINE_BYTES} bytes: not a trial CSV row",
                          path=path, line=line_no)
@@ -313,8 +338,8 @@ def _row(text: str, names: list[str], delimiter: str, decimal: _Decimal | None, 
          line_no: int) -> list[float]:
     # A row with quotes (a quoted number, or a text column --columns ignores that holds
     # the delimiter) is read as CSV fields; the plain rows of numbers are simply split.
-    fields = (next(csv.reader([text], delimiter=delimiter, skipinitialspace=True))
-              if '"' in text else text.split(delimiter))
+    fields = (_fields(text, delimiter, "row", path, line_no) if '"' in text or "\r" in text
+              else text.split(delimiter))
     if len(fields) != len(names):
         raise InputError(f"{len(fields)} values but the header has {len(names)} columns"
                          f"{_count_hint(text, delimiter, len(fields), len(names))}",
