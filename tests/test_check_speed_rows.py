@@ -128,6 +128,40 @@ def test_an_error_in_meanwhile_ends_the_batch_at_once() -> None:
     assert not multiprocessing.active_children()
 
 
+@pytest.mark.parametrize("finish_in_flight", [False, True])
+def test_a_stop_kills_the_jobs_in_flight_unless_they_are_to_finish(
+        finish_in_flight: bool) -> None:
+    """A stop (Ctrl-C, SIGTERM, SIGHUP: a KeyboardInterrupt in the parent) with
+    ``finish_in_flight`` False (a check, whose runs a stop throws away) kills the workers and
+    is raised at once, not after the 30 s jobs (review: SIGTERM took 25 s to end a check);
+    with True (a batch of reports) the jobs in flight finish first, then it is raised."""
+    import multiprocessing
+    import signal
+
+    from rlfd_cli import interrupts
+
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGALRM, signal.SIGTERM)}
+    interrupts.install()
+    seconds = 30 if not finish_in_flight else 1
+    start = time.monotonic()
+    try:
+        signal.setitimer(signal.ITIMER_REAL, 0.5)  # rlfd's SIGALRM handler: a retry of
+        interrupts.pressed = True  # a pending stop, raised in rlfd's own code
+        with pytest.raises(KeyboardInterrupt):
+            run_jobs(time.sleep, [(seconds,), (seconds,), (seconds,)], 2,
+                     finish_in_flight=finish_in_flight)
+    finally:
+        interrupts.finish()
+        interrupts.pressed = False
+        for s, handler in old.items():
+            signal.signal(s, handler)
+    elapsed = time.monotonic() - start
+    assert elapsed < (10 if not finish_in_flight else 30), elapsed
+    if finish_in_flight:
+        assert elapsed >= 1.0  # the two jobs in flight ran to their end
+    assert not multiprocessing.active_children()
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_envelope_counts_are_histogram2ds(seed: int) -> None:
     """The check's envelope equals np.histogram2d's counts over the workspace (its binning:

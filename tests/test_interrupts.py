@@ -152,3 +152,27 @@ def test_sigterm_and_sighup_stop_as_ctrl_c_and_finish_gives_their_handlers_back(
         for s, handler in old.items():
             signal.signal(s, handler)
         interrupts.pressed = False
+
+
+def test_a_sigterm_or_sighup_ignored_at_start_stays_ignored() -> None:
+    """``nohup rlfd ...`` starts rlfd with SIGHUP ignored (a supervisor may do the same with
+    SIGTERM): install() leaves such a signal ignored, so a closed terminal does not stop the
+    batch (review: nohup'd record stopped with 129)."""
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGALRM, signal.SIGTERM,
+                                            signal.SIGHUP)}
+    try:
+        signal.signal(signal.SIGHUP, signal.SIG_IGN)
+        interrupts.install()
+        interrupts.pressed = False
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) is interrupts._on_stop_signal
+        os.kill(os.getpid(), signal.SIGHUP)
+        assert not _raised_within(0.05)
+        interrupts.finish()
+        assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        for s, handler in old.items():
+            signal.signal(s, handler)
+        interrupts._previous.clear()
+        interrupts.pressed = False

@@ -2,7 +2,8 @@
 
 SIGTERM (a batch runner, ``kill``, a service manager) and SIGHUP (the terminal closed) stop a
 command the same way as Ctrl-C (SIGINT): everything below holds for each of the three, and
-:func:`stop_signal` says which one arrived (the exit code is 128 + its number).
+:func:`stop_signal` says which one arrived (the exit code is 128 + its number). A SIGTERM or
+SIGHUP that rlfd was started ignoring (``nohup rlfd ...``) stays ignored.
 
 * A KeyboardInterrupt raised while a weakref callback or finalizer runs cannot propagate:
   Python prints "Exception ignored ..." and goes on. The handler also sets a flag, writers
@@ -170,6 +171,8 @@ def install() -> None:
     _received = signal.SIGINT
     _COMMITTED.clear()  # one command's changes (tests run many commands in one process)
     for signum in STOP_SIGNALS:
+        if signum != signal.SIGINT and signal.getsignal(signum) is signal.SIG_IGN:
+            continue  # ignored by whoever started rlfd (nohup, a supervisor): left so
         old = signal.signal(signum, _on_stop_signal)
         if signum != signal.SIGINT and old is not _on_stop_signal:
             _previous[signum] = old
@@ -200,7 +203,7 @@ def stop_signal() -> int:
 
 
 def stopped_by() -> str:
-    """How the stop is named in its message: "interrupted (Ctrl-C)", "terminated (SIGTERM)"
+    """How the stop is named in its message: "interrupted" (Ctrl-C), "terminated (SIGTERM)"
     or "hung up (SIGHUP: the terminal closed)"."""
     if _received == getattr(signal, "SIGTERM", None):
         return "terminated (SIGTERM)"

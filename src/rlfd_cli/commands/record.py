@@ -93,7 +93,7 @@ def record(
             help="With --from-csv: map the file's header names to rlfd's columns, e.g. "
             "--columns time=t,x=x1,y=x2 (COL is t, x1, x2, f1 or f2, or - to ignore a "
             "column; names are case-insensitive; '=-' ignores a column with no name, "
-            "e.g. pandas' index).",
+            "e.g. pandas' index; quote a name that holds a comma: '\"x, mm\"=x1').",
         ),
     ] = None,
     strict: Annotated[

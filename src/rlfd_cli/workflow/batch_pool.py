@@ -120,10 +120,15 @@ class _Worker:
 
 def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, *,
              progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
-             meanwhile: Callable[[], None] | None = None) -> list[Any]:
+             meanwhile: Callable[[], None] | None = None,
+             finish_in_flight: bool = True) -> list[Any]:
     """``function(*job)`` for every job in ``workers`` processes; results in job order. A
     job whose worker died gives a :class:`WorkerDied`. An RlfdError raised by a job stops
-    the batch (after the jobs in flight) and is raised here. ``meanwhile``: work of this
+    the batch (after the jobs in flight) and is raised here. On a stop (Ctrl-C, SIGTERM,
+    SIGHUP) no more jobs are handed out and the KeyboardInterrupt is raised here: after the
+    jobs in flight have finished (each writes its own output), or at once, the workers
+    killed, with ``finish_in_flight`` False (a batch whose results a stop throws away, e.g.
+    a check's runs). ``meanwhile``: work of this
     process's own, done once the first jobs are handed out (so on another core than the
     workers' while they run); an exception from it ends the batch at once (the workers are
     killed: their results would be thrown away) and is raised here."""
@@ -171,6 +176,10 @@ def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, 
             except KeyboardInterrupt:
                 pending.clear()
                 failure = failure or KeyboardInterrupt()
+                if not finish_in_flight:
+                    for worker in pool:
+                        worker.process.kill()
+                    break
                 while any(w.job is not None for w in pool):
                     with contextlib.suppress(KeyboardInterrupt):
                         _step(pool, jobs, pending, results, start, finish)

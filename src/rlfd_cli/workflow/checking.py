@@ -158,7 +158,9 @@ def run_monte_carlo(setup: Setup, seed: int, runs: int, workers: int = 2,
     jobs = [(setup, seed, c) for c in chunks]
     can_fork = "fork" in multiprocessing.get_all_start_methods()
     if workers > 1 and len(jobs) > 1 and can_fork:
-        results = run_jobs(_chunk_job, jobs, workers, progress=progress, meanwhile=meanwhile)
+        # A stopped check stores nothing: its runs in flight are not waited for.
+        results = run_jobs(_chunk_job, jobs, workers, progress=progress, meanwhile=meanwhile,
+                           finish_in_flight=False)
         for item in results:
             if isinstance(item, WorkerDied):
                 raise PartialFailureError(
