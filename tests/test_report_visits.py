@@ -125,4 +125,27 @@ def test_a_copied_session_is_one_visit(visits, tmp_path: Path) -> None:
     assert len({s["session_id"] for s in patient["sessions"]}) == 2
     assert len(patient["copies"]) == 2
     text = run_cli("history", beside).stdout
-    assert "also found: visit1.h5, a copy of visit1-noted.h5" in text
+    assert f"also found: {beside / 'visit1.h5'}, a copy of {beside / 'visit1-noted.h5'}" in text
+
+
+def test_a_copy_changed_on_its_own_is_kept_and_a_file_given_twice_counts_once(
+        visits, tmp_path: Path) -> None:
+    """Review: a backup that was changed too holds changes the other file lacks, so it is
+    not left out as a copy (the file with more audit entries could have fewer runs); both
+    are listed and named as diverged. A file given twice is one file."""
+    folder = tmp_path / "d"
+    folder.mkdir()
+    for name in ("a.h5", "b.h5"):
+        shutil.copy(visits["v1"], folder / name)
+    assert run_cli("note", folder / "a.h5", "first").returncode == 0
+    for text in ("one", "two"):  # b has more entries, none of a's note
+        assert run_cli("note", folder / "b.h5", text).returncode == 0
+    done = run_cli("history", folder, folder / "a.h5", "--json")
+    assert done.returncode == 0, done.stderr
+    (patient,) = json.loads(done.stdout)["patients"]
+    assert sorted(Path(s["file"]).name for s in patient["sessions"]) == ["a.h5", "b.h5"]
+    assert patient["copies"] == []
+    assert [(Path(d["file"]).name, Path(d["diverged_from"]).name)
+            for d in patient["diverged"]] == [("a.h5", "b.h5")]
+    text = run_cli("history", folder).stdout
+    assert "changed apart after a copy: both listed" in text

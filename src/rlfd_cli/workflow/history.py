@@ -28,15 +28,21 @@ from rlfd_cli.workflow.movement import movement_metrics
 
 
 def expand(paths: Iterable[Path]) -> list[Path]:
-    """Files as given; a folder stands for its ``*.h5`` files. Missing paths are refused."""
+    """Files as given; a folder stands for its ``*.h5`` files. Missing paths are refused.
+    A file given twice (itself and in its folder, or by two names) is listed once."""
     out: list[Path] = []
+    seen: set[Path] = set()
     for path in paths:
         if path.is_dir():
-            out.extend(sorted(p for p in path.glob("*.h5") if p.is_file()))
+            found = sorted(p for p in path.glob("*.h5") if p.is_file())
         elif path.exists():
-            out.append(path)
+            found = [path]
         else:
             raise InputError("no such file or folder", path=path)
+        for file in found:
+            if file.resolve() not in seen:
+                seen.add(file.resolve())
+                out.append(file)
     return out
 
 
@@ -132,25 +138,53 @@ def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
     }
 
 
+def _audit_log(path: Path) -> list[dict[str, Any]] | None:
+    """The session's audit entries (None when it cannot be read)."""
+    try:
+        with read_session(path) as reader:
+            return reader.audit()
+    except (RlfdError, OSError):
+        return None
+
+
 def one_per_session(rows: list[dict[str, Any]],
-                    ) -> tuple[list[dict[str, Any]], list[dict[str, str]]]:
-    """One row per session id, in the order given, and the files left out as copies
-    ({"file", "copy_of"}). A copied session file (a backup beside the original) is one
-    visit, not two: of the files with one session id, the one with the most audit entries
-    is kept (a session only grows, so that is its latest state; exact copies: the first
-    given). Rows need "file", "session_id" and "audit_entries"; a row without a session id
-    is kept as it is."""
-    best: dict[str, dict[str, Any]] = {}
+                    audit_of: Callable[[Path], list[dict[str, Any]] | None] = _audit_log,
+                    ) -> tuple[list[dict[str, Any]], list[dict[str, str]],
+                               list[dict[str, str]]]:
+    """One row per session, in the order given; the files left out as copies
+    ({"file", "copy_of"}); and the files kept beside another with the same session id
+    because they were changed apart from it ({"file", "diverged_from"}).
+
+    A copied session file (a backup beside the original, an earlier state) is one visit,
+    not two. Of the files with one (patient id, session id), the one with the most audit
+    entries is kept (exact copies: the first by file name), and another counts as its copy
+    only when its audit log is the start of the kept one's (a session only grows): its
+    every change is in the kept file. One changed on its own after the copy holds changes
+    the kept file lacks, so it is kept too, as diverged. Rows need "file", "patient_id",
+    "session_id" and "audit_entries"; a row without a session id is kept as it is."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for row in rows:
-        sid = row.get("session_id")
-        if sid is not None and (sid not in best
-                                or row["audit_entries"] > best[sid]["audit_entries"]):
-            best[sid] = row
-    kept = [r for r in rows if r.get("session_id") is None or best[r["session_id"]] is r]
-    copies = [{"file": str(r["file"]), "copy_of": str(best[r["session_id"]]["file"])}
-              for r in rows if r.get("session_id") is not None
-              and best[r["session_id"]] is not r]
-    return kept, copies
+        if row.get("session_id") is not None:
+            groups.setdefault((str(row.get("patient_id")), str(row["session_id"])),
+                              []).append(row)
+    left_out: set[int] = set()
+    copies: list[dict[str, str]] = []
+    diverged: list[dict[str, str]] = []
+    for group in groups.values():
+        if len(group) < 2:
+            continue
+        group = sorted(group, key=lambda r: (-int(r["audit_entries"]), str(r["file"])))
+        kept = group[0]
+        log = audit_of(Path(kept["file"]))
+        for other in group[1:]:
+            theirs = audit_of(Path(other["file"]))
+            if log is not None and theirs is not None and log[:len(theirs)] == theirs:
+                left_out.add(id(other))
+                copies.append({"file": str(other["file"]), "copy_of": str(kept["file"])})
+            else:
+                diverged.append({"file": str(other["file"]),
+                                 "diverged_from": str(kept["file"])})
+    return [r for r in rows if id(r) not in left_out], copies, diverged
 
 
 def session_entry(path: Path) -> dict[str, Any]:
@@ -180,15 +214,15 @@ def patient_histories(paths: Iterable[Path],
             failed.append({"file": printable(str(path)), "error": printable(str(exc))})
     if not entries and not failed:
         raise InputError("no session files (*.h5) found in the paths given")
-    entries, copies = one_per_session(entries)
-    copy_patient = {c["file"]: next(e["patient_id"] for e in entries
-                                    if e["file"] == c["copy_of"]) for c in copies}
+    entries, copies, diverged = one_per_session(entries)
+    patient_of = {e["file"]: str(e["patient_id"]) for e in entries}
     groups: dict[str, list[dict[str, Any]]] = {}
     for entry in entries:
         groups.setdefault(str(entry["patient_id"]), []).append(entry)
     return [{"patient_id": pid,
              "sessions": sorted(rows, key=lambda r: (str(r["created_utc"]), r["file"])),
-             "copies": [c for c in copies if str(copy_patient[c["file"]]) == pid]}
+             "copies": [c for c in copies if patient_of[c["copy_of"]] == pid],
+             "diverged": [d for d in diverged if patient_of[d["file"]] == pid]}
             for pid, rows in sorted(groups.items())]
 
 
@@ -225,8 +259,11 @@ def format_history(groups: list[dict[str, Any]]) -> str:
                 f"{_cell(s['unassisted_success_rate'], pct=True):>6}  "
                 f"{s['model_fit_id'] or '-'}{' (adapted)' if s['model_adapted'] else ''}")
         for c in group.get("copies", []):
-            lines.append(f"      also found: {Path(c['file']).name}, a copy of "
-                         f"{Path(c['copy_of']).name} (the same session id), listed once")
+            lines.append(f"      also found: {c['file']}, a copy of {c['copy_of']} (the same "
+                         "session, every change of it in that file): listed once")
+        for d in group.get("diverged", []):
+            lines.append(f"      note: {d['file']} and {d['diverged_from']} are the same "
+                         "session changed apart after a copy: both listed")
     return "\n".join(lines)
 
 
@@ -336,7 +373,7 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
     how = (f"sessions in {folder}" if history is not None
            else f"sessions beside the file ({folder})")
     me = path.resolve()
-    found, skipped = [], []
+    found, skipped, own_copies = [], [], []
     for candidate in sorted(folder.glob("*.h5")):
         if not candidate.is_file() or candidate.resolve() == me:
             continue
@@ -345,15 +382,16 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
             skipped.append(str(candidate))
             continue
         if header["session_id"] == session.get("session_id"):
-            continue  # a copy of this very session
+            own_copies.append({"file": str(candidate), "copy_of": str(path)})
+            continue  # this very session, in another file: not an earlier visit
         linked = header["session_id"] == session.get("continued_from_session_id")
         same = header["patient_id"] == session.get("patient_id")
         earlier = str(header["created_utc"]) < str(session.get("created_utc"))
         if linked or (same and earlier):
             found.append(header)
-    found, copies = one_per_session(found)
+    found, copies, _ = one_per_session(found)  # a diverged copy is a visit of its own
     found.sort(key=lambda h: (str(h["created_utc"]), h["file"]))
-    return found, skipped, copies, how
+    return found, skipped, own_copies + copies, how
 
 
 def visit_measures(path: Path) -> dict[str, Any]:
