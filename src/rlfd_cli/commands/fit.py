@@ -188,6 +188,9 @@ def fit(
         console.out(f"  task-parameterised over {len(report.frames)} frames "
                     f"({', '.join(report.frames)}); the schedule below is its reproduction "
                     "on the session's task (rlfd assist/check --task NEW.yaml: on NEW)")
+    if console.VERBOSITY == console.QUIET:  # the result only (issue 22 item 5): the K table,
+        # warps and schedule are in --json and rlfd inspect
+        return
     console.out("\n".join(format_bic(doc)))
     console.out("\n".join(format_warps(doc)))
     console.out("schedule")
