@@ -223,6 +223,14 @@ def build_schedule(
     sigma_n are stored as the spreads those stiffnesses are eq. 8 of."""
     t = time_grid(t_end, dt)
     mu, sigma = gmr(gmm.weights, gmm.means, gmm.covariances, t)
+    return schedule_of(t, mu, sigma, f_max=f_max, k_max=k_max, tau=tau, dt=dt, anchor=anchor)
+
+
+def schedule_of(t: NDArray[np.float64], mu: NDArray[np.float64], sigma: NDArray[np.float64],
+                *, f_max: float, k_max: float, tau: float, dt: float = CONTROL_PERIOD,
+                anchor: EndAnchor | None = None) -> Schedule:
+    """Eqs 6-11 on a mean path and its covariance, whatever gave them: t (n,) s on the
+    control grid, mu (n, 2) m, sigma (n, 2, 2) m^2 (:func:`build_schedule` gives GMR's)."""
     if anchor is not None:
         mu = anchor_ends(t, mu, anchor)
     theta = limit_turn(heading(mu, dt))
