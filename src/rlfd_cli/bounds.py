@@ -123,6 +123,14 @@ class EndsMethod(StrEnum):
     NONE = "none"
 
 
+class BandMethod(StrEnum):
+    """Where the schedule's mean path and band come from (docs/method.md section 3b): GMR of
+    the GMM (eq. 3, the paper's), or the aligned demonstrations' own mean and covariance."""
+
+    GMR = "gmr"
+    ALIGNED = "aligned"
+
+
 class Reference(StrEnum):
     """Where the controller reads its schedule (:mod:`rlfd_cli.control.phase`): at the
     elapsed time (the paper's TNVIC) or at the phase the measured handle has reached."""
@@ -144,6 +152,7 @@ CHOICES: dict[str, type[StrEnum]] = {
     "fit --k-rule": KRule,
     "fit --time-alignment": TimeAlignment,
     "fit --ends": EndsMethod,
+    "fit --band": BandMethod,
     "--reference": Reference,
     "record --units": LengthUnit,
 }

@@ -106,6 +106,17 @@ def fit(
             "(the paper); normalised: every trial rescaled to the mean duration.",
         ),
     ] = "dtw",
+    band: Annotated[
+        str,
+        chosen(
+            "fit", "--band",
+            help="Where the schedule's mean path and band come from: gmr (default): GMR of "
+            "the GMM (the paper); aligned: the aligned demonstrations' own mean and "
+            "covariance at each canonical instant, smoothed in time over a width chosen on "
+            "held-out demonstrations (needs 3 or more; not with --task-parameterised; "
+            "docs/method.md section 3b). The GMM is fitted either way.",
+        ),
+    ] = "gmr",
     task_parameterised: Annotated[
         bool,
         typer.Option(
@@ -148,7 +159,11 @@ def fit(
         fit_rate_hz=fit_rate,
         time_alignment=time_alignment,
         ends=ends,
+        band=band,
     )
+    if task_parameterised and options.band != "gmr":
+        raise InputError("--band aligned goes with a plain model: a task-parameterised "
+                         "model's band is made on each layout from its frames' GMMs")
     loaded = load_profile(profile) if profile is not None else None
     report = fit_session(session, loaded, options, console.COMMAND_LINE,
                          include=_names("--trials", trials), exclude=_names("--exclude", exclude),
@@ -176,6 +191,8 @@ def fit(
         "time_alignment": time_alignment,
         "t_canonical_s": None if result.alignment is None else result.alignment.t_canonical,
         "warps": report.warps,
+        "band": {"method": options.band,
+                 "kernel_width_s": None if result.band is None else result.band.h_s},
     }
     if json_output:
         console.emit_json(doc)
@@ -193,5 +210,9 @@ def fit(
         return
     console.out("\n".join(format_bic(doc)))
     console.out("\n".join(format_warps(doc)))
+    if result.band is not None:
+        console.out(f"band: the aligned demonstrations' own mean and covariance, smoothed "
+                    f"over {result.band.h_s:g} s of canonical time (chosen on held-out "
+                    "demonstrations); not GMR's")
     console.out("schedule")
     console.out("\n".join(format_schedule(doc["schedule"])))

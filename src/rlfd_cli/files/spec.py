@@ -249,6 +249,10 @@ GMM = Group("gmm", "/<model>/gmm", (_MODEL + "/gmm",), "the GMM over (t, x1, x2)
     _t("columns", '"t,x1,x2"'), Attr("trials", list_of(text), "json", json=True),
     Attr("seed", SEED, "int"), Attr("fit_rate_hz", POSITIVE, "float", "Hz"),
     _t("time_alignment", "dtw, raw or normalised"),
+    Attr("band", one_of("gmr", "aligned"), "str",
+         doc="the --band method: GMR's or the aligned demonstrations' (absent: gmr)"),
+    Attr("band_kernel_width_s", real(0.0, 1e3), "float", "s",
+         doc="with band aligned: the smoothing width chosen"),
     Attr("k", integer(-1, 10**4), "int", doc="-1 when chosen by the rule"),
     Attr("k_range", list_of(_K, 2), "json", json=True),
     Attr("k_gain_fraction", real(0.0, 1.0), "float"),
@@ -268,9 +272,10 @@ SCHEDULE = Group("schedule", "/<model>/schedule, /layouts/layout_<n>/schedule",
       for a in _PROFILE_LIMITS),
 ), (
     Data("t", "(n,)", "s", "the control grid", ndim=1),
-    Data("mu", "(n, 2)", "m", "GMR mean, eq. 3", tail=(2,)),
-    Data("sigma", "(n, 2, 2)", "m^2", "GMR covariance, eq. 3 (including the spread of "
-         "component means)", tail=(2, 2)),
+    Data("mu", "(n, 2)", "m", "the mean path: GMR's, eq. 3 (band aligned: the aligned "
+         "demonstrations' mean)", tail=(2,)),
+    Data("sigma", "(n, 2, 2)", "m^2", "GMR covariance, eq. 3, including the spread of "
+         "component means (band aligned: the demonstrations' own, smoothed)", tail=(2, 2)),
     Data("theta", "(n,)", "rad", "direction of the mean path, eq. 6 (atan2, continuous), "
          "turning at most 3 degrees a tick"),
     Data("sigma_t", "(n,)", "m", "eqs 9-10, the spread the stored k is eq. 8 of (at most "

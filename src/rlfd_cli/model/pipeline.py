@@ -13,8 +13,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli import bounds
-from rlfd_cli.bounds import EndsMethod, TimeAlignment
+from rlfd_cli.bounds import BandMethod, EndsMethod, TimeAlignment
 from rlfd_cli.errors import InputError
+from rlfd_cli.model.aligned_band import (
+    BandChoice,
+    band_on_grid,
+    choose_width,
+    moments,
+    sample_aligned,
+)
 from rlfd_cli.model.alignment import Alignment, align
 from rlfd_cli.model.gmm import (
     K_RANGE_DEFAULT,
@@ -23,7 +30,14 @@ from rlfd_cli.model.gmm import (
     KSelection,
     select_k,
 )
-from rlfd_cli.model.schedule import CONTROL_PERIOD, EndAnchor, Schedule, build_schedule
+from rlfd_cli.model.schedule import (
+    CONTROL_PERIOD,
+    EndAnchor,
+    Schedule,
+    build_schedule,
+    schedule_of,
+    time_grid,
+)
 
 #: Samples per second used to fit the GMM. Demonstrated movements have no content above a few
 #: Hz, so 25 Hz keeps their shape while the fit stays fast (50 000 samples -> 1 250).
@@ -41,6 +55,9 @@ TIME_ALIGNMENT_DEFAULT: str = TimeAlignment.DTW.value
 #: (names: :class:`rlfd_cli.bounds.EndsMethod`).
 ENDS_METHODS: tuple[str, ...] = tuple(name.value for name in EndsMethod)
 ENDS_DEFAULT: str = EndsMethod.BLEND.value
+#: Where the schedule's mean and band come from (names: :class:`rlfd_cli.bounds.BandMethod`):
+#: GMR of the GMM (eq. 3), or the aligned demonstrations (:mod:`rlfd_cli.model.aligned_band`).
+BAND_DEFAULT: str = BandMethod.GMR.value
 
 #: Rest (s) added before each trial's start and after the last trial's end by "pad".
 PAD_S = 0.5
@@ -70,6 +87,7 @@ class FitOptions:
     fit_rate_hz: float = FIT_RATE_HZ
     time_alignment: str = TIME_ALIGNMENT_DEFAULT
     ends: str = ENDS_DEFAULT
+    band: str = BAND_DEFAULT
 
     def __post_init__(self) -> None:
         """``rlfd fit``'s bounds and choices (:mod:`rlfd_cli.bounds`), for library callers
@@ -77,7 +95,8 @@ class FitOptions:
         bounds.check("fit", {"--k": self.k, "--seed": self.seed,
                              "--fit-rate": self.fit_rate_hz})
         for flag, field in (("--k-rule", "k_rule"), ("--time-alignment", "time_alignment"),
-                            ("--ends", "ends")):  # a plain str from here on (bounds.choose)
+                            ("--ends", "ends"), ("--band", "band")):
+            # a plain str from here on (bounds.choose)
             object.__setattr__(self, field, bounds.choose("fit", flag, getattr(self, field)))
         lo, hi = self.k_range
         if not (isinstance(lo, int) and isinstance(hi, int) and 1 <= lo <= hi <= bounds.K_MAX):
@@ -104,6 +123,8 @@ class FitResult:
     n_fit_samples: int
     ends: dict[str, object]
     alignment: Alignment | None = None
+    #: With ``band="aligned"``: the kernel width chosen and its held-out scores.
+    band: BandChoice | None = None
 
 
 def aligned_times(times: list[NDArray[np.float64]], alignment: str):
@@ -281,7 +302,41 @@ def fit_demonstrations(
     if options.ends == "blend":
         anchor = EndAnchor(np.asarray(ends["start_mean_m"]), np.asarray(ends["end_mean_m"]),
                            BLEND_S, bool(ends["start_at_rest"]), bool(ends["end_at_rest"]))
-    schedule = build_schedule(gmm, t_end=t_end, f_max=f_max, k_max=k_max, tau=tau, dt=dt,
-                              anchor=anchor)
+    choice = None
+    if options.band == BandMethod.ALIGNED.value:
+        t = time_grid(t_end, dt)
+        mu, sigma, choice = band_of_aligned(prepared, times, positions, options, t)
+        schedule = schedule_of(t, mu, sigma, f_max=f_max, k_max=k_max, tau=tau, dt=dt,
+                               anchor=anchor)
+    else:
+        schedule = build_schedule(gmm, t_end=t_end, f_max=f_max, k_max=k_max, tau=tau,
+                                  dt=dt, anchor=anchor)
     return FitResult(gmm, selection, schedule, t_end, int(sum(len(t) for t in times)),
-                     int(scored.sum()), ends, prepared.alignment)
+                     int(scored.sum()), ends, prepared.alignment, choice)
+
+
+def band_of_aligned(prepared: FitSamples, times: list[NDArray[np.float64]],
+                    positions: list[NDArray[np.float64]], options: FitOptions,
+                    t: NDArray[np.float64],
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64], BandChoice]:
+    """mu (n, 2) m and sigma (n, 2, 2) m^2 on the control grid t from the aligned trials
+    (:mod:`rlfd_cli.model.aligned_band`), sampled at the fit rate; the kernel width is
+    chosen on held-out trials, each fold aligned without its trial (with "dtw"; the other
+    alignments do not depend on the trials left out)."""
+    if len(times) < 3:
+        raise InputError("--band aligned needs at least 3 demonstrations (the band is their "
+                         "own spread, and its width is chosen on held-out ones)")
+    count = max(2, round(prepared.t_end * options.fit_rate_hz) + 1)
+    g, x = sample_aligned(prepared.aligned, positions, prepared.t_end, count)
+    step = float(g[1] - g[0])
+    warps = prepared.alignment.fold_warps if prepared.alignment is not None else None
+    if warps is not None:
+        folds = [sample_aligned([w(tj - tj[0]) for w, tj in zip(fold, times, strict=True)],
+                                positions, float(fold[0].tau[-1]), count)[1]
+                 for fold in warps]
+    else:
+        folds = [x] * len(times)
+    choice = choose_width(folds, step)
+    m, cov = moments(x, step, choice.h_s)
+    mu, sigma = band_on_grid(g, m, cov, t)
+    return mu, sigma, choice

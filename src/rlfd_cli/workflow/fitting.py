@@ -186,6 +186,8 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                  **selection_attrs(sel), "flagged": [f["trial"] for f in flagged],
                  "ends": {key: (value.tolist() if isinstance(value, np.ndarray) else value)
                           for key, value in result.ends.items()}}
+        if result.band is not None:
+            attrs["band_kernel_width_s"] = result.band.h_s
         if result.alignment is not None and warps is not None:
             attrs["t_canonical"] = result.alignment.t_canonical
             attrs["warps"] = warps
