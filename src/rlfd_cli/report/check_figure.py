@@ -65,7 +65,7 @@ def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list
                 label=labels[k] if k < len(labels) else None)
     if mean is not None:
         ax.plot(mean[::20, 0] * MM, mean[::20, 1] * MM, "--", color="tab:blue", lw=1.0,
-                label="GMR mean (target)", zorder=3)
+                label="learnt mean path (target)", zorder=3)
     ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.09), ncol=2, fontsize=7.5,
               frameon=False)  # below the axes: never over a wall
 

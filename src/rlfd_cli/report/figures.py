@@ -228,7 +228,7 @@ def plot_paths(ax: Axes, paths: Sequence[np.ndarray], styles: Sequence[PathStyle
     if mean is not None:
         (m,) = thin(mean)
         (line,) = ax.plot(m[:, 0] * MM, m[:, 1] * MM, color=TARGET_COLOUR, lw=1.5, ls="--",
-                          label="GMR mean (the robot's target)", zorder=4)
+                          label="learnt mean path (the robot's target)", zorder=4)
         handles.append(line)
     count = mark_collisions(ax, paths, task, collisions)
     if task is not None:
@@ -335,7 +335,7 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
             handles.append(line)
     (mean,) = thin(schedule.mu)
     handles.append(ax.plot(mean[:, 0] * MM, mean[:, 1] * MM, color=BAND_COLOUR, lw=2,
-                           label="GMR mean", zorder=4)[0])
+                           label="learnt mean path", zorder=4)[0])
     handles.append(Patch(facecolor="none", edgecolor=BAND_COLOUR,
                          label=f"{n_std:g}σ ellipse every {ellipses_every:g} s"))
     points = [left, right, *(tr.position for tr in trials)]
@@ -354,6 +354,6 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
                           "alpha": 0.85})
     ax.set_xlabel("x1 [mm]")
     ax.set_ylabel("x2 [mm]")
-    ax.set_title(f"(a) GMR mean and its {n_std:g}σ band", fontsize=10)
+    ax.set_title(f"(a) Learnt mean path and its {n_std:g}σ band", fontsize=10)
     ax.grid(True, alpha=0.3)
     return handles
