@@ -396,13 +396,16 @@ CASES: list[Case] = [
     csv_case(
         "csv-header-trailing-comma", csv_text("t,x1,x2,"), ["bad.csv:1:", "unknown column ''"]
     ),
+    # Quoted names and numbers are read since round 8 (tests/test_csv.py); an unbalanced
+    # quote is not.
     csv_case(
-        "csv-quoted-header", csv_text('"t","x1","x2"'), ["bad.csv:1:", "unknown column '\"t\"'"]
+        "csv-unbalanced-quote-header", csv_text('"t,"x1","x2"'),
+        ["bad.csv:1:", "quotes must open and close"],
     ),
     csv_case(
-        "csv-quoted-values",
-        csv_text(rows=[",".join(f'"{v}"' for v in r.split(",")) for r in GOOD_ROWS]),
-        ["bad.csv:2:", "column t", "not a number"],
+        "csv-unbalanced-quote-values",
+        csv_text(rows=[",".join(f'"{v}' for v in r.split(",")) for r in GOOD_ROWS]),
+        ["bad.csv:2:", "quotes must open and close"],
     ),
     # ';' and tab delimiters are read (issue 10); see the "-accepted" cases below
     csv_case(
@@ -410,7 +413,8 @@ CASES: list[Case] = [
         csv_text("t;x1;x2", [r.replace(",", "\t") for r in GOOD_ROWS]),
         ["bad.csv:2:", "this row with tab"],
     ),
-    csv_case("csv-cr-only-line-endings", csv_text(nl="\r"), ["bad.csv:1:", "unknown column"]),
+    csv_case("csv-cr-only-line-endings", csv_text(nl="\r"),
+             ["bad.csv:1:", "carriage return alone"]),
     csv_case(
         "csv-utf16-bom", csv_text().encode("utf-16"), ["bad.csv:1:"], any_of=["UTF-8", "NUL bytes"]
     ),
