@@ -217,8 +217,9 @@ def main(argv: list[str] | None = None) -> None:
         # CPython re-raises SIGINT at exit once a KeyboardInterrupt escaped an exec() (even
         # one rlfd caught); leave without that finalisation so the exit status is 130 (143,
         # 129 for SIGTERM, SIGHUP).
-        sys.stdout.flush()
-        sys.stderr.flush()
+        for stream in (sys.stdout, sys.stderr):  # a closed terminal (SIGHUP) cannot take
+            with contextlib.suppress(OSError, ValueError):  # them: the code still stands
+                stream.flush()
         os._exit(code)
     sys.exit(code)
 

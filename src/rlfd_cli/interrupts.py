@@ -188,6 +188,9 @@ def finish() -> None:
     _finished = True
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.setitimer(signal.ITIMER_REAL, 0)
+    for stream in (sys.stdout, sys.stderr):  # the output is out before a signal can end
+        with contextlib.suppress(OSError, ValueError, AttributeError):  # the process
+            stream.flush()
     # SIGTERM and SIGHUP get their earlier handlers back (the default ends the process):
     # a command that is over has nothing left to keep whole, and ignoring them would leave
     # an exiting process unkillable but by SIGKILL (or a test runner that calls rlfd
@@ -195,6 +198,31 @@ def finish() -> None:
     for signum, old in _previous.items():
         signal.signal(signum, old if old is not None else signal.SIG_DFL)
     _previous.clear()
+
+
+@contextlib.contextmanager
+def stop_signals_blocked() -> Iterator[None]:
+    """Block the stop signals (SIGINT, SIGTERM, SIGHUP) in this thread for the block, then
+    deliver any that came meanwhile: a worker forked inside it starts with them blocked, so
+    a signal sent to the whole process group (Ctrl-C in a terminal, a closed terminal,
+    ``kill -TERM -PGID``) cannot reach it before :func:`ignore_stop_signals` runs there."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def ignore_stop_signals(keep_sigterm: bool = False) -> None:
+    """First thing in a worker process forked inside :func:`stop_signals_blocked`: ignore
+    the stop signals, then unblock them (one that came in between is dropped). The parent
+    decides when its workers stop; they end with it. ``keep_sigterm``: SIGTERM keeps its
+    default action (it ends the worker), for a ``multiprocessing.Pool``, whose
+    ``terminate()`` ends its workers with SIGTERM."""
+    for signum in STOP_SIGNALS:
+        keep = keep_sigterm and signum == signal.SIGTERM
+        signal.signal(signum, signal.SIG_DFL if keep else signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
 
 
 def stop_signal() -> int:

@@ -482,7 +482,16 @@ def sweep(data: Data, w: NDArray, seed: int, workers: int | None, k_stops: list[
         if workers > 1:
             import multiprocessing
 
-            pool = multiprocessing.get_context("fork").Pool(workers)
+            from rlfd_cli import interrupts
+
+            # The workers ignore Ctrl-C and SIGHUP and die at SIGTERM (a signal to the
+            # process group reaches them too: a KeyboardInterrupt in a worker left this
+            # process waiting for its result for ever, holding the session's lock); this
+            # process stops and terminates them, below.
+            with interrupts.stop_signals_blocked():
+                pool = multiprocessing.get_context("fork").Pool(
+                    workers, initializer=functools.partial(interrupts.ignore_stop_signals,
+                                                           keep_sigterm=True))
         for k_to in k_stops:
             jobs = [(g, w[g], seeded[j], k_to, states[j]) for j, g in enumerate(groups)]
             results = pool.map(_sweep, jobs) if pool is not None else [_sweep(jobs[0])]
@@ -492,6 +501,12 @@ def sweep(data: Data, w: NDArray, seed: int, workers: int | None, k_stops: list[
                              np.concatenate([res[i][1] for res, _ in results])[order]))
             if stop is not None and stop(fits):
                 break
+    except BaseException:
+        if pool is not None:  # a stop or an error: the sweep's work is thrown away
+            pool.terminate()
+            pool.join()
+            pool = None
+        raise
     finally:
         if pool is not None:
             pool.close()

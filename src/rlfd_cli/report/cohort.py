@@ -151,6 +151,7 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
     except RlfdError as exc:
         return cohort_row(path, None, error=str(exc))
     except Exception as exc:  # a bug: one clean line, not the raw exception
+        _stopped_by_a_signal(exc)
         return cohort_row(path, None, error=unexpected(path, "reading it", exc))
     json_path, pdf_path = out_dir / f"{stem}.json", out_dir / f"{stem}.pdf"
     outputs: dict[str, Any] = {"report_json": str(json_path)}
@@ -176,8 +177,19 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
                                path=json_path if json_only else pdf_path) from None
         if isinstance(exc, RlfdError) or not isinstance(exc, Exception):
             raise
+        _stopped_by_a_signal(exc)
         return cohort_row(path, None, error=unexpected(path, "drawing its report", exc))
     return cohort_row(path, doc, outputs=outputs)
+
+
+def _stopped_by_a_signal(exc: Exception) -> None:
+    """Raise the stop (KeyboardInterrupt) when ``exc`` is how a Ctrl-C, SIGTERM or SIGHUP
+    surfaced inside a library (e.g. matplotlib's PDF writer left half a page: "No offset
+    for object"), so the command stops as for the signal instead of reporting a bug."""
+    from rlfd_cli import interrupts
+
+    if interrupts.caused_by_ctrl_c(exc) or interrupts.pressed:
+        raise KeyboardInterrupt from exc
 
 
 def write_failure(exc: BaseException, before: BaseException | None = None) -> OSError | None:

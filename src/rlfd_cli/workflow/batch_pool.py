@@ -88,9 +88,8 @@ def _worker(conn: Connection, function: Callable[..., Any], parent_pid: int) -> 
     # and the batch with it. Workers write to the process's own streams instead.
     if sys.__stdout__ is not None and sys.__stderr__ is not None:
         sys.stdout, sys.stderr = sys.__stdout__, sys.__stderr__
+    interrupts.ignore_stop_signals()  # first: forked with them blocked
     exit_with_parent(parent_pid)
-    for signum in interrupts.STOP_SIGNALS:
-        signal.signal(signum, signal.SIG_IGN)
     while True:
         try:
             message = conn.recv()
@@ -143,7 +142,8 @@ def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, 
         ours, theirs = context.Pipe()
         process = context.Process(target=_worker, args=(theirs, function, parent),
                                   daemon=True)
-        process.start()
+        with interrupts.stop_signals_blocked():  # none may reach it before it ignores them
+            process.start()
         theirs.close()
         return _Worker(process, ours)
 
@@ -226,7 +226,8 @@ def _hand_out(pool: list[_Worker], jobs: Sequence[tuple], pending: deque) -> Non
         if worker.job is None and pending:
             index = pending.popleft()
             worker.job = index
-            worker.conn.send((index, jobs[index]))
+            with contextlib.suppress(OSError):  # it died: its sentinel says so in _step,
+                worker.conn.send((index, jobs[index]))  # and the job is reported as such
 
 
 def _shutdown(pool: list[_Worker]) -> None:
