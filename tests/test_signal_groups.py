@@ -10,7 +10,6 @@ import os
 import pty
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -63,49 +62,61 @@ def test_a_closed_terminal_stops_with_129(tmp_path: Path) -> None:
     """rlfd on a pseudo-terminal as its controlling terminal; the terminal is closed mid
     record: SIGHUP, exit 129 (the message cannot be shown on a terminal that is gone)."""
     session = tmp_path / "S.h5"
+    argv = [str(a) for a in cli("record", session, "--profile", PROFILE, "--task", TASK,
+                                "--trials", "30", "--seed", "2")]
+    env = cli_env()
     pid, master = pty.fork()
-    if pid == 0:  # the child: rlfd on the terminal
-        os.chdir(tmp_path)
-        os.execve(sys.executable, cli("record", session, "--profile", PROFILE, "--task", TASK,
-                                      "--trials", "30", "--seed", "2"), cli_env())
+    if pid == 0:  # the child: rlfd on the terminal; it never returns into pytest
+        try:
+            os.chdir(tmp_path)
+            os.execve(argv[0], argv, env)
+        finally:
+            os._exit(127)
+    seen = b""
     try:
         deadline = time.monotonic() + 120
         while not session.exists() and time.monotonic() < deadline:
             try:
-                os.read(master, 4096)  # keep the terminal drained
+                seen += os.read(master, 4096)  # keep the terminal drained
             except OSError:
                 break
         time.sleep(0.2)
     finally:
         os.close(master)  # the terminal goes away: the kernel sends SIGHUP
     _, status = os.waitpid(pid, 0)
-    assert os.waitstatus_to_exitcode(status) == 129
+    assert os.waitstatus_to_exitcode(status) == 129, seen.decode(errors="replace")
     assert stale_copies(session) == []
     assert run_cli("inspect", session, "--verify", "-q").returncode == 0
 
 
-def test_stop_signals_wait_while_blocked_and_a_worker_ignores_them() -> None:
-    """Inside stop_signals_blocked a SIGTERM waits (it is delivered at the block's end);
-    a worker forked inside it ignores the stop signals from its first instruction."""
+def test_workers_are_forked_with_the_stop_signals_blocked_and_ignore_them() -> None:
+    """Inside stop_signals_blocked this thread has the stop signals blocked (a child forked
+    there starts so), and the mask is restored after; a batch worker and an EM pool worker
+    have them ignored and unblocked (the pool's workers die at SIGTERM, its terminate())."""
     from rlfd_cli import interrupts
     from rlfd_cli.workflow.batch_pool import run_jobs
 
-    got: list[int] = []
-    old = signal.signal(signal.SIGTERM, lambda signum, frame: got.append(signum))
-    try:
-        with interrupts.stop_signals_blocked():
-            os.kill(os.getpid(), signal.SIGTERM)
-            time.sleep(0.05)
-            assert got == []
-        assert got == [signal.SIGTERM]
-    finally:
-        signal.signal(signal.SIGTERM, old)
-    handlers = run_jobs(_handlers, [(), ()], 2)
-    assert handlers == [[int(signal.SIG_IGN)] * 3] * 2
+    stops = set(interrupts.STOP_SIGNALS)
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, [])
+    with interrupts.stop_signals_blocked():
+        assert stops <= set(signal.pthread_sigmask(signal.SIG_BLOCK, []))
+    assert signal.pthread_sigmask(signal.SIG_BLOCK, []) == before
+    ignored = [int(signal.SIG_IGN)] * 3
+    assert run_jobs(_worker_state, [(), ()], 2) == [(ignored, [])] * 2
+    with interrupts.worker_pool(2) as pool:
+        pool_state = pool.map(_worker_state, [(), ()])
+    pool_ignored = [int(signal.SIG_IGN), int(signal.SIG_DFL), int(signal.SIG_IGN)]
+    assert pool_state == [(pool_ignored, [])] * 2
 
 
-def _handlers() -> list[int]:
-    return [int(signal.getsignal(s)) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)]
+def _worker_state(*_: object) -> tuple[list[int], list[int]]:
+    from rlfd_cli import interrupts
+
+    handlers = [int(signal.getsignal(s)) for s in (signal.SIGINT, signal.SIGTERM,
+                                                   signal.SIGHUP)]
+    blocked = sorted(int(s) for s in signal.pthread_sigmask(signal.SIG_BLOCK, [])
+                     if s in interrupts.STOP_SIGNALS)
+    return handlers, blocked
 
 
 def test_a_stop_inside_the_pdf_writer_is_a_stop_not_a_bug(tmp_path: Path,

@@ -202,15 +202,39 @@ def finish() -> None:
 
 @contextlib.contextmanager
 def stop_signals_blocked() -> Iterator[None]:
-    """Block the stop signals (SIGINT, SIGTERM, SIGHUP) in this thread for the block, then
-    deliver any that came meanwhile: a worker forked inside it starts with them blocked, so
-    a signal sent to the whole process group (Ctrl-C in a terminal, a closed terminal,
-    ``kill -TERM -PGID``) cannot reach it before :func:`ignore_stop_signals` runs there."""
+    """Block the stop signals (SIGINT, SIGTERM, SIGHUP) in the calling thread for the block:
+    a worker forked inside it starts with them blocked, so a signal sent to the whole
+    process group (Ctrl-C in a terminal, a closed terminal, ``kill -TERM -PGID``) cannot
+    reach it before :func:`ignore_stop_signals` runs there. (This process still gets them:
+    through another thread, or once the block ends.)"""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
     try:
         yield
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+@contextlib.contextmanager
+def worker_pool(workers: int) -> Iterator[Any]:
+    """A fork ``multiprocessing.Pool`` of ``workers`` whose workers ignore Ctrl-C and SIGHUP
+    and die at SIGTERM: a signal to the process group reaches them too, and a
+    KeyboardInterrupt in a worker would leave the parent waiting for its result for ever.
+    Closed and joined after the block; terminated when the block raises (a stop or an
+    error: its work is thrown away)."""
+    import functools
+    import multiprocessing
+
+    with stop_signals_blocked():
+        pool = multiprocessing.get_context("fork").Pool(
+            workers, initializer=functools.partial(ignore_stop_signals, keep_sigterm=True))
+    try:
+        yield pool
+    except BaseException:
+        pool.terminate()
+        pool.join()
+        raise
+    pool.close()
+    pool.join()
 
 
 def ignore_stop_signals(keep_sigterm: bool = False) -> None:

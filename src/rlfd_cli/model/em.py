@@ -21,6 +21,7 @@ any split of the batch over processes, or a stop of the sweep, changes no fit.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
@@ -30,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli import interrupts
 from rlfd_cli.model.workspace import workspace
 
 #: Covariance floor added to the diagonal in standardised units (variance / column variance).
@@ -477,39 +479,19 @@ def sweep(data: Data, w: NDArray, seed: int, workers: int | None, k_stops: list[
     order = np.argsort(np.concatenate(groups))
     fits: list[tuple[Params, NDArray]] = []
     _DATA = data
-    pool = None
+    # Workers that ignore the stop signals a process group gets, stopped with this process.
+    many = interrupts.worker_pool(workers) if workers > 1 else contextlib.nullcontext()
     try:
-        if workers > 1:
-            import multiprocessing
-
-            from rlfd_cli import interrupts
-
-            # The workers ignore Ctrl-C and SIGHUP and die at SIGTERM (a signal to the
-            # process group reaches them too: a KeyboardInterrupt in a worker left this
-            # process waiting for its result for ever, holding the session's lock); this
-            # process stops and terminates them, below.
-            with interrupts.stop_signals_blocked():
-                pool = multiprocessing.get_context("fork").Pool(
-                    workers, initializer=functools.partial(interrupts.ignore_stop_signals,
-                                                           keep_sigterm=True))
-        for k_to in k_stops:
-            jobs = [(g, w[g], seeded[j], k_to, states[j]) for j, g in enumerate(groups)]
-            results = pool.map(_sweep, jobs) if pool is not None else [_sweep(jobs[0])]
-            states = [state for _, state in results]
-            for i in range(len(results[0][0])):
-                fits.append((stack([res[i][0] for res, _ in results]).take(order),
-                             np.concatenate([res[i][1] for res, _ in results])[order]))
-            if stop is not None and stop(fits):
-                break
-    except BaseException:
-        if pool is not None:  # a stop or an error: the sweep's work is thrown away
-            pool.terminate()
-            pool.join()
-            pool = None
-        raise
+        with many as pool:
+            for k_to in k_stops:
+                jobs = [(g, w[g], seeded[j], k_to, states[j]) for j, g in enumerate(groups)]
+                results = pool.map(_sweep, jobs) if pool is not None else [_sweep(jobs[0])]
+                states = [state for _, state in results]
+                for i in range(len(results[0][0])):
+                    fits.append((stack([res[i][0] for res, _ in results]).take(order),
+                                 np.concatenate([res[i][1] for res, _ in results])[order]))
+                if stop is not None and stop(fits):
+                    break
     finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
         _DATA = None
     return fits
