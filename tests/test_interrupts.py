@@ -176,3 +176,19 @@ def test_a_sigterm_or_sighup_ignored_at_start_stays_ignored() -> None:
             signal.signal(s, handler)
         interrupts._previous.clear()
         interrupts.pressed = False
+
+
+def test_a_working_copy_a_ctrl_c_removed_is_that_interrupt(tmp_path, handlers) -> None:
+    """A Ctrl-C removes the working copies before it is raised; when Python drops the raise
+    (in a finaliser) the commit finds its copy gone: that is the interrupt (exit 130), not a
+    write failure (CI saw exit 5, "cannot write the session: No such file or directory")."""
+    from rlfd_cli.files.session_store import _rename_into_place
+
+    target = tmp_path / "S.h5"
+    interrupts.pressed = True
+    with pytest.raises(KeyboardInterrupt):
+        _rename_into_place(tmp_path / ".S.h5.1.tmp", target, "S.h5: record")
+    interrupts.pressed = False
+    with pytest.raises(FileNotFoundError):  # without a Ctrl-C it is the error it is
+        _rename_into_place(tmp_path / ".S.h5.1.tmp", target, "S.h5: record")
+    assert not target.exists()

@@ -332,6 +332,9 @@ class SessionWriter:
                         raise
                     copy.finish()  # a failed write (full disk) is raised here; else fsync
                     closed = file_state(copy.fd) if copy.fd is not None else None
+                    # A Ctrl-C whose raise Python dropped (in a finaliser) has removed the
+                    # working copy already: it stops the commit here, as the interrupt.
+                    interrupts.check()
                     if self.path.exists():
                         shutil.copymode(self.path, temp)
                     _rename_into_place(temp, self.path, f"{self.given}: {action}")
@@ -367,8 +370,14 @@ class SessionWriter:
 @interrupts.defer_inside
 def _rename_into_place(temp: Path, path: Path, what: str) -> None:
     """The commit (a rename), and its note for an interrupt message, as one step: a Ctrl-C
-    here waits until both are done (so "committed" is said exactly when it was)."""
-    os.replace(temp, path)
+    here waits until both are done (so "committed" is said exactly when it was). A working
+    copy gone because a Ctrl-C removed it (its raise dropped by Python) is that interrupt."""
+    try:
+        os.replace(temp, path)
+    except FileNotFoundError:
+        if interrupts.pressed:
+            raise KeyboardInterrupt from None
+        raise
     interrupts.committed(what)
 
 def _read_holder(fd: int) -> str:
