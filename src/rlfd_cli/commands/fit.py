@@ -161,9 +161,6 @@ def fit(
         ends=ends,
         band=band,
     )
-    if task_parameterised and options.band != "gmr":
-        raise InputError("--band aligned goes with a plain model: a task-parameterised "
-                         "model's band is made on each layout from its frames' GMMs")
     loaded = load_profile(profile) if profile is not None else None
     report = fit_session(session, loaded, options, console.COMMAND_LINE,
                          include=_names("--trials", trials), exclude=_names("--exclude", exclude),

@@ -268,6 +268,10 @@ def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
     session task's (other gaps) is an input error naming the demonstration."""
     from rlfd_cli.task.frames import task_frames
 
+    if options.band != "gmr":  # refused before anything is read from the frames
+        raise InputError("--band aligned goes with a plain model: a task-parameterised "
+                         "model's band is made on each layout from its frames' GMMs",
+                         path=session)
     reference = task_frames(layouts.session_task)
     frames = []
     for tr in trials:
