@@ -43,6 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 import paced_demos  # noqa: E402
+from rlfd_cli.model.aligned_band import nearest_samples, sample_aligned  # noqa: E402
 from rlfd_cli.model.gmm import select_k  # noqa: E402
 from rlfd_cli.model.gmr import gmr  # noqa: E402
 from rlfd_cli.model.pipeline import (  # noqa: E402
@@ -57,19 +58,12 @@ from rlfd_cli.model.schedule import heading, time_grid  # noqa: E402
 WHITE_M = 5e-4
 
 
-def nearest(tau: NDArray, grid: NDArray) -> NDArray[np.intp]:
-    """Index of the sample of ``tau`` (increasing, s) nearest to each of ``grid``."""
-    grid = np.clip(grid, tau[0], tau[-1])
-    i = np.clip(np.searchsorted(tau, grid), 1, len(tau) - 1)
-    return i - ((grid - tau[i - 1]) < (tau[i] - grid))
-
-
 def pilot(aligned: list[NDArray], positions: list[NDArray], t_end: float, count: int,
           use: list[int]) -> tuple[NDArray, list[NDArray], NDArray]:
     """The canonical grid g of ``count`` instants over [0, t_end], every trial's samples
     nearest to it (count, 2) and their average over the trials ``use``, m(g)."""
-    g = np.linspace(0.0, t_end, count)
-    xs = [x[nearest(tau, g)] for tau, x in zip(aligned, positions, strict=True)]
+    g, stacked = sample_aligned(aligned, positions, t_end, count)
+    xs = list(stacked)
     return g, xs, np.mean([xs[j] for j in use], axis=0)
 
 
@@ -92,7 +86,7 @@ def rows(variant: str, alpha: float, aligned: list[NDArray], positions: list[NDA
     u = np.maximum.accumulate(u + 1e-12 * np.arange(u.size))  # strictly increasing
     grid = np.linspace(u[0], u[-1], g.size)
     tau_at = np.interp(grid, u, g)  # the canonical instant of each equally spaced input
-    out = [np.column_stack([grid, x[nearest(tau, tau_at)]])
+    out = [np.column_stack([grid, x[nearest_samples(tau, tau_at)]])
            for tau, x in zip(aligned, positions, strict=True)]
     return np.vstack(out), groups, (g, u)
 
