@@ -7,11 +7,19 @@ against the default GMR band.
 * ``--sessions S.h5 ...``: each session's demonstrations fitted both ways, each schedule
   checked as ``rlfd check --runs N`` checks it (pushes up to f_max, the session's task,
   seed 0): collisions, goal rate, and the smallest k_n near each gap.
+* ``--lasa [SHAPE ...]``: the LASA human handwriting set (7 demonstrations a shape, see
+  experiments/lasa_k_rules.py for the data), leave one demonstration out: each fold fitted
+  both ways on the other six, and the left-out demonstration scored in space against the
+  learnt tube, z = its normal offset from the nearest point of the mean path / sigma_n
+  there. A calibrated band gives median |z| = 0.67 and 99.7 % within |z| <= 3; a band too
+  wide gives a smaller |z| (a softer robot), one too narrow a larger one. No true curve is
+  needed, and the left-out demonstration is in neither fit.
 
 Usage (from the repository root):
 
     python experiments/aligned_band.py --paced
     python experiments/aligned_band.py --sessions sample_data/session.h5 S5.h5 --runs 1000
+    PYTHONPATH=/tmp/lasapkg python experiments/aligned_band.py --lasa
 """
 
 from __future__ import annotations
@@ -96,12 +104,59 @@ def sessions(paths: list[Path], runs: int) -> None:
               flush=True)
 
 
+def tube_z(schedule: Schedule, position: np.ndarray, every: int = 10) -> np.ndarray:
+    """(N,) normal offset of each sample of ``position`` (N, 2) m from the nearest point of
+    the schedule's mean path (read every ``every`` ticks), over sigma_n there."""
+    mu = schedule.mu[::every]
+    heading = np.gradient(mu, axis=0)
+    heading /= np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-12)
+    normal = np.column_stack([-heading[:, 1], heading[:, 0]])
+    sigma_n = schedule.sigma_n[::every]
+    nearest = np.argmin(((position[:, None, :] - mu[None]) ** 2).sum(-1), axis=1)
+    offset = ((position - mu[nearest]) * normal[nearest]).sum(-1)
+    return offset / sigma_n[nearest]
+
+
+def lasa(names: list[str]) -> None:
+    import lasa_k_rules
+
+    kw = lasa_k_rules.PROFILE
+    names = names or lasa_k_rules.shapes()
+    print("shape        | left-out demonstrations' median |z| and share within |z| <= 3, "
+          "median over 7 folds: GMR (K) | aligned (h)")
+    rows = []
+    for shape in names:
+        times, positions = lasa_k_rules.load(shape)
+        cells: dict[str, list[tuple[float, float, float]]] = {"gmr": [], "aligned": []}
+        for out in range(len(times)):
+            keep = [j for j in range(len(times)) if j != out]
+            for band in cells:
+                fit = fit_demonstrations([times[j] for j in keep], [positions[j] for j in keep],
+                                         **kw, options=FitOptions(band=band))
+                z = np.abs(tube_z(fit.schedule, positions[out]))
+                size = fit.gmm.n_components if fit.band is None else fit.band.h_s
+                cells[band].append((float(np.median(z)), float(np.mean(z <= 3)), size))
+        g, a = (np.median(np.array(cells[b]), axis=0) for b in ("gmr", "aligned"))
+        rows.append((g, a))
+        print(f"{shape:12s} | |z| {g[0]:5.2f} in {g[1]:6.1%} (K {g[2]:4.1f}) | "
+              f"|z| {a[0]:5.2f} in {a[1]:6.1%} (h {a[2]:4.2f} s)", flush=True)
+    g = np.array([r[0] for r in rows])
+    a = np.array([r[1] for r in rows])
+    print(f"over {len(rows)} shapes, medians: GMR |z| {np.median(g[:, 0]):.2f}, within 3: "
+          f"{np.median(g[:, 1]):.1%} (lowest {g[:, 1].min():.1%}); aligned |z| "
+          f"{np.median(a[:, 0]):.2f}, within 3: {np.median(a[:, 1]):.1%} (lowest "
+          f"{a[:, 1].min():.1%})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--paced", action="store_true")
     parser.add_argument("--sessions", type=Path, nargs="*", default=[])
     parser.add_argument("--runs", type=int, default=1000)
+    parser.add_argument("--lasa", nargs="*", default=None, metavar="SHAPE")
     args = parser.parse_args()
+    if args.lasa is not None:
+        lasa(args.lasa)
     if args.paced:
         paced()
     if args.sessions:
