@@ -87,8 +87,12 @@ def test_aligned_band_is_faithful_in_space_where_gmr_is_not(shape: str) -> None:
     dist, ratio = paced_demos.fidelity(aligned.schedule, demos)
     assert dist <= 2e-3 and ratio <= 1.5, (dist, ratio)
     assert aligned.band is not None and aligned.band.h_s in H_GRID
-    gmr = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions())
-    assert gmr.band is None
+    default = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions())
+    assert default.band == aligned.band and default.band_method == "aligned"
+    np.testing.assert_array_equal(default.schedule.mu, aligned.schedule.mu)
+    gmr = fit_demonstrations(demos.times, demos.positions, **kw,
+                             options=FitOptions(band="gmr"))
+    assert gmr.band is None and gmr.band_method == "gmr"
     assert gmr.gmm.n_components == aligned.gmm.n_components  # the GMM is fitted either way
     gmr_dist, gmr_ratio = paced_demos.fidelity(gmr.schedule, demos)
     assert gmr_dist > 2e-3 or gmr_ratio > 1.5, (gmr_dist, gmr_ratio)
@@ -100,20 +104,61 @@ def test_fit_band_aligned_is_stored_and_named(tmp_path: Path) -> None:
     done = run_cli("record", session, "--profile", PROFILE, "--task", TASK, "--trials", "3",
                    "--seed", "4", "-q")
     assert done.returncode == 0, done.stderr
-    quiet = run_cli("fit", session, "-q")
+    quiet = run_cli("fit", session, "--band", "gmr", "-q")
     assert quiet.returncode == 0, quiet.stderr
     assert "K = " in quiet.stdout and "BIC" not in quiet.stdout  # -q: the result only
     with h5py.File(session, "r") as h5:
         gmr_mu = h5["model/schedule/mu"][()]
-    done = run_cli("fit", session, "--band", "aligned", "--json")
+        assert h5["model/gmm"].attrs["band"] == "gmr"
+        assert "band_kernel_width_s" not in h5["model/gmm"].attrs
+    done = run_cli("fit", session, "--json")  # the default: aligned, from 3 demonstrations
     assert done.returncode == 0, done.stderr
     doc = json.loads(done.stdout)
     assert doc["band"]["method"] == "aligned" and doc["band"]["kernel_width_s"] in H_GRID
+    assert doc["band"]["asked"] is None
+    coverage = doc["band"]["heldout_coverage"]
+    assert list(coverage) == doc["trials"] and all(0.0 <= v <= 1.0 for v in coverage.values())
     with h5py.File(session, "r") as h5:
         attrs = dict(h5["model/gmm"].attrs)
         mu = h5["model/schedule/mu"][()]
     assert attrs["band"] == "aligned" and attrs["band_kernel_width_s"] in H_GRID
+    assert json.loads(attrs["band_heldout_coverage_json"]) == list(coverage.values())
     assert mu.shape == gmr_mu.shape and not np.array_equal(mu, gmr_mu)
     assert run_cli("inspect", session, "--verify", "-q").returncode == 0
+    shown = run_cli("inspect", session)
+    assert "band: the aligned demonstrations' own mean" in shown.stdout
     refused = run_cli("fit", session, "--band", "aligned", "--task-parameterised")
     assert refused.returncode == 2 and "plain model" in refused.stderr
+    tp = run_cli("fit", session, "--task-parameterised", "--json")  # default: GMR's band
+    assert tp.returncode == 0, tp.stderr
+    assert json.loads(tp.stdout)["band"]["method"] == "gmr"
+    with h5py.File(session, "r") as h5:
+        assert h5["model/gmm"].attrs["band"] == "gmr"
+
+
+def test_default_band_needs_three_demonstrations() -> None:
+    """Two demonstrations get GMR's band by default; asked for, the aligned one is refused."""
+    from rlfd_cli.errors import InputError
+    from rlfd_cli.model.pipeline import FitOptions, band_method, fit_demonstrations
+
+    assert band_method(None, 2) == "gmr" and band_method(None, 3) == "aligned"
+    assert band_method("gmr", 8) == "gmr" and band_method("aligned", 2) == "aligned"
+    demos = paced_demos.make(2, shape="arc", seed=0)
+    kw = {"f_max": 10.0, "k_max": 1800.0, "tau": 0.15}
+    fit = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions(k=3))
+    assert fit.band is None and fit.band_method == "gmr"
+    with pytest.raises(InputError, match="at least 3 demonstrations"):
+        fit_demonstrations(demos.times, demos.positions, **kw,
+                           options=FitOptions(k=3, band="aligned"))
+
+
+def test_held_out_coverage_by_hand() -> None:
+    """Three demonstrations held still at x = -1, +1 and +10 cm. Left out, each is scored
+    against the other two's mean and sample variance (ddof 1): the first d^2 = 6.5^2 / 40.5
+    = 1.04 and the second 5.5^2 / 60.5 = 0.5 (inside 3 sigma), the third 10^2 / 2 = 50
+    (outside): coverage 1, 1, 0 whatever the width (the moments are constant in time)."""
+    s = 1e-2
+    x = np.zeros((3, 50, 2))
+    x[:, :, 0] = np.array([-s, s, 10 * s])[:, None]
+    choice = choose_width([x] * 3, 0.04)
+    assert choice.coverage == [1.0, 1.0, 0.0]

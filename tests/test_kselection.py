@@ -143,7 +143,9 @@ def test_plain_gmr_misses_the_ends_that_blend_fixes():
     t, x = arrays(demos)
     # At K = 4, as the measurement was made (the plain GMR's miss shrinks as K grows: 0.2 mm
     # at the K the median rule picks here; blend's exactness does not depend on K).
-    runs = {ends: fit_demonstrations(t, x, **PROFILE, options=FitOptions(ends=ends, k=4))
+    # GMR's band: the aligned band's mean starts at the demonstrations' mean start anyway.
+    runs = {ends: fit_demonstrations(t, x, **PROFILE,
+                                     options=FitOptions(ends=ends, k=4, band="gmr"))
             for ends in ("none", "blend")}
     plain, blended = (end_errors(runs[e], demos) for e in ("none", "blend"))
     assert plain[0] > 0.001 and plain[1] > 0.005

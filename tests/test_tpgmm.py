@@ -245,7 +245,8 @@ def test_single_layout_reproduction_equals_the_plain_model(k, seed):
     times, positions, frames = demos_on([task], 5, seed=seed)
     options = FitOptions(k=k)  # None: K by the default rule (cv), which must agree too
     model, selection = tp.fit_tpgmm(times, positions, frames, options)
-    plain = fit_demonstrations(times, positions, **PROFILE, options=options)
+    plain = fit_demonstrations(times, positions, **PROFILE,
+                               options=FitOptions(k=k, band="gmr"))  # GMR's, as TP's
     k = plain.gmm.n_components if k is None else k
     assert selection.chosen == k and model.means.shape == (k, 4, 3)
     f = task_frames(task)

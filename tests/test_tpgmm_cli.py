@@ -271,8 +271,10 @@ def test_single_layout_tpgmm_reproduces_the_plain_model(tmp_path: Path) -> None:
     tp = tmp_path / "tp.h5"
     shutil.copy(plain, tp)
     # Over raw time: with DTW the TP fit's K choice aligns over all demonstrations, not
-    # within each fold as the plain fit does (left open in issue 18's note).
-    k_plain = json.loads(ok("fit", plain, "--time-alignment", "raw", "--json"))["K"]
+    # within each fold as the plain fit does (left open in issue 18's note). GMR's band: the
+    # TP model's is made from its frames' GMMs.
+    k_plain = json.loads(ok("fit", plain, "--time-alignment", "raw", "--band", "gmr",
+                            "--json"))["K"]
     assert json.loads(ok("fit", tp, "--task-parameterised", "--time-alignment", "raw",
                          "--json"))["K"] == k_plain
     with read_session(plain) as a, read_session(tp) as b:

@@ -107,16 +107,18 @@ def fit(
         ),
     ] = "dtw",
     band: Annotated[
-        str,
+        str | None,
         chosen(
             "fit", "--band",
-            help="Where the schedule's mean path and band come from: gmr (default): GMR of "
-            "the GMM (the paper); aligned: the aligned demonstrations' own mean and "
-            "covariance at each canonical instant, smoothed in time over a width chosen on "
-            "held-out demonstrations (needs 3 or more; not with --task-parameterised; "
-            "docs/method.md section 3b). The GMM is fitted either way.",
+            help="Where the schedule's mean path [m] and band come from: aligned: the "
+            "aligned demonstrations' own mean and covariance at each canonical instant, "
+            "smoothed in time over a width [s] chosen on held-out demonstrations (needs 3 "
+            "or more; not with --task-parameterised); gmr: GMR of the GMM (the paper). "
+            "Default: aligned, or gmr with fewer than 3 demonstrations or with "
+            "--task-parameterised. The GMM is fitted either way (docs/method.md section 3b).",
+            show_default=False,
         ),
-    ] = "gmr",
+    ] = None,
     task_parameterised: Annotated[
         bool,
         typer.Option(
@@ -143,6 +145,8 @@ def fit(
     from rlfd_cli.model.pipeline import FitOptions
     from rlfd_cli.workflow.fitting import fit_session
     from rlfd_cli.workflow.summary import (
+        band_line,
+        band_summary,
         format_bic,
         format_schedule,
         format_warps,
@@ -188,8 +192,10 @@ def fit(
         "time_alignment": time_alignment,
         "t_canonical_s": None if result.alignment is None else result.alignment.t_canonical,
         "warps": report.warps,
-        "band": {"method": options.band,
-                 "kernel_width_s": None if result.band is None else result.band.h_s},
+        "band": {**band_summary(result.band_method,
+                                None if result.band is None else result.band.h_s,
+                                None if result.band is None else result.band.coverage,
+                                report.trials), "asked": options.band},
     }
     if json_output:
         console.emit_json(doc)
@@ -207,9 +213,6 @@ def fit(
         return
     console.out("\n".join(format_bic(doc)))
     console.out("\n".join(format_warps(doc)))
-    if result.band is not None:
-        console.out(f"band: the aligned demonstrations' own mean and covariance, smoothed "
-                    f"over {result.band.h_s:g} s of canonical time (chosen on held-out "
-                    "demonstrations); not GMR's")
+    console.out(band_line(doc["band"]))
     console.out("schedule")
     console.out("\n".join(format_schedule(doc["schedule"])))

@@ -250,9 +250,13 @@ GMM = Group("gmm", "/<model>/gmm", (_MODEL + "/gmm",), "the GMM over (t, x1, x2)
     Attr("seed", SEED, "int"), Attr("fit_rate_hz", POSITIVE, "float", "Hz"),
     _t("time_alignment", "dtw, raw or normalised"),
     Attr("band", one_of("gmr", "aligned"), "str",
-         doc="the --band method: GMR's or the aligned demonstrations' (absent: gmr)"),
+         doc="where the mean path and band came from: GMR's or the aligned "
+         "demonstrations' (absent: gmr)"),
     Attr("band_kernel_width_s", real(0.0, 1e3), "float", "s",
          doc="with band aligned: the smoothing width chosen"),
+    Attr("band_heldout_coverage", list_of(real(0.0, 1.0)), "json", json=True,
+         doc="with band aligned: per demonstration (in trials' order), the share of its "
+         "instants inside the 3-sigma band built without it"),
     Attr("k", integer(-1, 10**4), "int", doc="-1 when chosen by the rule"),
     Attr("k_range", list_of(_K, 2), "json", json=True),
     Attr("k_gain_fraction", real(0.0, 1.0), "float"),

@@ -79,21 +79,31 @@ def moments(x: NDArray[np.float64], step: float, h: float,
     return kernel_smooth(m, step, h), kernel_smooth(cov, step, h) + COVARIANCE_FLOOR * np.eye(2)
 
 
+def squared_distances(x: NDArray[np.float64], m: NDArray[np.float64],
+                      cov: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Squared Mahalanobis distance (count,) of x from m under cov: x, m (count, 2), cov
+    (count, 2, 2)."""
+    d = x - m
+    return np.einsum("ci,cij,cj->c", d, np.linalg.inv(cov), d)
+
+
 def mean_log_density(x: NDArray[np.float64], m: NDArray[np.float64],
                      cov: NDArray[np.float64]) -> float:
     """Mean over instants of log N(x | m, cov): x, m (count, 2), cov (count, 2, 2)."""
-    d = x - m
-    quad = np.einsum("ci,cij,cj->c", d, np.linalg.inv(cov), d)
+    quad = squared_distances(x, m, cov)
     return float(np.mean(-0.5 * quad - 0.5 * np.log(np.linalg.det(cov)) - np.log(2 * np.pi)))
 
 
 @dataclass(frozen=True)
 class BandChoice:
     """The kernel width chosen (s) and the held-out score of every width tried: per width,
-    one mean log density per left-out demonstration (nats per instant)."""
+    one mean log density per left-out demonstration (nats per instant); ``coverage``: per
+    left-out demonstration, the share of its instants inside the chosen width's 3-sigma
+    band (Mahalanobis distance <= 3; 98.9 % for a Gaussian)."""
 
     h_s: float
     scores: dict[float, list[float]]
+    coverage: list[float]
 
 
 def choose_width(folds: list[NDArray[np.float64]], step: float) -> BandChoice:
@@ -108,7 +118,11 @@ def choose_width(folds: list[NDArray[np.float64]], step: float) -> BandChoice:
             per_fold.append(mean_log_density(x[held], m, cov))
         scores[h] = per_fold
     best = max(reversed(H_GRID), key=lambda h: float(np.median(scores[h])))
-    return BandChoice(best, scores)
+    coverage = []
+    for held, x in enumerate(folds):
+        m, cov = moments(np.delete(x, held, axis=0), step, best)
+        coverage.append(float(np.mean(squared_distances(x[held], m, cov) <= 9.0)))
+    return BandChoice(best, scores, coverage)
 
 
 def band_on_grid(g: NDArray[np.float64], m: NDArray[np.float64], cov: NDArray[np.float64],

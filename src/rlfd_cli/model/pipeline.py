@@ -57,7 +57,12 @@ ENDS_METHODS: tuple[str, ...] = tuple(name.value for name in EndsMethod)
 ENDS_DEFAULT: str = EndsMethod.BLEND.value
 #: Where the schedule's mean and band come from (names: :class:`rlfd_cli.bounds.BandMethod`):
 #: GMR of the GMM (eq. 3), or the aligned demonstrations (:mod:`rlfd_cli.model.aligned_band`).
-BAND_DEFAULT: str = BandMethod.GMR.value
+#: Unless asked for (``FitOptions.band``), the aligned demonstrations' wherever they can give
+#: it (:func:`band_method`), GMR's otherwise; docs/method.md section 3b says why.
+BAND_DEFAULT: str = BandMethod.ALIGNED.value
+#: The aligned band needs this many demonstrations: its width is chosen on held-out ones,
+#: and each fold's band is the spread of the others (two or more).
+BAND_ALIGNED_MIN_TRIALS = 3
 
 #: Rest (s) added before each trial's start and after the last trial's end by "pad".
 PAD_S = 0.5
@@ -87,7 +92,8 @@ class FitOptions:
     fit_rate_hz: float = FIT_RATE_HZ
     time_alignment: str = TIME_ALIGNMENT_DEFAULT
     ends: str = ENDS_DEFAULT
-    band: str = BAND_DEFAULT
+    #: None: the default (:func:`band_method`); "gmr" or "aligned" when asked for.
+    band: str | None = None
 
     def __post_init__(self) -> None:
         """``rlfd fit``'s bounds and choices (:mod:`rlfd_cli.bounds`), for library callers
@@ -96,6 +102,8 @@ class FitOptions:
                              "--fit-rate": self.fit_rate_hz})
         for flag, field in (("--k-rule", "k_rule"), ("--time-alignment", "time_alignment"),
                             ("--ends", "ends"), ("--band", "band")):
+            if field == "band" and self.band is None:  # the default, which depends on
+                continue  # the demonstrations (band_method)
             # a plain str from here on (bounds.choose)
             object.__setattr__(self, field, bounds.choose("fit", flag, getattr(self, field)))
         lo, hi = self.k_range
@@ -103,7 +111,10 @@ class FitOptions:
             raise InputError(f"--k-range: {lo}:{hi} must satisfy 1 <= LO <= HI <= {bounds.K_MAX}")
 
     def as_attrs(self) -> dict[str, object]:
+        """The options as /model/gmm stores them, without ``band``: what is stored is the
+        band the fit used (:attr:`FitResult.band_method`)."""
         out = asdict(self)
+        del out["band"]
         out["k"] = -1 if self.k is None else self.k  # HDF5 attrs cannot hold None
         out["k_range"] = list(self.k_range)
         # /model/gmm's k_rule is the rule in words; the option asked for is stored beside it.
@@ -123,8 +134,21 @@ class FitResult:
     n_fit_samples: int
     ends: dict[str, object]
     alignment: Alignment | None = None
-    #: With ``band="aligned"``: the kernel width chosen and its held-out scores.
+    #: With the aligned band: the kernel width chosen and its held-out scores.
     band: BandChoice | None = None
+
+    @property
+    def band_method(self) -> str:
+        """Where the schedule's mean and band came from: "aligned" or "gmr"."""
+        return BandMethod.GMR.value if self.band is None else BandMethod.ALIGNED.value
+
+
+def band_method(asked: str | None, n_trials: int) -> str:
+    """The band a fit uses: the one asked for, else the aligned demonstrations' from
+    :data:`BAND_ALIGNED_MIN_TRIALS` demonstrations on and GMR's below."""
+    if asked is not None:
+        return asked
+    return BAND_DEFAULT if n_trials >= BAND_ALIGNED_MIN_TRIALS else BandMethod.GMR.value
 
 
 def aligned_times(times: list[NDArray[np.float64]], alignment: str):
@@ -303,7 +327,7 @@ def fit_demonstrations(
         anchor = EndAnchor(np.asarray(ends["start_mean_m"]), np.asarray(ends["end_mean_m"]),
                            BLEND_S, bool(ends["start_at_rest"]), bool(ends["end_at_rest"]))
     choice = None
-    if options.band == BandMethod.ALIGNED.value:
+    if band_method(options.band, len(times)) == BandMethod.ALIGNED.value:
         t = time_grid(t_end, dt)
         mu, sigma, choice = band_of_aligned(prepared, times, positions, options, t)
         schedule = schedule_of(t, mu, sigma, f_max=f_max, k_max=k_max, tau=tau, dt=dt,
@@ -323,9 +347,10 @@ def band_of_aligned(prepared: FitSamples, times: list[NDArray[np.float64]],
     (:mod:`rlfd_cli.model.aligned_band`), sampled at the fit rate; the kernel width is
     chosen on held-out trials, each fold aligned without its trial (with "dtw"; the other
     alignments do not depend on the trials left out)."""
-    if len(times) < 3:
-        raise InputError("--band aligned needs at least 3 demonstrations (the band is their "
-                         "own spread, and its width is chosen on held-out ones)")
+    if len(times) < BAND_ALIGNED_MIN_TRIALS:
+        raise InputError(f"--band aligned needs at least {BAND_ALIGNED_MIN_TRIALS} "
+                         "demonstrations (the band is their own spread, and its width is "
+                         "chosen on held-out ones); without --band, fewer get GMR's band")
     count = max(2, round(prepared.t_end * options.fit_rate_hz) + 1)
     g, x = sample_aligned(prepared.aligned, positions, prepared.t_end, count)
     step = float(g[1] - g[0])

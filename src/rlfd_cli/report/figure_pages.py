@@ -83,9 +83,12 @@ def demonstration_page(data: ReportData) -> plt.Figure:
         for i, line in enumerate(textwrap.wrap(note, 60)):
             fig.text(0.05, 0.20 - 0.02 * i, line, fontsize=8)
     if data.model is not None:
+        source = ("learnt from them" if data.model.attrs.get("band", "gmr") == "gmr" else
+                  "taken from the aligned demonstrations themselves (not from these "
+                  "components)")
         note = ("(c) Each ellipse spans 2 standard deviations (2σ) of one Gaussian, so that "
-                "neighbouring components stay apart; the 3σ band of the path learnt from "
-                "them is in Fig. 8 (a).")
+                f"neighbouring components stay apart; the 3σ band of the path {source} is in "
+                "Fig. 8 (a).")
         for i, line in enumerate(textwrap.wrap(note, 120)):
             fig.text(0.43, 0.07 - 0.02 * i, line, fontsize=8)
     return fig

@@ -186,8 +186,10 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                  **selection_attrs(sel), "flagged": [f["trial"] for f in flagged],
                  "ends": {key: (value.tolist() if isinstance(value, np.ndarray) else value)
                           for key, value in result.ends.items()}}
+        attrs["band"] = result.band_method
         if result.band is not None:
             attrs["band_kernel_width_s"] = result.band.h_s
+            attrs["band_heldout_coverage"] = result.band.coverage
         if result.alignment is not None and warps is not None:
             attrs["t_canonical"] = result.alignment.t_canonical
             attrs["warps"] = warps
@@ -268,7 +270,7 @@ def fit_task_parameterised(trials: list, layouts: DemonstrationLayouts, profile,
     session task's (other gaps) is an input error naming the demonstration."""
     from rlfd_cli.task.frames import task_frames
 
-    if options.band != "gmr":  # refused before anything is read from the frames
+    if options.band == "aligned":  # refused before anything is read from the frames
         raise InputError("--band aligned goes with a plain model: a task-parameterised "
                          "model's band is made on each layout from its frames' GMMs",
                          path=session)

@@ -108,6 +108,8 @@ def model_summary(model: StoredModel) -> dict[str, Any]:
         "time_alignment": attrs.get("time_alignment"),
         "t_canonical_s": attrs.get("t_canonical"),
         "warps": attrs.get("warps"),
+        "band": band_summary(str(attrs.get("band", "gmr")), attrs.get("band_kernel_width_s"),
+                             attrs.get("band_heldout_coverage"), list(attrs.get("trials", []))),
         "n_samples": attrs.get("n_samples"),
         "n_fit_samples": attrs.get("n_fit_samples"),
         "schedule": schedule_summary(model.schedule),
@@ -287,7 +289,7 @@ def format_bic(model: dict[str, Any]) -> list[str]:
     cov = model.get("heldout_coverage")
     if cov:
         per = ", ".join(f"{name} {share:.0%}" for name, share in cov["per_trial"].items())
-        lines.append(f"  held-out coverage (K = {cov['K']}, 3-sigma band): mean "
+        lines.append(f"  held-out coverage (K = {cov['K']}, the GMM's 3-sigma band): mean "
                      f"{cov['mean']:.1%}, min {cov['min']:.1%} ({per})")
     for flagged in model.get("flagged") or []:
         name = flagged["trial"] if isinstance(flagged, dict) else flagged
@@ -391,6 +393,37 @@ def format_check(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def band_summary(method: str, kernel_width_s: float | None, coverage: Any,
+                 trials: list[str]) -> dict[str, Any]:
+    """Where the schedule's mean path and band came from ("gmr" or "aligned"), the aligned
+    band's kernel width (s) and its held-out coverage per demonstration (None for GMR's,
+    whose coverage is the K table's)."""
+    shares = None if coverage is None else [float(v) for v in coverage]
+    per_trial = None
+    if shares is not None:
+        names = trials if len(trials) == len(shares) else [f"#{i + 1}"
+                                                             for i in range(len(shares))]
+        per_trial = dict(zip(names, shares, strict=True))
+    return {"method": method,
+            "kernel_width_s": None if kernel_width_s is None else float(kernel_width_s),
+            "heldout_coverage": per_trial}
+
+
+def band_line(band: dict[str, Any]) -> str:
+    """:func:`band_summary` in one line."""
+    if band["method"] != "aligned":
+        return "band: GMR of the GMM (eq. 3); its held-out coverage is the K table's"
+    line = (f"band: the aligned demonstrations' own mean and covariance, smoothed over "
+            f"{float(band['kernel_width_s'] or 0.0):g} s of canonical time (chosen on held-out "
+            "demonstrations)")
+    per = band.get("heldout_coverage")
+    if per:
+        line += (f"; held-out coverage (3-sigma band): mean {np.mean(list(per.values())):.1%}, "
+                 f"min {min(per.values()):.1%} ("
+                 + ", ".join(f"{name} {share:.0%}" for name, share in per.items()) + ")")
+    return line
+
+
 def format_summary(doc: dict[str, Any]) -> str:
     """The text form of :func:`session_summary`."""
     p = doc["profile"]
@@ -428,6 +461,7 @@ def format_summary(doc: dict[str, Any]) -> str:
                          "reproduction on the session's task")
         lines += format_bic(model)
         lines += format_warps(model)
+        lines.append(band_line(model["band"]))
         lines.append("schedule")
         lines += format_schedule(model["schedule"])
         if doc["model_history"]:
