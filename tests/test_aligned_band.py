@@ -136,13 +136,16 @@ def test_fit_band_aligned_is_stored_and_named(tmp_path: Path) -> None:
         assert h5["model/gmm"].attrs["band"] == "gmr"
 
 
-def test_default_band_needs_three_demonstrations() -> None:
-    """Two demonstrations get GMR's band by default; asked for, the aligned one is refused."""
+def test_default_band_needs_three_aligned_demonstrations() -> None:
+    """Two demonstrations, or raw time, get GMR's band by default; asked for with two, the
+    aligned one is refused."""
     from rlfd_cli.errors import InputError
     from rlfd_cli.model.pipeline import FitOptions, band_method, fit_demonstrations
 
     assert band_method(None, 2) == "gmr" and band_method(None, 3) == "aligned"
     assert band_method("gmr", 8) == "gmr" and band_method("aligned", 2) == "aligned"
+    assert band_method(None, 5, "raw") == "gmr" and band_method(None, 5, "normalised") == \
+        "aligned" and band_method("aligned", 5, "raw") == "aligned"
     demos = paced_demos.make(2, shape="arc", seed=0)
     kw = {"f_max": 10.0, "k_max": 1800.0, "tau": 0.15}
     fit = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions(k=3))

@@ -114,8 +114,9 @@ def fit(
             "aligned demonstrations' own mean and covariance at each canonical instant, "
             "smoothed in time over a width [s] chosen on held-out demonstrations (needs 3 "
             "or more; not with --task-parameterised); gmr: GMR of the GMM (the paper). "
-            "Default: aligned, or gmr with fewer than 3 demonstrations or with "
-            "--task-parameterised. The GMM is fitted either way (docs/method.md section 3b).",
+            "Default: aligned, or gmr with fewer than 3 demonstrations, with "
+            "--time-alignment raw or with --task-parameterised. The GMM is fitted either way "
+            "(docs/method.md section 3b).",
             show_default=False,
         ),
     ] = None,

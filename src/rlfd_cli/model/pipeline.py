@@ -143,12 +143,16 @@ class FitResult:
         return BandMethod.GMR.value if self.band is None else BandMethod.ALIGNED.value
 
 
-def band_method(asked: str | None, n_trials: int) -> str:
+def band_method(asked: str | None, n_trials: int, time_alignment: str = "dtw") -> str:
     """The band a fit uses: the one asked for, else the aligned demonstrations' from
-    :data:`BAND_ALIGNED_MIN_TRIALS` demonstrations on and GMR's below."""
+    :data:`BAND_ALIGNED_MIN_TRIALS` demonstrations on, when they are aligned in time (dtw or
+    normalised), and GMR's otherwise (on raw time a shorter demonstration has no samples at
+    the end of the others, and the paper's setting is GMR's)."""
     if asked is not None:
         return asked
-    return BAND_DEFAULT if n_trials >= BAND_ALIGNED_MIN_TRIALS else BandMethod.GMR.value
+    if n_trials < BAND_ALIGNED_MIN_TRIALS or time_alignment == TimeAlignment.RAW.value:
+        return BandMethod.GMR.value
+    return BAND_DEFAULT
 
 
 def aligned_times(times: list[NDArray[np.float64]], alignment: str):
@@ -327,7 +331,8 @@ def fit_demonstrations(
         anchor = EndAnchor(np.asarray(ends["start_mean_m"]), np.asarray(ends["end_mean_m"]),
                            BLEND_S, bool(ends["start_at_rest"]), bool(ends["end_at_rest"]))
     choice = None
-    if band_method(options.band, len(times)) == BandMethod.ALIGNED.value:
+    if band_method(options.band, len(times), options.time_alignment) == \
+            BandMethod.ALIGNED.value:
         t = time_grid(t_end, dt)
         mu, sigma, choice = band_of_aligned(prepared, times, positions, options, t)
         schedule = schedule_of(t, mu, sigma, f_max=f_max, k_max=k_max, tau=tau, dt=dt,
