@@ -81,7 +81,7 @@ def fit(
         chosen(
             "fit", "--ends",
             help="How the mean path meets the demonstrations' mean start and end: blend "
-            "(default), pad (fit their rest too), none (plain GMR).",
+            "(default), pad (fit their rest too), none (the mean path as learnt).",
         ),
     ] = "blend",
     seed: Annotated[
@@ -136,9 +136,9 @@ def fit(
     """Learn the model and the TNVIC schedule from the demonstrations.
 
     From SESSION's demonstrations: GMM over (t, x1, x2) with K chosen by how well it
-    predicts a left-out demonstration (or BIC), GMR on the 1 kHz
-    grid, and the TNVIC stiffness k = f_max/(3 sigma) [N/m] capped at k_max, damping
-    c = tau k [N*s/m].
+    predicts a left-out demonstration (or BIC); the mean path and its band on the 1 kHz
+    grid (the aligned demonstrations' own, or GMR's: --band); and the TNVIC stiffness
+    k = f_max/(3 sigma) [N/m] capped at k_max, damping c = tau k [N*s/m].
 
     A previous model is kept under /model_history.
     """

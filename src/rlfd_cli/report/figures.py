@@ -311,8 +311,8 @@ def spaced_labels(points: np.ndarray, min_gap: float) -> list[int]:
 def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = (),
                   n_std: float = 3.0, ellipses_every: float = 1.0,
                   task: Task | None = None) -> list:
-    """GMR mean path with its n-sigma band across the path, and full n-sigma ellipses every
-    ``ellipses_every`` s (Fig. 8a), over the task when given. Returns legend handles."""
+    """The learnt mean path with its n-sigma band across the path, and full n-sigma ellipses
+    every ``ellipses_every`` s (Fig. 8a), over the task when given. Returns legend handles."""
     if task is not None:
         plot_task(ax, task)
     left, right = band_edges(schedule, n_std)
