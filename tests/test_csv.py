@@ -222,6 +222,11 @@ def test_decimal_comma_with_exponent_and_sign(tmp_path):
     # decimal commas in a comma-separated file cannot be told from the delimiter
     (csv_text(rows=[r.replace(".", ",") for r in GOOD_ROWS]), 2,
      "decimal commas? with decimal commas, separate the columns with ';' or a tab"),
+    # quoted, they are one cell each, but still not numbers in a ','-file: the same hint
+    (csv_text(rows=[",".join(f'"{v}"' for v in r.replace(",", ";").replace(".", ",")
+                             .split(";")) for r in GOOD_ROWS]), 2,
+     "column t: '0,0' is not a number (a decimal comma? with decimal commas, separate the "
+     "columns with ';' or a tab)"),
     # one file, two decimal marks: ambiguous
     (csv_text("t;x1;x2", rows_with(";", ",")[:5] + rows_with(";", ".")[5:]), 7,
      "column t: '0.05' has a decimal point but line 2 a decimal comma"),

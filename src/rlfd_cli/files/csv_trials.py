@@ -378,8 +378,12 @@ def _number(cell: str, name: str, decimal: _Decimal | None, path: Path, line_no:
         value = float(text)
     except ValueError:
         shown = _shown(cell) if cell else "'(empty)'"
+        hint = ""
+        if decimal is None and _DECIMAL_COMMA.match(cell):  # quoted in a ','-file
+            hint = (" (a decimal comma? with decimal commas, separate the columns with ';' or "
+                    "a tab)")
         raise InputError(
-            f"column {name}: {shown} is not a number", path=path, line=line_no
+            f"column {name}: {shown} is not a number{hint}", path=path, line=line_no
         ) from None
     if not math.isfinite(value):
         raise InputError(f"column {name}: {_shown(cell)} is not finite", path=path,
