@@ -704,8 +704,15 @@ def test_interrupted_batch_leaves_only_complete_files(interrupted, report):
 
 @pytest.mark.slow
 def test_interrupted_batch_says_so(interrupted):
+    """And names the last report it finished (the workers' reports are noted as their
+    results arrive, so the parent knows them)."""
     assert interrupted.code == 130
     assert "interrupted" in interrupted.stderr
+    finished = {str(interrupted.out / f) for f in visible_files(interrupted.out)
+                if f.endswith(".pdf") and f != "cohort.pdf"}
+    assert finished, "no report was finished"
+    named = re.search(r"kept: report (\S+?\.pdf)", interrupted.stderr)
+    assert named is not None and named.group(1) in finished, interrupted.stderr
 
 
 @pytest.mark.slow

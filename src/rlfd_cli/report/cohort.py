@@ -229,8 +229,11 @@ def _run_batch(paths: list[Path], stems: list[str], out_dir: Path, json_only: bo
                workers: int, progress: Callable[[Iterable[Any], int], Iterable[Any]],
                history: Path | None, with_progress: bool) -> list[dict[str, Any]]:
     if len(paths) <= 1 or workers <= 1:
-        return [report_one(p, out_dir, s, json_only, history, with_progress)
-                for p, s in progress(list(zip(paths, stems, strict=True)), len(paths))]
+        made = []
+        for p, s in progress(list(zip(paths, stems, strict=True)), len(paths)):
+            made.append(report_one(p, out_dir, s, json_only, history, with_progress))
+            _kept(made[-1])
+        return made
     from rlfd_cli.files.atomic import remove_stale_temps
     from rlfd_cli.workflow.batch_pool import WorkerDied, run_jobs
 
@@ -241,7 +244,8 @@ def _run_batch(paths: list[Path], stems: list[str], out_dir: Path, json_only: bo
     # the other idles. Rows go back to input order.
     order = largest_first(paths)
     jobs = [(paths[i], out_dir, stems[i], json_only, history, with_progress) for i in order]
-    done = run_jobs(report_one, jobs, workers, progress=progress)
+    done = run_jobs(report_one, jobs, workers, progress=progress,
+                    on_result=lambda _, row: _kept(row))
     rows: list[Any] = [None] * len(paths)
     for i, row in zip(order, done, strict=True):
         rows[i] = row
@@ -251,6 +255,14 @@ def _run_batch(paths: list[Path], stems: list[str], out_dir: Path, json_only: bo
                 remove_stale_temps(out_dir / f"{stems[i]}{ext}")
             rows[i] = cohort_row(paths[i], None, error=row.describe())
     return rows
+
+
+def _kept(row: Any) -> None:
+    """Note a finished session report where a stop's message names what was kept."""
+    from rlfd_cli import interrupts
+
+    if isinstance(row, dict) and row.get("status") == "ok":
+        interrupts.committed(f"report {row.get('report_pdf') or row['report_json']}")
 
 
 def import_report_modules(json_only: bool) -> None:

@@ -120,14 +120,16 @@ class _Worker:
 def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, *,
              progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
              meanwhile: Callable[[], None] | None = None,
-             finish_in_flight: bool = True) -> list[Any]:
+             finish_in_flight: bool = True,
+             on_result: Callable[[int, Any], None] | None = None) -> list[Any]:
     """``function(*job)`` for every job in ``workers`` processes; results in job order. A
     job whose worker died gives a :class:`WorkerDied`. An RlfdError raised by a job stops
     the batch (after the jobs in flight) and is raised here. On a stop (Ctrl-C, SIGTERM,
     SIGHUP) no more jobs are handed out and the KeyboardInterrupt is raised here: after the
     jobs in flight have finished (each writes its own output), or at once, the workers
     killed, with ``finish_in_flight`` False (a batch whose results a stop throws away, e.g.
-    a check's runs). ``meanwhile``: work of this
+    a check's runs). ``on_result(index, result)`` is called here as each job's result
+    arrives (so a stop can name what was finished). ``meanwhile``: work of this
     process's own, done once the first jobs are handed out (so on another core than the
     workers' while they run); an exception from it ends the batch at once (the workers are
     killed: their results would be thrown away) and is raised here."""
@@ -153,6 +155,8 @@ def run_jobs(function: Callable[..., Any], jobs: Sequence[tuple], workers: int, 
         worker.job = None
         if kind == "ok":
             results[index] = reply[2]
+            if on_result is not None:
+                on_result(index, reply[2])
             return
         if failure is None:
             cls = getattr(errors, reply[2], None)
