@@ -12,7 +12,9 @@ fi
 rlfd record "$session" --profile profiles/paper.yaml --task sample_data/task_two_gaps.yaml \
   --trials 5 --seed 7
 rlfd record "$session" --task sample_data/task_two_gaps.yaml --unassisted --trials 2 --seed 7
-rlfd fit "$session" --seed 7
+# --band gmr: the bundled model is the paper's GMR band, as it was fitted before the aligned
+# band became the default (round 9); rlfd fit on a copy gives the default's
+rlfd fit "$session" --seed 7 --band gmr
 # --unchecked: a fixture of simulated data, not a patient (the safety gate wants a check)
 rlfd assist "$session" --trials 2 --seed 7 --unchecked
 rlfd export "$session" --out "$out/csv"

@@ -87,9 +87,12 @@ def test_aligned_band_is_faithful_in_space_where_gmr_is_not(shape: str) -> None:
     dist, ratio = paced_demos.fidelity(aligned.schedule, demos)
     assert dist <= 2e-3 and ratio <= 1.5, (dist, ratio)
     assert aligned.band is not None and aligned.band.h_s in H_GRID
-    assert aligned.band_method == "aligned"
-    gmr = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions())
-    assert gmr.band is None and gmr.band_method == "gmr"  # GMR's is the default
+    default = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions())
+    assert default.band == aligned.band and default.band_method == "aligned"
+    np.testing.assert_array_equal(default.schedule.mu, aligned.schedule.mu)
+    gmr = fit_demonstrations(demos.times, demos.positions, **kw,
+                             options=FitOptions(band="gmr"))
+    assert gmr.band is None and gmr.band_method == "gmr"
     assert gmr.gmm.n_components == aligned.gmm.n_components  # the GMM is fitted either way
     gmr_dist, gmr_ratio = paced_demos.fidelity(gmr.schedule, demos)
     assert gmr_dist > 2e-3 or gmr_ratio > 1.5, (gmr_dist, gmr_ratio)
@@ -101,17 +104,18 @@ def test_fit_band_aligned_is_stored_and_named(tmp_path: Path) -> None:
     done = run_cli("record", session, "--profile", PROFILE, "--task", TASK, "--trials", "3",
                    "--seed", "4", "-q")
     assert done.returncode == 0, done.stderr
-    quiet = run_cli("fit", session, "-q")
+    quiet = run_cli("fit", session, "--band", "gmr", "-q")
     assert quiet.returncode == 0, quiet.stderr
     assert "K = " in quiet.stdout and "BIC" not in quiet.stdout  # -q: the result only
     with h5py.File(session, "r") as h5:
         gmr_mu = h5["model/schedule/mu"][()]
         assert h5["model/gmm"].attrs["band"] == "gmr"
         assert "band_kernel_width_s" not in h5["model/gmm"].attrs
-    done = run_cli("fit", session, "--band", "aligned", "--json")
+    done = run_cli("fit", session, "--json")  # the default: aligned, from 3 demonstrations
     assert done.returncode == 0, done.stderr
     doc = json.loads(done.stdout)
     assert doc["band"]["method"] == "aligned" and doc["band"]["kernel_width_s"] in H_GRID
+    assert doc["band"]["asked"] is None
     coverage = doc["band"]["heldout_coverage"]
     assert list(coverage) == doc["trials"] and all(0.0 <= v <= 1.0 for v in coverage.values())
     with h5py.File(session, "r") as h5:
@@ -125,20 +129,27 @@ def test_fit_band_aligned_is_stored_and_named(tmp_path: Path) -> None:
     assert "band: the aligned demonstrations' own mean" in shown.stdout
     refused = run_cli("fit", session, "--band", "aligned", "--task-parameterised")
     assert refused.returncode == 2 and "plain model" in refused.stderr
-    tp = run_cli("fit", session, "--task-parameterised", "--json")
+    tp = run_cli("fit", session, "--task-parameterised", "--json")  # default: GMR's band
     assert tp.returncode == 0, tp.stderr
-    assert json.loads(tp.stdout)["band"] == {"method": "gmr", "kernel_width_s": None,
-                                             "heldout_coverage": None}
+    assert json.loads(tp.stdout)["band"]["method"] == "gmr"
     with h5py.File(session, "r") as h5:
         assert h5["model/gmm"].attrs["band"] == "gmr"
 
 
-def test_aligned_band_needs_three_demonstrations() -> None:
+def test_default_band_needs_three_aligned_demonstrations() -> None:
+    """Two demonstrations, or raw time, get GMR's band by default; asked for with two, the
+    aligned one is refused."""
     from rlfd_cli.errors import InputError
-    from rlfd_cli.model.pipeline import FitOptions, fit_demonstrations
+    from rlfd_cli.model.pipeline import FitOptions, band_method, fit_demonstrations
 
+    assert band_method(None, 2) == "gmr" and band_method(None, 3) == "aligned"
+    assert band_method("gmr", 8) == "gmr" and band_method("aligned", 2) == "aligned"
+    assert band_method(None, 5, "raw") == "gmr" and band_method(None, 5, "normalised") == \
+        "aligned" and band_method("aligned", 5, "raw") == "aligned"
     demos = paced_demos.make(2, shape="arc", seed=0)
     kw = {"f_max": 10.0, "k_max": 1800.0, "tau": 0.15}
+    fit = fit_demonstrations(demos.times, demos.positions, **kw, options=FitOptions(k=3))
+    assert fit.band is None and fit.band_method == "gmr"
     with pytest.raises(InputError, match="at least 3 demonstrations"):
         fit_demonstrations(demos.times, demos.positions, **kw,
                            options=FitOptions(k=3, band="aligned"))

@@ -107,17 +107,19 @@ def fit(
         ),
     ] = "dtw",
     band: Annotated[
-        str,
+        str | None,
         chosen(
             "fit", "--band",
-            help="Where the schedule's mean path [m] and band come from: gmr (default): GMR "
-            "of the GMM (the paper); aligned: the aligned demonstrations' own mean and "
-            "covariance at each canonical instant, smoothed in time over a width [s] chosen "
-            "on held-out demonstrations (faithful to them at narrow places, but not always "
-            "safe as learnt; needs 3 or more; not with --task-parameterised). The GMM is "
-            "fitted either way (docs/method.md section 3b).",
+            help="Where the schedule's mean path [m] and band come from: aligned: the "
+            "aligned demonstrations' own mean and covariance at each canonical instant, "
+            "smoothed in time over a width [s] chosen on held-out demonstrations (needs 3 "
+            "or more; not with --task-parameterised); gmr: GMR of the GMM (the paper). "
+            "Default: aligned, or gmr with fewer than 3 demonstrations, with "
+            "--time-alignment raw or with --task-parameterised. The GMM is fitted either way "
+            "(docs/method.md section 3b).",
+            show_default=False,
         ),
-    ] = "gmr",
+    ] = None,
     task_parameterised: Annotated[
         bool,
         typer.Option(
@@ -194,7 +196,7 @@ def fit(
         "band": {**band_summary(result.band_method,
                                 None if result.band is None else result.band.h_s,
                                 None if result.band is None else result.band.coverage,
-                                report.trials)},
+                                report.trials), "asked": options.band},
     }
     if json_output:
         console.emit_json(doc)

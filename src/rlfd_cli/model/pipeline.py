@@ -57,9 +57,9 @@ ENDS_METHODS: tuple[str, ...] = tuple(name.value for name in EndsMethod)
 ENDS_DEFAULT: str = EndsMethod.BLEND.value
 #: Where the schedule's mean and band come from (names: :class:`rlfd_cli.bounds.BandMethod`):
 #: GMR of the GMM (eq. 3), or the aligned demonstrations (:mod:`rlfd_cli.model.aligned_band`).
-#: GMR's by default: the aligned band is faithful in space but was not safe as learnt on two
-#: of the sessions it was checked on (docs/method.md section 3b).
-BAND_DEFAULT: str = BandMethod.GMR.value
+#: Unless asked for (``FitOptions.band``), the aligned demonstrations' wherever they can give
+#: it (:func:`band_method`), GMR's otherwise; docs/method.md section 3b says why.
+BAND_DEFAULT: str = BandMethod.ALIGNED.value
 #: The aligned band needs this many demonstrations: its width is chosen on held-out ones,
 #: and each fold's band is the spread of the others (two or more).
 BAND_ALIGNED_MIN_TRIALS = 3
@@ -92,7 +92,8 @@ class FitOptions:
     fit_rate_hz: float = FIT_RATE_HZ
     time_alignment: str = TIME_ALIGNMENT_DEFAULT
     ends: str = ENDS_DEFAULT
-    band: str = BAND_DEFAULT
+    #: None: the default (:func:`band_method`); "gmr" or "aligned" when asked for.
+    band: str | None = None
 
     def __post_init__(self) -> None:
         """``rlfd fit``'s bounds and choices (:mod:`rlfd_cli.bounds`), for library callers
@@ -101,6 +102,8 @@ class FitOptions:
                              "--fit-rate": self.fit_rate_hz})
         for flag, field in (("--k-rule", "k_rule"), ("--time-alignment", "time_alignment"),
                             ("--ends", "ends"), ("--band", "band")):
+            if field == "band" and self.band is None:  # the default, which depends on
+                continue  # the demonstrations (band_method)
             # a plain str from here on (bounds.choose)
             object.__setattr__(self, field, bounds.choose("fit", flag, getattr(self, field)))
         lo, hi = self.k_range
@@ -138,6 +141,18 @@ class FitResult:
     def band_method(self) -> str:
         """Where the schedule's mean and band came from: "aligned" or "gmr"."""
         return BandMethod.GMR.value if self.band is None else BandMethod.ALIGNED.value
+
+
+def band_method(asked: str | None, n_trials: int, time_alignment: str = "dtw") -> str:
+    """The band a fit uses: the one asked for, else the aligned demonstrations' from
+    :data:`BAND_ALIGNED_MIN_TRIALS` demonstrations on, when they are aligned in time (dtw or
+    normalised), and GMR's otherwise (on raw time a shorter demonstration has no samples at
+    the end of the others, and the paper's setting is GMR's)."""
+    if asked is not None:
+        return asked
+    if n_trials < BAND_ALIGNED_MIN_TRIALS or time_alignment == TimeAlignment.RAW.value:
+        return BandMethod.GMR.value
+    return BAND_DEFAULT
 
 
 def aligned_times(times: list[NDArray[np.float64]], alignment: str):
@@ -316,7 +331,8 @@ def fit_demonstrations(
         anchor = EndAnchor(np.asarray(ends["start_mean_m"]), np.asarray(ends["end_mean_m"]),
                            BLEND_S, bool(ends["start_at_rest"]), bool(ends["end_at_rest"]))
     choice = None
-    if options.band == BandMethod.ALIGNED.value:
+    if band_method(options.band, len(times), options.time_alignment) == \
+            BandMethod.ALIGNED.value:
         t = time_grid(t_end, dt)
         mu, sigma, choice = band_of_aligned(prepared, times, positions, options, t)
         schedule = schedule_of(t, mu, sigma, f_max=f_max, k_max=k_max, tau=tau, dt=dt,
@@ -339,7 +355,7 @@ def band_of_aligned(prepared: FitSamples, times: list[NDArray[np.float64]],
     if len(times) < BAND_ALIGNED_MIN_TRIALS:
         raise InputError(f"--band aligned needs at least {BAND_ALIGNED_MIN_TRIALS} "
                          "demonstrations (the band is their own spread, and its width is "
-                         "chosen on held-out ones)")
+                         "chosen on held-out ones); without --band, fewer get GMR's band")
     count = max(2, round(prepared.t_end * options.fit_rate_hz) + 1)
     g, x = sample_aligned(prepared.aligned, positions, prepared.t_end, count)
     step = float(g[1] - g[0])
