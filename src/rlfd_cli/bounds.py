@@ -60,7 +60,7 @@ BOUNDS: dict[str, Bound] = {
     "--stiffness-rise-limit": Bound(float, 1.0, RISE_LIMIT_MAX, "N/m/s"),
     "--force-trip": Bound(float, 0.1, FORCE_TRIP_MAX, "N"),
     "--tank-max": Bound(float, 0.002, 100.0, "J"),
-    "--floor-factor": Bound(float, 0.1, 10.0, "1"),
+    "--floor-factor": Bound(float, 1.0, 10.0, "1"),  # every run has the wall floor, 1
     "--patient-pace": Bound(float, 0.2, 5.0, "x the demonstrated pace"),
     "record --trials": Bound(int, 1, 100, "1"),
     "assist --trials": Bound(int, 1, 1000, "1"),

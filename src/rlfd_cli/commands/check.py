@@ -46,7 +46,9 @@ def check(
     floor_factor: Annotated[
         float | None, bounded("check", "--floor-factor", metavar="GAMMA",
                                    help="Check with the stiffness floor k >= GAMMA f_max / "
-                                   "clearance of the mean path [1].")
+                                   "clearance of the mean path [1]; every run has it at "
+                                   "GAMMA = 1 (the wall floor: a full push stays off the "
+                                   "walls), so GAMMA > 1 is a tuning.")
     ] = None,
     max_speed: Annotated[
         float, bounded("check", "--max-speed", metavar="M_PER_S",

@@ -11,6 +11,14 @@ Two changes to the learnt schedule, smallest first:
   path is far from every wall the floor is below the learnt stiffness and changes nothing.
 
 Both only ever raise the stiffness (less freedom, never less assistance) and keep c = tau k.
+
+The **wall floor** is that floor at gamma = :data:`WALL_FLOOR` = 1, applied to every run
+whatever the tuning (:func:`apply_tuning`; a tuning's floor_factor only raises gamma): the
+stiffness the paper's rule gives, k = f_max / 3 sigma, lets a full push move the handle
+3 sigma from the target, and where the demonstrations spread near a wall that reaches it.
+Since the rendered impedance is first order (:func:`capacity_margins`), k >= f_max / c keeps
+a push of up to f_max off every wall from the mean path; within k_max, which it cannot pass
+(a capacity problem, said by ``rlfd fit``).
 """
 
 from __future__ import annotations
@@ -62,10 +70,14 @@ class Tuning:
         return ", ".join(parts) or "none (the learnt schedule)"
 
 
-#: The search order of ``rlfd check --tune``: smallest change first.
+#: The floor factor every run gets (module docstring): a full push stays off the walls.
+WALL_FLOOR = 1.0
+
+#: The search order of ``rlfd check --tune``: smallest change first (every rung has the wall
+#: floor, gamma = 1, so the floors tried are above it).
 TUNE_LADDER = (
     Tuning(2000.0), Tuning(1000.0), Tuning(500.0), Tuning(250.0),
-    Tuning(500.0, 1.0), Tuning(500.0, 1.25), Tuning(500.0, 1.5), Tuning(500.0, 2.0),
+    Tuning(500.0, 1.25), Tuning(500.0, 1.5), Tuning(500.0, 2.0),
 )
 
 
@@ -150,9 +162,15 @@ def apply_floor(schedule: Schedule, task: Any, floor_factor: float) -> Schedule:
                                c_n=schedule.tau * k_n)
 
 
+def floor_of(tuning: Tuning | None) -> float:
+    """The floor factor gamma a run under ``tuning`` gets: the wall floor, or the tuning's if
+    that is higher."""
+    extra = None if tuning is None else tuning.floor_factor
+    return WALL_FLOOR if extra is None else max(WALL_FLOOR, extra)
+
+
 def apply_tuning(schedule: Schedule, task: Any, tuning: Tuning | None) -> Schedule:
-    """The schedule the controller should use under ``tuning`` (the rise limit is applied by
-    the safety layer, :func:`rlfd_cli.control.tnvic.control_table`)."""
-    if tuning is None or tuning.floor_factor is None:
-        return schedule
-    return apply_floor(schedule, task, tuning.floor_factor)
+    """The schedule the controller should use under ``tuning``: the floor of
+    :func:`floor_of` (the wall floor at least, module docstring) on both axes; the rise limit
+    is applied by the safety layer, :func:`rlfd_cli.control.tnvic.control_table`."""
+    return apply_floor(schedule, task, floor_of(tuning))

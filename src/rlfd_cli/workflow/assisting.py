@@ -21,7 +21,7 @@ from rlfd_cli.control.phase import (
 )
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits, spans
 from rlfd_cli.control.tnvic import ControlTable, control_table
-from rlfd_cli.control.tuning import apply_tuning
+from rlfd_cli.control.tuning import apply_tuning, floor_of
 from rlfd_cli.errors import InputError, RunStoppedError, StorageError
 from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.session import read_session
@@ -360,6 +360,7 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                         on_arrays(len(logs), options.side_by_side))
                     if floor_factor:
                         attrs["stiffness_floor_factor"] = floor_factor
+                    attrs["wall_floor_factor"] = floor_of(settings.tuning)
                     attrs.update(decision.attrs())
                     if layout is not None:
                         attrs["layout"] = layout

@@ -33,7 +33,7 @@ from rlfd_cli.control.phase import (
 )
 from rlfd_cli.control.safety import FORCE_TRIP_FACTOR, MAX_SPEED_DEFAULT, SafetyLimits
 from rlfd_cli.control.tnvic import ControlTable, control_table
-from rlfd_cli.control.tuning import TUNE_LADDER, Tuning, apply_tuning
+from rlfd_cli.control.tuning import TUNE_LADDER, Tuning, apply_tuning, floor_of
 from rlfd_cli.errors import InputError, PartialFailureError
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.session_store import SessionWriter
@@ -115,7 +115,8 @@ class Setup:
 
 
 def make_setup(schedule: Schedule, task: Task, options: CheckOptions) -> Setup:
-    """Apply the tuning (floor) to the schedule, then the safety layer (cap, rise limit)."""
+    """Apply the tuning and the wall floor to the schedule, then the safety layer (cap, rise
+    limit)."""
     tuned = apply_tuning(schedule, task, options.tuning)
     trip = options.force_trip if options.force_trip is not None else (
         FORCE_TRIP_FACTOR * schedule.f_max)
@@ -259,6 +260,7 @@ def summarise(res: ChunkResult, setup: Setup, options: CheckOptions) -> dict[str
                    "max_abs_rotation_j": float(np.abs(audit["rotation_j"]).max())},
         "stability": stability.as_dict(),
         "settings": {"tuning": setup.tuning.as_attrs(), "tank": setup.tank.as_attrs(),
+                     "wall_floor_factor": floor_of(setup.tuning),
                      "limits": setup.limits.as_attrs(),
                      "reference": reference_attrs(setup.table.phase)},
         "worst": [{"run_index": res.indices[i], "push": res.pushes[i].as_dict(),

@@ -333,8 +333,11 @@ def settings_phrase(settings: dict[str, Any] | None) -> str:
     rise = limits.get("stiffness_rise_limit")
     if not tuning.stiffness_rise_limit and _finite_number(rise) and rise > 0:  # 0: none
         tuning = Tuning(float(limits["stiffness_rise_limit"]), tuning.floor_factor)
-    parts = [tuning.describe() if tuning.stiffness_rise_limit or tuning.floor_factor
-             else "the learnt schedule (no stiffness-rise limit, no stiffness floor)",
+    wall = settings.get("wall_floor_factor")
+    floor = ("the wall floor k >= f_max / clearance" if _finite_number(wall)
+             else "no wall floor")
+    parts = [tuning.describe() + f", {floor}" if tuning.stiffness_rise_limit
+             or tuning.floor_factor else f"the learnt schedule (no stiffness-rise limit, {floor})",
              f"energy tank {tank.get('t_max_j', 0):g} J" if tank.get("enabled")
              else "energy tank off"]
     if _finite_number(limits.get("max_speed")):
