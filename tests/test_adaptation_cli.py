@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
+from rlfd_cli.control.tuning import Tuning, apply_tuning
 from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.verification import verify_session
@@ -205,6 +206,9 @@ def test_practise_stores_the_learning_patient_and_the_next_session_resumes_it(ch
         # default) or the clock's tick
         idx = (np.rint(run["phase"] / 1e-3).astype(int) if "phase" in run
                else np.minimum(np.arange(run["k_n"].shape[0]), adapted.shape[0] - 1))
+        # and with the wall floor every run has (tests/test_wall_floor.py): the adapted
+        # stiffness raised to f_max / clearance where that is higher
+        floored = apply_tuning(reader.model().schedule, reader.task(), Tuning()).k_n[idx]
         used, adapted = run["k_n"], adapted[idx]
     assert names == ["state_001", "state_002"]  # s3's state was copied, s4's appended
     # the new session starts from s3's final state after the between-session forgetting
@@ -212,4 +216,5 @@ def test_practise_stores_the_learning_patient_and_the_next_session_resumes_it(ch
     np.testing.assert_allclose(s4["before"]["correction_m"],
                                np.asarray(s3["after"]["correction_m"]) * retention)
     assert s4["before"]["effort"] == s3["after"]["effort"]
-    np.testing.assert_array_equal(used, adapted)  # s3's adapted model
+    np.testing.assert_array_equal(used, floored)  # s3's adapted model, floored
+    assert np.all(used >= adapted) and np.any(used > adapted)  # the floor only raises

@@ -75,11 +75,16 @@ def heldout_coverage(sel: Any, trials: list[str] | None = None,
     if int(sel.chosen) not in cv["cv_k"]:
         return None
     shares = [float(v) for v in cv["heldout_coverage"][cv["cv_k"].index(int(sel.chosen))]]
+    return {"K": int(sel.chosen), "band": "3 sigma (Mahalanobis distance <= 3)",
+            "per_trial": per_trial(shares, trials),
+            "mean": float(np.mean(shares)), "min": float(np.min(shares))}
+
+
+def per_trial(shares: list[float], trials: list[str] | None) -> dict[str, float]:
+    """Per-demonstration values by name (#1, #2, ... when the names do not match)."""
     names = trials if trials and len(trials) == len(shares) else [
         f"#{i + 1}" for i in range(len(shares))]
-    return {"K": int(sel.chosen), "band": "3 sigma (Mahalanobis distance <= 3)",
-            "per_trial": dict(zip(names, shares, strict=True)),
-            "mean": float(np.mean(shares)), "min": float(np.min(shares))}
+    return dict(zip(names, shares, strict=True))
 
 
 def model_summary(model: StoredModel) -> dict[str, Any]:
@@ -396,35 +401,26 @@ def format_check(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def band_summary(method: str, kernel_width_s: float | None, coverage: Any,
+def band_summary(method: str, width_s: float | None, coverage: Any,
                  trials: list[str]) -> dict[str, Any]:
-    """Where the schedule's mean path and band came from ("gmr" or "aligned"), the aligned
-    band's kernel width (s) and its held-out coverage per demonstration (None for GMR's,
-    whose coverage is the K table's)."""
-    shares = None if coverage is None else [float(v) for v in coverage]
-    per_trial = None
-    if shares is not None:
-        names = trials if len(trials) == len(shares) else [f"#{i + 1}"
-                                                             for i in range(len(shares))]
-        per_trial = dict(zip(names, shares, strict=True))
-    return {"method": method,
-            "kernel_width_s": None if kernel_width_s is None else float(kernel_width_s),
-            "heldout_coverage": per_trial}
+    """Where the mean path and band came from ("gmr" or "aligned"), the aligned band's kernel
+    width (s) and held-out coverage per demonstration (None for GMR's: the K table's)."""
+    return {"method": method, "kernel_width_s": None if width_s is None else float(width_s),
+            "heldout_coverage": None if coverage is None else
+            per_trial([float(v) for v in coverage], trials)}
 
 
 def band_line(band: dict[str, Any]) -> str:
     """:func:`band_summary` in one line."""
     if band["method"] != "aligned":
         return "band: GMR of the GMM (eq. 3); its held-out coverage is the K table's"
-    line = (f"band: the aligned demonstrations' own mean and covariance, smoothed over "
+    per = band.get("heldout_coverage") or {}
+    return (f"band: the aligned demonstrations' own mean and covariance, smoothed over "
             f"{float(band['kernel_width_s'] or 0.0):g} s of canonical time (chosen on held-out "
-            "demonstrations)")
-    per = band.get("heldout_coverage")
-    if per:
-        line += (f"; held-out coverage (3-sigma band): mean {np.mean(list(per.values())):.1%}, "
-                 f"min {min(per.values()):.1%} ("
-                 + ", ".join(f"{name} {share:.0%}" for name, share in per.items()) + ")")
-    return line
+            "demonstrations)" + (f"; held-out coverage (3-sigma band): mean "
+                                 f"{np.mean(list(per.values())):.1%}, min {min(per.values()):.1%}"
+                                 " (" + ", ".join(f"{name} {share:.0%}" for name, share in
+                                                  per.items()) + ")" if per else ""))
 
 
 def format_summary(doc: dict[str, Any]) -> str:
