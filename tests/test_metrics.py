@@ -511,6 +511,7 @@ KEYS = {
     "rms_deviation_m",
     "max_deviation_m",
     "share_within_3sigma",
+    "share_within_3sigma_of_path",
     "peak_force_n",
     "mean_force_n",
     "peak_speed_m_per_s",
@@ -574,7 +575,8 @@ def test_trajectory_metrics_without_optional_inputs():
     x = along(0.2 * t, [0, 0], [1, 0])
     out = m.trajectory_metrics(t, x, start=[0.0, 0.0], goal=[0.2, 0.0])
     plain(out)
-    for key in ("rms_deviation_m", "max_deviation_m", "share_within_3sigma", "peak_force_n",
+    for key in ("rms_deviation_m", "max_deviation_m", "share_within_3sigma",
+                "share_within_3sigma_of_path", "peak_force_n",
                 "mean_force_n", "mean_k_t_n_per_m", "mean_k_n_n_per_m", "ldlj"):  # fmt: skip
         assert out[key] is None, key
     assert out["path_length_ratio"] == pytest.approx(1.0)
@@ -620,3 +622,49 @@ def test_invalid_inputs_raise():
         m.path_length(np.zeros(3))
     with pytest.raises(ValueError):
         m.share_within_band([0.0], [[0.0, 0.0]], [0.0, 1.0], np.zeros((2, 2)), np.zeros((2, 3)))
+
+
+# -- the band across the path, whatever the timing (share_within_3sigma_of_path) ------------
+def _straight(sigma_t: float = 1e-4, sigma_n: float = 1e-3, n: int = 1001):
+    """A mean path along x at 0.1 m/s on a 1 kHz grid, Sigma = diag(sigma_t^2, sigma_n^2)."""
+    mu = np.column_stack([np.arange(n) * 1e-4, np.zeros(n)])
+    return mu, np.tile(np.diag([sigma_t**2, sigma_n**2]), (n, 1, 1))
+
+
+def test_tube_distance_is_the_normal_offset_in_sigma_n():
+    mu, sigma = _straight()
+    # between ticks (0.05 mm along: 0.5 sigma_t, which must not count) and y offsets by hand
+    x = np.array([[0.05005, 0.0], [0.05005, 0.002], [0.02, -0.0029], [0.07, 0.0031],
+                  [0.03, -0.005]])
+    np.testing.assert_allclose(m.tube_distance(x, mu, sigma), [0.0, 2.0, 2.9, 3.1, 5.0],
+                               rtol=1e-9, atol=1e-9)
+
+
+def test_tube_share_does_not_depend_on_the_timing():
+    """A run 1 mm beside the path, at twice the pace and then backwards: all of it is inside
+    3 sigma_n across the path, though at the clock's time it is far from mu(t)."""
+    mu, sigma = _straight()
+    t = np.arange(1001) * 1e-3
+    x = np.column_stack([np.concatenate([np.arange(501) * 2e-4, (500 - np.arange(500)) * 2e-4]),
+                         np.full(1001, 1e-3)])
+    assert m.share_within_tube(x, mu, sigma) == 1.0
+    assert m.share_within_band(t, x, t, mu, sigma) < 0.1  # the clock's band: timing counts
+    out = m.trajectory_metrics(t, x, start=mu[0], goal=mu[-1], grid_t=t, mu=mu, sigma=sigma)
+    assert out["share_within_3sigma_of_path"] == 1.0
+
+
+def test_tube_distance_on_an_arc_and_where_the_path_stands_still():
+    r, s = 0.1, 1e-3
+    angle = np.linspace(0.0, math.pi / 2, 1801)  # 30 deg is tick 600
+    mu = np.column_stack([r * np.cos(angle), r * np.sin(angle)])
+    sigma = np.tile(np.diag([s**2, (2 * s) ** 2]), (len(mu), 1, 1))
+    a = math.radians(30)  # 2.5 mm outside the arc: along the radius, the normal there
+    x = np.array([[(r + 0.0025) * math.cos(a), (r + 0.0025) * math.sin(a)]])
+    # the normal at 30 deg is (cos, sin) 30 deg: sigma_n^2 = cos^2 s^2 + sin^2 (2 s)^2
+    sigma_n = math.sqrt(math.cos(a) ** 2 * s**2 + math.sin(a) ** 2 * 4 * s**2)
+    np.testing.assert_allclose(m.tube_distance(x, mu, sigma), [0.0025 / sigma_n], rtol=1e-4)
+    # a path that stands still (no heading): the Mahalanobis distance under Sigma there,
+    # 2 sd along x (s) and 1.5 sd along y (2 s): sqrt(2^2 + 1.5^2) = 2.5
+    still = np.tile([0.2, 0.1], (50, 1))
+    d = np.array([[0.2 + 2 * s, 0.1 + 3 * s]])
+    np.testing.assert_allclose(m.tube_distance(d, still, sigma[:50]), [2.5], rtol=1e-9)

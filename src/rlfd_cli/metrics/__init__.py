@@ -33,6 +33,10 @@ Keys of :func:`trajectory_metrics` (flat dict of plain ``float`` or ``None``; th
 ``share_within_3sigma``
     :func:`share_within_band` with n_std = 3: share (0..1) of samples whose Mahalanobis
     distance to mu(t) under Sigma(t) is <= 3; None without ``sigma``.
+``share_within_3sigma_of_path``
+    :func:`share_within_tube` with n_std = 3: share (0..1) of samples within 3 sigma_n of the
+    mean path across it, whatever their timing (the band Fig. 8a draws); None without
+    ``sigma`` or off the plane.
 ``peak_force_n``, ``mean_force_n``
     :func:`force_stats`: maximum and sample mean of |F| (N); None without force.
 ``peak_speed_m_per_s``
@@ -88,7 +92,9 @@ from rlfd_cli.metrics.core import (
     path_length_ratio,
     peak_speed,
     share_within_band,
+    share_within_tube,
     speed_profile,
+    tube_distance,
 )
 from rlfd_cli.metrics.reaching import (
     EXTREMUM_FRACTION,
@@ -107,8 +113,8 @@ __all__ = [
     "duration", "force_stats", "interpolate_covariance", "interpolate_mean",
     "log_dimensionless_jerk", "mahalanobis_distance", "mean_stiffness",
     "minimal_detectable_change", "movement_time", "path_length", "path_length_ratio",
-    "peak_speed", "reaching_measures", "share_within_band", "sparc", "speed_extrema",
-    "speed_profile", "trajectory_metrics",
+    "peak_speed", "reaching_measures", "share_within_band", "share_within_tube", "sparc",
+    "speed_extrema", "speed_profile", "trajectory_metrics", "tube_distance",
 ]
 
 
@@ -162,11 +168,13 @@ def trajectory_metrics(
         raise ValueError("mu needs grid_t, and sigma needs grid_t and mu")
     speed = speed_profile(t, x)
     sparc_value, ldlj_value = _smoothness(t, speed)
-    deviation = share = None
+    deviation = share = tube = None
     if mu is not None and grid_t is not None:  # (checked above: mu and sigma need grid_t)
         deviation = deviation_from_mean(t, x, grid_t, mu)
         if sigma is not None:
             share = share_within_band(t, x, grid_t, mu, sigma, 3.0)
+            if x.shape[1] == 2:
+                tube = share_within_tube(x, mu, sigma, 3.0)
     forces = force_stats(force)
     stiffness = mean_stiffness(k_t, k_n)
     reach = reaching_measures(t, x, goal, speed=speed)  # the speed computed once, above
@@ -178,6 +186,7 @@ def trajectory_metrics(
         "rms_deviation_m": None if deviation is None else deviation.rms_m,
         "max_deviation_m": None if deviation is None else deviation.max_m,
         "share_within_3sigma": share,
+        "share_within_3sigma_of_path": tube,
         "peak_force_n": forces.peak_n,
         "mean_force_n": forces.mean_n,
         "peak_speed_m_per_s": float(np.max(speed)),

@@ -303,6 +303,53 @@ def share_within_band(
     return float(np.mean(distance <= n_std))
 
 
+#: :func:`tube_distance` searches the path's every TUBE_COARSE-th tick first, then every tick
+#: within TUBE_COARSE of the nearest; :func:`share_within_tube` reads every TUBE_SAMPLES-th
+#: sample of a run (20 ms at 1 kHz: a share, not a peak).
+TUBE_COARSE = 10
+TUBE_SAMPLES = 20
+#: A mean path moving less than this over two ticks (m) stands still there (no heading).
+TUBE_STILL_M = 1e-9
+
+
+def tube_distance(position: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> FloatArray:
+    """Distance (n,) of each sample from the mean path across it, in the band's standard
+    deviations, whatever its timing (the band Fig. 8a draws): the offset from the nearest
+    tick of the path mu (m, 2) m along the path's normal there, over sigma_n = sqrt(v^T
+    Sigma v) (v the unit normal, Sigma (m, 2, 2) m^2); where the path stands still, the
+    Mahalanobis distance under Sigma there. position (n, 2) m."""
+    x = np.asarray(position, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    sigma = np.asarray(sigma, dtype=float)
+    coarse = mu[::TUBE_COARSE]
+    # the nearest coarse tick by |c|^2 - 2 x.c (|x|^2 is the same for every c; no matrix
+    # product, whose BLAS threads would compete with a batch's workers): the refinement
+    # below measures the candidates exactly
+    score = (coarse * coarse).sum(-1)[None, :] - 2.0 * (x[:, :1] * coarse[:, 0]
+                                                        + x[:, 1:] * coarse[:, 1])
+    first = np.argmin(score, axis=1) * TUBE_COARSE if len(x) else np.zeros(0, np.intp)
+    around = np.clip(first[:, None] + np.arange(-TUBE_COARSE, TUBE_COARSE + 1), 0, len(mu) - 1)
+    j = around[np.arange(len(x)), np.argmin(((x[:, None, :] - mu[around]) ** 2).sum(-1), axis=1)]
+    d = x - mu[j]
+    heading = mu[np.minimum(j + 1, len(mu) - 1)] - mu[np.maximum(j - 1, 0)]  # across j
+    length = np.hypot(heading[:, 0], heading[:, 1])
+    moving = length > TUBE_STILL_M
+    v = np.column_stack([-heading[:, 1], heading[:, 0]]) / np.where(moving, length, 1.0)[:, None]
+    var_n = np.einsum("ni,nij,nj->n", v, sigma[j], v)
+    across = np.abs((d * v).sum(-1)) / np.sqrt(np.maximum(var_n, SIGMA_ABS_FLOOR_M2))
+    return np.where(moving, across, mahalanobis_distance(d, sigma[j]))
+
+
+def share_within_tube(position: ArrayLike, mu: ArrayLike, sigma: ArrayLike,
+                      n_std: float = 3.0) -> float:
+    """Share (0..1) of a run's samples (every TUBE_SAMPLES-th) within n_std of the mean path
+    across it (:func:`tube_distance`). position (n, 2) m; mu (m, 2) m; sigma (m, 2, 2) m^2."""
+    if not n_std > 0.0:
+        raise ValueError(f"n_std must be > 0, got {n_std}")
+    x = np.asarray(position, dtype=float)[::TUBE_SAMPLES]
+    return float(np.mean(tube_distance(x, mu, sigma) <= n_std)) if len(x) else 0.0
+
+
 # --------------------------------------------------------------------------- force, stiffness
 
 

@@ -339,7 +339,7 @@ def worst_case_page(data: ReportData, runs: list[RunRecord], doc_entries: dict[s
         dist = r.attrs.get("final_distance_m")
         reached = bool(r.attrs.get("goal_reached"))
         n = int(r.attrs.get("collisions", 0))
-        share = (e.get("metrics") or {}).get("share_within_3sigma")
+        share = (e.get("metrics") or {}).get("share_within_3sigma_of_path")
         lines = [f"{r.name}: " + ("no wall collision" if n == 0 else
                                   f"{n} wall collision{'s' if n != 1 else ''}"),
                  ("   final distance to B: -" if dist is None or not np.isfinite(dist) else

@@ -55,7 +55,8 @@ def run_columns(several_conditions: bool) -> list[tuple[str, Any]]:
         ("Protective\nstop", lambda e, o, m: _stop(o)),
         ("Movement\ntime [s]", lambda e, o, m: fmt(m.get("movement_time_s"))),
         ("RMS dev. from\nmean [mm]", lambda e, o, m: fmt(m.get("rms_deviation_m"), MM)),
-        ("Within 3σ\nband [%]", lambda e, o, m: fmt(m.get("share_within_3sigma"), 100, 0)),
+        ("Within 3σ\nband [%]",
+         lambda e, o, m: fmt(m.get("share_within_3sigma_of_path"), 100, 0)),
         ("Patient's peak\nforce [N]", lambda e, o, m: fmt(m.get("peak_force_n"))),
         ("SPARC\n[-]", lambda e, o, m: fmt(m.get("sparc"), digits=2)),
     ]
@@ -91,7 +92,7 @@ COMPARISON_ROWS = [
     ("Protective stops", "protective_stops", 1.0, 0),
     ("Mean final distance to B [mm]", "mean_final_distance_m", MM, 1),
     ("Mean RMS deviation from the mean path [mm]", "rms_deviation_m", MM, 1),
-    ("Mean share within the 3σ band [%]", "share_within_3sigma", 100.0, 0),
+    ("Mean share within the 3σ band [%]", "share_within_3sigma_of_path", 100.0, 0),
     ("Patient's peak force on the handle [N]", "peak_force_n", 1.0, 1),
     ("Mean SPARC (closer to 0 = smoother)", "sparc", 1.0, 2),
 ]

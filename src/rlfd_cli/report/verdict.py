@@ -214,12 +214,13 @@ def measure_notes(doc: dict[str, Any]) -> list[str]:
         "no collision) and the gaps passed in order.",
     ]
     band = ("Within the 3σ band: the share of samples within 3 standard deviations of the "
-            "demonstrations' mean position at the same moment. The stiffness is "
+            "mean path, across it (the band of Fig. 8a), whatever their timing. The stiffness is "
             "k = f_max / (3σ), so a patient pushing with the full f_max is held at the edge "
             "of the band: the share falls the harder the patient pushes, even on a run "
             "without any collision.")
     assisted = c.get("assisted")
-    mean_force, share = _mean(assisted, "mean_force_n"), _mean(assisted, "share_within_3sigma")
+    mean_force = _mean(assisted, "mean_force_n")
+    share = _mean(assisted, "share_within_3sigma_of_path")
     if mean_force is not None and share is not None:
         band += (f" Here the assisted patient pushed on the handle with {mean_force:.1f} N "
                  f"on average (the patient's force; f_max {doc['profile']['f_max']:g} N), "
