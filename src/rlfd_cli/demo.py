@@ -98,7 +98,7 @@ def run_demo(folder: Path, seed: int, argv: list[str],
                              unassisted=True, argv=argv)
     done("record", t0, f"{sum(a.success for a in alone)} of {len(alone)} reached B, "
          f"{sum(a.collisions for a in alone)} wall collisions")
-    t0 = begin("fitting the model (GMM, GMR) and the stiffness schedule")
+    t0 = begin("fitting the model (GMM, mean path and band) and the stiffness schedule")
     fitted = fit_session(session, None, FitOptions(seed=seed), argv)
     done("fit", t0, f"K = {fitted.result.gmm.n_components}")
     t0 = begin(f"checking the model's safety as learnt: {CHECK_RUNS} simulated pushes and "
