@@ -194,6 +194,7 @@ def test_practise_stores_the_learning_patient_and_the_next_session_resumes_it(ch
     with read_session(folder / "s3.h5") as reader:
         s3 = json.loads(reader.h5["simulated_patient/state_001"][()].decode())
         assert reader.run_attrs("run_001")["person"]["model"] == "learning-patient"
+        assert reader.run_attrs("run_001")["wall_floor_factor"] == 1.0  # the floor it ran
         assert reader.trial("alone_001", "unassisted").attrs["source"] == \
             "simulator:learning-patient-alone"
     with read_session(folder / "s4.h5") as reader:

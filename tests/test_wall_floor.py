@@ -5,13 +5,16 @@ the walls. Checked against a hand computation on a path along a wall at a known 
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from conftest import run_cli
 from rlfd_cli.control.tuning import WALL_FLOOR, Tuning, apply_tuning, floor_of
+from rlfd_cli.files.session import read_session
 from rlfd_cli.files.task import load_task
 from rlfd_cli.model.schedule import Schedule
 
@@ -74,3 +77,24 @@ def test_a_stiff_schedule_or_a_far_wall_is_left_as_learnt():
 def test_a_path_within_reach_of_a_wall_is_held_at_k_max():
     schedule, task = _along_the_wall(0.004, k=100.0)  # 4 mm < the 5.5 mm reach
     np.testing.assert_array_equal(apply_tuning(schedule, task, Tuning()).k_n, K_MAX)
+
+
+@pytest.mark.slow
+def test_checks_and_runs_say_they_had_the_wall_floor(tmp_path: Path) -> None:
+    profile = ROOT / "profiles" / "paper.yaml"
+    assert run_cli("record", "s.h5", "--profile", profile, "--task", TASK, "--trials", "3",
+                   "--seed", "2", "-q", cwd=tmp_path).returncode == 0
+    assert run_cli("fit", "s.h5", "-q", cwd=tmp_path).returncode == 0
+    check = run_cli("check", "s.h5", "--runs", "20", "--json", cwd=tmp_path)
+    assert check.returncode in (0, 8), check.stderr
+    doc = json.loads(check.stdout)
+    assert doc["settings"]["wall_floor_factor"] == 1.0
+    raised = run_cli("check", "s.h5", "--runs", "20", "--floor-factor", "1.5", "--json",
+                     cwd=tmp_path)
+    assert json.loads(raised.stdout)["settings"]["wall_floor_factor"] == 1.5
+    below = run_cli("check", "s.h5", "--runs", "20", "--floor-factor", "0.5", cwd=tmp_path)
+    assert below.returncode == 2 and "--floor-factor" in below.stderr  # below the wall floor
+    assert run_cli("assist", "s.h5", "--trials", "1", "--unchecked", "-q",
+                   cwd=tmp_path).returncode == 0
+    with read_session(tmp_path / "s.h5") as reader:  # the latest passing check's floor,
+        assert reader.run_attrs("run_001")["wall_floor_factor"] == 1.5  # which assist takes

@@ -20,7 +20,7 @@ import numpy as np
 from rlfd_cli.console import warn
 from rlfd_cli.control.phase import DEFAULT_REFERENCE, phase_law
 from rlfd_cli.control.tnvic import control_table
-from rlfd_cli.control.tuning import apply_tuning
+from rlfd_cli.control.tuning import apply_tuning, floor_of
 from rlfd_cli.errors import CheckFailedError, InputError
 from rlfd_cli.files.patient_store import add_state, latest_state
 from rlfd_cli.files.session import read_session as open_session
@@ -127,7 +127,8 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                                    run_events(log, table, limits), params, person, False),
                 **decision.attrs(),
                 **({"stiffness_floor_factor": settings.floor_factor}
-                   if settings.floor_factor else {}))))
+                   if settings.floor_factor else {}),
+                wall_floor_factor=floor_of(settings.tuning))))
             state = _learn(state, learning, t, pos, log.position, reference, session_id)
         for q in range(probes):
             rng = np.random.default_rng([int(seed), q, 1])  # probe q of this command
