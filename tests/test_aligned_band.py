@@ -129,6 +129,12 @@ def test_fit_band_aligned_is_stored_and_named(tmp_path: Path) -> None:
     assert "band: the aligned demonstrations' own mean" in shown.stdout
     refused = run_cli("fit", session, "--band", "aligned", "--task-parameterised")
     assert refused.returncode == 2 and "plain model" in refused.stderr
+    two = run_cli("fit", session, "--band", "aligned", "--trials", "demo_001,demo_002")
+    assert two.returncode == 2, two.stderr  # one line naming the session and the option
+    assert two.stderr.strip().splitlines() == [
+        f"error: {session}: --band aligned needs at least 3 demonstrations (the band is "
+        "their own spread, and its width is chosen on held-out ones); without --band, fewer "
+        "get GMR's band"]
     tp = run_cli("fit", session, "--task-parameterised", "--json")  # default: GMR's band
     assert tp.returncode == 0, tp.stderr
     assert json.loads(tp.stdout)["band"]["method"] == "gmr"

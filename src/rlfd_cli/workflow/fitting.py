@@ -155,6 +155,10 @@ def fit_session(session: Path, profile: LoadedProfile | None, options: FitOption
                 result, tp = fit_task_parameterised(trials, layouts, chosen, options, session)
         except TooFewSamplesError as exc:
             raise InputError(str(exc), path=session) from None
+        except InputError as exc:  # the fit's own refusals (e.g. --band aligned with 2
+            if exc.path is not None:  # demonstrations) name the session they refuse
+                raise
+            raise InputError(exc.message, path=session) from None
         except AlignmentError as exc:
             raise InputError(f"--time-alignment dtw: {exc} (demonstrations whose durations "
                              "differ by 3x or more); leave the odd one out with --exclude, "
