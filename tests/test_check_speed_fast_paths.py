@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from rlfd_cli import polyline
 from rlfd_cli.control import energy
 from rlfd_cli.geometry import min_clearance_batch, swept_distance
 from rlfd_cli.sim import montecarlo as mc
@@ -369,10 +370,10 @@ def test_nearest_vertex_is_the_brute_force_first_argmin(nv: int) -> None:
     d2 = (p[:, :1] - v[None, :, 0]) ** 2 + (p[:, 1:] - v[None, :, 1]) ** 2
     brute = np.argmin(d2, axis=1)
     for chunk in (1, 3, 16, 64):
-        assert np.array_equal(mc.nearest_vertex(p, v, chunk), brute), chunk
+        assert np.array_equal(polyline.nearest_vertex(p, v, chunk), brute), chunk
     if nv >= 2:
         mu = np.repeat(v, 25, axis=0)[: 25 * (nv - 1) + 1]  # mu[::25] gives v back
-        got = mc.path_distance(p[:, 0], p[:, 1], mu)
+        got = polyline.path_distance(p[:, 0], p[:, 1], mu)
         k = brute
         best = np.sqrt(d2[np.arange(k.shape[0]), k])
         last = nv - 1

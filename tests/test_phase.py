@@ -208,7 +208,7 @@ def test_reference_names_and_attrs():
 
 
 def test_path_distance_matches_brute_force_on_a_dense_curve():
-    from rlfd_cli.sim.montecarlo import path_distance
+    from rlfd_cli.polyline import path_distance
 
     t = np.linspace(0.0, 1.0, 11001)
     mu = np.column_stack([0.2 * np.cos(3 * t), 0.1 * np.sin(5 * t)])

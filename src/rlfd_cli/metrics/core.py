@@ -10,6 +10,8 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from rlfd_cli.polyline import nearest_vertex
+
 FloatArray = NDArray[np.float64]
 
 # |goal - start| at or below this (m) means start == goal: no straight-line reference.
@@ -303,11 +305,12 @@ def share_within_band(
     return float(np.mean(distance <= n_std))
 
 
-#: :func:`tube_distance` searches the path's every TUBE_COARSE-th tick first, then every tick
-#: within TUBE_COARSE of the nearest; :func:`share_within_tube` reads every TUBE_SAMPLES-th
-#: sample of a run (20 ms at 1 kHz: a share, not a peak).
-TUBE_COARSE = 10
+#: :func:`share_within_tube` reads every TUBE_SAMPLES-th sample of a run (20 ms at 1 kHz: a
+#: share, not a peak); :func:`tube_distance` bounds the path's ticks TUBE_CHUNK at a time in
+#: the nearest-tick search (about sqrt of a 10 s path's 10^4 ticks: 3.4 ms a run against
+#: 22.7 ms in chunks of 16, measured on the demo's run; the same ticks either way).
 TUBE_SAMPLES = 20
+TUBE_CHUNK = 100
 #: A mean path moving less than this over two ticks (m) stands still there (no heading).
 TUBE_STILL_M = 1e-9
 
@@ -321,15 +324,7 @@ def tube_distance(position: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> Float
     x = np.asarray(position, dtype=float)
     mu = np.asarray(mu, dtype=float)
     sigma = np.asarray(sigma, dtype=float)
-    coarse = mu[::TUBE_COARSE]
-    # the nearest coarse tick by |c|^2 - 2 x.c (|x|^2 is the same for every c; no matrix
-    # product, whose BLAS threads would compete with a batch's workers): the refinement
-    # below measures the candidates exactly
-    score = (coarse * coarse).sum(-1)[None, :] - 2.0 * (x[:, :1] * coarse[:, 0]
-                                                        + x[:, 1:] * coarse[:, 1])
-    first = np.argmin(score, axis=1) * TUBE_COARSE if len(x) else np.zeros(0, np.intp)
-    around = np.clip(first[:, None] + np.arange(-TUBE_COARSE, TUBE_COARSE + 1), 0, len(mu) - 1)
-    j = around[np.arange(len(x)), np.argmin(((x[:, None, :] - mu[around]) ** 2).sum(-1), axis=1)]
+    j = nearest_vertex(x, mu, TUBE_CHUNK) if len(x) else np.zeros(0, np.intp)
     d = x - mu[j]
     heading = mu[np.minimum(j + 1, len(mu) - 1)] - mu[np.maximum(j - 1, 0)]  # across j
     length = np.hypot(heading[:, 0], heading[:, 1])
