@@ -91,7 +91,7 @@ COMPARISON_ROWS = [
     ("Wall collisions (total)", "total_collisions", 1.0, 0),
     ("Protective stops", "protective_stops", 1.0, 0),
     ("Mean final distance to B [mm]", "mean_final_distance_m", MM, 1),
-    ("Mean RMS deviation from the mean path [mm]", "rms_deviation_m", MM, 1),
+    ("Mean RMS deviation from the mean at the same moment [mm]", "rms_deviation_m", MM, 1),
     ("Mean share within the 3σ band [%]", "share_within_3sigma_of_path", 100.0, 0),
     ("Patient's peak force on the handle [N]", "peak_force_n", 1.0, 1),
     ("Mean SPARC (closer to 0 = smoother)", "sparc", 1.0, 2),
