@@ -638,6 +638,10 @@ def test_tube_distance_is_the_normal_offset_in_sigma_n():
                   [0.03, -0.005]])
     np.testing.assert_allclose(m.tube_distance(x, mu, sigma), [0.0, 2.0, 2.9, 3.1, 5.0],
                                rtol=1e-9, atol=1e-9)
+    # a missing sample (NaN) is outside, and the others are measured as before
+    gap = np.vstack([x[:2], [[np.nan, 0.0]], x[2:]])
+    np.testing.assert_allclose(m.tube_distance(gap, mu, sigma),
+                               [0.0, 2.0, np.inf, 2.9, 3.1, 5.0], rtol=1e-9, atol=1e-9)
 
 
 def test_tube_share_does_not_depend_on_the_timing():

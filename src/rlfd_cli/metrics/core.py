@@ -320,10 +320,16 @@ def tube_distance(position: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> Float
     deviations, whatever its timing (the band Fig. 8a draws): the offset from the nearest
     tick of the path mu (m, 2) m along the path's normal there, over sigma_n = sqrt(v^T
     Sigma v) (v the unit normal, Sigma (m, 2, 2) m^2); where the path stands still, the
-    Mahalanobis distance under Sigma there. position (n, 2) m."""
+    Mahalanobis distance under Sigma there; a non-finite sample is outside (inf).
+    position (n, 2) m."""
     x = np.asarray(position, dtype=float)
     mu = np.asarray(mu, dtype=float)
     sigma = np.asarray(sigma, dtype=float)
+    finite = np.isfinite(x).all(axis=1)
+    if not finite.all():  # the nearest-tick search takes finite points only
+        out = np.full(len(x), np.inf)
+        out[finite] = tube_distance(x[finite], mu, sigma)
+        return out
     j = nearest_vertex(x, mu, TUBE_CHUNK) if len(x) else np.zeros(0, np.intp)
     d = x - mu[j]
     heading = mu[np.minimum(j + 1, len(mu) - 1)] - mu[np.maximum(j - 1, 0)]  # across j
