@@ -54,7 +54,7 @@ def run_columns(several_conditions: bool) -> list[tuple[str, Any]]:
         ("Final dist.\nto B [mm]", lambda e, o, m: fmt(o.get("final_distance_m"), MM)),
         ("Protective\nstop", lambda e, o, m: _stop(o)),
         ("Movement\ntime [s]", lambda e, o, m: fmt(m.get("movement_time_s"))),
-        ("RMS dev. from\nmean [mm]", lambda e, o, m: fmt(m.get("rms_deviation_m"), MM)),
+        ("RMS dev. from\nμ(t) [mm]", lambda e, o, m: fmt(m.get("rms_deviation_m"), MM)),
         ("Within 3σ\nband [%]",
          lambda e, o, m: fmt(m.get("share_within_3sigma_of_path"), 100, 0)),
         ("Patient's peak\nforce [N]", lambda e, o, m: fmt(m.get("peak_force_n"))),
