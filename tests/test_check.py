@@ -182,6 +182,9 @@ def test_check_end_to_end_json_exit_codes_inspect_and_replay(sample_session: Pat
     assert verified.returncode == 0, verified.stderr
     runs = json.loads(verified.stdout)["assistance"]
     assert runs[-1]["name"] == replayed["run"] and runs[-1]["mode"] == "check_replay"
+    with read_session(sample_session) as reader:  # it ran with the check's wall floor
+        assert reader.run_attrs(replayed["run"])["wall_floor_factor"] == \
+            doc["settings"]["wall_floor_factor"] == 1.0
 
 
 @pytest.mark.slow

@@ -229,15 +229,16 @@ def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: 
                task_source: str, fit_id: Any, options: AssistOptions, profile: Profile,
                mode: str, index: int, force: tuple[float, float] | None,
                style: PatientStyle, params: RobotParameters,
-               side_by_side: bool) -> tuple[dict[str, Any], str, int]:
-    """The attributes of one stored run, its label and its number of safety events."""
+               side_by_side: bool, wall_floor: float) -> tuple[dict[str, Any], str, int]:
+    """The attributes of one stored run, its label and its number of safety events;
+    ``wall_floor`` the factor of the wall floor the table was built with."""
     events = run_events(log, table, limits)
     person = style.as_attrs() if force is None else {"constant_force_tn": force}
     pace_or_push = ({"patient_pace": style.pace} if force is None
                     else {"worst_case_force_tn": list(force)})
     attrs = run_attrs(
         log, table, limits, task, mode=mode, seed=options.seed, run_index=index,
-        fit_id=fit_id, task_source=task_source,
+        fit_id=fit_id, task_source=task_source, wall_floor_factor=wall_floor,
         **person_run_attrs(log, profile.f_max, profile.k_max, profile.tau, events, params,
                            person, side_by_side),
         energy=run_energy(log, table), tank=(options.tank or TankSettings()).as_attrs(),
@@ -357,10 +358,9 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                     attrs, label, n_events = _run_attrs(
                         log, table, limits, task, task_source, model.attrs.get("fit_id"),
                         options, profile, mode, part[k], force, style, params,
-                        on_arrays(len(logs), options.side_by_side))
+                        on_arrays(len(logs), options.side_by_side), floor_of(settings.tuning))
                     if floor_factor:
                         attrs["stiffness_floor_factor"] = floor_factor
-                    attrs["wall_floor_factor"] = floor_of(settings.tuning)
                     attrs.update(decision.attrs())
                     if layout is not None:
                         attrs["layout"] = layout

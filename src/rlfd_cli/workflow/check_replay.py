@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 
 from rlfd_cli.control.energy import make_controller
+from rlfd_cli.control.tuning import floor_of
 from rlfd_cli.errors import InputError
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
@@ -76,8 +77,8 @@ def replay(session: Path, run_index: int, argv: list[str], *,
         attrs_of_run = run_attrs(
             log, setup.table, setup.limits, task, mode="check_replay", seed=options.seed,
             run_index=run_index, fit_id=model.attrs.get("fit_id"), task_source=task_source,
-            check=name, push=push.as_dict(), tuning=setup.tuning.as_attrs(),
-            tank=setup.tank.as_attrs())
+            wall_floor_factor=floor_of(setup.tuning), check=name, push=push.as_dict(),
+            tuning=setup.tuning.as_attrs(), tank=setup.tank.as_attrs())
         with writer.change("assist", f"replay of run {run_index} of {name}: "
                            f"{push.describe()}") as h5:
             layout = layout_for_runs(h5, on_layout, task_override,

@@ -45,13 +45,15 @@ def run_outcome(log: AssistLog, task: Task) -> dict[str, Any]:
 
 def run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: Task, *,
               mode: str, seed: int, run_index: int, fit_id: Any, task_source: str,
-              **extra: Any) -> dict[str, Any]:
+              wall_floor_factor: float, **extra: Any) -> dict[str, Any]:
     """The attributes every stored run has (which run of which command, on which task and
-    model, how it stopped, the limits and the reference it ran with, its outcome), with the
-    command's own ``extra`` ones between them and the outcome."""
+    model, how it stopped, the limits, the wall floor (``control.tuning.floor_of``: the
+    table's k >= factor f_max / clearance) and the reference it ran with, its outcome), with
+    the command's own ``extra`` ones between them and the outcome."""
     return {"mode": mode, "seed": seed, "run_index": run_index, "fit_id": fit_id,
             "task_source": task_source, "task_id": task.task_id,
             "stop_reason": log.stop_reason, "limits": limits.as_attrs(),
+            "wall_floor_factor": wall_floor_factor,
             "reference": reference_attrs(table.phase), **extra, **run_outcome(log, task)}
 
 
