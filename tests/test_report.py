@@ -798,6 +798,27 @@ def test_runs_of_other_fits_or_safety_settings_are_other_conditions():
     assert short["A"] == "model fit_002; no stiffness-rise limit"
 
 
+def test_runs_made_before_the_wall_floor_are_another_condition():
+    from rlfd_cli.report.verdict import distinguishing_labels
+    from rlfd_cli.workflow.conditions import run_conditions
+    from rlfd_cli.workflow.reporting import CONDITION_EXTRAS, CONDITION_LIMITS
+
+    before = _run("run_001", "fit_002")  # no wall_floor_factor: made before the floor
+    after = _run("run_002", "fit_002")
+    after.attrs["wall_floor_factor"] = 1.0
+    tuned = _run("run_003", "fit_002")
+    tuned.attrs.update(wall_floor_factor=2.0, stiffness_floor_factor=2.0)
+    c = run_conditions([before, after, tuned], CONDITION_LIMITS, CONDITION_EXTRAS)
+    assert c.of_run == {"run_001": "A", "run_002": "B", "run_003": "C"}
+    labels = {x["id"]: x["label"] for x in c.table}
+    same = "model fit_002; no stiffness-rise limit; speed limit 0.5 m/s; force trip 25 N"
+    assert labels["A"] == f"{same}; no wall floor"
+    assert labels["B"] == f"{same}; wall floor k >= 1 f_max / clearance"
+    assert labels["C"] == (f"{same}; stiffness floor 2 f_max / clearance (rlfd check --tune)")
+    # the same floor, named once
+    assert distinguishing_labels(c.table)["A"] == "no wall floor"
+
+
 def test_verdict_never_calls_a_run_that_missed_b_a_success():
     from rlfd_cli.report.verdict import count_phrase, worst_case_phrase
 

@@ -156,6 +156,11 @@ def condition_label(settings: dict[str, Any],
     for name in ("tank", "energy_tank", "handle", "stiffness_floor_factor"):
         if name in settings:
             parts.append(_extra_label(name, settings[name]))
+    wall = settings.get("wall_floor_factor")
+    if wall is None:  # a run made before rlfd applied the wall floor (it has no attribute)
+        parts.append("no wall floor")
+    elif wall != settings.get("stiffness_floor_factor"):  # else that part says it
+        parts.append(f"wall floor k >= {wall:g} f_max / clearance")
     if "layout" in settings:  # rlfd assist --task: a layout other than the session's
         layout = settings["layout"]
         parts.append(f"on {(layout_names or {}).get(layout, layout)}")

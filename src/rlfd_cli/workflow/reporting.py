@@ -42,8 +42,9 @@ RUN_OUTCOME_KEYS = ("mode", "seed", "run_index", "fit_id", "success", "collision
 #: ``k_max`` and the workspace come with the model and the task.
 CONDITION_LIMITS = ("stiffness_rise_limit", "max_speed", "force_trip")
 #: Run attributes that, when a run has them, are part of its condition too (an energy tank,
-#: a handle other than the default).
-CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor", "layout")
+#: a handle other than the default, the wall floor: runs made before it have none).
+CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor",
+                    "wall_floor_factor", "layout")
 
 
 #: The arrays of a run that the report's figures draw (Figs. 9 and 10: paths, normal force
