@@ -886,3 +886,69 @@ def test_a_session_of_imported_trials_is_not_called_simulated(tmp_path):
     for text in pdf_page_texts(Path(row["report_pdf"])):
         assert "SIMULATED" not in text
         assert "Measured data" in text and "not a medical device" in text
+
+
+def test_fig8_applied_stiffness_is_compared_at_the_phase_the_run_read():
+    """A run on the progress reference at half the demonstrated pace reads the schedule at
+    its phase s = t / 2: what it applied is the learnt k at s, not at t. Drawn against the
+    phase, it matches the learnt curve (no "applied" line); drawn against its own time it
+    would differ by the whole rise. A wall floor that raised k is drawn, and named."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from rlfd_cli.files.records import RunRecord
+    from rlfd_cli.report.schedule_figures import plot_stiffness
+    from rlfd_cli.workflow.reporting import _keep_applied
+    from sim_helpers import make_schedule
+
+    n = 2001  # 2 s schedule: k_n rises from 300 to 1500 N/m over its second half
+    k_n = np.where(np.arange(n) < 1000, 300.0, 1500.0)
+    schedule = make_schedule(np.zeros((n, 2)), 0.0, 800.0, k_n)
+    t = np.arange(2 * n) * 1e-3  # the run: 4 s at half pace
+    j = np.minimum((np.arange(2 * n) // 2), n - 1)
+    phase = j * 1e-3
+
+    def run(name: str, k_n_run: np.ndarray, **attrs) -> RunRecord:
+        arrays = {"t": t, "k_t": np.full(2 * n, 800.0), "k_n": k_n_run, "phase": phase}
+        return RunRecord(name, arrays, {"fit_id": "fit_001", "limits": {}, **attrs})
+
+    applied: list[dict] = []
+    _keep_applied(applied, run("run_001", k_n[j], wall_floor_factor=1.0))
+    raised = np.maximum(k_n[j], 900.0)  # the floor holds k_n >= 900 N/m
+    _keep_applied(applied, run("run_002", raised, wall_floor_factor=2.0))
+    assert [e["wall_floor"] for e in applied] == [1.0, 2.0]  # another floor: another entry
+    assert applied[0]["t"].max() == pytest.approx(phase.max())  # read at the phase
+    ax = Figure().add_subplot()
+    plot_stiffness(ax, schedule, "n", applied)
+    labels = [line.get_label() for line in ax.get_lines()]
+    drawn = [x for x in labels if x.startswith("k_n applied")]
+    assert drawn == ["k_n applied in the runs (wall floor 2 f_max / clearance)"]
+
+
+@pytest.mark.parametrize("knot_every", [1, 40])
+def test_fig8_corner_is_found_on_a_mean_that_turns_at_knots(knot_every):
+    """A mean path east for 2 s, a quarter circle of 0.5 s, north for 2 s, at 50 mm/s:
+    one corner of 90 degrees over the arc, whether the path is smooth (a knot every tick)
+    or piecewise linear between knots 40 ms apart (as the aligned band's mean is), where
+    the heading turns in steps at the knots and not at all between them."""
+    from rlfd_cli.model.schedule import heading
+    from rlfd_cli.report.schedule_figures import corners
+    from sim_helpers import make_schedule
+
+    dt, speed, radius = 1e-3, 0.05, 0.05 * 0.5 / (np.pi / 2)
+    t = np.arange(4501) * dt
+    s = speed * t  # arc length
+    a, b = 2 * speed, 2 * speed + radius * np.pi / 2  # the arc's ends
+    phi = np.clip((s - a) / radius, 0.0, np.pi / 2)
+    x1 = np.where(s < a, s, a + radius * np.sin(phi))
+    x2 = np.where(s < b, radius * (1 - np.cos(phi)), radius + (s - b))
+    mu = np.column_stack([x1, x2])
+    knots = np.arange(0, t.shape[0], knot_every)
+    mu = np.column_stack([np.interp(t, t[knots], mu[knots, k]) for k in (0, 1)])
+    found = corners(make_schedule(mu, heading(mu, dt), 1000.0, 1000.0))
+    assert len(found) == 1
+    (corner,) = found
+    assert corner.turn_deg == pytest.approx(90.0, abs=6.0)
+    assert 1.9 <= corner.start_s <= 2.1 and 2.4 <= corner.end_s <= 2.6

@@ -23,6 +23,7 @@ from rlfd_cli.report.figures import (
     task_legend_handles,
 )
 from rlfd_cli.report.schedule_figures import (
+    corner_peaks,
     corners,
     gap_times,
     mark_gap_times,
@@ -107,9 +108,10 @@ def schedule_page(data: ReportData) -> plt.Figure:
     times = gap_times(schedule, data.task) if data.task else {}
     for col, (axis, title) in enumerate((("t", "(b) Tangential (along the path)"),
                                          ("n", "(c) Normal (across the path)"))):
-        x = 0.52 + col * 0.25
-        top = fig.add_axes((x, 0.63, 0.21, 0.25))
-        bottom = fig.add_axes((x, 0.31, 0.21, 0.29), sharex=top)
+        # (c)'s y labels and tick labels ("12.5") need the room between the two columns
+        x = 0.53 + col * 0.265
+        top = fig.add_axes((x, 0.63, 0.195, 0.25))
+        bottom = fig.add_axes((x, 0.31, 0.195, 0.29), sharex=top)
         fit = str(model.attrs.get("fit_id"))
         applied = [a for a in data.applied
                    if a["fit_id"] == fit and a["layout"] == data.layout_name]
@@ -123,19 +125,24 @@ def schedule_page(data: ReportData) -> plt.Figure:
         "varied little. Dotted lines: t_C, t_D, when the mean path is in gap C and gap D. "
         "Black dashed: the stiffness the runs applied, where the safety layer changed it "
         "(a stiffness-rise limit starts each rise earlier, so k is already there when "
-        "needed; it is never lower than the learnt k).",
+        "needed; the wall floor k >= f_max / clearance raises it where the path runs near a "
+        "wall; it is never lower than the learnt k), drawn at the moment of the schedule "
+        "each tick read (on the progress reference the phase the patient had reached, not "
+        "the clock).",
     ]
     spans = corners(schedule)
     if spans:
         where = ", ".join(f"t ≈ {(c.start_s + c.end_s) / 2:.1f} s ({c.turn_deg:.0f}°)"
                           for c in spans)
-        notes.append(
-            f"Grey: the mean path turns a corner ({where}). There the tangent and normal "
-            "directions turn with the path, so spread that was across the path becomes "
-            "along it and σ_t, σ_n change within a fraction of a second; short peaks of "
-            "k_t there come from this turn of the frame"
-            + ("." if any(c.start_s <= t <= c.end_s for c in spans for t in times.values())
-               else ", not from a gap (no gap is passed during a corner)."))
+        text = (f"Grey: the mean path turns a corner ({where}). There the tangent and normal "
+                "directions turn with the path, so spread that was across the path becomes "
+                "along it and σ_t, σ_n change within a fraction of a second")
+        if corner_peaks(schedule, spans):
+            text += ("; short peaks of k_t there come from this turn of the frame"
+                     + ("" if any(c.start_s <= t <= c.end_s for c in spans
+                                  for t in times.values())
+                        else ", not from a gap (no gap is passed during a corner)"))
+        notes.append(text + ".")
     peak = slow_peak(schedule)
     if peak is not None:
         notes.append(

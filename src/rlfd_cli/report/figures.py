@@ -43,6 +43,7 @@ RUN_COLOURS = ("tab:blue", "tab:orange", "tab:brown", "tab:cyan", "tab:pink", "t
 MANY_RUNS = 7  # from this many runs on, runs are drawn in one style with the median marked
 CORNER_TURN_DEG = 30.0  # a turn of the mean path by at least this much is a "corner"
 CORNER_RATE = 1.0  # rad/s: heading rate above which the mean path is turning
+CORNER_WINDOW_S = 0.1  # s: the heading rate is measured across this window
 
 
 def _ellipse(mean: np.ndarray, cov: np.ndarray, n_std: float, **kwargs) -> Ellipse:

@@ -17,6 +17,7 @@ from rlfd_cli.model.schedule import Schedule
 from rlfd_cli.report.figures import (
     CORNER_RATE,
     CORNER_TURN_DEG,
+    CORNER_WINDOW_S,
     MM,
     SIGMA_COLOUR,
     STIFFNESS_COLOUR,
@@ -36,14 +37,22 @@ class Corner:
     turn_deg: float
 
 
-def corners(schedule: Schedule) -> list[Corner]:
-    """Spans where the GMR mean's heading changes faster than CORNER_RATE and by at least
-    CORNER_TURN_DEG in total, while it moves (heading is meaningless at rest)."""
+def corners(schedule: Schedule, window_s: float = CORNER_WINDOW_S) -> list[Corner]:
+    """Spans where the mean's heading turns faster than CORNER_RATE and by at least
+    CORNER_TURN_DEG in total, while it moves (heading is meaningless at rest). The rate is
+    the heading's change across ``window_s`` (s) centred on each tick, not the change from
+    one tick to the next: a mean that is piecewise linear between knots (the aligned
+    band's, knots every 40 ms) turns only at its knots, in steps, and its tick-to-tick rate
+    is zero between them, so a corner would be read as many short turns or none."""
     t = schedule.t
-    if t.shape[0] < 3:
+    n = t.shape[0]
+    if n < 3:
         return []
     heading = np.unwrap(schedule.theta)
-    rate = np.abs(np.gradient(heading, t))
+    half = max(1, round(window_s / 2 / max(float(t[1] - t[0]), 1e-12)))  # ticks
+    ticks = np.arange(n)
+    ahead, behind = np.minimum(ticks + half, n - 1), np.maximum(ticks - half, 0)
+    rate = np.abs(heading[ahead] - heading[behind]) / (t[ahead] - t[behind])
     speed = np.linalg.norm(np.gradient(schedule.mu, t, axis=0), axis=1)
     turning = (rate > CORNER_RATE) & (speed > 0.1 * speed.max())
     edges = np.flatnonzero(np.diff(np.r_[0, turning.astype(int), 0]))
@@ -53,6 +62,15 @@ def corners(schedule: Schedule) -> list[Corner]:
         if turn >= CORNER_TURN_DEG:
             found.append(Corner(float(t[a]), float(t[b - 1]), turn))
     return found
+
+
+def corner_peaks(schedule: Schedule, spans: Sequence[Corner], rise: float = 1.2) -> bool:
+    """Whether k_t peaks in a corner: above ``rise`` times its median over the schedule
+    somewhere in a corner's span (a k_t at k_max all along, as the aligned band's often
+    is, has no peak to explain)."""
+    median = float(np.median(schedule.k_t))
+    return any(float(schedule.k_t[(schedule.t >= c.start_s) & (schedule.t <= c.end_s)].max(
+        initial=0.0)) > rise * median for c in spans)
 
 
 @dataclass(frozen=True)
@@ -113,9 +131,10 @@ def plot_sigma(ax: Axes, schedule: Schedule, axis: str) -> None:
 def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
                    applied: Sequence[dict] = ()) -> None:
     """k_axis (N/m) over time with the k_max cap (Fig. 8b/c, bottom), and the stiffness the
-    runs applied (``applied``: entries of ReportData.applied) where it differs from the
-    learnt one (the rise limit raises it early, a floor raises it near walls); the cap is
-    named in the legend, not on the curve."""
+    runs applied (``applied``: entries of ReportData.applied, each at the schedule time it
+    read, its phase on the progress reference) where it differs from the learnt one (the
+    rise limit raises it early, the wall floor near walls); the cap is named in the legend,
+    not on the curve."""
     k = getattr(schedule, f"k_{axis}")
     t, k = thin(schedule.t, k)
     ax.plot(t, k, color=STIFFNESS_COLOUR, lw=1.5,
@@ -127,8 +146,9 @@ def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
         if np.max(np.abs(k_run - learnt)) < 1.0:  # N/m: the runs applied the learnt one
             continue
         how = [f"rise limit {entry['rise_limit']:g} N/m/s"] if entry["rise_limit"] else []
-        if entry.get("floor_factor"):
-            how.append(f"floor {entry['floor_factor']:g}")
+        floor = entry.get("floor_factor") or entry.get("wall_floor")
+        if floor:  # the larger of the two is the one applied (control.tuning.floor_of)
+            how.append(f"wall floor {floor:g} f_max / clearance")
         ax.plot(entry["t"], k_run, styles[i % len(styles)], color="black", lw=1.0,
                 label=f"k_{axis} applied in the runs ({', '.join(how) or 'safety layer'})")
     ax.axhline(schedule.k_max, color=STIFFNESS_COLOUR, ls=":", lw=1,

@@ -53,8 +53,9 @@ CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor",
 #: the runs' length, and where it collided, found at full rate.
 DRAWN_RUN_ARRAYS = ("t", "position", "force")
 #: The arrays of a run the report computes with (SessionReader.run_columns): the drawn ones
-#: and the applied stiffness (its metrics and Fig. 8's applied k).
-REPORT_RUN_COLUMNS = (*DRAWN_RUN_ARRAYS, "k_t", "k_n")
+#: and the applied stiffness (its metrics and Fig. 8's applied k, drawn at the phase the run
+#: read the schedule at, when it ran on the progress reference and so stored it).
+REPORT_RUN_COLUMNS = (*DRAWN_RUN_ARRAYS, "k_t", "k_n", "phase")
 
 
 def load_check(reader: SessionReader) -> dict[str, Any] | None:
@@ -166,19 +167,23 @@ def _run_entry(run: RunRecord, task: Task | None, model: StoredModel | None) -> 
 
 def _keep_applied(applied: list[dict[str, Any]], run: RunRecord) -> None:
     """Add the stiffness ``run`` applied to ``applied`` when no run of the same model,
-    limits, floor and layout is there yet (thinned: a few per report, never one per run)."""
+    limits, floors and layout is there yet (thinned: a few per report, never one per run),
+    at the schedule time each tick read (the phase on the progress reference, else the
+    run's time), where the learnt stiffness it is compared with belongs."""
     a = run.attrs
     limits = a.get("limits") or {}
     key = (str(a.get("fit_id")), str(sorted(limits.items())), a.get("stiffness_floor_factor"),
-           a.get("layout"))
+           a.get("wall_floor_factor"), a.get("layout"))
     if run.arrays["t"].shape[0] < 2 or any(e["key"] == key for e in applied):
         return
-    t, k_t, k_n = thin(run.arrays["t"], run.arrays["k_t"], run.arrays["k_n"])
+    t = run.arrays["t"]
+    t, k_t, k_n = thin(run.arrays.get("phase", t - t[0]), run.arrays["k_t"], run.arrays["k_n"])
     rise = limits.get("stiffness_rise_limit")
     applied.append({"key": key, "fit_id": key[0], "layout": a.get("layout"),
                     "rise_limit": float(rise) if rise else None,
                     "floor_factor": a.get("stiffness_floor_factor"),
-                    "t": t - t[0], "k_t": k_t, "k_n": k_n})
+                    "wall_floor": a.get("wall_floor_factor"),
+                    "t": t, "k_t": k_t, "k_n": k_n})
 
 
 def _group_summary(entries: list[dict[str, Any]]) -> dict[str, Any] | None:
