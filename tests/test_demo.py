@@ -98,13 +98,17 @@ def test_demo_summary_numbers_match_the_session(demo):
         len(alone), sum(bool(a["success"]) for a in alone),
         sum(int(a["collisions"]) for a in alone))
     assert len(alone) == 3
-    m = re.fullmatch(r"K = (\d+); stiffness k_t (\d+)-(\d+) N/m, k_n (\d+)-(\d+) N/m",
-                     line(out, "model"))
+    m = re.fullmatch(r"K = (\d+); stiffness k_t (\d+)(?: \.\. (\d+))? N/m(?: throughout)?, "
+                     r"k_n (\d+)(?: \.\. (\d+))? N/m(?: throughout)?", line(out, "model"))
     assert m, line(out, "model")
     assert int(m[1]) == s["K"]
-    assert [int(v) for v in m.groups()[1:]] == [
-        round(float(x)) for x in (s["k_t"].min(), s["k_t"].max(), s["k_n"].min(),
-                                  s["k_n"].max())]
+    printed = [int(v) if v is not None else None for v in m.groups()[1:]]
+    for (low, high), axis in zip((printed[:2], printed[2:]), ("k_t", "k_n"), strict=True):
+        k = s[axis]
+        # one value ("... throughout") exactly when min and max print the same
+        assert (high is None) == (round(float(k.min())) == round(float(k.max())))
+        assert [low, high if high is not None else low] == [round(float(k.min())),
+                                                            round(float(k.max()))]
     patient = [a for a in s["runs"] if text_attr(a["mode"]) == "patient"]
     worst = [a for a in s["runs"] if text_attr(a["mode"]) == "worst_case"]
     assert (len(patient), len(worst)) == (3, 4)

@@ -57,6 +57,13 @@ def shell_word(value: Any) -> str:
     return shlex.quote(str(value))
 
 
+def range_text(low: float, high: float, unit: str, digits: int = 0) -> str:
+    """``low .. high unit`` as printed (e.g. "300 .. 1800 N/m"), or one value when both
+    print the same ("1800 N/m throughout": a stiffness at k_max all along is no range)."""
+    a, b = f"{low:.{digits}f}", f"{high:.{digits}f}"
+    return f"{a} {unit} throughout" if a == b else f"{a} .. {b} {unit}"
+
+
 def out(text: str = "") -> None:
     """Print data (summaries, tables) to stdout."""
     sys.stdout.write(text + "\n")

@@ -8,6 +8,7 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
+from rlfd_cli.console import range_text
 from rlfd_cli.options import bounded
 
 
@@ -71,9 +72,9 @@ def demo(
         f"{s['demonstrations_successful']} reached B through both gaps",
         f"  patient alone    {s['unassisted']} trials, {s['unassisted_successful']} successful,"
         f" {s['unassisted_collisions']} wall collisions (aims at B', not B)",
-        f"  model            K = {s['K']}; stiffness k_t {s['k_t_range_n_per_m'][0]:.0f}-"
-        f"{s['k_t_range_n_per_m'][1]:.0f} N/m, k_n {s['k_n_range_n_per_m'][0]:.0f}-"
-        f"{s['k_n_range_n_per_m'][1]:.0f} N/m",
+        f"  model            K = {s['K']}; stiffness k_t "
+        f"{range_text(s['k_t_range_n_per_m'][0], s['k_t_range_n_per_m'][1], 'N/m')}, k_n "
+        f"{range_text(s['k_n_range_n_per_m'][0], s['k_n_range_n_per_m'][1], 'N/m')}",
         f"  safety check     {'passed' if s['check_passed'] else 'FAILED'} as learnt (no "
         f"tuning): {s['check_collisions']} collision(s) in {s['check_runs']} runs",
         f"  assisted         {s['assisted_successful']} of {ASSISTED} runs reached B with no "

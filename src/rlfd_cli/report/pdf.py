@@ -20,6 +20,7 @@ import matplotlib.pyplot as plt
 from matplotlib.colors import to_rgba
 from matplotlib.typing import RcKeyType
 
+from rlfd_cli.console import range_text
 from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.report.check_figure import check_page
 from rlfd_cli.report.figure_pages import (
@@ -133,8 +134,8 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
         details.append(
             f"Model {model['fit_id']}: K = {model['K']} Gaussians from "
             f"{len(model['trials'])} demonstrations; the robot's stiffness k_t "
-            f"{sched['k_t_n_per_m']['min']:.0f}-{sched['k_t_n_per_m']['max']:.0f} N/m, k_n "
-            f"{sched['k_n_n_per_m']['min']:.0f}-{sched['k_n_n_per_m']['max']:.0f} N/m")
+            f"{range_text(sched['k_t_n_per_m']['min'], sched['k_t_n_per_m']['max'], 'N/m')}, "
+            f"k_n {range_text(sched['k_n_n_per_m']['min'], sched['k_n_n_per_m']['max'], 'N/m')}")
     else:
         details.append("No model fitted yet.")
     for c in doc.get("conditions") or []:

@@ -10,6 +10,7 @@ from typing import Any, TypeGuard
 
 import numpy as np
 
+from rlfd_cli.console import range_text
 from rlfd_cli.files.records import StoredModel
 from rlfd_cli.files.session import SessionReader
 from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
@@ -262,7 +263,7 @@ def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
 
 
 def _fmt_range(r: dict[str, float], scale: float, unit: str, digits: int = 1) -> str:
-    return f"{r['min'] * scale:.{digits}f} .. {r['max'] * scale:.{digits}f} {unit}"
+    return range_text(r["min"] * scale, r["max"] * scale, unit, digits)
 
 
 def format_schedule(s: dict[str, Any]) -> list[str]:
