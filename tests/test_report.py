@@ -921,10 +921,12 @@ def test_fig8_applied_stiffness_is_compared_at_the_phase_the_run_read():
     assert [e["wall_floor"] for e in applied] == [1.0, 2.0]  # another floor: another entry
     assert applied[0]["t"].max() == pytest.approx(phase.max())  # read at the phase
     ax = Figure().add_subplot()
-    plot_stiffness(ax, schedule, "n", applied)
+    assert plot_stiffness(ax, schedule, "n", applied) is True
     labels = [line.get_label() for line in ax.get_lines()]
     drawn = [x for x in labels if x.startswith("k_n applied")]
-    assert drawn == ["k_n applied in the runs (wall floor 2 f_max / clearance)"]
+    assert drawn == ["k_n applied in the runs\n(wall floor 2)"]
+    # the run at its own pace alone: nothing to draw, and the caption is told so
+    assert plot_stiffness(Figure().add_subplot(), schedule, "n", applied[:1]) is False
 
 
 @pytest.mark.parametrize("knot_every", [1, 40])

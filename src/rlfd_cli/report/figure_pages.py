@@ -106,16 +106,16 @@ def schedule_page(data: ReportData) -> plt.Figure:
     handles = plot_gmr_band(ax, schedule, data.demonstrations, task=data.task)
     _legend_below(ax, handles + task_legend_handles(data.task)[:1])
     times = gap_times(schedule, data.task) if data.task else {}
+    fit = str(model.attrs.get("fit_id"))
+    applied = [a for a in data.applied if a["fit_id"] == fit and a["layout"] == data.layout_name]
+    drawn = False
     for col, (axis, title) in enumerate((("t", "(b) Tangential (along the path)"),
                                          ("n", "(c) Normal (across the path)"))):
         # (c)'s y labels and tick labels ("12.5") need the room between the two columns
         x = 0.53 + col * 0.265
         top = fig.add_axes((x, 0.63, 0.195, 0.25))
         bottom = fig.add_axes((x, 0.31, 0.195, 0.29), sharex=top)
-        fit = str(model.attrs.get("fit_id"))
-        applied = [a for a in data.applied
-                   if a["fit_id"] == fit and a["layout"] == data.layout_name]
-        plot_sigma_and_stiffness(top, bottom, schedule, axis, title, applied)
+        drawn = plot_sigma_and_stiffness(top, bottom, schedule, axis, title, applied) or drawn
         top.tick_params(labelbottom=False)
         mark_gap_times(top, times)
         mark_gap_times(bottom, times, label=False)
@@ -123,12 +123,14 @@ def schedule_page(data: ReportData) -> plt.Figure:
         "Top: σ, how much the demonstrations varied at each moment; bottom: the stiffness "
         "k = f_max / (3σ), capped at k_max, so the robot holds firmly where the therapist "
         "varied little. Dotted lines: t_C, t_D, when the mean path is in gap C and gap D. "
-        "Black dashed: the stiffness the runs applied, where the safety layer changed it "
-        "(a stiffness-rise limit starts each rise earlier, so k is already there when "
-        "needed; the wall floor k >= f_max / clearance raises it where the path runs near a "
-        "wall; it is never lower than the learnt k), drawn at the moment of the schedule "
-        "each tick read (on the progress reference the phase the patient had reached, not "
-        "the clock).",
+        + ("Black dashed: the stiffness the runs applied, where the safety layer changed it "
+           "(a stiffness-rise limit starts each rise earlier, so k is already there when "
+           "needed; the wall floor k >= f_max / clearance raises it where the path runs "
+           "near a wall; it is never lower than the learnt k), drawn at the moment of the "
+           "schedule each tick read (on the progress reference the phase the patient had "
+           "reached, not the clock)." if drawn else
+           "The runs applied the learnt stiffness (no safety-layer change to draw)."
+           if applied else ""),
     ]
     spans = corners(schedule)
     if spans:

@@ -99,13 +99,21 @@ def slow_peak(schedule: Schedule, slow: float = 0.15, high: float = 1.5) -> Slow
     return SlowPeak(float(t[i]), float(schedule.k_t[i]), float(speed[i]))
 
 
+#: Width (inches) a corner's label needs ("corner" at 7 pt and a little space).
+CORNER_LABEL_IN = 0.45
+
+
 def mark_corners(ax: Axes, spans: Sequence[Corner], label: bool) -> None:
     """Shade each corner's span; its label is raised above the previous one's when the
-    two would touch (labels of corners close in time never overprint)."""
+    two would touch, measured on the page (the label's width in the axes' time units), so
+    labels of corners close in time never overprint however narrow the axes are."""
     if not spans:
         return
     width = max(c.end_s for c in spans) - min(c.start_s for c in spans)
-    room = max(0.08 * max(ax.get_xlim()[1] - ax.get_xlim()[0], width), 1e-9)
+    span = max(ax.get_xlim()[1] - ax.get_xlim()[0], width)
+    figure = ax.get_figure(root=True)
+    axes_in = ax.get_position().width * (figure.get_figwidth() if figure else 11.69)
+    room = max(CORNER_LABEL_IN / max(axes_in, 1e-9) * span, 1e-9)
     last, level = -np.inf, 0
     for c in spans:
         ax.axvspan(c.start_s, c.end_s, color="0.85", zorder=0)
@@ -129,13 +137,14 @@ def plot_sigma(ax: Axes, schedule: Schedule, axis: str) -> None:
 
 
 def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
-                   applied: Sequence[dict] = ()) -> None:
+                   applied: Sequence[dict] = ()) -> bool:
     """k_axis (N/m) over time with the k_max cap (Fig. 8b/c, bottom), and the stiffness the
     runs applied (``applied``: entries of ReportData.applied, each at the schedule time it
     read, its phase on the progress reference) where it differs from the learnt one (the
     rise limit raises it early, the wall floor near walls); the cap is named in the legend,
-    not on the curve."""
+    not on the curve. Returns whether an applied stiffness was drawn."""
     k = getattr(schedule, f"k_{axis}")
+    drawn = False
     t, k = thin(schedule.t, k)
     ax.plot(t, k, color=STIFFNESS_COLOUR, lw=1.5,
             label=f"k_{axis} learnt = min(f_max / 3σ_{axis}, k_max)")
@@ -148,9 +157,10 @@ def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
         how = [f"rise limit {entry['rise_limit']:g} N/m/s"] if entry["rise_limit"] else []
         floor = entry.get("floor_factor") or entry.get("wall_floor")
         if floor:  # the larger of the two is the one applied (control.tuning.floor_of)
-            how.append(f"wall floor {floor:g} f_max / clearance")
+            how.append(f"wall floor {floor:g}")
         ax.plot(entry["t"], k_run, styles[i % len(styles)], color="black", lw=1.0,
-                label=f"k_{axis} applied in the runs ({', '.join(how) or 'safety layer'})")
+                label=f"k_{axis} applied in the runs\n({', '.join(how) or 'safety layer'})")
+        drawn = True
     ax.axhline(schedule.k_max, color=STIFFNESS_COLOUR, ls=":", lw=1,
                label=f"k_max = {schedule.k_max:g} N/m")
     ax.set_ylabel(f"k_{axis} [N/m]")
@@ -158,18 +168,20 @@ def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
     ax.set_xlabel("time [s]")
     ax.grid(True, alpha=0.3)
     ax.legend(loc="upper left", fontsize=6.5, framealpha=0.9)
+    return drawn
 
 
 def plot_sigma_and_stiffness(top: Axes, bottom: Axes, schedule: Schedule, axis: str,
-                             title: str, applied: Sequence[dict] = ()) -> None:
+                             title: str, applied: Sequence[dict] = ()) -> bool:
     """Fig. 8b (axis "t") or 8c ("n"): sigma on ``top``, stiffness (learnt and applied) on
-    ``bottom``, corners shaded on both."""
+    ``bottom``, corners shaded on both; whether an applied stiffness was drawn."""
     plot_sigma(top, schedule, axis)
-    plot_stiffness(bottom, schedule, axis, applied)
+    drawn = plot_stiffness(bottom, schedule, axis, applied)
     spans = corners(schedule)
     mark_corners(top, spans, label=False)
     mark_corners(bottom, spans, label=True)
     top.set_title(title, fontsize=10)
+    return drawn
 
 
 def gap_times(schedule: Schedule, task: Task) -> dict[str, float]:
