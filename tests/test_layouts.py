@@ -171,6 +171,43 @@ def test_sample_layouts_are_what_the_documented_command_makes(tmp_path):
     assert {p.name for p in stored_layouts()} == {p.name for p in made} | {"two-gaps.yaml"}
 
 
+def test_layouts_with_a_profile_name_the_gaps_too_narrow_for_it(tmp_path):
+    """The documented family with the paper's profile (f_max 10 N, k_max 1800 N/m: a full
+    push deflects the handle 10 / 1800 m = 5.56 mm at the stiffest): a gap whose clear
+    half-opening (width / 2 - handle radius - half the wall) is below that is named on
+    stderr and in --json; the files are written all the same (exit 0)."""
+    line = next(ln.strip() for ln in (LAYOUTS / "README.md").read_text().splitlines()
+                if ln.strip().startswith("rlfd layouts"))
+    args = shlex.split(line)[2:]
+    args[args.index("--out") + 1] = str(tmp_path)
+    done = run_cli("layouts", *args, "--profile", PAPER, "--json", cwd=ROOT)
+    assert done.returncode == 0, done.stderr
+    doc = json.loads(done.stdout)
+    assert doc["profile"] == str(PAPER)
+    profile = load_profile(PAPER).profile
+    deflection = profile.f_max / profile.k_max
+    expected = {}
+    for layout in doc["layouts"]:  # by hand, from the file written
+        task = load_task(Path(layout["file"])).task
+        for gap in task.gaps:
+            margin = gap.width / 2 - task.handle_radius - task.wall_thickness / 2 - deflection
+            assert layout["capacity"]["margin_m"][gap.name] == pytest.approx(margin, abs=1e-12)
+            if margin < 0:
+                expected.setdefault(layout["task_id"], []).append(gap.name)
+        named = [p.split(":")[0].removeprefix("gap ") for p in layout["capacity"]["problems"]]
+        assert named == expected.get(layout["task_id"], [])
+    assert expected == {"two-gaps-v05": ["D"], "two-gaps-v09": ["D"]}  # 5.20, 5.30 mm
+    warnings = [ln for ln in done.stderr.splitlines() if ln.startswith("warning:")]
+    assert len(warnings) == 2 and all("5.56 mm even at k_max = 1800 N/m" in w
+                                       for w in warnings)
+    assert sorted(p.name for p in tmp_path.glob("*.yaml")) == sorted(
+        Path(x["file"]).name for x in doc["layouts"])
+    plain = run_cli("layouts", *args, "--force", "--json", cwd=ROOT)  # no profile: no word
+    assert plain.returncode == 0 and "warning" not in plain.stderr
+    assert json.loads(plain.stdout)["profile"] is None
+    assert all("capacity" not in x for x in json.loads(plain.stdout)["layouts"])
+
+
 @pytest.mark.parametrize("path", stored_layouts(), ids=lambda p: p.stem)
 def test_the_simulated_therapist_demonstrates_every_stored_layout(path):
     """One simulated demonstration per layout: the robot's measured position (not the plan)

@@ -44,6 +44,14 @@ def layouts(
                             help="Each opening's width changes by up to this fraction "
                             "(0.2: 80% to 120% of the base width).")
     ] = 0.2,
+    profile: Annotated[
+        Path | None,
+        typer.Option("--profile", metavar="PROFILE.yaml", show_default=False,
+                     help="A patient profile: warn about each layout whose opening is too "
+                     "narrow to hold a full push of its f_max [N] off the walls at its "
+                     "k_max [N/m] (f_max / k_max [m] more than the clear half-opening): "
+                     "every check on it will fail and assist will refuse it."),
+    ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Replace layout files that already exist.")
     ] = False,
@@ -60,7 +68,9 @@ def layouts(
     every layout is checked like any task file (gaps inside the workspace, room for the
     handle in each opening, A and B clear of the walls, walls that do not cross), and a
     draw that fails is drawn again. The same TASK, seed and ranges give the same files.
-    Existing files are not replaced without --force (exit 2, nothing written). Beyond the
+    Existing files are not replaced without --force (exit 2, nothing written). With
+    --profile, a warning names each layout's gap that is too narrow for that patient's
+    f_max and k_max (the files are written all the same). Beyond the
     default ranges the simulated therapist of rlfd record touches a wall on more of the
     layouts (record reports each trial's outcome).
     """
@@ -68,7 +78,11 @@ def layouts(
     from rlfd_cli.workflow.layouts import write_layouts
 
     doc = write_layouts(task, out, count=count, seed=seed,
-                        ranges=VariantRanges(shift, rotate, resize), force=force)
+                        ranges=VariantRanges(shift, rotate, resize), force=force,
+                        profile_path=profile)
+    for layout in doc["layouts"]:  # diagnostics on stderr, with --json too
+        for problem in (layout.get("capacity") or {}).get("problems", []):
+            console.warn(f"{layout['file']}: {problem}")
     if json_output:
         console.emit_json(doc)
         return

@@ -35,15 +35,32 @@ def variant_doc(variant: Variant, path: Path) -> dict[str, Any]:
             "gaps": gaps}
 
 
+def capacity_doc(task: Any, profile: Any) -> dict[str, Any]:
+    """Whether a full push of the profile's f_max can be held off each gap's walls at its
+    k_max, from the centre of the opening (:func:`rlfd_cli.control.tuning.capacity_margins`):
+    the margins (m, per gap) and one sentence per gap where it cannot (the check of any model
+    on that layout will then fail and assist refuse it)."""
+    from rlfd_cli.control.tuning import capacity_margins, capacity_problems
+
+    f_max, k_max = float(profile.f_max), float(profile.k_max)
+    return {"f_max": f_max, "k_max": k_max,
+            "margin_m": capacity_margins(task, f_max, k_max),
+            "problems": capacity_problems(task, f_max, k_max)}
+
+
 def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
-                  ranges: VariantRanges, force: bool) -> dict[str, Any]:
+                  ranges: VariantRanges, force: bool,
+                  profile_path: Path | None = None) -> dict[str, Any]:
     """Make ``count`` variants of the task in ``task_path`` and write each atomically to
     ``out`` (created if needed). An existing file is replaced only with ``force``; every
-    target is checked before the first is written, so a refusal writes nothing."""
+    target is checked before the first is written, so a refusal writes nothing. With
+    ``profile_path``, each layout's ``capacity`` for that patient (:func:`capacity_doc`)."""
     from rlfd_cli.files.atomic import output_folder, write_atomic
     from rlfd_cli.files.identity import check_outputs
+    from rlfd_cli.files.profile import load_profile
     from rlfd_cli.files.task import load_task, task_yaml
 
+    profile = None if profile_path is None else load_profile(profile_path).profile
     loaded = load_task(task_path)
     try:
         variants = make_variants(loaded.task, count, seed, ranges)
@@ -66,8 +83,11 @@ def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
         header = layout_header(task_path.name, loaded.task.task_id, variant, seed, ranges)
         write_atomic(target, task_yaml(variant.task, header).encode("utf-8"))
         written.append(variant_doc(variant, target))
+        if profile is not None:
+            written[-1]["capacity"] = capacity_doc(variant.task, profile)
     return {"base": str(task_path), "base_task_id": loaded.task.task_id, "out": str(out),
             "seed": seed, "count": count,
             "ranges": {"shift_m": ranges.shift, "rotate_deg": ranges.rotate,
                        "resize": ranges.resize},
+            "profile": None if profile_path is None else str(profile_path),
             "layouts": written}
