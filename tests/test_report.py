@@ -927,6 +927,13 @@ def test_fig8_applied_stiffness_is_compared_at_the_phase_the_run_read():
     assert drawn == ["k_n applied in the runs\n(wall floor 2)"]
     # the run at its own pace alone: nothing to draw, and the caption is told so
     assert plot_stiffness(Figure().add_subplot(), schedule, "n", applied[:1]) is False
+    # a run under an older check's --tune floor of 0.5 got the wall floor 1 (floor_of): the
+    # label names the floor it ran with, the larger
+    old_tune = [{**applied[1], "floor_factor": 0.5, "wall_floor": 1.0}]
+    ax = Figure().add_subplot()
+    plot_stiffness(ax, schedule, "n", old_tune)
+    assert [x.get_label() for x in ax.get_lines() if x.get_label().startswith("k_n applied")] \
+        == ["k_n applied in the runs\n(wall floor 1)"]
 
 
 @pytest.mark.parametrize("knot_every", [1, 40])

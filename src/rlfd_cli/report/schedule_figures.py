@@ -155,9 +155,9 @@ def plot_stiffness(ax: Axes, schedule: Schedule, axis: str,
         if np.max(np.abs(k_run - learnt)) < 1.0:  # N/m: the runs applied the learnt one
             continue
         how = [f"rise limit {entry['rise_limit']:g} N/m/s"] if entry["rise_limit"] else []
-        floor = entry.get("floor_factor") or entry.get("wall_floor")
-        if floor:  # the larger of the two is the one applied (control.tuning.floor_of)
-            how.append(f"wall floor {floor:g}")
+        floors = [x for x in (entry.get("floor_factor"), entry.get("wall_floor")) if x]
+        if floors:  # the larger of the two is the one applied (control.tuning.floor_of)
+            how.append(f"wall floor {max(floors):g}")
         ax.plot(entry["t"], k_run, styles[i % len(styles)], color="black", lw=1.0,
                 label=f"k_{axis} applied in the runs\n({', '.join(how) or 'safety layer'})")
         drawn = True
