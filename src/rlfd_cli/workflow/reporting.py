@@ -53,9 +53,8 @@ CONDITION_EXTRAS = ("tank", "energy_tank", "handle", "stiffness_floor_factor",
 #: the runs' length, and where it collided, found at full rate.
 DRAWN_RUN_ARRAYS = ("t", "position", "force")
 #: The arrays of a run the report computes with (SessionReader.run_columns): the drawn ones
-#: and the applied stiffness (its metrics and Fig. 8's applied k, drawn at the phase the run
-#: read the schedule at, when it ran on the progress reference and so stored it).
-REPORT_RUN_COLUMNS = (*DRAWN_RUN_ARRAYS, "k_t", "k_n", "phase")
+#: and the applied stiffness (its metrics and Fig. 8's applied k).
+REPORT_RUN_COLUMNS = (*DRAWN_RUN_ARRAYS, "k_t", "k_n")
 
 
 def load_check(reader: SessionReader) -> dict[str, Any] | None:
@@ -165,19 +164,20 @@ def _run_entry(run: RunRecord, task: Task | None, model: StoredModel | None) -> 
     return entry
 
 
-def _keep_applied(applied: list[dict[str, Any]], run: RunRecord) -> None:
-    """Add the stiffness ``run`` applied to ``applied`` when no run of the same model,
-    limits, floors and layout is there yet (thinned: a few per report, never one per run),
-    at the schedule time each tick read (the phase on the progress reference, else the
-    run's time), where the learnt stiffness it is compared with belongs."""
+def _keep_applied(applied: list[dict[str, Any]], run: RunRecord,
+                  reader: SessionReader | None = None) -> None:
+    """Add ``run``'s applied stiffness, thinned, unless a run of its model, limits, floors and
+    layout is there; against its stored phase (on the progress reference) or its time."""
     a = run.attrs
     limits = a.get("limits") or {}
     key = (str(a.get("fit_id")), str(sorted(limits.items())), a.get("stiffness_floor_factor"),
            a.get("wall_floor_factor"), a.get("layout"))
     if run.arrays["t"].shape[0] < 2 or any(e["key"] == key for e in applied):
         return
-    t = run.arrays["t"]
-    t, k_t, k_n = thin(run.arrays.get("phase", t - t[0]), run.arrays["k_t"], run.arrays["k_n"])
+    t, phase = run.arrays["t"], run.arrays.get("phase")
+    if phase is None and reader is not None:  # read only for the runs kept (a few)
+        phase = reader.run_columns(run.name, ("phase",)).arrays.get("phase")
+    t, k_t, k_n = thin(t - t[0] if phase is None else phase, run.arrays["k_t"], run.arrays["k_n"])
     rise = limits.get("stiffness_rise_limit")
     applied.append({"key": key, "fit_id": key[0], "layout": a.get("layout"),
                     "rise_limit": float(rise) if rise else None,
@@ -421,7 +421,7 @@ def session_report(path: str | Path, history: Path | None = None, *,
             used = seen.model if run.attrs.get("layout") in data.layouts else models.get(
                 fit, model)
             runs.append(_run_entry(run, seen.task or task, used))
-            _keep_applied(data.applied, run)
+            _keep_applied(data.applied, run, reader)
             data.runs.append(drawn_run(run, seen.task or task,
                                        keep_all or run.attrs.get("mode") != "patient"))
         conditions = run_conditions(data.runs, CONDITION_LIMITS, CONDITION_EXTRAS, {
