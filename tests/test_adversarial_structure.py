@@ -155,7 +155,10 @@ CASES: list[Case] = [
     session_case(
         "session-flip-superblock-eof-low-bit",
         "verify",
-        ["integrity problem"],
+        [],
+        # how far short the end-of-file address falls depends on the file's size: past
+        # the last object HDF5 refuses to open it, else verify names what cannot be read
+        any_of=["integrity problem", TRUNCATED],
         prepare=clear_lowest_set_bit_at(lambda p: SB_EOF),
         max_lines=2,
     ),
@@ -274,15 +277,15 @@ CASES: list[Case] = [
     session_case(
         "session-no-demonstrations",
         "fit",
-        ["0 demonstration(s)"],
-        2,
+        ["/demonstrations was deleted outside rlfd"],
+        4,
         prepare=delete("demonstrations"),
     ),
     session_case(
         "session-no-task",
         "assist",
-        ["s.h5"],
-        2,
+        ["/task was deleted outside rlfd"],
+        4,
         prepare=delete("task"),
     ),
     # == sessions: other shapes or dtypes behind a valid checksum ================================

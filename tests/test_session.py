@@ -24,7 +24,7 @@ from conftest import (
 from rlfd_cli import __version__
 from rlfd_cli.errors import ExitCode, InputError, IntegrityError, SessionInUseError
 from rlfd_cli.files.profile import load_profile
-from rlfd_cli.files.sealing import array_digest, text_digest
+from rlfd_cli.files.sealing import array_digest, seal, text_digest
 from rlfd_cli.files.session import read_session
 from rlfd_cli.files.session_store import SessionWriter
 from rlfd_cli.files.spec import (
@@ -319,8 +319,10 @@ def test_same_csv_twice_in_one_command(tmp_path):
 
 
 def test_trial_numbers_are_never_reused(session):
-    with h5py.File(session, "r+") as h5:  # simulate a trial removed by some other tool
+    with h5py.File(session, "r+") as h5:  # a trial removed by a tool that reseals
         del h5["demonstrations/demo_003"]
+        seal(h5["demonstrations"])
+        seal(h5)
     demo = make_demos(1, duration=0.3, seed=8)[0]
     with SessionWriter(session, ARGV) as w, w.change("record", "x") as h5:
         name = add_trial(h5, DEMONSTRATIONS, demo.t, demo.position, None, {})

@@ -17,7 +17,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from rlfd_cli.errors import IntegrityError
-from rlfd_cli.files.sealing import SEAL, array_digest, as_str, check_seal, plain, text_digest
+from rlfd_cli.files.sealing import (
+    MEMBERS,
+    SEAL,
+    array_digest,
+    as_str,
+    check_seal,
+    plain,
+    text_digest,
+)
 
 STRING = h5py.string_dtype("utf-8")
 COMPRESS_FROM = 1024  # elements
@@ -136,11 +144,12 @@ def check_object(item: h5py.HLObject, file_name: str, *, seal_only: bool = False
 
 def attrs_dict(obj: h5py.HLObject, file_name: str = "",
                raw: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Attributes as plain Python values (JSON-encoded ones decoded; the seal left out).
+    """Attributes as plain Python values (JSON-encoded ones decoded; the seal and a group's
+    members digest left out).
     ``raw``: the attributes as :func:`check_seal` returned them (else they are read)."""
     out: dict[str, Any] = {}
     for key, value in (obj.attrs.items() if raw is None else raw.items()):
-        if key == SEAL:
+        if key in (SEAL, MEMBERS):
             continue
         value = plain(value)
         if key.endswith("_json") and isinstance(value, str):

@@ -6,6 +6,12 @@ sha256 of its other attributes (names, types, exact values, as sorted JSON). A d
 those attributes, so the seal covers the data too. With a seal key
 (:mod:`rlfd_cli.files.seal_key`) the seal is an HMAC-SHA256 under that key instead, stored as
 ``hmac-sha256:<key id>:<hex>`` (docs/session-format.md says what each mode protects against).
+
+Every group (the root too) also carries ``members_sha256``, the digest of its members' names
+(:func:`members_digest`), written when it is sealed: being one of its attributes, it is
+under the seal, so a trial, run, check or model deleted, renamed or added outside rlfd is
+found (:func:`members_problem`: by verify, by the writers, and by the readers wherever they
+list a group's members), as an edited attribute is.
 """
 
 from __future__ import annotations
@@ -24,6 +30,8 @@ from rlfd_cli.errors import IntegrityError
 from rlfd_cli.files.seal_key import KEYED_PREFIX, SealKey, active_key
 
 SEAL = "attrs_sha256"
+#: A group's digest of its members' names (sealed with its other attributes).
+MEMBERS = "members_sha256"
 
 
 def array_digest(array: NDArray) -> str:
@@ -69,13 +77,68 @@ def digest_of(raw: dict[str, Any], key: SealKey | None = None) -> str:
     return f"{KEYED_PREFIX}{key.key_id}:{mac}"
 
 
+def members_digest(group: h5py.Group, plus: str | None = None) -> str:
+    """sha256 (hex) of a group's member names as stored (bytes), sorted, one per line
+    (``plus``: as if it also held that one)."""
+    names = _member_names(group)
+    if plus is not None:
+        names.append(plus.encode("utf-8", "surrogateescape"))
+    return hashlib.sha256(b"\n".join(sorted(names))).hexdigest()
+
+
+def _member_names(group: h5py.Group) -> list[bytes]:
+    """The names of a group's links, as stored (one C-level pass, no object opened)."""
+    found: list[bytes] = []
+    group.id.links.iterate(lambda name: found.append(name))
+    return found
+
+
+def _set_members(obj: h5py.HLObject) -> None:
+    """Store a group's :func:`members_digest` (where it is not already right)."""
+    if isinstance(obj, h5py.Group):
+        digest = members_digest(obj)
+        if as_str(obj.attrs.get(MEMBERS)) != digest:
+            obj.attrs[MEMBERS] = digest
+
+
+def members_problem(group: h5py.Group, raw: dict[str, Any] | None = None,
+                    names: tuple[str, ...] = ()) -> str | None:
+    """Why a group's members are not those it was sealed with (None: they are, or it was
+    sealed before groups recorded their members). ``raw``: its attributes as
+    :func:`check_seal` returned them (else read); the seal itself is checked there.
+    ``names``: members it may hold, each named when it alone is missing."""
+    stored = (dict(group.attrs.items()) if raw is None else raw).get(MEMBERS)
+    if stored is None or hmac.compare_digest(str(plain(stored)), members_digest(group)):
+        return None
+    for name in names:
+        deleted = None if name in group else deleted_member(group, name)
+        if deleted:
+            return deleted
+    count = len(_member_names(group))
+    return (f"{group.name} holds other members than it was sealed with ({count} now): a "
+            "trial, run, check or model was deleted, renamed or added outside rlfd")
+
+
+def deleted_member(group: h5py.Group, name: str) -> str | None:
+    """Why ``group`` holding no ``name`` is wrong: it was sealed with exactly its members and
+    ``name`` (None: it was not, or it records no members)."""
+    stored = group.attrs.get(MEMBERS)
+    if stored is None or not hmac.compare_digest(str(plain(stored)),
+                                                 members_digest(group, plus=name)):
+        return None
+    where = group.name.rstrip("/")
+    return f"{where}/{name} was deleted outside rlfd (the group was sealed with it)"
+
+
 def attrs_digest(obj: h5py.HLObject) -> str:
     """The seal ``obj``'s attributes should carry, under this installation's key (if any)."""
     return digest_of(dict(obj.attrs.items()), active_key())
 
 
 def seal(obj: h5py.HLObject) -> None:
-    """Store the attribute seal of ``obj`` (done for every object a commit touches)."""
+    """Store the attribute seal of ``obj`` (done for every object a commit touches), a
+    group's members digest first."""
+    _set_members(obj)
     obj.attrs[SEAL] = attrs_digest(obj)
 
 
@@ -175,6 +238,7 @@ def seal_changed(h5: h5py.File, before: dict[str, int] | None = None,
     def reseal(item: Any, old_name: str | None = None) -> None:
         """``old_name``: the object's name in ``original`` when it was committed there."""
         nonlocal written, source
+        _set_members(item)
         digest = attrs_digest(item)
         if as_str(item.attrs.get(SEAL)) == digest:
             return

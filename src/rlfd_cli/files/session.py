@@ -28,7 +28,12 @@ from rlfd_cli.files.opening import open_for_reading
 from rlfd_cli.files.profile import Profile
 from rlfd_cli.files.records import Layout, RunRecord, StoredModel, TrialRecord
 from rlfd_cli.files.schedule_store import check_schedule, finite, read_schedule
-from rlfd_cli.files.sealing import check_seal, seal_subtree
+from rlfd_cli.files.sealing import (
+    check_seal,
+    deleted_member,
+    members_problem,
+    seal_subtree,
+)
 from rlfd_cli.files.spec import (
     ASSISTANCE,
     CHECKS,
@@ -225,9 +230,9 @@ class SessionReader:
     def trial_names(self, kind: str = DEMONSTRATIONS) -> list[str]:
         """The trials of ``kind`` as stored: ``trial_<n>`` (version 1), then ``demo_<n>`` or
         ``alone_<n>`` (version 2), each in numeric order."""
-        if kind not in self.h5:
+        group = self._listed(kind)
+        if group is None:
             return []
-        group = self._group(kind)
         return [*numbered_names(group, LEGACY_TRIAL_STEM),
                 *numbered_names(group, TRIAL_STEMS[kind])]
 
@@ -339,14 +344,14 @@ class SessionReader:
 
     @_guarded
     def model_history(self) -> list[str]:
-        if "model_history" not in self.h5:
-            return []
-        return [f"model_history/{n}" for n in numbered_names(self._group("model_history"),
-                                                               "fit")]
+        group = self._listed("model_history")
+        return [] if group is None else [f"model_history/{n}"
+                                         for n in numbered_names(group, "fit")]
 
     @_guarded
     def run_names(self) -> list[str]:
-        return numbered_names(self._group(ASSISTANCE), "run") if ASSISTANCE in self.h5 else []
+        group = self._listed(ASSISTANCE)
+        return [] if group is None else numbered_names(group, "run")
 
     @_guarded
     def run_attrs(self, name: str) -> dict[str, Any]:
@@ -388,7 +393,8 @@ class SessionReader:
 
     @_guarded
     def check_names(self) -> list[str]:
-        return numbered_names(self._group(CHECKS), "check") if CHECKS in self.h5 else []
+        group = self._listed(CHECKS)
+        return [] if group is None else numbered_names(group, "check")
 
     @_guarded
     def check_attrs(self, name: str) -> dict[str, Any]:
@@ -419,6 +425,25 @@ class SessionReader:
 
     def _group(self, name: str) -> h5py.Group:
         return self._sealed_group(name)[0]
+
+    def _listed(self, name: str) -> h5py.Group | None:
+        """The top-level group ``name`` whose members a caller lists, after checking that its
+        members are those it was sealed with; None: the session has none (and the root was
+        not sealed with it). A trial, run or check deleted or renamed outside rlfd, or the
+        whole group deleted, is refused."""
+        if name not in self.h5:  # never made, or deleted: the root's members say which
+            problem = deleted_member(self.h5, name)
+            if problem:
+                raise IntegrityError(problem, path=self.path)
+            return None
+        group, raw = self._sealed_group(name)
+        self._refuse_members(group, raw)
+        return group
+
+    def _refuse_members(self, group: h5py.Group, raw: dict[str, Any] | None) -> None:
+        problem = members_problem(group, raw)
+        if problem:
+            raise IntegrityError(problem, path=self.path)
 
     def _sealed_group(self, name: str) -> tuple[h5py.Group, dict[str, Any]]:
         """The group ``name``, its seal checked, and its attributes as read for that (read

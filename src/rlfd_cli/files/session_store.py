@@ -57,9 +57,15 @@ from rlfd_cli.errors import (
 from rlfd_cli.files.audit import append_audit, read_audit, utc_now
 from rlfd_cli.files.kernel_copy import CopyFile, copy_file, is_write_failure, storage_error
 from rlfd_cli.files.opening import open_for_reading, remember_structure
-from rlfd_cli.files.sealing import changed_names, check_seal, object_addresses, seal_changed
+from rlfd_cli.files.sealing import (
+    changed_names,
+    check_seal,
+    members_problem,
+    object_addresses,
+    seal_changed,
+)
 from rlfd_cli.files.session import SessionReader
-from rlfd_cli.files.spec import CREATED_VERSION, FORMAT
+from rlfd_cli.files.spec import CREATED_VERSION, FORMAT, TOP_LEVEL
 from rlfd_cli.files.structure import structure_problems
 from rlfd_cli.files.validity import added_problems
 from rlfd_cli.files.verification import verify_session
@@ -415,11 +421,16 @@ def _mark_of(h5: h5py.File, state: list[int] | None) -> dict | None:
 def _extended_problems(h5: h5py.File, file_name: str) -> list[str]:
     """What a commit extends without reading it, checked when the file state is one rlfd
     already checked in full (its root seal is checked on opening): the seal of every
-    top-level object (the groups whose counters advance) and the audit chain."""
+    top-level object (the groups whose counters advance) and the root's and their members,
+    and the audit chain."""
     problems: list[str] = []
     try:
-        for name in h5:
-            check_seal(h5[name], file_name)
+        for item in (h5, *(h5[name] for name in h5)):
+            raw = check_seal(item, file_name)
+            problem = members_problem(item, raw, TOP_LEVEL if item == h5 else ()) \
+                if isinstance(item, h5py.Group) else None
+            if problem:
+                raise IntegrityError(problem, path=file_name)
         read_audit(h5, file_name)
     except IntegrityError as exc:
         problems.append(str(exc))

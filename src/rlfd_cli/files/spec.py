@@ -67,6 +67,9 @@ WARPS = "warps"
 TPGMM = "tpgmm"
 ADAPTATION = "adaptation"
 SIMULATED_PATIENT = "simulated_patient"
+#: What the root may hold (each group or dataset documented below).
+TOP_LEVEL = ("profile", "task", DEMONSTRATIONS, UNASSISTED, "model", "model_history",
+             ASSISTANCE, CHECKS, LAYOUTS, SIMULATED_PATIENT, "audit")
 #: A layout's schedule_source: its own reproduced schedule, or the (plain) model's.
 REPRODUCED = "reproduced"
 MODEL_SCHEDULE = "model"

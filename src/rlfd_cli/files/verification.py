@@ -1,5 +1,6 @@
 """``rlfd inspect --verify``: every seal, every dataset's checksum, the audit chain, the
-structure of the whole file and the rank, trailing sizes and kind of every listed dataset
+structure of the whole file, each group's members (those it was sealed with), and the rank,
+trailing sizes and kind of every listed dataset
 against the layout table (:func:`rlfd_cli.files.layout_match.layout_problem`, from metadata,
 before it is read), then every item read as the commands read it
 (:mod:`rlfd_cli.files.validity`); a dataset a reader already refused is named once, in the
@@ -20,8 +21,9 @@ from rlfd_cli.errors import IntegrityError
 from rlfd_cli.files.audit import read_audit
 from rlfd_cli.files.hdf5_data import check_object
 from rlfd_cli.files.layout_match import layout_problem
-from rlfd_cli.files.sealing import check_seal
+from rlfd_cli.files.sealing import check_seal, members_problem
 from rlfd_cli.files.session import SessionReader
+from rlfd_cli.files.spec import TOP_LEVEL
 from rlfd_cli.files.structure import structure_problems
 from rlfd_cli.files.validity import content_problems, read_by_content_checks
 
@@ -45,15 +47,22 @@ def verify_session(reader: SessionReader) -> list[str]:
         if not any(f"/{name}" in problem for problem in problems):
             problems.append(f"{reader.path}: /{name} {wrong}")
     count = 0
+    moved: list[str] = []
 
     def visit(name: str, item: Any) -> None:
         nonlocal count
         count += isinstance(item, h5py.Dataset) and name != "audit"
+        if isinstance(item, h5py.Group) and (
+                problem := members_problem(item, names=TOP_LEVEL if name == "" else ())):
+            moved.append(f"{reader.path}: {problem}")
 
     with contextlib.suppress(Exception):
+        visit("", reader.h5)
         reader.h5.visititems(visit)
     reader.datasets_checked = count
-    return problems
+    # a group whose members changed outside rlfd, where nothing more specific (a missing
+    # item a reader requires) was found
+    return problems or moved
 
 
 def verify_file(h5: h5py.File, file_name: str,
