@@ -17,8 +17,11 @@ whatever the tuning (:func:`apply_tuning`; a tuning's floor_factor only raises g
 stiffness the paper's rule gives, k = f_max / 3 sigma, lets a full push move the handle
 3 sigma from the target, and where the demonstrations spread near a wall that reaches it.
 Since the rendered impedance is first order (:func:`capacity_margins`), k >= f_max / c keeps
-a push of up to f_max off every wall from the mean path; within k_max, which it cannot pass
-(a capacity problem, said by ``rlfd fit``).
+a push of up to f_max off every wall from the mean path at constant k; where the clearance
+shrinks, the deviation lags the stiffness by tau, so the floor also rises ahead of the
+narrowing, by as little as keeps the lagged deviation within c (:func:`lag_floor`, at every
+rate the reference reads the schedule at). All within k_max, which it cannot pass (a
+capacity problem, said by ``rlfd fit``).
 """
 
 from __future__ import annotations
@@ -31,6 +34,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from rlfd_cli.control.phase import PhaseLaw, rate_bounds
 from rlfd_cli.geometry import to_gap_frame, wall_distance
 from rlfd_cli.model.schedule import Schedule
 
@@ -89,19 +93,20 @@ def path_clearance(schedule: Schedule, task: Any) -> NDArray[np.float64]:
 
 def crossing_offsets(schedule: Schedule, task: Any) -> dict[str, float]:
     """Per gap name: how far (m, >= 0) along the wall from the opening's centre the mean path
-    mu(t) crosses the gap's wall line, at its first crossing (linear interpolation between
-    ticks); 0 where it never crosses (the check's passages and goal judge such a path)."""
+    mu(t) crosses the wall, at the crossing of the wall's line nearest the centre within
+    the wall's length (linear interpolation between ticks; crossings of the line beyond the
+    wall's ends pass it by); 0 where it never crosses the wall (the check's passages and
+    goal judge such a path)."""
     out = {}
     for gap in task.gaps:
         frame = to_gap_frame(schedule.mu, gap)
         s, n = frame[:, 0], frame[:, 1]
-        change = np.flatnonzero(np.signbit(n[1:]) != np.signbit(n[:-1]))
-        along = 0.0
-        if change.size:
-            i = int(change[0])
-            frac = n[i] / (n[i] - n[i + 1]) if n[i] != n[i + 1] else 0.0
-            along = s[i] + frac * (s[i + 1] - s[i])
-        out[gap.name] = float(abs(along))
+        i = np.flatnonzero(np.signbit(n[1:]) != np.signbit(n[:-1]))
+        step = n[i] - n[i + 1]
+        frac = np.divide(n[i], step, out=np.zeros(i.shape), where=step != 0)
+        along = np.abs(s[i] + frac * (s[i + 1] - s[i]))
+        along = along[along <= gap.wall_length / 2]
+        out[gap.name] = float(along.min()) if along.size else 0.0
     return out
 
 
@@ -117,8 +122,8 @@ def capacity_margins(task: Any, f_max: float, k_max: float,
     passes). Neither the learnt stiffness nor any tuning (whose floor is capped at k_max too)
     can pass a check whose pushes reach f_max there.
 
-    No dynamic term: the rendered impedance is first order (eqs 4-5 with c = tau k, eq. 11),
-    so at constant k the deviation is xi(t) = int_0^inf exp(-u / tau) / tau F(t - u) du / k,
+    No dynamic term at k_max: the rendered impedance is first order (eqs 4-5 with c = tau k,
+    eq. 11), so at constant k the deviation is xi(t) = int_0^inf exp(-u / tau) / tau F(t - u) du / k,
     a positive kernel of unit integral: |xi| <= max |F| / k for every push waveform, and a
     step reaches F / k without overshoot. (A mass-spring-damper would overshoot below
     damping ratio 1, but the position loop hides the robot's mass; the peak is measured on
@@ -152,12 +157,70 @@ def capacity_problems(task: Any, f_max: float, k_max: float,
     return out
 
 
-def apply_floor(schedule: Schedule, task: Any, floor_factor: float) -> Schedule:
-    """The schedule with k >= gamma f_max / c(t) on both axes, capped at k_max, c = tau k."""
+def lag_floor(k: NDArray[np.float64], room: NDArray[np.float64], f_max: float,
+              k_max: float, lag: float, dt: float) -> NDArray[np.float64]:
+    """The smallest stiffness k' >= k (n,) N/m, capped at ``k_max``, whose lagged
+    compliance keeps a push of up to ``f_max`` within ``room`` (n,) m at every tick.
+
+    With damping c = tau k (eq. 11, K and C in the world frame alike) the deviation from the
+    target obeys xi' = (K^-1 F - xi) / tau: it follows F / k through a first-order lag, so
+    |xi(t)| <= f_max y(t) with y the compliance 1 / k filtered by exp(-u / lag) / lag. A
+    floor k >= f_max / room holds a push off the wall only at constant k: where the room
+    shrinks faster than the lag, the deviation built up under the softer stiffness just
+    before is still there. Discretely (exact for stiffness held over each tick),
+    y_i = a y_(i-1) + (1 - a) / k'_i, a = exp(-dt / lag), and the bound is y_i <= room_i /
+    f_max. Backward, Y_i = min(room_i / f_max, (Y_(i+1) - (1 - a) / k_max) / a) is the most
+    compliance at i from which every later tick can still be met at k_max; forward, each
+    tick takes the least stiffness that keeps y_i <= Y_i (k_max where none can: a capacity
+    problem, said by ``rlfd fit``). The filter starts settled (y_0 = 1 / k'_0). ``lag``:
+    tau times the fastest rate at which the schedule is read (phase s per s), since the
+    deviation lags in real time."""
+    k = np.minimum(np.asarray(k, dtype=float), k_max)
+    n = k.shape[0]
+    if n == 0:
+        return k
+    a = math.exp(-dt / lag)
+    soft = 1.0 / k_max
+    allowed = (np.maximum(room, 0.0) / f_max).tolist()
+    for i in range(n - 2, -1, -1):  # the bound a later tick puts on this one
+        later = (allowed[i + 1] - (1.0 - a) * soft) / a
+        if later < allowed[i]:
+            allowed[i] = later
+    compliance = (1.0 / k).tolist()
+    y = None
+    for i in range(n):
+        c = compliance[i]
+        if y is None:
+            c = max(min(c, allowed[i]), soft)
+        else:
+            c = max(min(c, (allowed[i] - a * y) / (1.0 - a)), soft)
+        compliance[i] = c
+        y = c if y is None else a * y + (1.0 - a) * c
+    return np.maximum(k, 1.0 / np.asarray(compliance))
+
+
+def apply_floor(schedule: Schedule, task: Any, floor_factor: float,
+                rates: tuple[float, ...] = (1.0,)) -> Schedule:
+    """The schedule with k >= gamma f_max / c(t) on both axes, raised further ahead of a
+    narrowing so that the deviation's lag cannot carry a push into the wall
+    (:func:`lag_floor` over the room c(t) / gamma, for the schedule read at each of
+    ``rates``, phase s per s: the lag in schedule time is tau times the rate), capped at
+    k_max; c = tau k.
+
+    Which rate is worst depends on the schedule: a slow read (short lag in schedule time)
+    forgets a stiffer stretch just passed sooner, a fast one (long lag) carries a softer
+    one further into a narrowing. The progress reference reads it at any rate in [r_min,
+    r_max]; the floor holds for each constant rate of ``rates`` (its bounds and 1)."""
     clearance = np.maximum(path_clearance(schedule, task), 1e-6)
     floor = np.minimum(floor_factor * schedule.f_max / clearance, schedule.k_max)
-    k_t = np.maximum(schedule.k_t, floor)
-    k_n = np.maximum(schedule.k_n, floor)
+    room = clearance / floor_factor
+
+    def floored(k: NDArray[np.float64]) -> NDArray[np.float64]:
+        k = np.maximum(k, floor)
+        return np.max([lag_floor(k, room, schedule.f_max, schedule.k_max,
+                                 schedule.tau * rate, schedule.dt) for rate in rates], axis=0)
+
+    k_t, k_n = floored(schedule.k_t), floored(schedule.k_n)
     return dataclasses.replace(schedule, k_t=k_t, k_n=k_n, c_t=schedule.tau * k_t,
                                c_n=schedule.tau * k_n)
 
@@ -169,8 +232,11 @@ def floor_of(tuning: Tuning | None) -> float:
     return WALL_FLOOR if extra is None else max(WALL_FLOOR, extra)
 
 
-def apply_tuning(schedule: Schedule, task: Any, tuning: Tuning | None) -> Schedule:
-    """The schedule the controller should use under ``tuning``: the floor of
-    :func:`floor_of` (the wall floor at least, module docstring) on both axes; the rise limit
-    is applied by the safety layer, :func:`rlfd_cli.control.tnvic.control_table`."""
-    return apply_floor(schedule, task, floor_of(tuning))
+def apply_tuning(schedule: Schedule, task: Any, tuning: Tuning | None,
+                 law: PhaseLaw | None = None) -> Schedule:
+    """The schedule the controller should use under ``tuning``, read by the reference of
+    ``law`` (None: the clock): the floor of :func:`floor_of` (the wall floor at least,
+    module docstring) on both axes, its lag at the law's rate bounds and 1; the rise limit is
+    applied by the safety layer, :func:`rlfd_cli.control.tnvic.control_table`."""
+    slow, fast = rate_bounds(law)
+    return apply_floor(schedule, task, floor_of(tuning), tuple(sorted({slow, 1.0, fast})))

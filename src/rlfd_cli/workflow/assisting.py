@@ -279,7 +279,8 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                                          source=task_override.source))
         settings = decision.settings
         # The check's tuned settings are what runs (the gate took each one not given).
-        schedule = apply_tuning(on_layout.schedule, task, settings.tuning)
+        schedule = apply_tuning(on_layout.schedule, task, settings.tuning,
+                                phase_law(options.reference))
         floor_factor = settings.floor_factor  # stored with each run when applied
         options = replace(options, max_speed=settings.max_speed,
                           force_trip=settings.force_trip,

@@ -117,7 +117,7 @@ class Setup:
 def make_setup(schedule: Schedule, task: Task, options: CheckOptions) -> Setup:
     """Apply the tuning and the wall floor to the schedule, then the safety layer (cap, rise
     limit)."""
-    tuned = apply_tuning(schedule, task, options.tuning)
+    tuned = apply_tuning(schedule, task, options.tuning, phase_law(options.reference))
     trip = options.force_trip if options.force_trip is not None else (
         FORCE_TRIP_FACTOR * schedule.f_max)
     limits = SafetyLimits(k_max=schedule.k_max, max_speed=options.max_speed,

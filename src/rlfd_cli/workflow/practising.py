@@ -89,7 +89,7 @@ def practise_session(session: Path, trials: int, probes: int, seed: int,
                 f"refusing to practise: {decision.check} passed with the energy tank, which "
                 "the practice simulator does not run; check without --tank, or use rlfd "
                 "assist", path=session)
-        schedule = apply_tuning(schedule, task, settings.tuning)
+        schedule = apply_tuning(schedule, task, settings.tuning, phase_law(reference))
         limits = safety_limits(AssistOptions(max_speed=settings.max_speed,
                                              force_trip=settings.force_trip,
                                              stiffness_rise_limit=settings.stiffness_rise_limit),
