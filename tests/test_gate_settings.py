@@ -147,3 +147,30 @@ def test_failed_check_names_the_next_step(tmp_path):
     refused = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
     assert refused.returncode == 8 and "check_001, failed" in refused.stderr
     assert "--tune" in refused.stderr
+
+
+def test_a_later_pass_does_not_undo_a_failure_with_settings_as_strict(tmp_path):
+    """A failed check stands against every later pass of settings as loose: one run that
+    happens to miss, or a looser --max-collision-probability, does not clear a model whose
+    runs collided. A pass with stricter settings (a rise limit the failure did not have)
+    does, and runs with those settings."""
+    run_here_ok(*record_args("s.h5", 2), cwd=tmp_path)
+    run_here_ok("fit", "s.h5", "--k", "2", cwd=tmp_path)
+    failed = run_here("check", "s.h5", "--runs", "8", "--workers", "1", cwd=tmp_path)
+    assert failed.returncode == 8, failed.stderr  # 2 demonstrations, K = 2: collides
+    for looser in (["--runs", "8", "--max-collision-probability", "1"], ["--runs", "1",
+                                                                          "--seed", "3"]):
+        if run_here("check", "s.h5", *looser, "--workers", "1", cwd=tmp_path).returncode:
+            continue  # this one failed too: nothing to undo
+        refused = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
+        assert refused.returncode == 8, refused.stderr
+        assert "check_001 failed with settings at least as strict" in refused.stderr
+        assert "does not undo a failure" in refused.stderr
+    assert _runs(tmp_path / "s.h5") == []  # nothing ran
+    run_here_ok("check", "s.h5", "--runs", "8", "--max-collision-probability", "1",
+                "--stiffness-rise-limit", "500", "--workers", "1", cwd=tmp_path)
+    ran = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
+    assert ran.returncode in (0, 9), ran.stderr  # 9: it touched a wall (allowed: P = 1)
+    (run,) = _runs(tmp_path / "s.h5")
+    assert run["gate"] == "checked" and "allowing a collision probability up to 1" in \
+        run["gate_reason"]

@@ -3,7 +3,9 @@
 Every command that moves a patient (``rlfd assist``, ``rlfd practise``, and any later one)
 calls :func:`decide` before it simulates anything. A run goes ahead only when the latest
 ``rlfd check`` of that very model (fit id and schedule digest) on that very layout passed and
-tested settings *at least as strict* as the run's:
+tested settings *at least as strict* as the run's, and no check of it failed with settings
+at least as strict as the run's (runs with them collided: a later, smaller or looser pass
+does not undo that):
 
 =====================  ==========================================================
 setting                the run is at least as strict when
@@ -27,6 +29,7 @@ audit entry and in every run's attributes (``gate`` = ``unchecked``, ``gate_reas
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -134,6 +137,13 @@ def latest_check(reader: Any, digest: str, fit_id: Any, task: Task,
     layout with this reference, passed or not; None when there is none. A check stored
     without its task was made on the session's /task; one without a reference ran the
     clock."""
+    return next(checks_of(reader, digest, fit_id, task, reference), None)
+
+
+def checks_of(reader: Any, digest: str, fit_id: Any, task: Task,
+              reference: str = DEFAULT_REFERENCE) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(name, attrs) of every check of this model on this layout with this reference, the
+    latest first (see :func:`latest_check`)."""
     session_task = reader.task()
     for name in reversed(reader.check_names()):
         attrs = reader.check_attrs(name)
@@ -151,6 +161,19 @@ def latest_check(reader: Any, digest: str, fit_id: Any, task: Task,
             if problems:  # e.g. "passed" set true over its own datasets: never trusted
                 raise IntegrityError(problems[0].removeprefix(f"{reader.path}: ") +
                                      "; run rlfd inspect --verify", path=reader.path)
+            yield name, attrs
+
+
+def _failure_not_undone(reader: Any, digest: str, fit_id: Any, task: Task, run: Settings,
+                        reference: str) -> tuple[str, dict[str, Any]] | None:
+    """A failed check of this model, layout and reference whose settings were at least as
+    strict as ``run``'s: runs with them collided, so no later pass of settings as loose
+    (fewer runs, another seed, a looser --max-collision-probability) clears them."""
+    settled = replace(run, worst_case=False)  # which pushes: the check's, not a setting
+    for name, attrs in checks_of(reader, digest, fit_id, task, reference):
+        if attrs.get("passed"):
+            continue
+        if _looser(replace(tested_settings(attrs), worst_case=False), settled) is None:
             return name, attrs
     return None
 
@@ -260,11 +283,28 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
             else tested.floor_factor,
             tank=request.tank if request.tank is not None else tested.tank)
         looser = _looser(run, tested)
-        if looser is None:
-            return Decision(run, name, f"{name} passed with settings at least as strict")
-        option, value, checked = looser
-        refusal = (f"{option} {value} is looser than {name} tested ({checked}); check "
-                   f"these settings first (rlfd check {shell_word(session)} with them)")
+        failed = None if looser is not None else _failure_not_undone(
+            reader, digest, fit_id, task, run, request.reference)
+        summary = attrs.get("summary") or {}
+        allowed = float(summary.get("max_collision_probability") or 0.0)
+        if looser is None and failed is None:
+            return Decision(run, name, f"{name} passed with settings at least as strict" + (
+                f" (allowing a collision probability up to {allowed:g}: "
+                f"{summary.get('collisions', '?')} of {summary.get('runs', '?')} runs "
+                "collided)" if allowed > 0 else ""))
+        if failed is not None:
+            lost = failed[1].get("summary") or {}
+            refusal = (f"{failed[0]} failed with settings at least as strict as these "
+                       f"({lost.get('collisions', '?')} of {lost.get('runs', '?')} runs "
+                       f"collided), and a later pass ({name}, {summary.get('runs', '?')} "
+                       "runs) does not undo a failure: run rlfd check "
+                       f"{shell_word(session)} --tune for stricter settings, or record more "
+                       "demonstrations and fit again")
+        else:
+            assert looser is not None
+            option, value, checked = looser
+            refusal = (f"{option} {value} is looser than {name} tested ({checked}); check "
+                       f"these settings first (rlfd check {shell_word(session)} with them)")
     if not request.unchecked:
         raise CheckFailedError(f"refusing to {command}: {refusal}{unchecked_hint}",
                                path=session)
