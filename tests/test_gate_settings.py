@@ -22,6 +22,7 @@ from hardening_helpers import record_args, run_here, run_here_ok
 from rlfd_cli.files.session import read_session
 
 pytestmark = pytest.mark.slow
+ROOT_LAYOUTS = Path(__file__).resolve().parents[1] / "sample_data" / "layouts"
 
 
 @pytest.fixture(scope="module")
@@ -174,3 +175,34 @@ def test_a_later_pass_does_not_undo_a_failure_with_settings_as_strict(tmp_path):
     (run,) = _runs(tmp_path / "s.h5")
     assert run["gate"] == "checked" and "allowing a collision probability up to 1" in \
         run["gate_reason"]
+
+
+def test_a_check_on_a_namesake_layout_is_named_when_refusing(tmp_path, checked):
+    """A check counts only on the very layout it was made on; when the layout given has the
+    checked one's id but other walls, the refusal says so instead of "has no check"."""
+    import yaml
+
+    from hardening_helpers import TASK
+
+    session = _copy(checked, tmp_path)
+    data = yaml.safe_load(TASK.read_text())
+    data["gaps"][1]["width"] = 0.024  # D 1 mm narrower, same task_id
+    narrower = tmp_path / "narrower.yaml"
+    narrower.write_text(yaml.safe_dump(data))
+    refused = run_here("assist", "s.h5", "--task", narrower, "--trials", "1", cwd=tmp_path)
+    assert refused.returncode == 8, refused.stderr
+    assert f"check_001 was made on a layout also named {data['task_id']!r} whose file " \
+        "differs from this one" in refused.stderr, refused.stderr
+
+
+def test_adapt_says_the_runs_were_on_another_layout(tmp_path, checked):
+    session = _copy(checked, tmp_path)
+    other = ROOT_LAYOUTS / "two-gaps-v04.yaml"
+    run_here("check", "s.h5", "--task", other, "--runs", "8", "--max-collision-probability",
+             "1", "--workers", "1", cwd=tmp_path)
+    ran = run_here("assist", "s.h5", "--task", other, "--trials", "1", cwd=tmp_path)
+    assert ran.returncode in (0, 9), ran.stderr
+    refused = run_here("adapt", "s.h5", cwd=tmp_path)
+    assert refused.returncode == 2, refused.stderr
+    assert "(1 were on another: run_001;" in refused.stderr, refused.stderr
+    assert session.exists()

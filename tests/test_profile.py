@@ -214,9 +214,10 @@ LINE = {"patient_id": 1, "f_max": 2, "k_max": 3, "tau": 4, "notes": 5}
     ("patient_id", '""', "pseudonymous"),
     ("patient_id", "x" * 65, "pseudonymous"),
     ("patient_id", "Jöns", "pseudonymous"),
-    ("patient_id", "0012", "valid string"),  # YAML 1.1 octal integer, not text
+    ("patient_id", "0012", 'put the text in quotes, patient_id: "..."'),  # read as 12.0
     ("patient_id", "12", "valid string"),
-    ("notes", "5", "valid string"),
+    ("patient_id", "true", 'put the text in quotes, patient_id: "..."'),
+    ("notes", "5", 'put the text in quotes, notes: "..."'),
     ("notes", '"' + "n" * 2001 + '"', "at most 2000"),
 ])
 def test_bad_field_value(tmp_path, field, value, fragment):

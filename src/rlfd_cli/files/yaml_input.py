@@ -230,7 +230,12 @@ def validation_messages(
             msg = _PATTERN_MESSAGES.get(str(error.get("ctx", {}).get("pattern")), msg)
             msg += _PATTERN_HINTS.get(str(loc[-1]) if loc else "", "")
         value = error.get("input")
-        if error["type"] not in ("missing", "extra_forbidden") and isinstance(
+        if error["type"] == "string_type" and isinstance(value, int | float | bool):
+            # YAML read the text as a number or boolean (0001 as 1.0): what it shows was
+            # not what was written, so say how to write text instead
+            msg += (" (YAML read it as a number or true/false: put the text in quotes, "
+                    f'{loc[-1] if loc else "field"}: "...")')
+        elif error["type"] not in ("missing", "extra_forbidden") and isinstance(
             value, str | int | float | bool
         ):
             msg += f" (got {_shorten(repr(value))})"

@@ -64,17 +64,22 @@ class AdaptResult:
     runs: list[str]
 
 
-def _runs_of(reader: SessionReader, fit_id: str) -> tuple[list[str], list[tuple], float]:
+def _runs_of(reader: SessionReader, fit_id: str,
+             elsewhere: list[str] | None = None) -> tuple[list[str], list[tuple], float]:
     """Patient runs made with model ``fit_id`` on the session's /task: names, (t, e_TN) per
     run, success rate. Runs on another layout (``layout``, rlfd assist --task) followed
-    another schedule or other walls, so they say nothing about this one."""
+    another schedule or other walls, so they say nothing about this one (``elsewhere``
+    collects their names)."""
     model = reader.model()
     theta = model.schedule.theta
     names, errors, successes = [], [], []
     for name in reader.run_names():
         attrs = reader.run_attrs(name)
-        if attrs.get("mode") != "patient" or str(attrs.get("fit_id")) != fit_id \
-                or attrs.get("layout") is not None:
+        if attrs.get("mode") != "patient" or str(attrs.get("fit_id")) != fit_id:
+            continue
+        if attrs.get("layout") is not None:
+            if elsewhere is not None:
+                elsewhere.append(name)
             continue
         run = reader.run(name)
         t, position, target = run.arrays["t"], run.arrays["position"], run.arrays["target"]
@@ -107,10 +112,15 @@ def adapt_session(session: Path, law: AdaptationLaw, argv: list[str]) -> AdaptRe
         with read_session(session) as reader:
             model = reader.fitted_model()
             fit_id = str(model.attrs["fit_id"])
-            names, errors, success = _runs_of(reader, fit_id)
+            elsewhere: list[str] = []
+            names, errors, success = _runs_of(reader, fit_id, elsewhere)
             if not names:
-                raise InputError(f"no assisted patient runs with the current model {fit_id}: "
-                                 "run rlfd assist first", path=session)
+                other = (f" on the session's layout ({len(elsewhere)} were on another: "
+                         f"{', '.join(elsewhere[:3])}{', ...' if len(elsewhere) > 3 else ''}; "
+                         "adaptation learns from runs on the layout the model's schedule "
+                         "was made for)" if elsewhere else "")
+                raise InputError(f"no assisted patient runs with the current model {fit_id}"
+                                 f"{other}: run rlfd assist first", path=session)
             previous = read_adaptation(reader)
             profile, text, source = _model_profile(reader, model)
             gmm_attrs = {k: v for k, v in reader.group_attrs("model/gmm").items()

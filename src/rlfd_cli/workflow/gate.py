@@ -140,10 +140,11 @@ def latest_check(reader: Any, digest: str, fit_id: Any, task: Task,
     return next(checks_of(reader, digest, fit_id, task, reference), None)
 
 
-def checks_of(reader: Any, digest: str, fit_id: Any, task: Task,
-              reference: str = DEFAULT_REFERENCE) -> Iterator[tuple[str, dict[str, Any]]]:
-    """(name, attrs) of every check of this model on this layout with this reference, the
-    latest first (see :func:`latest_check`)."""
+def model_checks(reader: Any, digest: str, fit_id: Any, reference: str,
+                 ) -> Iterator[tuple[str, dict[str, Any], Task | None]]:
+    """(name, attrs, layout) of every check of this model (fit id and schedule digest) with
+    this reference, the latest first; ``layout`` is the task it was made on (its stored
+    text, else the session's /task)."""
     session_task = reader.task()
     for name in reversed(reader.check_names()):
         attrs = reader.check_attrs(name)
@@ -152,8 +153,15 @@ def checks_of(reader: Any, digest: str, fit_id: Any, task: Task,
         if checked_reference(attrs) != reference:
             continue
         text = attrs.get("task_yaml")
-        checked = (task_from_text(text, f"{reader.path}:/checks/{name}") if text
-                   else session_task)
+        yield name, attrs, (task_from_text(text, f"{reader.path}:/checks/{name}") if text
+                            else session_task)
+
+
+def checks_of(reader: Any, digest: str, fit_id: Any, task: Task,
+              reference: str = DEFAULT_REFERENCE) -> Iterator[tuple[str, dict[str, Any]]]:
+    """(name, attrs) of every check of this model on this layout with this reference, the
+    latest first (see :func:`latest_check`)."""
+    for name, attrs, checked in model_checks(reader, digest, fit_id, reference):
         if checked == task:
             from rlfd_cli.files.validity import check_problems
 
@@ -162,6 +170,16 @@ def checks_of(reader: Any, digest: str, fit_id: Any, task: Task,
                 raise IntegrityError(problems[0].removeprefix(f"{reader.path}: ") +
                                      "; run rlfd inspect --verify", path=reader.path)
             yield name, attrs
+
+
+def _namesake_check(reader: Any, digest: str, fit_id: Any, task: Task,
+                    reference: str) -> str | None:
+    """The latest check of this model and reference on a layout with ``task``'s id but other
+    content (None: none): a check counts only on the very layout it was made on."""
+    for name, _, checked in model_checks(reader, digest, fit_id, reference):
+        if checked is not None and checked.task_id == task.task_id and checked != task:
+            return name
+    return None
 
 
 def _failure_not_undone(reader: Any, digest: str, fit_id: Any, task: Task, run: Settings,
@@ -262,6 +280,11 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
     refusal: str
     if found is None:
         refusal = f"model {fit_id} has no check{where}: {hint}"
+        namesake = _namesake_check(reader, digest, fit_id, task, request.reference)
+        if namesake:
+            refusal = (f"model {fit_id} has no check{where}: {namesake} was made on a "
+                       f"layout also named {task.task_id!r} whose file differs from this one "
+                       f"(walls, gaps or handle); {hint}")
     elif not found[1].get("passed"):
         summary = found[1].get("summary") or {}
         refusal = (f"the latest check of model {fit_id}{where}, {found[0]}, failed "
