@@ -10,8 +10,8 @@ from pathlib import Path
 
 import h5py
 import pytest
-from conftest import run_cli
 
+from conftest import run_cli
 from rlfd_cli.files.sealing import MEMBERS, members_digest
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -184,7 +184,7 @@ def test_a_check_on_a_namesake_layout_is_named_when_refusing(tmp_path, checked):
 
     from hardening_helpers import TASK
 
-    session = _copy(checked, tmp_path)
+    _copy(checked, tmp_path)
     data = yaml.safe_load(TASK.read_text())
     data["gaps"][1]["width"] = 0.024  # D 1 mm narrower, same task_id
     narrower = tmp_path / "narrower.yaml"

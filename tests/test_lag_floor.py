@@ -34,9 +34,11 @@ def deviation_under_full_push(k: np.ndarray, lag: float, substeps: int = 20) -> 
     out = np.empty(k.shape[0])
     for i, ki in enumerate(k):
         target = F_MAX / ki
+
+        def f(x: float, target: float = target) -> float:
+            return (target - x) / lag
+
         for _ in range(substeps):
-            def f(x: float) -> float:
-                return (target - x) / lag
             k1 = f(xi)
             k2 = f(xi + h / 2 * k1)
             k3 = f(xi + h / 2 * k2)

@@ -123,11 +123,13 @@ def capacity_margins(task: Any, f_max: float, k_max: float,
     can pass a check whose pushes reach f_max there.
 
     No dynamic term at k_max: the rendered impedance is first order (eqs 4-5 with c = tau k,
-    eq. 11), so at constant k the deviation is xi(t) = int_0^inf exp(-u / tau) / tau F(t - u) du / k,
-    a positive kernel of unit integral: |xi| <= max |F| / k for every push waveform, and a
-    step reaches F / k without overshoot. (A mass-spring-damper would overshoot below
-    damping ratio 1, but the position loop hides the robot's mass; the peak is measured on
-    the simulated robot in tests/test_capacity_dynamics.py.)"""
+    eq. 11), so at constant k the deviation is
+    xi(t) = int_0^inf exp(-u / tau) / tau F(t - u) du / k, a positive kernel of unit
+    integral: |xi| <= max |F| / k for every push waveform, and a step reaches F / k without
+    overshoot. (A mass-spring-damper would overshoot below damping ratio 1, but the position
+    loop hides the robot's mass; the peak is measured on the simulated robot in
+    tests/test_capacity_dynamics.py.) Where k changes, the deviation lags it:
+    :func:`lag_floor`."""
     offsets = crossing_offsets(schedule, task) if schedule is not None else {}
     return {gap.name: gap.width / 2 - task.reach - f_max / k_max - offsets.get(gap.name, 0.0)
             for gap in task.gaps}
