@@ -172,6 +172,8 @@ def test_a_later_pass_does_not_undo_a_failure_with_settings_as_strict(tmp_path):
                 "--stiffness-rise-limit", "500", "--workers", "1", cwd=tmp_path)
     ran = run_here("assist", "s.h5", "--trials", "1", cwd=tmp_path)
     assert ran.returncode in (0, 9), ran.stderr  # 9: it touched a wall (allowed: P = 1)
+    assert "check_004 passed with" in ran.stderr and "touching a wall, as its " \
+        "--max-collision-probability 1 allowed" in ran.stderr, ran.stderr
     (run,) = _runs(tmp_path / "s.h5")
     assert run["gate"] == "checked" and "allowing a collision probability up to 1" in \
         run["gate_reason"]

@@ -289,6 +289,10 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         if decision.check and not settings.tuning.is_default:
             note(f"using the settings of the passing check {decision.check}: "
                  f"{settings.tuning.describe()}")
+        if decision.check and decision.allowed[1]:
+            probability, collided = decision.allowed
+            warn(f"{decision.check} passed with {collided} of its runs touching a wall, as "
+                 f"its --max-collision-probability {probability:g} allowed")
         if decision.check and settings.tank.enabled:
             note(f"using the energy tank of the passing check ({settings.tank.t_max:g} J)")
         limits = safety_limits(options, profile.k_max, profile.f_max, task)

@@ -98,6 +98,9 @@ class Decision:
     settings: Settings
     check: str | None  # the passing check that allows the run; None: --unchecked
     reason: str  # e.g. "check_2 passed" or why the run is unchecked
+    #: What the passing check let through: its --max-collision-probability and collisions
+    #: (0, 0: it passed with none).
+    allowed: tuple[float, int] = (0.0, 0)
 
     def attrs(self) -> dict[str, Any]:
         """Stored with each run (and in the audit entry of the change)."""
@@ -311,10 +314,11 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
         summary = attrs.get("summary") or {}
         allowed = float(summary.get("max_collision_probability") or 0.0)
         if looser is None and failed is None:
+            collided = int(summary.get("collisions") or 0)
             return Decision(run, name, f"{name} passed with settings at least as strict" + (
-                f" (allowing a collision probability up to {allowed:g}: "
-                f"{summary.get('collisions', '?')} of {summary.get('runs', '?')} runs "
-                "collided)" if allowed > 0 else ""))
+                f" (allowing a collision probability up to {allowed:g}: {collided} of "
+                f"{summary.get('runs', '?')} runs collided)" if allowed > 0 else ""),
+                (allowed, collided))
         if failed is not None:
             lost = failed[1].get("summary") or {}
             refusal = (f"{failed[0]} failed with settings at least as strict as these "
