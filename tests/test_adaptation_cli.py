@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import run_cli
+from rlfd_cli.control.phase import checked_reference, phase_law
 from rlfd_cli.control.tuning import Tuning, apply_tuning
 from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.session import read_session
@@ -209,7 +210,10 @@ def test_practise_stores_the_learning_patient_and_the_next_session_resumes_it(ch
                else np.minimum(np.arange(run["k_n"].shape[0]), adapted.shape[0] - 1))
         # and with the wall floor every run has (tests/test_wall_floor.py): the adapted
         # stiffness raised to f_max / clearance where that is higher
-        floored = apply_tuning(reader.model().schedule, reader.task(), Tuning()).k_n[idx]
+        # (its lag counted at the rates the run's reference reads the schedule at)
+        reference = checked_reference(reader.run_attrs("run_001"))
+        floored = apply_tuning(reader.model().schedule, reader.task(), Tuning(),
+                               phase_law(reference)).k_n[idx]
         used, adapted = run["k_n"], adapted[idx]
     assert names == ["state_001", "state_002"]  # s3's state was copied, s4's appended
     # the new session starts from s3's final state after the between-session forgetting

@@ -188,17 +188,19 @@ def lag_floor(k: NDArray[np.float64], room: NDArray[np.float64], f_max: float,
         later = (allowed[i + 1] - (1.0 - a) * soft) / a
         if later < allowed[i]:
             allowed[i] = later
-    compliance = (1.0 / k).tolist()
+    learnt = (1.0 / k).tolist()
+    compliance = list(learnt)
     y = None
     for i in range(n):
-        c = compliance[i]
+        c = learnt[i]
         if y is None:
             c = max(min(c, allowed[i]), soft)
         else:
             c = max(min(c, (allowed[i] - a * y) / (1.0 - a)), soft)
         compliance[i] = c
         y = c if y is None else a * y + (1.0 - a) * c
-    return np.maximum(k, 1.0 / np.asarray(compliance))
+    lowered = np.asarray(compliance) < np.asarray(learnt)  # elsewhere k itself, to the bit
+    return np.where(lowered, np.maximum(k, 1.0 / np.asarray(compliance)), k)
 
 
 def apply_floor(schedule: Schedule, task: Any, floor_factor: float,
