@@ -159,3 +159,25 @@ def test_note_takes_ordinary_text_as_written(sample_session: Path) -> None:
     assert refused.returncode == 2
     assert refused.stderr.startswith(f"error: {sample_session}: the note holds a directional "
                                      "override (U+202E")
+
+
+@pytest.mark.slow
+def test_dollar_signs_are_text_not_mathtext(tmp_path: Path) -> None:
+    """A "$" in a note or a session's file name is printed as written in the session's PDF
+    and the cohort's: matplotlib's mathtext turned "Paid $20 parking and $5 coffee" into
+    "Paid 20*parkingand*5 coffee" and "S_$x^2$" into "S_x²"."""
+    import shutil
+
+    from conftest import SAMPLE_SESSION
+
+    odd = Path(shutil.copyfile(SAMPLE_SESSION, tmp_path / "S_$x^2$.h5"))
+    plain = Path(shutil.copyfile(SAMPLE_SESSION, tmp_path / "plain.h5"))
+    note = "Paid $20 parking and $5 coffee"
+    assert run_cli("note", odd, note).returncode == 0
+    done = run_cli("report", odd, plain, "--out", tmp_path / "out")
+    assert done.returncode == 0, done.stderr
+    pages = [_one_line(p) for p in pdf_page_texts(tmp_path / "out" / "S_$x^2$.pdf")]
+    assert "S_$x^2$" in pages[0]
+    assert note in pages[1]
+    cohort = " ".join(_one_line(p) for p in pdf_page_texts(tmp_path / "out" / "cohort.pdf"))
+    assert "S_$x^2$" in cohort

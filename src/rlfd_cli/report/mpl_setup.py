@@ -1,4 +1,5 @@
-"""matplotlib as rlfd draws with it: the Agg backend (no display), without the docstrings
+"""matplotlib as rlfd draws with it: the Agg backend (no display), text never read as
+mathtext (:data:`TEXT_RC`), without the docstrings
 matplotlib builds at import for each artist class's ``set()``, and without executing
 fontTools' font subsetter until it is used.
 
@@ -23,8 +24,12 @@ from __future__ import annotations
 
 import importlib.util
 import sys
+from typing import TYPE_CHECKING, Any
 
 import matplotlib
+
+if TYPE_CHECKING:
+    from matplotlib.typing import RcKeyType
 
 
 def _import_lazily(name: str) -> None:
@@ -47,6 +52,12 @@ def _import_lazily(name: str) -> None:
 
 
 matplotlib.use("Agg")
+#: rlfd draws text as written: a "$" in a note, a file name, an id or any string from a
+#: session is a dollar sign, never the start of matplotlib mathtext ("Paid $20 and $5" drew
+#: "20 and" in italics, "S_$x^2$.h5" a superscript). rlfd's own labels use no mathtext (its
+#: log-scale ticks are plain numbers: check_figure.py); set here, before any text is made.
+TEXT_RC: dict[RcKeyType, Any] = {"text.parse_math": False}
+matplotlib.rcParams.update(TEXT_RC)
 if "matplotlib.lines" not in sys.modules:  # the artist classes are not built yet
     import matplotlib.artist
 

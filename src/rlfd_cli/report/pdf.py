@@ -13,7 +13,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
+from rlfd_cli.report import mpl_setup  # first: see its docstring
 
 # isort: split
 import matplotlib.pyplot as plt
@@ -275,8 +275,9 @@ def _subtitle(fig: plt.Figure, text: str | None) -> None:
 
 #: matplotlib settings of every report page: titles at a fixed height above their axes (no
 #: axes here has tick labels or an offset text on top), so that matplotlib does not measure
-#: every axis's tight box to place each title (15 % of the time a page took to save).
-REPORT_RC: dict[RcKeyType, Any] = {"axes.titley": 1.0}
+#: every axis's tight box to place each title (15 % of the time a page took to save); and
+#: text as written, never mathtext (mpl_setup.TEXT_RC, also set globally there).
+REPORT_RC: dict[RcKeyType, Any] = {"axes.titley": 1.0, **mpl_setup.TEXT_RC}
 
 
 def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure | PageMaker],
