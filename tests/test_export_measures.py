@@ -88,3 +88,31 @@ def test_measures_of_a_minimum_jerk_reach_match_the_closed_form(tmp_path):
     assert m["initial_direction_error_rad"] == pytest.approx(0.0, abs=1e-6)
     assert m["path_length_ratio"] == pytest.approx(1.0, abs=1e-6)
     assert m["initial_speed_ratio"] == pytest.approx(1.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("blocked", ["dangling-link", "link-to-a-file", "folder"])
+@pytest.mark.parametrize(("argv", "target"), [
+    (["export", SAMPLE, "--out", "OUT"], "demo_003.csv"),
+    (["export", SAMPLE, "--out", "OUT", "--measures"], "measures-demonstrations.csv"),
+    (["layouts", TASK, "--out", "OUT", "--count", "2", "--force"], "two-gaps-v02.yaml"),
+    (["report", SAMPLE, "--out", "OUT", "--json-only"], "session.json"),
+], ids=["export", "export-measures", "layouts", "report"])
+def test_an_output_that_is_not_a_regular_file_is_refused_by_every_writer(
+        tmp_path, argv, target, blocked):
+    """export replaced a dangling link in its folder with a file (exit 0) where layouts
+    refused it: one rule for every writer, checked before anything is written."""
+    out = tmp_path / "out"
+    out.mkdir()
+    path = out / target
+    if blocked == "folder":
+        path.mkdir()
+    else:
+        kept = tmp_path / "elsewhere.txt"
+        if blocked == "link-to-a-file":
+            kept.write_text("kept\n")
+        path.symlink_to(kept)
+    done = run_cli(*[out if a == "OUT" else a for a in argv])
+    assert done.returncode == 2, done.stderr
+    assert done.stderr == f"error: {path}: exists and is not a regular file; nothing was written\n"
+    assert sorted(p.name for p in out.iterdir()) == [target]  # nothing written beside it
+    assert path.is_dir() if blocked == "folder" else path.is_symlink()

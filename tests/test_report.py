@@ -595,6 +595,36 @@ def test_same_file_name_in_two_folders_gets_two_outputs(json_only_batch, small_s
     assert rows[0]["session_id"] != rows[1]["session_id"]
 
 
+def test_a_session_given_twice_is_reported_once(small_sessions, tmp_path):
+    """The same file twice, by another spelling (./), through a link or a hard link, or in
+    its folder too: one report and one cohort row, the first name kept, and a warning that
+    names each duplicate (it made session.json and session-2.json, two identical rows)."""
+    s = small_sessions
+    folder = tmp_path / "in"
+    folder.mkdir()
+    a = Path(shutil.copyfile(s.a, folder / "a.h5"))
+    (folder / "link.h5").symlink_to(a)
+    os.link(a, tmp_path / "hard.h5")
+    out = tmp_path / "out"
+    done = run_cli("report", a, a, f"{folder}/./a.h5", folder / "link.h5", tmp_path / "hard.h5",
+                   s.b, folder, "--out", out, "--json-only", "--json")
+    assert done.returncode == 0, done.stderr
+    rows = json.loads(done.stdout)["sessions"]
+    assert [r["session_file"] for r in rows] == [str(a), str(s.b)]
+    assert visible_files(out) == {"a.json", "session.json", "cohort.csv"}
+    with (out / "cohort.csv").open(newline="", encoding="utf-8") as handle:
+        assert [r["session_file"] for r in csv.DictReader(handle)] == [str(a), str(s.b)]
+    warnings = done.stderr.splitlines()
+    assert warnings == [
+        f"warning: {a}: given more than once; reported once, as {a}",
+        f"warning: {a}: given more than once; reported once, as {a}",
+        f"warning: {folder / 'link.h5'}: the same file as {a}; reported once, as {a}",
+        f"warning: {tmp_path / 'hard.h5'}: the same file as {a}; reported once, as {a}",
+        f"warning: {a}: given more than once; reported once, as {a}",
+        f"warning: {folder / 'link.h5'}: the same file as {a}; reported once, as {a}",
+    ]
+
+
 @pytest.fixture(scope="module")
 def name_clash_batch(small_sessions, tmp_path_factory) -> SimpleNamespace:
     """a/session.h5, b/session.h5, c/session-2.h5 and d/cohort.h5, with PDFs."""

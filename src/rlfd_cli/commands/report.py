@@ -62,8 +62,13 @@ def report(
     cannot be read is listed with its error; the exit code is then 6. A file that does not
     exist stops the command before anything is written (exit 2).
     """
-    from rlfd_cli.files.atomic import output_folder, remove_stale_temps, write_atomic
-    from rlfd_cli.files.identity import check_outputs
+    from rlfd_cli.files.atomic import (
+        output_folder,
+        refuse_blocked_targets,
+        remove_stale_temps,
+        write_atomic,
+    )
+    from rlfd_cli.files.identity import check_outputs, distinct_files
     from rlfd_cli.report.cohort import (
         cohort_csv,
         expand_inputs,
@@ -74,7 +79,10 @@ def report(
 
     if history is not None and not history.is_dir():
         raise InputError("--history: not a folder of sessions", path=history)
-    paths = expand_inputs(sessions)
+    paths, again = distinct_files(expand_inputs(sessions))
+    for path, first in again:  # one report and one cohort row per session file
+        same = "given more than once" if path == first else f"the same file as {first}"
+        console.warn(f"{path}: {same}; reported once, as {first}")
     if not paths:
         where = ", ".join(str(p) for p in sessions[:3])
         raise InputError(f"no session files found in {where} (folders are searched for *.h5)")
@@ -87,6 +95,7 @@ def report(
     if len(paths) > 1:
         planned += [out / "cohort.csv", out / "cohort.pdf"]
     check_outputs(planned, paths)  # no output may replace a session (exit 2, nothing written)
+    refuse_blocked_targets(planned)  # nor a link, a folder, a device (exit 2, nothing written)
     for output in planned + [out / f"{stem}.pdf" for stem in output_stems(paths)]:
         remove_stale_temps(output)  # left by a killed earlier run (its process is gone)
     output_folder(out, "the output folder")

@@ -11,7 +11,7 @@ import contextlib
 import errno
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 from rlfd_cli import interrupts
@@ -39,6 +39,18 @@ def atomic_path(path: Path) -> Iterator[Path]:
         except OSError as exc:
             raise StorageError(f"cannot write the file: {exc.strerror or exc}",
                                path=path) from None
+
+
+def refuse_blocked_targets(targets: Iterable[Path]) -> None:
+    """Refuse (exit 2), before anything is written, an output path that exists as anything
+    but a regular file: a symbolic link (a dangling one too, which ``exists()`` does not
+    see), a folder, a device, a pipe. Writing renames a new file over the path, which would
+    replace the link itself, not write where it points. Every writer of output files (export,
+    layouts, report) checks its targets here, so the rule is the same for all of them."""
+    for target in targets:
+        if target.is_symlink() or (target.exists() and not target.is_file()):
+            raise InputError("exists and is not a regular file; nothing was written",
+                             path=target)
 
 
 def _alive(pid: int) -> bool:

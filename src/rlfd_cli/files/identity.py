@@ -63,3 +63,21 @@ def check_outputs(outputs: Iterable[Path], inputs: Iterable[str | os.PathLike]) 
     inputs = list(inputs)
     for output in outputs:
         refuse_if_input(output, inputs)
+
+
+def distinct_files(paths: Iterable[Path]) -> tuple[list[Path], list[tuple[Path, Path]]]:
+    """``paths`` with every file given again left out, the first name kept: the same file by
+    identity (device and inode: another spelling, ``./s.h5``, a symbolic or hard link), or,
+    for a path that leads to no file, by its resolved name. Also the (left out, kept) pairs,
+    for a warning."""
+    kept: list[Path] = []
+    dropped: list[tuple[Path, Path]] = []
+    first: dict[object, Path] = {}
+    for path in paths:
+        key: object = file_id(path) or os.path.realpath(path)
+        if key in first:
+            dropped.append((path, first[key]))
+        else:
+            first[key] = path
+            kept.append(path)
+    return kept, dropped

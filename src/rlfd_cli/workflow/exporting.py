@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from rlfd_cli.errors import InputError
-from rlfd_cli.files.atomic import output_folder, write_atomic
+from rlfd_cli.files.atomic import output_folder, refuse_blocked_targets, write_atomic
 from rlfd_cli.files.csv_trials import trial_csv_text
 from rlfd_cli.files.identity import check_outputs
 from rlfd_cli.files.session import read_session
@@ -107,13 +107,14 @@ def export_session(session: Path, out: Path, *, unassisted: bool = False,
     if not items:
         what = "assisted runs" if assisted else f"{kind} trials"
         raise InputError(f"no {what} to export", path=session)
-    output_folder(out)
     targets = [out / export_file_name(kind, item.name) for item in items]
     extra = [out / MEASURES_FILE.format(kind=kind)] if measures else []
+    refuse_blocked_targets([*targets, *extra])  # a link, even a dangling one, is not replaced
     existing = [str(p) for p in [*targets, *extra] if p.exists()]
     if existing:
         raise InputError(f"would overwrite {existing[0]}; choose an empty folder", path=out)
     check_outputs([*targets, *extra], [session])
+    output_folder(out)
     rows = [measures_row(item) for item in items]
     written, done = [], []
     try:

@@ -21,6 +21,7 @@ from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
 from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.hdf5_data import printable
+from rlfd_cli.files.identity import distinct_files
 from rlfd_cli.files.records import RunRecord, StoredModel, TrialRecord
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.spec import UNASSISTED
@@ -31,19 +32,14 @@ def expand(paths: Iterable[Path]) -> list[Path]:
     """Files as given; a folder stands for its ``*.h5`` files. Missing paths are refused.
     A file given twice (itself and in its folder, or by two names) is listed once."""
     out: list[Path] = []
-    seen: set[Path] = set()
     for path in paths:
         if path.is_dir():
-            found = sorted(p for p in path.glob("*.h5") if p.is_file())
+            out.extend(sorted(p for p in path.glob("*.h5") if p.is_file()))
         elif path.exists():
-            found = [path]
+            out.append(path)
         else:
             raise InputError("no such file or folder", path=path)
-        for file in found:
-            if file.resolve() not in seen:
-                seen.add(file.resolve())
-                out.append(file)
-    return out
+    return distinct_files(out)[0]
 
 
 def _mean(values: list[float]) -> float | None:

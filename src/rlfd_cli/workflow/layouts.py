@@ -55,7 +55,7 @@ def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
     ``out`` (created if needed). An existing file is replaced only with ``force``; every
     target is checked before the first is written, so a refusal writes nothing. With
     ``profile_path``, each layout's ``capacity`` for that patient (:func:`capacity_doc`)."""
-    from rlfd_cli.files.atomic import output_folder, write_atomic
+    from rlfd_cli.files.atomic import output_folder, refuse_blocked_targets, write_atomic
     from rlfd_cli.files.identity import check_outputs
     from rlfd_cli.files.profile import load_profile
     from rlfd_cli.files.task import load_task, task_yaml
@@ -69,10 +69,8 @@ def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
     if out.exists() and not out.is_dir():
         raise InputError("--out must be a folder, this is a file", path=out)
     targets = [out / f"{v.task.task_id}.yaml" for v in variants]
+    refuse_blocked_targets(targets)
     for target in targets:
-        if target.is_symlink() or (target.exists() and not target.is_file()):
-            raise InputError("exists and is not a regular file; nothing was written",
-                             path=target)
         if target.exists() and not force:
             raise InputError("already exists; nothing was written (--force replaces it)",
                              path=target)
