@@ -418,3 +418,60 @@ def test_columns_quoting_and_empty(tmp_path):
         with pytest.raises(InputError) as info:
             parse_columns(text)
         assert str(info.value).startswith("--columns: ")
+
+
+# -- the shortest time step: 1 us, as written in decimal ----------------------------------
+def _micro_steps(start: float, step: float, n: int = 300, fmt: str = "{!r}") -> str:
+    rows = [f"{fmt.format(start + i * step)},{0.05 + 1e-5 * i!r},0.05" for i in range(n)]
+    return csv_text(rows=rows)
+
+
+@pytest.mark.parametrize(("start", "fmt"), [
+    (0.0, "{!r}"),  # i * 1e-6 as Python writes it: 0.00024599999999999996 after 0.000245
+    (0.0, "{:.6f}"),
+    (500.0, "{:.6f}"),  # a lab clock's offset: 500.000246 after 500.000245
+    (999.0, "{:.6f}"),
+])
+def test_steps_of_exactly_one_microsecond_are_accepted(tmp_path, start, fmt):
+    """The documented limit, 1 us, holds for steps written as 1 us: each time is read to
+    the nearest float64, so their differences fall a few ulps short of 1e-6 s (refused at
+    row 248: "samples 1e-06 s apart ... must be at least 1e-06 s")."""
+    trial = read_trial_csv(write(tmp_path, _micro_steps(start, 1e-6, fmt=fmt)))
+    assert trial.t.shape[0] == 300
+    assert trial.sample_rate_hz == pytest.approx(1e6, rel=1e-6)
+
+
+@pytest.mark.parametrize(("step", "words"), [
+    (0.999e-6, "samples 9.99e-07 s apart"),
+    (0.95e-6, "samples 9.5e-07 s apart"),
+])
+def test_steps_below_one_microsecond_are_refused_in_plain_numbers(tmp_path, step, words):
+    message = refused(write(tmp_path, _micro_steps(0.0, step)))
+    assert words in message and "at least 1e-06 s (sampling at most 1 MHz)" in message
+    assert "np." not in message and "float64" not in message
+
+
+def test_time_step_messages_show_numbers_as_written_not_numpy_reprs(tmp_path):
+    """Times that differ past :g's 6 digits are shown with the digits that tell them apart."""
+    rows = [f"{100 + i * 1e-3:.7f},0.05,0.05" for i in range(12)]
+    rows[6] = "100.0049999,0.05,0.05"  # before 100.005: not increasing
+    message = refused(write(tmp_path, csv_text(rows=rows)))
+    assert "t = 100.0049999 s after 100.005 s" in message, message
+    rows[6] = "100.0050005,0.05,0.05"  # 0.5 us after 100.005
+    message = refused(write(tmp_path, csv_text(rows=rows)))
+    assert "(t = 100.0050005 s after 100.005 s)" in message, message
+    assert "np." not in message
+
+
+def test_a_trial_at_one_microsecond_is_stored_and_read_back(tmp_path):
+    """The session's reader applies the same bound as the import (files.session reads
+    csv_trials.MIN_TIME_STEP): what is imported verifies."""
+    from conftest import run_cli, write_profile
+
+    path = write(tmp_path, _micro_steps(0.0, 1e-6))
+    session = tmp_path / "s.h5"
+    done = run_cli("record", session, "-p", write_profile(tmp_path / "p.yaml"),
+                   "--from-csv", path)
+    assert done.returncode == 0, done.stderr
+    verified = run_cli("inspect", session, "--verify")
+    assert verified.returncode == 0, verified.stderr

@@ -43,7 +43,18 @@ MAX_ABS_POSITION = 5.0  # m: a planar rehabilitation workspace is well under 1 m
 MAX_LINE_BYTES = 64 * 1024
 SHOW = 40  # characters of a bad value or name shown in a message
 MAX_TIME_STEP = 0.5  # s: a movement sampled below 2 Hz cannot be learnt (t in ms looks so)
-MIN_TIME_STEP = 1e-6  # s: no handle is sampled above 1 MHz; smaller steps are clock faults
+#: s, the documented shortest time step: no handle is sampled above 1 MHz; smaller steps
+#: are clock faults.
+DOCUMENTED_MIN_TIME_STEP = 1e-6
+#: How far below DOCUMENTED_MIN_TIME_STEP a step may be, relative to it: a time step is the
+#: difference of two times written in decimal, each read to the nearest float64 (within half
+#: an ulp, 1.1e-16 |t|), so a step written as exactly 1 us reads up to about 2.2e-16 |t| off
+#: it (t = 0.000246 after 0.000245 reads as 0.99999999999997e-6 s apart). 1e-6 of the step
+#: covers that for |t| up to 4500 s (longer than MAX_DURATION), and still refuses every step
+#: really shorter than 1 us (0.999 us and below).
+TIME_STEP_RTOL = 1e-6
+#: s: the bound time steps are compared with, here and by the session reader (files.session).
+MIN_TIME_STEP = DOCUMENTED_MIN_TIME_STEP * (1.0 - TIME_STEP_RTOL)
 MAX_DURATION = 1000.0  # s: as MAX_SAMPLES at 1 kHz
 MAX_ABS_FORCE = 1000.0  # N
 REQUIRED = ("t", "x1", "x2")
@@ -292,17 +303,19 @@ def _check_time(t: NDArray, path: Path) -> None:
     bad = np.flatnonzero(np.diff(t) <= 0)
     if bad.size:
         i = int(bad[0]) + 1
+        after, before = _distinct(float(t[i]), float(t[i - 1]))
         raise InputError(
-            f"column t: time must increase strictly (t = {t[i]:g} s after {t[i - 1]:g} s)",
+            f"column t: time must increase strictly (t = {after} s after {before} s)",
             path=path, line=data_line(path, i),
         )
     steps = np.diff(t)
     if steps.min() < MIN_TIME_STEP:
         i = int(np.argmin(steps)) + 1
+        after, before = _distinct(float(t[i]), float(t[i - 1]))
         raise InputError(
-            f"column t: samples {steps[i - 1]:.3g} s apart (t = {t[i]!r} s after {t[i - 1]!r} s);"
-            f" time steps must be at least {MIN_TIME_STEP:g} s (sampling at most 1 MHz)",
-            path=path, line=data_line(path, i))
+            f"column t: samples {float(steps[i - 1]):.3g} s apart (t = {after} s after "
+            f"{before} s); time steps must be at least {DOCUMENTED_MIN_TIME_STEP:g} s "
+            "(sampling at most 1 MHz)", path=path, line=data_line(path, i))
     step = float(np.median(steps))
     if step > MAX_TIME_STEP:
         raise InputError(f"column t: samples are {step:g} s apart (below "
@@ -311,6 +324,15 @@ def _check_time(t: NDArray, path: Path) -> None:
     if t[-1] - t[0] > MAX_DURATION:
         raise InputError(f"column t: the trial lasts {t[-1] - t[0]:g} s, longer than "
                          f"{MAX_DURATION:g} s; t must be in seconds", path=path)
+
+
+def _distinct(a: float, b: float) -> tuple[str, str]:
+    """``a`` and ``b`` with as few significant digits (6 or more) as tell them apart."""
+    for digits in range(6, 18):
+        shown = f"{a:.{digits}g}", f"{b:.{digits}g}"
+        if shown[0] != shown[1]:
+            return shown
+    return repr(a), repr(b)
 
 
 def _line(handle: Any, path: Path, line_no: int) -> bytes:

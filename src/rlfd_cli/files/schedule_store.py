@@ -70,9 +70,11 @@ def schedule_problems(schedule: Schedule, dt: float, profile: Profile, *,
     for key in ("f_max", "k_max", "tau"):
         stored, allowed = getattr(schedule, key), getattr(profile, key)
         if not np.isclose(stored, allowed, rtol=SAME, atol=0.0):
-            problems.append(f"{key} is {stored!r} but the model's profile says {allowed!r}")
+            problems.append(f"{key} is {float(stored)!r} but the model's profile says "
+                            f"{float(allowed)!r}")
     if not np.isclose(dt, CONTROL_PERIOD, rtol=SAME, atol=0.0):
-        problems.append(f"dt is {dt!r} s but the controller ticks every {CONTROL_PERIOD} s")
+        problems.append(f"dt is {float(dt)!r} s but the controller ticks every "
+                        f"{CONTROL_PERIOD} s")
     t = schedule.t
     if t.ndim != 1 or t.shape[0] < 2:
         return [*problems, "t must hold at least two ticks"]
@@ -87,8 +89,8 @@ def schedule_problems(schedule: Schedule, dt: float, profile: Profile, *,
             continue
         k = getattr(schedule, f"k_{axis}")
         if (k <= 0).any() or (k > profile.k_max * (1 + SAME)).any():
-            problems.append(f"k_{axis} leaves (0, k_max = {profile.k_max!r} N/m]: it reaches "
-                            f"{float(k.max())!r} N/m")
+            problems.append(f"k_{axis} leaves (0, k_max = {float(profile.k_max)!r} N/m]: "
+                            f"it reaches {float(k.max())!r} N/m")
         else:
             learnt = stiffness(sigma, profile.f_max, profile.k_max)
             if not adapted and not np.allclose(k, learnt, rtol=1e-6, atol=0.0):
@@ -100,7 +102,7 @@ def schedule_problems(schedule: Schedule, dt: float, profile: Profile, *,
             elif adapted and (k < np.minimum(effective_floor(profile), learnt)
                               * (1 - 1e-6)).any():
                 problems.append(f"k_{axis} of an adapted model falls below the profile's "
-                                f"floor k_floor = {effective_floor(profile)!r} N/m")
+                                f"floor k_floor = {float(effective_floor(profile))!r} N/m")
         c = getattr(schedule, f"c_{axis}")
         if not np.allclose(c, damping(k, profile.tau), rtol=1e-6, atol=0.0):
             problems.append(f"c_{axis} is not tau k of the stored stiffness")
@@ -123,5 +125,6 @@ def schedule_difference(stored: Schedule, expected: Schedule) -> str | None:
             return f"{name} differs from the reproduction by up to {worst:.3g}"
     for key in ("f_max", "k_max", "tau"):
         if getattr(stored, key) != getattr(expected, key):
-            return f"{key} is {getattr(stored, key)!r}, the reproduction {getattr(expected, key)!r}"
+            return (f"{key} is {float(getattr(stored, key))!r}, the reproduction "
+                    f"{float(getattr(expected, key))!r}")
     return None

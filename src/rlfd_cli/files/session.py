@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from rlfd_cli.errors import InputError, IntegrityError, RlfdError
 from rlfd_cli.files.audit import read_audit
-from rlfd_cli.files.csv_trials import MIN_TIME_STEP
+from rlfd_cli.files.csv_trials import DOCUMENTED_MIN_TIME_STEP, MIN_TIME_STEP
 from rlfd_cli.files.hdf5_data import attrs_dict, read_array, read_text
 from rlfd_cli.files.naming import numbered_names, trial_stem
 from rlfd_cli.files.opening import open_for_reading
@@ -257,7 +257,7 @@ class SessionReader:
             raise IntegrityError(f"{where}: datasets have different lengths", path=self.path)
         if t.shape[0] < 2 or not (np.diff(t) >= MIN_TIME_STEP).all():
             raise IntegrityError(f"{where}/t is not strictly increasing in steps of at least "
-                                 f"{MIN_TIME_STEP:g} s", path=self.path)
+                                 f"{DOCUMENTED_MIN_TIME_STEP:g} s", path=self.path)
         attrs = self._group_attrs(f"{kind}/{name}")
         check_group_attrs(TRIAL, attrs, where, self.path)
         if "n_samples" in attrs and attrs["n_samples"] != t.shape[0]:
@@ -468,8 +468,11 @@ def _check_profile_attrs(profile: Profile, attrs: dict[str, Any], where: str,
     check_group_attrs(PROFILE, attrs, where, path)
     for key in ("patient_id", "f_max", "k_max", "tau"):
         if key in attrs and attrs[key] != getattr(profile, key):
-            raise IntegrityError(f"attribute {key!r} of {where} is {attrs[key]!r} but its "
-                                 f"yaml says {getattr(profile, key)!r}", path=path)
+            stored, said = attrs[key], getattr(profile, key)
+            shown = (stored if isinstance(stored, str) else repr(float(stored))
+                     if isinstance(stored, int | float | np.number) else repr(stored))
+            raise IntegrityError(f"attribute {key!r} of {where} is {shown} but its "
+                                 f"yaml says {said}", path=path)
 
 def _profile_from(group: h5py.Group, text: str, path: str) -> Profile:
     try:
