@@ -136,8 +136,24 @@ def test_strict_refuses_before_anything_is_written(folder):
 
 def test_without_a_task_nothing_is_flagged(folder):
     plain_csv(folder / "far.csv", offset=(0.2, 0.2))
-    done = record(folder, "--from-csv", "far.csv", "--strict")
+    done = record(folder, "--from-csv", "far.csv")
     assert done.returncode == 0 and done.stderr == "", done.stderr
+
+
+def test_strict_without_a_task_is_refused_as_it_would_check_nothing(folder):
+    """--strict without --task on a session without one checked nothing and exited 0."""
+    plain_csv(folder / "far.csv", offset=(0.2, 0.2))
+    before = snapshot(folder)
+    refused_cleanly(record(folder, "--from-csv", "far.csv", "--strict"),
+                    "--strict goes with a task (--task TASK.yaml, or the session's)",
+                    "nothing written")
+    assert snapshot(folder) == before and not (folder / "s.h5").exists()
+    assert record(folder, "--from-csv", "far.csv").returncode == 0  # a session without one
+    plain_csv(folder / "far2.csv", offset=(0.2, 0.21))
+    before = snapshot(folder)
+    refused_cleanly(run_cli("record", "s.h5", "--from-csv", "far2.csv", "--strict",
+                            cwd=folder), "--strict goes with a task")
+    assert snapshot(folder) == before
 
 
 def test_another_task_than_the_sessions_is_refused(folder):
@@ -179,3 +195,29 @@ def test_bad_options_and_formats_write_nothing(folder, args, fragments):
     before = snapshot(folder)
     refused_cleanly(record(folder, *args), *fragments)
     assert snapshot(folder) == before
+
+
+@pytest.mark.parametrize("then", ["import-with-task", "simulate-on-task"])
+def test_trials_imported_without_a_task_are_not_given_one_later(folder, then):
+    """A session's trials without their own task are read as made on /task: a /task stored
+    after trials imported without one labelled them with it (inspect showed demo_001 on
+    two-gaps-v05 and fit --task-parameterised trained on it). Refused, nothing written;
+    they keep no task, and the task-parameterised fit still refuses them."""
+    plain_csv(folder / "a.csv")
+    plain_csv(folder / "b.csv", offset=(0.001, 0.0))
+    plain_csv(folder / "c.csv", offset=(0.0, 0.001))
+    assert record(folder, "--from-csv", "a.csv", "--from-csv", "b.csv").returncode == 0
+    before = snapshot(folder)
+    argv = (["--from-csv", "c.csv", "--task", TASK] if then == "import-with-task" else
+            ["--task", TASK, "--trials", "1"])
+    done = run_cli("record", "s.h5", *argv, cwd=folder)
+    refused_cleanly(done, "s.h5: holds demo_001, demo_002, imported without a task",
+                    "this change was not written")
+    assert snapshot(folder) == before
+    shown = json.loads(run_cli("inspect", folder / "s.h5", "--json").stdout)
+    assert [t["task_id"] for t in shown["trials"]] == [None, None]
+    assert shown["layouts"] == []
+    # imported without a task they still may be, and stay without one
+    assert run_cli("record", "s.h5", "--from-csv", "c.csv", cwd=folder).returncode == 0
+    fitted = run_cli("fit", folder / "s.h5", "--task-parameterised")
+    assert fitted.returncode == 2 and "has no /task" in fitted.stderr, fitted.stderr

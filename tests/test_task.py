@@ -284,3 +284,86 @@ def test_a_bad_workspace_does_not_also_flag_every_point_as_outside(tmp_path: Pat
         load_task(path)
     messages = info.value.messages  # type: ignore[attr-defined]
     assert len(messages) == 1 and messages[0].startswith(f"{path}:4: workspace.x1: ")
+
+
+# --- every point the handle must reach, and every opening, inside the workspace ------------
+
+WITH_RADIUS = "handle_radius: 0.005"
+EDGE_CASES = [
+    # (case id, {line: new text}, line reported, field reported, words in the message)
+    ("start-on-edge", {6: "start: [0.0, 0.0]"}, 6, "start",
+     "(0, 0) m is on the edge of the workspace"),
+    ("start-on-edge-with-handle", {6: "start: [0.0, 0.0]", 12: WITH_RADIUS}, 6, "start",
+     "on the edge of the workspace x1 [0, 0.4], x2 [0, 0.3] m: the handle (handle_radius "
+     "0.005 m) must fit inside, at least 0.005 m from every edge"),
+    ("start-within-the-handle", {6: "start: [0.003, 0.05]", 12: WITH_RADIUS}, 6, "start",
+     "(0.003, 0.05) m is only 0.003 m inside the workspace"),
+    ("goal-on-edge", {8: "  position: [0.4, 0.3]"}, 7, "goal",
+     "position (0.4, 0.3) m is on the edge of the workspace"),
+    ("goal-within-the-handle", {8: "  position: [0.3, 0.297]", 12: WITH_RADIUS}, 7, "goal",
+     "position (0.3, 0.297) m is only 0.003 m inside"),
+    ("decoy-on-edge", {10: "decoy: [0.4, 0.24]"}, 10, "decoy", "on the edge of the workspace"),
+    ("decoy-within-the-handle", {10: "decoy: [0.398, 0.24]", 12: WITH_RADIUS}, 10, "decoy",
+     "only 0.002 m inside"),
+    ("gap-centre-on-edge", {20: "    centre: [0.4, 0.18]"}, 19, "gaps.1",
+     "centre (0.4, 0.18) m of gap 'D' is on the edge of the workspace"),
+    # D's opening is 25 mm wide along x1: centred 5 mm inside the edge, half of it is out.
+    ("gap-opening-over-edge", {20: "    centre: [0.395, 0.18]"}, 19, "gaps.1",
+     "end (0.4075, 0.18) m of the clear passage of gap 'D' (where the handle's centre can "
+     "cross its opening, (0.3825, 0.18) to (0.4075, 0.18) m) is outside the workspace"),
+    # With the handle (5 mm) the clear passage is 0.39 +- 7.5 mm: its end is 2.5 mm inside.
+    ("gap-passage-within-the-handle", {20: "    centre: [0.39, 0.18]", 12: WITH_RADIUS}, 19,
+     "gaps.1", "end (0.3975, 0.18) m of the clear passage of gap 'D'"),
+    ("decoy-in-wall", {10: "decoy: [0.13, 0.05]"}, 13, "gaps",
+     "the decoy (0.13, 0.05) m touches the wall of gap 'C'"),
+    ("decoy-touching-wall-with-handle", {10: "decoy: [0.126, 0.05]", 12: WITH_RADIUS}, 13,
+     "gaps", "the decoy (0.126, 0.05) m touches the wall of gap 'C'"),
+]
+
+
+@pytest.mark.parametrize(("changes", "line", "field", "words"),
+                         [case[1:] for case in EDGE_CASES], ids=[c[0] for c in EDGE_CASES])
+def test_points_and_openings_the_handle_must_reach_are_inside_the_workspace(
+        tmp_path: Path, changes: dict[int, str], line: int, field: str, words: str) -> None:
+    """A, B, B' and each gap's clear passage where the handle (a disc of handle_radius) fits
+    in the workspace; B' not in a wall (as A and B)."""
+    lines = list(BASE_LINES)
+    for line_no, text in changes.items():
+        lines[line_no - 1] = text
+    path = write(tmp_path, lines, name="edge_task.yaml")
+    message = load_error(path)
+    entry = next((m for m in message.splitlines() if m.startswith(f"{path}:{line}: {field}: ")),
+                 None)
+    assert entry is not None, message
+    assert words in entry, entry
+
+
+def test_points_and_openings_exactly_a_handle_inside_are_accepted(tmp_path: Path) -> None:
+    """The limit itself is allowed: the disc touches the edge from inside. A wall may reach
+    past the workspace (D's runs to x1 = 0.43 in the sample); only its opening must be in."""
+    lines = list(BASE_LINES)
+    lines[11] = WITH_RADIUS
+    lines[5] = "start: [0.005, 0.005]"
+    lines[7] = "  position: [0.395, 0.295]"
+    lines[9] = "decoy: [0.36, 0.295]"
+    lines[19] = "    centre: [0.3875, 0.18]"  # passage 0.3875 + 7.5 mm = 0.395
+    task = load_task(write(tmp_path, lines)).task
+    assert task.start == (0.005, 0.005) and task.gaps[1].centre == (0.3875, 0.18)
+    assert load_task(SAMPLE).task.gaps[1].centre == (0.30, 0.18)
+
+
+def test_record_says_a_trial_left_the_workspace_instead_of_reached_b() -> None:
+    """A trial that reached B and left the workspace on the way (success does not count
+    leaving it) is not printed as a plain "reached B"."""
+    from rlfd_cli.commands.record import trial_verdict
+    from rlfd_cli.workflow.recording import RecordedTrial
+
+    def trial(success: bool, left: bool, collisions: int = 0) -> RecordedTrial:
+        return RecordedTrial("demo_001", "demonstrations", 0, 10.0, 10000, success,
+                             collisions, 0.004, left)
+
+    assert trial_verdict(trial(True, False)) == "reached B"
+    assert trial_verdict(trial(True, True)) == "reached B but left the workspace"
+    assert trial_verdict(trial(False, True, 2)) == (
+        "left the workspace, 2 collision(s), 4 mm from B")
+    assert trial_verdict(trial(False, False, 1)) == "1 collision(s), 4 mm from B"

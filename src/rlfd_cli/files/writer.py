@@ -27,6 +27,7 @@ from rlfd_cli.files.spec import (
     PROFILE,
     RUN_UNITS,
     TRIAL,
+    TRIAL_GROUPS,
     TRIAL_TASK,
     WARPS,
     WARPS_GROUP,
@@ -174,10 +175,23 @@ def ensure_profile(h5: h5py.File, loaded: LoadedProfile | None, path: str) -> No
     write_profile(h5, loaded.profile, loaded.text, loaded.source)
 
 
-def ensure_task(h5: h5py.File, loaded: LoadedTask) -> None:
-    """Store /task (the session's first task) when the session has none yet."""
-    if "task" not in h5:
-        write_task(h5, loaded.text, loaded.task.task_id, loaded.source)
+def ensure_task(h5: h5py.File, loaded: LoadedTask, session: str) -> None:
+    """Store /task (the session's first task) when the session has none yet. Refused (exit
+    2; the change is not committed) when the session holds trials imported without a task:
+    a trial without its own task_yaml is read as made on /task (files.session.trial_task),
+    so a /task stored after them would label them with a task nothing checked them on."""
+    if "task" in h5:
+        return
+    taskless = [name for kind in TRIAL_GROUPS if kind in h5
+                for name, group in h5[kind].items() if TRIAL_TASK not in group]
+    if taskless:
+        shown = ", ".join(taskless[:3]) + (f" and {len(taskless) - 3} more"
+                                           if len(taskless) > 3 else "")
+        raise InputError(
+            f"holds {shown}, imported without a task: a task stored now ({loaded.source}) "
+            "would be taken as theirs; record on a task in a new session (here, only CSV "
+            "imports without --task); this change was not written", path=session)
+    write_task(h5, loaded.text, loaded.task.task_id, loaded.source)
 
 
 def copy_session_parts(h5: h5py.File, source: h5py.File, names: tuple[str, ...], *,

@@ -25,7 +25,7 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
-from rlfd_cli.geometry import segments_distance, wall_distance, wall_segment
+from rlfd_cli.geometry import segments_distance, wall_direction, wall_distance, wall_segment
 from rlfd_cli.identifiers import ID_PATTERN, PLAIN_TEXT
 
 #: A planar rehabilitation robot's workspace is well under a metre; 5 m means a unit mistake
@@ -87,6 +87,12 @@ class Workspace(BaseModel):
     def contains(self, point: tuple[float, float]) -> bool:
         """Whether ``point`` (x1, x2), m, is in the rectangle (bounds included)."""
         return bool(self.x1[0] <= point[0] <= self.x1[1] and self.x2[0] <= point[1] <= self.x2[1])
+
+    def inset(self, point: tuple[float, float]) -> float:
+        """How far ``point`` (x1, x2) is inside the rectangle: its distance to the nearest
+        edge, m (0 on an edge, negative outside)."""
+        return float(min(point[0] - self.x1[0], self.x1[1] - point[0],
+                         point[1] - self.x2[0], self.x2[1] - point[1]))
 
     def describe(self) -> str:
         return (f"x1 [{self.x1[0]:g}, {self.x1[1]:g}], x2 [{self.x2[0]:g}, {self.x2[1]:g}] m")
@@ -166,20 +172,41 @@ def _gap_fits(value: Gap, info: ValidationInfo) -> Gap:
             f"handle_radius {radius:g} m between walls of wall_thickness {thickness:g} m "
             "(the width must exceed twice the radius plus the thickness)",
         )
+    # The clear passage: where on the opening the handle's centre can cross, at least the
+    # reach (handle_radius + wall_thickness / 2) from both solid pieces (rlfd_cli.geometry).
+    # The workspace is convex, so its two ends inside put all of it inside.
+    half = 0.5 * value.width - (radius or 0.0) - 0.5 * thickness
+    ends = [(float(x1), float(x2)) for x1, x2 in (
+        value.centre_array + side * half * wall_direction(value) for side in (-1, 1))]
+    passage = (f" of the clear passage of gap {value.name!r} (where the handle's centre can "
+               f"cross its opening, {_fmt(ends[0])} to {_fmt(ends[1])} m)")
+    for end in ends:
+        _check_inside(end, info, "end", passage)
     return value
 
 
 def _check_inside(
     point: tuple[float, float], info: ValidationInfo, what: str, whose: str = ""
 ) -> None:
-    """Refuse ``point`` outside the already validated workspace (message: what point whose)."""
+    """Refuse ``point``, where the handle's centre must be able to go, unless the handle (a
+    disc of handle_radius) fits in the already validated workspace there: the point at least
+    handle_radius inside every edge, and not on one (message: what point whose)."""
     workspace = info.data.get("workspace")  # absent if the workspace itself was invalid
-    if workspace is not None and not workspace.contains(point):
-        label = f"{what} {_fmt(point)}" if what else _fmt(point)
-        raise PydanticCustomError(
-            "outside_workspace",
-            f"{label} m{whose} is outside the workspace {workspace.describe()}",
-        )
+    if workspace is None:
+        return
+    radius = info.data.get("handle_radius", 0.0) or 0.0  # absent if it was invalid
+    inset = workspace.inset(point)
+    if inset >= radius and inset > 0:
+        return
+    label = f"{what} {_fmt(point)}" if what else _fmt(point)
+    where = ("outside" if inset < 0 else "on the edge of" if inset == 0 else
+             f"only {inset:g} m inside")
+    room = (f": the handle (handle_radius {radius:g} m) must fit inside, at least "
+            f"{radius:g} m from every edge" if radius > 0 else ": it must be inside")
+    raise PydanticCustomError(
+        "outside_workspace",
+        f"{label} m{whose} is {where} the workspace {workspace.describe()}{room}",
+    )
 
 
 class Task(BaseModel):
@@ -189,20 +216,22 @@ class Task(BaseModel):
 
     task_id: Annotated[str, Field(pattern=ID_PATTERN)]
     description: Annotated[str | None, Field(max_length=2000, pattern=PLAIN_TEXT)] = None
-    # The fields below are validated in this order; each position check needs the workspace.
+    # The fields below are validated in this order; each point the handle must reach (A, B,
+    # B') and each gap's opening is checked against the workspace and the handle's size, so
+    # those two come first.
     workspace: Workspace
-    start: Annotated[Position, AfterValidator(_position_inside)]
-    goal: Annotated[Goal, AfterValidator(_goal_inside)]
-    decoy: Annotated[Position, AfterValidator(_position_inside)]
-    # The paper's trials take about 10 s; under 1 s is a ballistic movement, not an assisted
-    # reaching task, and 2 minutes is beyond any single reaching trial.
-    movement_time: Annotated[float, Field(ge=1, le=120, description="s, nominal A->B time")]
     # A handle cap larger than 5 cm radius would not fit the paper's 2.5-4 cm gaps.
     handle_radius: Annotated[float, Field(ge=0, le=0.05, description="m, handle radius")] = 0.0
     # Walls drawn on the paper's LCD are lines; a physical wall thicker than 2 cm would not
     # leave the paper's 2.5-4 cm gaps.
     wall_thickness: Annotated[float, Field(ge=0, le=0.02,
                                            description="m, thickness of the walls")] = 0.0
+    start: Annotated[Position, AfterValidator(_position_inside)]
+    goal: Annotated[Goal, AfterValidator(_goal_inside)]
+    decoy: Annotated[Position, AfterValidator(_position_inside)]
+    # The paper's trials take about 10 s; under 1 s is a ballistic movement, not an assisted
+    # reaching task, and 2 minutes is beyond any single reaching trial.
+    movement_time: Annotated[float, Field(ge=1, le=120, description="s, nominal A->B time")]
     gaps: Annotated[
         list[Annotated[Gap, AfterValidator(_gap_fits)]],
         Field(min_length=1, max_length=MAX_GAPS),
@@ -227,9 +256,11 @@ class Task(BaseModel):
     def _ends_clear_of_walls(cls, value: list[Gap], info: ValidationInfo) -> list[Gap]:
         radius = (info.data.get("handle_radius", 0.0) or 0.0) + 0.5 * (
             info.data.get("wall_thickness", 0.0) or 0.0)
-        ends = [("start", info.data.get("start"))]
         goal = info.data.get("goal")
-        ends.append(("goal", None if goal is None else goal.position))
+        # Every point the handle is sent to: A, B, and B' (where the patient aims).
+        ends = [("start", info.data.get("start")),
+                ("goal", None if goal is None else goal.position),
+                ("decoy", info.data.get("decoy"))]
         for what, point in ends:
             if point is None:
                 continue

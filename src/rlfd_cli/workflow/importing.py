@@ -116,6 +116,10 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
         seen[trial.sha256] = str(path)
     with SessionWriter(session, argv) as writer:  # the session is read under the lock
         known = _known_task(session, task)
+        if strict and known is None:
+            raise InputError("--strict goes with a task (--task TASK.yaml, or the session's): "
+                             "this session has none, so it would check nothing; nothing "
+                             "written")
         if known is not None:
             for trial, path in zip(trials, csv_files, strict=True):
                 refuse_wrong_unit(trial, path, known, units)
@@ -138,7 +142,7 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
                            patient_id=patient) as h5:
             ensure_profile(h5, profile, str(session))
             if task is not None:
-                ensure_task(h5, task)
+                ensure_task(h5, task, str(session))
             for trial, path in zip(trials, csv_files, strict=True):
                 name = add_trial(h5, DEMONSTRATIONS, trial.t, trial.position, trial.force, {
                     "source": f"csv:{trial.source}",

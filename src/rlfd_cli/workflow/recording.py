@@ -45,6 +45,7 @@ class RecordedTrial:
     success: bool
     collisions: int
     final_distance: float
+    left_workspace: bool
 
 
 def check_task_matches(session: Path, loaded: LoadedTask) -> None:
@@ -151,7 +152,7 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
             try:
                 with writer.change("record", f"{what}{on}", patient_id=patient) as h5:
                     ensure_profile(h5, profile, str(session))
-                    ensure_task(h5, task)
+                    ensure_task(h5, task, str(session))
                     if other_layout:
                         mark_multi_layout(h5)
                     name = add_trial(h5, kind, log.t, log.position, log.force, attrs,
@@ -165,7 +166,8 @@ def record_simulated(session: Path, profile: LoadedProfile | None, task: LoadedT
             patient = None
             recorded.append(RecordedTrial(name, kind, index, float(log.t[-1]),
                                           int(log.t.shape[0]), outcome.success,
-                                          outcome.collisions, outcome.final_distance))
+                                          outcome.collisions, outcome.final_distance,
+                                          outcome.left_workspace))
             if stopped:
                 break
     if stopped:
