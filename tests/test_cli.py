@@ -4,12 +4,23 @@ record -> fit -> inspect, profile validate, and usage errors."""
 from __future__ import annotations
 
 import json
+import os
 import re
+import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import CORPUS, make_demos, run_cli, write_demo_csvs, write_profile
+from conftest import (
+    CORPUS,
+    SAMPLE_SESSION,
+    make_demos,
+    run_cli,
+    write_demo_csvs,
+    write_profile,
+)
 from rlfd_cli import __version__
 
 #: What each command's help must mention: the units of its options and arguments.
@@ -249,3 +260,101 @@ def test_ctrl_c_surfacing_as_another_exception_is_an_interrupt(monkeypatch, caps
     monkeypatch.setattr(cli_module, "build_command", lambda: Broken())
     assert cli_module.run(["record"]) == 1
     assert "internal error: SystemError: a real bug" in capsys.readouterr().err
+
+
+def _rlfd_to(stdout, *args, unbuffered: bool) -> subprocess.CompletedProcess:
+    """``python -m rlfd_cli ARGS`` in a real process with stdout on ``stdout``."""
+    env = {k: v for k, v in os.environ.items() if k not in ("RLFD_DEBUG", "PYTHONUNBUFFERED")}
+    env["MPLBACKEND"] = "Agg"
+    if unbuffered:
+        env["PYTHONUNBUFFERED"] = "1"
+    return subprocess.run([sys.executable, "-m", "rlfd_cli", *map(str, args)], stdout=stdout,
+                          stderr=subprocess.PIPE, text=True, timeout=120,
+                          stdin=subprocess.DEVNULL, env=env)
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("unbuffered", [False, True])
+def test_output_stdout_refuses_is_exit_5_and_says_what_was_committed(tmp_path, unbuffered):
+    """stdout on a full disk (/dev/full): exit 5 with one line, not "internal error" (nor
+    Python's exit 120 when the buffer held the output back); a command that committed a
+    change says so, so the user does not add the note twice."""
+    session = tmp_path / "s.h5"
+    shutil.copy(SAMPLE_SESSION, session)
+    with open("/dev/full", "w") as full:
+        noted = _rlfd_to(full, "note", session, "full disk", unbuffered=unbuffered)
+        looked = _rlfd_to(full, "inspect", session, "--json", unbuffered=unbuffered)
+    for proc in (noted, looked):
+        assert proc.returncode == 5, proc.stderr
+        lines = proc.stderr.splitlines()
+        assert len(lines) == 1 and lines[0].startswith(
+            "error: cannot write the output to stdout: disk full"), proc.stderr
+    assert "the change was committed and is kept (" in noted.stderr
+    assert "do not run it again" in noted.stderr
+    assert "no change to a session was committed" in looked.stderr
+    audit = json.loads(run_cli("inspect", session, "--json").stdout)["audit"]
+    assert [e["summary"] for e in audit if e["action"] == "note"] == ["full disk"]
+
+
+def test_a_reader_that_goes_away_is_still_a_quiet_exit_0(tmp_path):
+    proc = subprocess.Popen([sys.executable, "-m", "rlfd_cli", "inspect", SAMPLE_SESSION, "--json"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            stdin=subprocess.DEVNULL)
+    assert proc.stdout is not None and proc.stderr is not None
+    proc.stdout.read(5)
+    proc.stdout.close()  # as `| head -c 5` does
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 0, err
+    assert err == ""
+
+
+#: Options the command as given would have ignored (exit 0, the option dropped): each a
+#: usage error now, naming both options. (argv, the words of the one-line error)
+IGNORED_OPTIONS = [
+    (["record", "NEW", "-p", "PROFILE", "--from-csv", "CSV", "--trials", "7"],
+     "--trials goes with --task (simulated or recorded trials), not --from-csv"),
+    (["record", "NEW", "-p", "PROFILE", "--from-csv", "CSV", "--seed", "9"],
+     "--seed goes with --task (simulated or recorded trials), not --from-csv"),
+    (["record", "NEW", "-p", "PROFILE", "--from-csv", "CSV", "--seed", "0", "--trials", "5"],
+     "--trials and --seed go with --task"),  # given, even at their defaults
+    (["record", "NEW", "--continue-from", "S", "--trials", "3"],
+     "--trials goes with --task (trials recorded on it), not --continue-from alone"),
+    (["assist", "S", "--worst-case", "--trials", "5"],
+     "--trials goes with the simulated patient, not --worst-case"),
+    (["assist", "S", "--worst-case", "--patient-pace", "2"],
+     "--patient-pace goes with the simulated patient, not --worst-case"),
+    (["assist", "S", "--tank-max", "5"], "--tank-max goes with --tank"),
+    (["check", "S", "--tank-max", "5"], "--tank-max goes with --tank"),
+    (["check", "S", "--replay", "1", "--runs", "50", "--tune"],
+     "--runs and --tune go with a new check, not --replay"),
+    (["check", "S", "--replay", "1", "--seed", "3", "--max-speed", "0.2", "--workers", "1"],
+     "--seed, --max-speed and --workers go with a new check, not --replay"),
+]
+
+
+@pytest.mark.parametrize(("argv", "words"), IGNORED_OPTIONS, ids=[
+    "record-csv-trials", "record-csv-seed", "record-csv-defaults-given",
+    "record-continue-trials", "assist-worst-case-trials", "assist-worst-case-pace",
+    "assist-tank-max", "check-tank-max", "check-replay-runs-tune", "check-replay-settings"])
+def test_an_option_the_command_would_ignore_is_a_usage_error(tmp_path, argv, words):
+    from conftest import snapshot
+
+    session = Path(shutil.copyfile(SAMPLE_SESSION, tmp_path / "s.h5"))
+    names = {"S": session, "NEW": tmp_path / "new.h5",
+             "PROFILE": write_profile(tmp_path / "p.yaml"),
+             "CSV": write_demo_csvs(tmp_path, make_demos(1, duration=2.0, seed=3))[0]}
+    before = snapshot(tmp_path)
+    proc = run_cli(*[names.get(a, a) for a in argv])
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.count("\n") == 1 and proc.stderr.startswith("error: "), proc.stderr
+    assert words in proc.stderr, proc.stderr
+    assert snapshot(tmp_path) == before and not (tmp_path / "new.h5").exists()
+
+
+def test_tank_max_with_tank_and_worst_case_alone_still_run(tmp_path):
+    """What goes together still does: --tank-max with --tank, --worst-case on its own."""
+    session = Path(shutil.copyfile(SAMPLE_SESSION, tmp_path / "s.h5"))
+    done = run_cli("assist", session, "--worst-case", "--tank", "--tank-max", "0.6",
+                   "--unchecked", "--json")
+    assert done.returncode in (0, 7, 9), done.stderr
+    assert len(json.loads(done.stdout)["runs"]) == 4

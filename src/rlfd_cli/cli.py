@@ -37,7 +37,7 @@ from rlfd_cli.commands import (
     report,
     robot_emulator,
 )
-from rlfd_cli.errors import ExitCode, RlfdError
+from rlfd_cli.errors import ExitCode, OutputError, RlfdError
 
 HELP = """Robot learning from demonstration for rehabilitation.
 
@@ -65,7 +65,7 @@ app = typer.Typer(
 
 def _version(value: bool) -> None:
     if value:
-        sys.stdout.write(f"rlfd {__version__}\n")
+        console.out(f"rlfd {__version__}")
         raise typer.Exit()
 
 
@@ -245,6 +245,7 @@ def run(args: list[str], *, debug: bool = False) -> int:
     try:
         command = build_command()
         result = command.main(args=args, prog_name="rlfd", standalone_mode=False)
+        console.flush_out()  # output the buffer held back fails here, as the command's error
         if result == ExitCode.INTERRUPTED:  # typer turns KeyboardInterrupt into Exit(130)
             return _interrupted()
         return int(result) if isinstance(result, int) else ExitCode.OK
@@ -260,6 +261,12 @@ def run(args: list[str], *, debug: bool = False) -> int:
             hint = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
             sys.stderr.write(f"error: {exc.format_message()}{hint}\n")
         return int(exc.exit_code)
+    except OutputError as exc:
+        if debug:
+            traceback.print_exception(exc.cause)
+        _drop_stdout()  # what stdout would not take is dropped: the exit flush cannot fail
+        sys.stderr.write(f"error: {exc}; {_changes_made()}\n")
+        return int(exc.exit_code)
     except RlfdError as exc:
         if debug:
             traceback.print_exc()
@@ -267,8 +274,7 @@ def run(args: list[str], *, debug: bool = False) -> int:
         return int(exc.exit_code)
     except BrokenPipeError:
         # The reader of our stdout went away (e.g. `| head`); stop quietly.
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        _drop_stdout()
         return ExitCode.OK
     except OSError as exc:
         if exc.errno != errno.ENAMETOOLONG:  # not the user's input: handled below
@@ -280,6 +286,27 @@ def run(args: list[str], *, debug: bool = False) -> int:
         return int(ExitCode.INVALID_INPUT)
     except Exception as exc:
         return _internal(exc, debug)
+
+
+def _drop_stdout() -> None:
+    """Point stdout at the null device: what it still holds goes nowhere, and the flush at
+    exit cannot fail (a real descriptor only; a test's in-memory stdout is left)."""
+    with contextlib.suppress(OSError, ValueError):
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+
+
+def _changes_made() -> str:
+    """What a command whose output was lost had already done, so that nobody runs it again
+    (a second note, a second set of runs) only because its output did not arrive."""
+    changes = interrupts.committed_changes()
+    if not changes:
+        return "no change to a session was committed"
+    if len(changes) == 1:
+        return f"the change was committed and is kept ({changes[0]}): do not run it again"
+    return (f"its {len(changes)} changes were committed and are kept (the last: "
+            f"{changes[-1]}): do not run it again")
 
 
 def _internal(exc: Exception, debug: bool) -> int:

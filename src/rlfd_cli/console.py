@@ -5,6 +5,7 @@ Kept free of heavy imports; rich is imported only when a progress bar is shown.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import shlex
@@ -48,7 +49,34 @@ def to_json(document: Any) -> str:
 
 def emit_json(document: Any) -> None:
     """Print one JSON document to stdout."""
-    sys.stdout.write(to_json(document) + "\n")
+    _write_out(to_json(document) + "\n")
+
+
+@contextlib.contextmanager
+def _stdout_checked() -> Iterator[None]:
+    """A write to stdout: a broken pipe passes as it is (the reader went away; the CLI stops
+    quietly); any other refusal (a full disk, ``> /dev/full``) becomes an
+    :class:`~rlfd_cli.errors.OutputError` (exit 5)."""
+    try:
+        yield
+    except BrokenPipeError:
+        raise
+    except OSError as exc:
+        from rlfd_cli.errors import OutputError
+
+        raise OutputError(exc) from None
+
+
+def _write_out(text: str) -> None:
+    with _stdout_checked():
+        sys.stdout.write(text)
+
+
+def flush_out() -> None:
+    """Flush stdout. The CLI does it before it exits, so that output the buffer held back
+    and the system refuses fails as the command's error (exit 5), not unseen at exit."""
+    with _stdout_checked():
+        sys.stdout.flush()
 
 
 def shell_word(value: Any) -> str:
@@ -66,7 +94,7 @@ def range_text(low: float, high: float, unit: str, digits: int = 0) -> str:
 
 def out(text: str = "") -> None:
     """Print data (summaries, tables) to stdout."""
-    sys.stdout.write(text + "\n")
+    _write_out(text + "\n")
 
 
 def info(text: str) -> None:

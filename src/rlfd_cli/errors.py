@@ -66,6 +66,24 @@ class StorageError(RlfdError):
     exit_code = ExitCode.IO_FAILURE
 
 
+class OutputError(StorageError):
+    """stdout would not take the command's output (a full disk, a closed device): exit 5.
+    Raised by :mod:`rlfd_cli.console`; :func:`rlfd_cli.cli.run` adds what was committed."""
+
+    def __init__(self, exc: OSError) -> None:
+        self.cause = exc
+        super().__init__(f"cannot write the output to stdout: {output_reason(exc)}")
+
+
+def output_reason(exc: OSError) -> str:
+    """Why stdout refused a write, in the words of the exit code table."""
+    import errno
+
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT, errno.EFBIG):
+        return "disk full (or file size limit reached)"
+    return exc.strerror or str(exc) or type(exc).__name__
+
+
 class PartialFailureError(RlfdError):
     """A batch ran to the end but some of its items failed."""
 

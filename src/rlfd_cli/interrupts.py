@@ -88,6 +88,11 @@ def committed(what: str) -> None:
     _COMMITTED.append(what)
 
 
+def committed_changes() -> list[str]:
+    """The changes this command committed so far, in order (see :func:`committed`)."""
+    return list(_COMMITTED)
+
+
 def kept_note() -> str:
     """What an interrupted command kept: the changes committed before the Ctrl-C."""
     if not _COMMITTED:

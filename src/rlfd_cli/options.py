@@ -3,17 +3,20 @@ several commands share (``--tank``, ``--tank-max``, ``--reference``).
 
 :func:`bounded` makes a typer option whose callback refuses what
 :func:`rlfd_cli.bounds.problem` refuses, in the library's words, and whose help states the
-range.
+range. :func:`goes_with` is the one check of options that another one makes meaningless
+(given on the command line, not left at their default): a usage error, never ignored.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from typing import Annotated, Any
 
 import typer
 
 from rlfd_cli.bounds import BOUNDS, bound_of, choice_problem, choices_of, problem
+from rlfd_cli.errors import InputError
 
 
 def bounded(command: str, flag: str, **kwargs: Any) -> Any:
@@ -59,6 +62,31 @@ def chosen(command: str, flag: str, **kwargs: Any) -> Any:
     refuse_unknown_name.choices = names  # type: ignore[attr-defined]
     kwargs.setdefault("metavar", "|".join(member.value for member in names))
     return typer.Option(flag, callback=refuse_unknown_name, **kwargs)
+
+
+def given(ctx: typer.Context, names: Iterable[str]) -> list[str]:
+    """The options among the parameters ``names`` (e.g. "tank_max") that the user gave, on
+    the command line or through the environment, as their flags ("--tank-max"), in order;
+    an option left at its default is not given, whatever its value."""
+    flags = {param.name: max((o for o in param.opts if o.startswith("--")), key=len,
+                             default=param.opts[0]) for param in ctx.command.params}
+    out = []
+    for name in names:
+        source = ctx.get_parameter_source(name)
+        if source is not None and source.name not in ("DEFAULT", "DEFAULT_MAP"):
+            out.append(flags[name])
+    return out
+
+
+def goes_with(ctx: typer.Context, names: Iterable[str], where: str) -> None:
+    """Refuse (exit 2) the options among ``names`` the user gave (:func:`given`), which
+    the command as given would ignore: "--trials and --seed go with --task (...)", the
+    options named and ``where`` saying which option they need (or which one drops them)."""
+    flags = given(ctx, names)
+    if flags:
+        verb = "goes" if len(flags) == 1 else "go"
+        raise InputError(f"{', '.join(flags[:-1]) + ' and ' if len(flags) > 1 else ''}"
+                         f"{flags[-1]} {verb} with {where}")
 
 
 def finite(value: float | None) -> float | None:

@@ -15,10 +15,12 @@ from rlfd_cli.options import (
     TankFlag,
     TankMax,
     bounded,
+    goes_with,
 )
 
 
 def assist(
+    ctx: typer.Context,
     session: Annotated[
         Path,
         typer.Argument(
@@ -135,6 +137,11 @@ def assist(
     from rlfd_cli.control.energy import TankSettings
     from rlfd_cli.workflow.assisting import AssistOptions, assist_session
 
+    if worst_case:
+        goes_with(ctx, ("trials", "patient_pace"), "the simulated patient, not --worst-case "
+                  "(which makes its 4 runs, one push per diagonal, without a patient)")
+    if not tank:
+        goes_with(ctx, ("tank_max",), "--tank (the energy tank it sizes)")
     loaded_task = None
     if task is not None:
         from rlfd_cli.files.task import load_task

@@ -8,14 +8,19 @@ from typing import Annotated
 import typer
 
 from rlfd_cli import console
-from rlfd_cli.options import ReferenceOption, TankFlag, TankMax, bounded
+from rlfd_cli.options import ReferenceOption, TankFlag, TankMax, bounded, goes_with
 
 #: Below this share of runs reaching B a passed check is said to verify little (issue 18's
 #: "the goal reached in >= 90 % of runs").
 GOAL_RATE_EXPECTED = 0.9
+#: The options of a new check, which --replay (run K as the latest check ran it) ignores.
+REPLAY_IGNORES = ("runs", "seed", "max_collision_probability", "tune", "stiffness_rise_limit",
+                  "floor_factor", "max_speed", "force_trip", "tank", "tank_max", "workers",
+                  "reference")
 
 
 def check(
+    ctx: typer.Context,
     session: Annotated[
         Path,
         typer.Argument(help="Session file (.h5) with a fitted model.", show_default=False,
@@ -101,6 +106,11 @@ def check(
         default_workers,
     )
 
+    if replay is not None:  # run K as the check ran it: only its layout (--task) is asked
+        goes_with(ctx, REPLAY_IGNORES, "a new check, not --replay (which simulates run K "
+                  "of the latest check again, with that check's settings)")
+    if not tank:
+        goes_with(ctx, ("tank_max",), "--tank (the energy tank it sizes)")
     loaded_task = None
     if task is not None:
         from rlfd_cli.files.task import load_task

@@ -3,16 +3,20 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from rlfd_cli import console
 from rlfd_cli.errors import InputError
-from rlfd_cli.options import bounded, chosen
+from rlfd_cli.options import bounded, chosen, goes_with
+
+if TYPE_CHECKING:
+    from rlfd_cli.workflow.recording import RecordedTrial
 
 
 def record(
+    ctx: typer.Context,
     session_name: Annotated[
         str,
         typer.Argument(
@@ -144,6 +148,9 @@ def record(
         if from_csv or profile is not None:
             raise InputError("--continue-from takes the profile from PREVIOUS.h5 and goes "
                              "with --task only (not --profile or --from-csv)")
+        if task is None:  # before anything is made: without --task no trial is recorded
+            goes_with(ctx, ("trials", "seed", "unassisted", "robot", "duration"),
+                      "--task (trials recorded on it), not --continue-from alone")
         made = continue_session(session, continue_from, console.COMMAND_LINE)
         if task is None:
             if json_output:
@@ -156,23 +163,18 @@ def record(
     if task is None and not from_csv:
         raise InputError("give either --task TASK.yaml (simulate) or --from-csv FILE (import)")
     if not from_csv:
-        for given, option in ((units, "--units"), (columns, "--columns"), (strict, "--strict")):
-            if given:
-                raise InputError(f"{option} goes with --from-csv (imported trials)")
-    elif robot is not None or duration is not None:
-        raise InputError("--robot and --duration go with --task (recorded trials), not "
-                         "--from-csv")
-    if duration is not None and robot is None:
-        raise InputError("--duration goes with --robot (simulated trials have their own "
-                         "length)")
+        goes_with(ctx, ("units", "columns", "strict"), "--from-csv (imported trials)")
+    else:
+        goes_with(ctx, ("robot", "duration", "trials", "seed", "unassisted"),
+                  "--task (simulated or recorded trials), not --from-csv (imported trials)")
+    if robot is None:
+        goes_with(ctx, ("duration",), "--robot (simulated trials have their own length)")
     loaded = load_profile(profile) if profile is not None else None
     if from_csv:
         from rlfd_cli.files.csv_trials import parse_columns
         from rlfd_cli.files.task import load_task
         from rlfd_cli.workflow.importing import import_csv_trials
 
-        if unassisted:
-            raise InputError("--unassisted goes with --task (simulated trials)")
         mapping = parse_columns(columns) if columns is not None else None
         imported = import_csv_trials(session, list(from_csv), loaded, console.COMMAND_LINE,
                                      units=units or "m", columns=mapping,
@@ -212,12 +214,20 @@ def record(
         console.emit_json({"session": str(session), "trials": [vars(t) for t in recorded]})
         return
     for r in recorded:
-        verdict = (
-            "reached B"
-            if r.success
-            else (f"{r.collisions} collision(s), {r.final_distance * 1000:.0f} mm from B")
-        )
         console.out(
             f"{session}: {r.name} ({what}, {drawn}, run {r.run_index}): "
-            f"{r.duration:.2f} s, {r.n_samples} samples; {verdict}"
+            f"{r.duration:.2f} s, {r.n_samples} samples; {trial_verdict(r)}"
         )
+
+
+def trial_verdict(r: RecordedTrial) -> str:
+    """How a recorded trial went, as its stored outcome says: "reached B" only for a trial
+    that did so and stayed in the workspace (leaving it is not counted against success, so
+    it is said beside it)."""
+    if r.success and not r.left_workspace:
+        return "reached B"
+    left = "left the workspace" if r.left_workspace else ""
+    if r.success:
+        return f"reached B but {left}"
+    return ", ".join(part for part in (left, f"{r.collisions} collision(s)",
+                                       f"{r.final_distance * 1000:.0f} mm from B") if part)
