@@ -221,3 +221,26 @@ def test_trials_imported_without_a_task_are_not_given_one_later(folder, then):
     assert run_cli("record", "s.h5", "--from-csv", "c.csv", cwd=folder).returncode == 0
     fitted = run_cli("fit", folder / "s.h5", "--task-parameterised")
     assert fitted.returncode == 2 and "has no /task" in fitted.stderr, fitted.stderr
+
+
+@pytest.mark.parametrize(("gap_s", "flagged"), [(0.0, False), (0.08, False), (2.0, True)])
+def test_a_stretch_without_samples_is_flagged_with_its_times(tmp_path, gap_s, flagged):
+    """Samples every 10 ms, with a hole after the 15th: 80 ms (8 steps, under 0.1 s) is
+    sampling jitter; 2 s is samples missing, named with the line and times of the hole."""
+    t, x = path_from_a()
+    t = t + np.where(np.arange(t.size) >= 15, gap_s, 0.0)
+    path = write_rows(tmp_path / "d.csv", "t,x1,x2", [f"{a!r},{b!r},{c!r}" for a, (b, c) in
+                                                       zip(t.tolist(), x.tolist(), strict=True)])
+    done = run_cli("record", tmp_path / "s.h5", "--profile", profile_file(tmp_path),
+                   "--from-csv", path)
+    assert done.returncode == 0, done.stderr
+    warned = f"{path}:17: no samples for {0.01 + gap_s:.3g} s (t = 0.14 s to "
+    assert (warned in done.stderr) is flagged, done.stderr
+    if flagged:
+        assert "the usual step is 0.01 s): samples are missing there" in done.stderr
+
+
+def profile_file(folder: Path) -> Path:
+    path = folder / "p.yaml"
+    path.write_text(VALID_PROFILE)
+    return path

@@ -64,6 +64,27 @@ def task_flags(trial: Trial, path: Path, task: Task, position: np.ndarray | None
     return flags
 
 
+#: A step of the time column this many times its median, and at least GAP_MIN_S, is samples
+#: missing, not a pause (a pause is still sampled): 20 steps, and 0.1 s, in which a reaching
+#: hand moves some 25 mm at 0.25 m/s.
+GAP_STEPS, GAP_MIN_S = 20.0, 0.1
+
+
+def time_gap_flags(trial: Trial, path: Path) -> list[str]:
+    """The longest stretch without samples, when samples are missing there (GAP_STEPS):
+    the trial's timing (its pace, its duration) then counts that stretch, and the alignment
+    and fit read a straight line across it."""
+    steps = np.diff(trial.t)
+    i = int(np.argmax(steps))
+    usual = float(np.median(steps))
+    if steps[i] < max(GAP_STEPS * usual, GAP_MIN_S):
+        return []
+    return [f"{path}:{data_line(path, i + 1)}: no samples for {float(steps[i]):.3g} s (t = "
+            f"{float(trial.t[i]):g} s to {float(trial.t[i + 1]):g} s; the usual step is "
+            f"{usual:.3g} s): samples are missing there, and the trial's timing (its "
+            f"{float(trial.t[-1] - trial.t[0]):.3g} s) includes the gap"]
+
+
 def refuse_wrong_unit(trial: Trial, path: Path, task: Task, units: str) -> None:
     """Refuse a trial flagged on ``task`` in ``units`` that another unit would clear (starts
     near A and stays in the workspace): the file's unit is then wrong, and importing it would
@@ -102,9 +123,10 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
     """Validate every CSV first, then add them all in one atomic commit.
 
     A file already in the session (same bytes) is refused, as is the same file twice.
-    With a task (``task``, stored in the session if it has none, or the session's), a trial
-    that starts far from A or leaves the workspace is flagged: a warning, or with
-    ``strict`` an error. Nothing is written unless every file is accepted.
+    A trial with samples missing (:func:`time_gap_flags`) is flagged, and with a task
+    (``task``, stored in the session if it has none, or the session's) one that starts far
+    from A or leaves the workspace: a warning, or with ``strict`` an error. Nothing is
+    written unless every file is accepted.
     """
     trials: list[Trial] = [read_trial_csv(path, units=units, columns=columns)
                            for path in csv_files]
@@ -126,7 +148,8 @@ def import_csv_trials(session: Path, csv_files: list[Path], profile: LoadedProfi
         elif units != "m":
             console.warn(f"positions read in {units} were not checked against a task (none "
                          "given or stored): give --task T.yaml, which catches a wrong unit")
-        flags = {path: task_flags(trial, path, known) if known else []
+        flags = {path: time_gap_flags(trial, path) + (task_flags(trial, path, known)
+                                                      if known else [])
                  for trial, path in zip(trials, csv_files, strict=True)}
         if strict:
             for found in flags.values():
