@@ -548,6 +548,22 @@ def test_summary_warnings_follow_the_session_state(tmp_path):
     assert doc["model"]["trials"] == ["demo_001", "demo_002", "demo_003"]
 
 
+def test_durations_beyond_the_alignments_pace_limit_name_the_odd_trial(tmp_path):
+    """1.0, 1.0 and 3.2 s: 3.2x, beyond any warp with slopes 1/3..3 (the fit would fail), so
+    inspect names the long one and --exclude, not --time-alignment dtw."""
+    from rlfd_cli.workflow.summary import session_summary
+
+    demos = make_demos(3, durations=[1.0, 3.2, 1.0], rate=200.0, seed=12)
+    path = tmp_path / "s.h5"
+    import_csv_trials(path, write_demo_csvs(tmp_path / "csv", demos),
+                      load_profile(write_profile(tmp_path / "p.yaml")), ["rlfd"])
+    with read_session(path) as r:
+        warnings = session_summary(r)["warnings"]
+    assert any("durations differ 3.2x, beyond the time alignment's 3x pace limit: check "
+               "demo_002" in w and "--exclude" in w for w in warnings), warnings
+    assert not any("--time-alignment dtw" in w for w in warnings)
+
+
 def test_capped_share_and_json_of_non_finite():
     from rlfd_cli.console import to_json
     from rlfd_cli.workflow.summary import capped_share

@@ -16,6 +16,7 @@ from rlfd_cli.files.session import SessionReader
 from rlfd_cli.files.spec import DEMONSTRATIONS, UNASSISTED
 from rlfd_cli.model.interface import of_stored
 from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.workflow.session_warnings import session_warnings
 
 
 def _range(values: np.ndarray) -> dict[str, float]:
@@ -214,7 +215,7 @@ def session_summary(reader: SessionReader) -> dict[str, Any]:
     from rlfd_cli.workflow.adapting import adaptation_summary
 
     doc["adaptation"] = adaptation_summary(reader)
-    doc["warnings"] = _warnings(doc, model)
+    doc["warnings"] = session_warnings(doc, model)
     return doc
 
 
@@ -223,42 +224,6 @@ def _run_outcome(attrs: dict[str, Any]) -> dict[str, Any]:
             "fit_id", "worst_case_force_tn", "min_clearance_m", "energy", "task_id")
     out = {k: attrs[k] for k in keys if k in attrs}
     out["layout"] = attrs.get("layout")  # None: the session's /task
-    return out
-
-
-def _warnings(doc: dict[str, Any], model: StoredModel | None) -> list[str]:
-    out = []
-    trials = doc["trials"]
-    if not trials:
-        out.append("no demonstrations recorded yet (rlfd record)")
-    elif len(trials) < 3:
-        out.append(f"only {len(trials)} demonstration(s): variability needs at least 3")
-    if trials:
-        durations = np.array([t["duration_s"] for t in trials])
-        spread = float((durations.max() - durations.min()) / durations.mean())
-        if spread > 0.2 and (model is None or model.attrs.get("time_alignment") == "raw"):
-            out.append(f"demonstration durations differ by {spread:.0%}; consider "
-                       "rlfd fit --time-alignment dtw (the default), which aligns them")
-        slow = [t["name"] for t in trials if t["sample_rate_hz"] < 99.5]
-        if slow:
-            out.append(f"sampled below 100 Hz: {', '.join(slow)}")
-    if trials and model is None:
-        out.append("no model yet (rlfd fit)")
-    demo_layouts = [la for la in doc.get("layouts", []) if la["demonstrations"]]
-    if len(demo_layouts) > 1 and (model is None or not of_stored(model).layout_dependent):
-        out.append(f"demonstrations were made on {len(demo_layouts)} layouts: a plain model "
-                   "fitted over all of them mixes layouts (fit the trials of one layout with "
-                   "rlfd fit --trials, or all of them with rlfd fit --task-parameterised)")
-    if model is not None:
-        used = set(model.attrs.get("trials", []))
-        newer = [t["name"] for t in trials if t["name"] not in used]
-        if newer:
-            out.append(f"model {model.attrs.get('fit_id')} does not use {', '.join(newer)}; "
-                       "re-run rlfd fit")
-        share = doc["model"]["schedule"]["share_at_k_max"]
-        if max(share.values()) > 0.5:
-            out.append("stiffness is at k_max more than half of the time: the demonstrations "
-                       "vary less than f_max/(3 k_max); check f_max and k_max")
     return out
 
 
