@@ -84,3 +84,10 @@ def test_a_new_session_not_named_h5_is_written_with_a_warning(tmp_path: Path):
     again = run_cli("record", tmp_path / "visit-3", "--task", TASK, "--trials", "1",
                     "--seed", "5", "-q")  # adding to it: no warning again
     assert again.returncode == 0 and again.stderr == "", again.stderr
+
+
+@pytest.mark.slow
+def test_a_session_named_just_h5_is_found_by_the_folder_glob_and_not_warned(tmp_path: Path):
+    done = _record(tmp_path / ".h5")  # Path(".h5").suffix is "", but *.h5 finds it
+    assert done.returncode == 0 and "should end in .h5" not in done.stderr, done.stderr
+    assert sorted(tmp_path.glob("*.h5")) == [tmp_path / ".h5"]

@@ -139,7 +139,7 @@ def record(
     from rlfd_cli.files.session_store import new_session_path
 
     session = new_session_path(session_name)
-    if session.suffix.lower() != ".h5" and not session.exists():
+    if not session.name.lower().endswith(".h5") and not session.exists():  # as *.h5 finds
         console.warn(f"{session}: a session's name should end in .h5; rlfd report DIR and "
                      "rlfd history DIR look for *.h5 and will not find this one")
     if continue_from is not None:
