@@ -657,6 +657,9 @@ def test_cohort_pdf_has_a_chart_and_tells_same_named_files_apart(name_clash_batc
     pdf = name_clash_batch.out / "cohort.pdf"
     texts = pdf_page_texts(pdf)
     assert "session created (local time, UTC" in texts[0]  # the chart's time axis
+    # what "failed" counts is said: safety checks that failed, sessions that could not be read
+    assert re.search(r"4 session\(s\): \d+ safety check FAILED, \d+ not checked, 0 could "
+                     r"not be read", " ".join(texts[0].split())), texts[0][:300]
     table = "\n".join(texts[1:])
     for name in ("a/session.h5", "b/session.h5", "session-2.h5", "cohort.h5"):
         assert name in table, name

@@ -181,3 +181,23 @@ def test_dollar_signs_are_text_not_mathtext(tmp_path: Path) -> None:
     assert note in pages[1]
     cohort = " ".join(_one_line(p) for p in pdf_page_texts(tmp_path / "out" / "cohort.pdf"))
     assert "S_$x^2$" in cohort
+
+
+def test_the_gaps_are_counted_from_the_layout_not_assumed_two():
+    """A three-gap layout's report said "through both gaps" and captioned only t_C, t_D."""
+    from rlfd_cli.report.figure_pages import gap_times_phrase
+    from rlfd_cli.report.verdict import count_phrase
+
+    def run(gaps: str) -> dict:
+        return {"success": True, "goal_reached": True, "collisions": 0,
+                "collisions_by_gap": dict.fromkeys(gaps, 0)}
+
+    assert count_phrase([run("CD")] * 3, "runs") == \
+        "3 of 3 runs reached B through both gaps without touching a wall"
+    assert count_phrase([run("CED")] * 2, "runs") == \
+        "2 of 2 runs reached B through all 3 gaps without touching a wall"
+    assert count_phrase([run("C")], "runs") == \
+        "1 of 1 runs reached B through the gap without touching a wall"
+    assert gap_times_phrase({"C": 2.8, "E": 5.0, "D": 8.0}) == \
+        "Dotted lines: t_C, t_E, t_D, when the mean path is in gaps C, E and D. "
+    assert gap_times_phrase({}) == ""

@@ -320,7 +320,7 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
     progress page per patient with two or more sessions (assistance level, success alone)."""
     import matplotlib.pyplot as plt
 
-    from rlfd_cli.report.cohort_chart import cohort_chart_page, patient_keys
+    from rlfd_cli.report.cohort_chart import cohort_chart_page, cohort_heading, patient_keys
     from rlfd_cli.report.figure_pages import PAGE
     from rlfd_cli.report.pdf import add_footers, save_pages
     from rlfd_cli.report.progress_figure import progress_figures
@@ -352,13 +352,13 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
               num(r["assisted_mean_rms_deviation_mm"])]
              for name, r, key in zip(names, rows, patient_keys(rows), strict=True)]
     failed = [(n, r) for n, r in zip(names, rows, strict=True) if r["status"] != "ok"]
-    figures = [cohort_chart_page(rows, names, len(failed))]
+    heading = cohort_heading(rows, len(failed))
+    figures = [cohort_chart_page(rows, names, heading)]
     per_page = int(0.80 / ROW_HEIGHT - 2)
     widths = [0.15, 0.08, 0.12, 0.04, 0.06, 0.06, 0.06, 0.07, 0.08, 0.07, 0.07, 0.07, 0.07]
     for start in range(0, max(len(table), 1), per_page):
         fig = plt.figure(figsize=PAGE)
-        fig.text(0.04, 0.95, f"Sessions ({len(rows)}, {len(failed)} failed)", fontsize=13,
-                 weight="bold")
+        fig.text(0.04, 0.95, f"Sessions: {heading}", fontsize=13, weight="bold")
         bottom = draw_table(fig, 0.04, 0.91, 0.92, columns, table[start:start + per_page],
                             widths, font=7.0)
         if start + per_page >= len(table):

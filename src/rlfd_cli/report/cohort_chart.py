@@ -74,10 +74,18 @@ def patient_series(rows: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]
     return series
 
 
-def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], failed: int) -> plt.Figure:
+def cohort_heading(rows: list[dict[str, Any]], unreadable: int) -> str:
+    """"6 session(s): 1 safety check FAILED, 2 not checked, 0 could not be read": what a
+    therapist must not miss, each count named by what it counts."""
+    states = [r.get("safety_check") for r in rows if r["status"] == "ok"]
+    return (f"{len(rows)} session(s): {states.count('failed')} safety check FAILED, "
+            f"{states.count('not_checked')} not checked, {unreadable} could not be read")
+
+
+def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], heading: str,
+                      ) -> plt.Figure:
     fig = plt.figure(figsize=PAGE)
-    fig.text(0.04, 0.95, f"rlfd cohort summary: {len(rows)} session(s), {failed} failed",
-             fontsize=15, weight="bold")
+    fig.text(0.04, 0.95, f"rlfd cohort summary: {heading}", fontsize=15, weight="bold")
     series = patient_series(rows)
     top = fig.add_axes((0.07, 0.53, 0.70, 0.34))
     bottom = fig.add_axes((0.07, 0.12, 0.70, 0.34), sharex=top)

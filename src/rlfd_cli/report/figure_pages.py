@@ -38,6 +38,16 @@ PAGE = (11.69, 8.27)  # A4 landscape, inches
 WORST_COLOURS = ("tab:blue", "tab:orange", "tab:cyan", "tab:brown")  # none is the mean's red
 
 
+def gap_times_phrase(times: dict[str, float]) -> str:
+    """"Dotted lines: t_C, t_D, when the mean path is in gaps C and D. " for the gaps drawn
+    (empty when none is)."""
+    if not times:
+        return ""
+    names = list(times)
+    listed = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+    return (f"Dotted lines: {', '.join(f't_{g}' for g in names)}, when the mean path is in "
+            f"gap{'s' if len(names) > 1 else ''} {listed}. ")
+
 def _legend_below(ax, handles: list, ncol: int = 2) -> None:
     if handles:
         ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13),
@@ -122,7 +132,7 @@ def schedule_page(data: ReportData) -> plt.Figure:
     notes = [
         "Top: σ, how much the demonstrations varied at each moment; bottom: the stiffness "
         "k = f_max / (3σ), capped at k_max, so the robot holds firmly where the therapist "
-        "varied little. Dotted lines: t_C, t_D, when the mean path is in gap C and gap D. "
+        "varied little. " + gap_times_phrase(times)
         + ("Black dashed: the stiffness the runs applied, where the safety layer changed it "
            "(a stiffness-rise limit starts each rise earlier, so k is already there when "
            "needed; the wall floor k >= f_max / clearance raises it where the path runs "

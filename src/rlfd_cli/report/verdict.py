@@ -90,8 +90,15 @@ def _finite(value: Any) -> TypeGuard[float]:
     return isinstance(value, int | float) and value == value and abs(value) != float("inf")
 
 
+def gaps_phrase(outcomes: list[dict[str, Any]]) -> str:
+    """'both gaps', 'all 3 gaps', 'the gap' or 'every gap': by the gaps the outcomes name."""
+    n = max((len(o.get("collisions_by_gap") or {}) for o in outcomes), default=0)
+    return {0: "every gap", 1: "the gap", 2: "both gaps"}.get(n, f"all {n} gaps")
+
+
 def count_phrase(entries: list[dict[str, Any]], noun: str) -> str:
-    """'3 of 3 runs reached B through both gaps without touching a wall' and the like."""
+    """'3 of 3 runs reached B through both gaps without touching a wall' and the like (the
+    number of gaps the layout's outcomes name)."""
     outcomes = [_outcome(e) for e in entries if "success" in _outcome(e)]
     n = len(outcomes)
     if n == 0:
@@ -102,7 +109,8 @@ def count_phrase(entries: list[dict[str, Any]], noun: str) -> str:
     collisions = sum(int(o.get("collisions", 0)) for o in outcomes)
     stops = sum(_stopped(o) for o in outcomes)
     if success == n:
-        text = f"{n} of {n} {noun} reached B through both gaps without touching a wall"
+        text = f"{n} of {n} {noun} reached B through {gaps_phrase(outcomes)} without " \
+            "touching a wall"
     else:
         text = (f"{reached} of {n} {noun} reached B; {clean} of {n} without touching a wall "
                 f"({collisions} wall collision{'s' if collisions != 1 else ''} in total)")
