@@ -3,6 +3,7 @@ not the fit's): the margin against a hand computation, fit's warning and check's
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from pathlib import Path
@@ -71,3 +72,15 @@ def test_fit_warns_and_a_failed_check_names_the_prescription(tmp_path):
     assert checked.returncode == 8, checked.stderr
     assert "next: gap D: a full 10 N push" in checked.stderr
     assert "--tune" not in checked.stderr  # tuning is capped at k_max too: it cannot help
+    # the report's page 1 says the same, not "rlfd check --tune looks for safety settings"
+    reported = run_cli("report", "s.h5", "--out", "rep", "--json-only", cwd=tmp_path)
+    assert reported.returncode == 0, reported.stderr
+    verdict = json.loads((tmp_path / "rep" / "s.json").read_text())["safety_check"]
+    assert verdict["status"] == "failed"
+    assert verdict["capacity_problems"][0].startswith("gap D: a full 10 N push")
+    from rlfd_cli.report.verdict import safety_verdict_lines
+
+    lines = safety_verdict_lines({"safety_check": verdict})[2]
+    assert any("no safety setting can make it pass (rlfd check --tune cannot either): gap D"
+               in line for line in lines), lines
+    assert not any("--tune looks for" in line for line in lines)

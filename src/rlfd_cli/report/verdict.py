@@ -68,7 +68,11 @@ def safety_verdict_lines(doc: dict[str, Any]) -> tuple[str, str, list[str]]:
             lines.append("Other layouts: " + "; ".join(
                 f"{c['status']} on {c['layout']} ({c['check']}: {c['collisions']} of "
                 f"{c['runs']} runs collided)" for c in others) + ".")
-        if not passed:
+        beyond = v.get("capacity_problems") or []
+        if not passed and beyond:
+            lines.append("Do not use this model's assistance: no safety setting can make it "
+                         f"pass (rlfd check --tune cannot either): {beyond[0]}.")
+        elif not passed:
             lines.append("Do not use this model's assistance as it is: rlfd check --tune "
                          "looks for safety settings that pass.")
     unchecked = doc.get("unchecked_runs") or []

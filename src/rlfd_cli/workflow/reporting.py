@@ -30,6 +30,7 @@ from rlfd_cli.workflow.history import RUN_ROW_COLUMNS, dose, entry_of, run_row
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.movement import movement_metrics
 from rlfd_cli.workflow.outcomes import outcome_attrs
+from rlfd_cli.workflow.safety_verdict import safety_verdict
 from rlfd_cli.workflow.summary import model_summary
 
 REPORT_FORMAT = "rlfd-report"
@@ -241,56 +242,6 @@ def _models(reader: SessionReader) -> dict[str, StoredModel]:
     for where in reader.model_history():
         out[where] = reader.model(where)
     return out
-
-
-def safety_verdict(reader: SessionReader, model: StoredModel | None) -> dict[str, Any]:
-    """Whether the current model passed its safety check: ``status`` passed / failed /
-    not_checked, from the latest ``rlfd check`` of this model (same fit and schedule) on
-    each layout it was checked on (``by_layout``); failed when it failed on any layout.
-    The top-level fields are those of the check that decides (the failed one, else the
-    latest): its layout, runs, collision probability with its 95 % Wilson interval, the
-    allowed probability and the settings it was made with."""
-    from rlfd_cli.model.schedule import schedule_digest
-
-    names = reader.check_names()
-    fit_id = None if model is None else str(model.attrs.get("fit_id"))
-    verdict: dict[str, Any] = {"status": "not_checked", "current_fit_id": fit_id,
-                               "checks_in_session": len(names), "by_layout": []}
-    if model is None:
-        verdict["reason"] = "no model fitted yet"
-        return verdict
-    digest = schedule_digest(model.schedule)
-    seen: set[str] = set()
-    for name in reversed(names):
-        attrs = reader.check_attrs(name)
-        if attrs.get("fit_id") != fit_id or attrs.get("schedule_sha256") != digest:
-            continue
-        summary = attrs.get("summary") or {}
-        layout = str(attrs.get("task_id") or summary.get("task_id") or "")
-        if layout in seen:
-            continue  # an older check on a layout checked again since
-        seen.add(layout)
-        verdict["by_layout"].append({
-            "status": "passed" if attrs.get("passed") else "failed", "check": name,
-            "layout": layout or None, "runs": summary.get("runs"), "seed": summary.get("seed"),
-            "collisions": summary.get("collisions"),
-            "collision_probability": summary.get("collision_probability"),
-            "collision_ci95": summary.get("collision_ci95"),
-            "max_collision_probability": summary.get("max_collision_probability"),
-            "settings": summary.get("settings"), "recorded_utc": attrs.get("recorded_utc")})
-    if verdict["by_layout"]:
-        failed = [c for c in verdict["by_layout"] if c["status"] == "failed"]
-        verdict.update((failed or verdict["by_layout"])[0])
-        verdict["by_layout"] = verdict["by_layout"][::-1]  # oldest first
-        return verdict
-    if names:
-        other = reader.check_attrs(names[-1]).get("fit_id")
-        verdict["reason"] = (f"the latest check ({names[-1]}) was made on model {other}, "
-                             f"not on the current model {fit_id}" if other != fit_id else
-                             f"the current model's schedule changed after {names[-1]}")
-    else:
-        verdict["reason"] = "rlfd check was never run on this session"
-    return verdict
 
 
 def therapist_notes(audit: list[dict[str, Any]]) -> list[dict[str, Any]]:
