@@ -533,7 +533,7 @@ def test_batch_cohort_csv_has_one_row_per_session(batch):
 def test_batch_cohort_pdf_lists_the_sessions_and_the_failures(batch):
     assert pdf_pages(batch.out / "cohort.pdf") >= 1
     text = "\n".join(pdf_page_texts(batch.out / "cohort.pdf"))
-    assert "4 session(s), 2 failed" in text
+    assert "4 session(s): 0 safety check FAILED, 2 not checked, 2 could not be read" in text
     for name in ("full.h5", "sample.h5", "notes.h5", "truncated.h5"):
         assert name in text
 
