@@ -149,3 +149,40 @@ def test_a_copy_changed_on_its_own_is_kept_and_a_file_given_twice_counts_once(
             for d in patient["diverged"]] == [("a.h5", "b.h5")]
     text = run_cli("history", folder).stdout
     assert "changed apart after a copy: both listed" in text
+
+
+def test_an_unlinked_session_of_the_bundled_patient_id_is_not_an_earlier_visit(
+        tmp_path: Path) -> None:
+    """Every session made from the bundled profile shares its patient id, so for it only the
+    --continue-from chain counts, as the cohort splits its patients: an unrelated earlier
+    session beside the file was compared as this patient's previous visit."""
+    task = ROOT / "sample_data" / "task_two_gaps.yaml"
+    profile = ROOT / "profiles" / "paper.yaml"
+    shutil.copy(SAMPLE_SESSION, tmp_path / "visit1.h5")  # fitted; the bundled patient id
+    done = run_cli("record", tmp_path / "a-stranger.h5", "--profile", profile, "--task", task,
+                   "--trials", "1", "-q")  # the same id, earlier than visit2, unrelated
+    assert done.returncode == 0, done.stderr
+    done = run_cli("record", tmp_path / "visit2.h5", "--continue-from",
+                   tmp_path / "visit1.h5", "--task", task, "--trials", "1", "-q")
+    assert done.returncode == 0, done.stderr
+    progress = _json_report(tmp_path / "visit2.h5", tmp_path / "out")["progress"]
+    assert progress["previous"]["file"] == str((tmp_path / "visit1.h5").resolve())
+    assert progress["visits"] == 2  # the stranger is not one of them
+
+
+def test_a_previous_visit_on_another_layout_is_not_compared(visits, tmp_path: Path) -> None:
+    """Movement time, path length and the like depend on the layout: a visit whose runs
+    were on another layout is shown, not compared (no change, no MDC stars)."""
+    other = ROOT / "sample_data" / "layouts" / "two-gaps-v04.yaml"
+    shutil.copy(visits["v2"], tmp_path / "visit2.h5")
+    v3 = tmp_path / "visit3.h5"
+    for args in (("record", v3, "--continue-from", tmp_path / "visit2.h5"),
+                 ("assist", "--unchecked", v3, "--task", other, "--trials", "2",
+                  "--seed", "1")):
+        done = run_cli(*args)
+        assert done.returncode in (0, 9), done.stderr
+    progress = _json_report(v3, tmp_path / "out")["progress"]
+    assert progress["previous"]["layouts"] == ["two-gaps"]
+    assert progress["changes"] == {}
+    assert "the previous visit's runs were on layout two-gaps, this one's on two-gaps-v04" \
+        in progress["layout_differs"]

@@ -51,7 +51,7 @@ def reaching_table(doc: dict[str, Any]) -> tuple[list[str], list[list[str]], boo
     and its MDC95."""
     progress = doc.get("progress") or {}
     changes = progress.get("changes") or {}
-    compared = bool(progress.get("previous"))
+    compared = bool(progress.get("previous")) and not progress.get("layout_differs")
     groups = [(key, title) for key, title in GROUPS if (doc.get("reaching") or {}).get(key)]
     columns = ["Measure [unit]"]
     for _, title in groups:
@@ -104,8 +104,9 @@ def previous_phrase(prev: dict[str, Any], now: dict[str, Any] | None) -> str:
     """The previous visit's assistance: the stiffness its runs applied against this visit's,
     and the model it ended with."""
     when = local_time(prev.get("created_utc"), seconds=False)
-    fits = ", ".join(prev.get("run_fit_ids") or []) or "none"
-    text = f"Previous visit ({when}): its assisted runs used model {fits}"
+    fits = ", ".join(prev.get("run_fit_ids") or [])
+    text = (f"Previous visit ({when}): its assisted runs used model {fits}" if fits else
+            f"Previous visit ({when}): it had no assisted runs")
     before = prev.get("assisted_mean_k_n_n_per_m")
     if before is not None:
         text += f" and applied k_n {before:.0f} N/m on average"
@@ -169,6 +170,8 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
         found += (f"; {len(progress['copies'])} copied file(s) of a visit counted once")
     if progress and progress.get("caution"):
         found += f"; note: {progress['caution']}"
+    if progress and progress.get("layout_differs"):
+        found += f"; {progress['layout_differs']}"
     y = wrapped_text(fig, 0.04, 0.925, found, None, 8.5, 0.02, color="0.25")
     y -= 0.01
     for line in assistance_lines(doc):

@@ -364,7 +364,8 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
     they were found. Candidates: the *.h5 files in ``history`` (``--history DIR``) or,
     without it, beside ``path``. An earlier visit has the same patient_id and an earlier
     created_utc; the one this session was continued from (rlfd adapt --continue-from) always
-    counts."""
+    counts. For the bundled profile's patient id, which every session made from it shares,
+    only the sessions of its --continue-from chain count (as the cohort's patients)."""
     folder = (history if history is not None else path.parent).resolve()
     how = (f"sessions in {folder}" if history is not None
            else f"sessions beside the file ({folder})")
@@ -385,9 +386,25 @@ def earlier_visits(path: Path, session: dict[str, Any], history: Path | None,
         earlier = str(header["created_utc"]) < str(session.get("created_utc"))
         if linked or (same and earlier):
             found.append(header)
+    if session.get("patient_id") == BUNDLED_PATIENT_ID:  # shared by every default session:
+        found = _ancestors(found, session)  # only its --continue-from chain (as the cohort)
     found, copies, _ = one_per_session(found)  # a diverged copy is a visit of its own
     found.sort(key=lambda h: (str(h["created_utc"]), h["file"]))
     return found, skipped, own_copies + copies, how
+
+
+def _ancestors(headers: list[dict[str, Any]], session: dict[str, Any]) -> list[dict[str, Any]]:
+    """The sessions ``session`` was continued from, directly or through others (record
+    --continue-from), among ``headers``."""
+    by_id: dict[Any, list[dict[str, Any]]] = {}
+    for header in headers:
+        by_id.setdefault(header["session_id"], []).append(header)
+    out, parent, seen = [], session.get("continued_from_session_id"), set()
+    while parent and parent in by_id and parent not in seen:
+        seen.add(parent)
+        out += by_id[parent]
+        parent = by_id[parent][0].get("continued_from_session_id")
+    return out
 
 
 def visit_measures(path: Path) -> dict[str, Any]:
@@ -400,6 +417,7 @@ def visit_measures(path: Path) -> dict[str, Any]:
 
 
 def _read_visit(path: Path) -> dict[str, Any]:
+    from rlfd_cli.files.layout_store import read_layout
     from rlfd_cli.files.spec import UNASSISTED as ALONE
 
     groups: dict[str, list[dict[str, Any]]] = {"assisted": [], "unassisted": []}
@@ -409,6 +427,7 @@ def _read_visit(path: Path) -> dict[str, Any]:
         models = {} if model is None else {"model": model}
         schedule = None if model is None else model.schedule
         fits: list[str] = []
+        layouts: set[str] = set()  # where its measured runs and trials were made
         rows: list[dict[str, Any]] = []
         cache: dict[str, np.ndarray | None] = {}
         for name in reader.run_names():
@@ -416,6 +435,9 @@ def _read_visit(path: Path) -> dict[str, Any]:
                 continue
             run = reader.run_columns(name, RUN_ROW_COLUMNS)
             rows.append(run_row(run, reader, cache, models))
+            where = run.attrs.get("layout")  # None: /task; else a stored layout's name
+            layouts.add(str(read_layout(reader, where).task.task_id if where else
+                            task.task_id if task else None))
             if str(run.attrs.get("fit_id")) not in fits:
                 fits.append(str(run.attrs.get("fit_id")))
             a = run.arrays
@@ -424,11 +446,14 @@ def _read_visit(path: Path) -> dict[str, Any]:
                     a["t"], a["position"], a["force"], task, None)})
         alone = [reader.trial(name, ALONE) for name in reader.trial_names(ALONE)]
         for trial in alone:
+            on = reader.trial_task(trial.name, ALONE)
+            layouts.add(str(on.task_id if on else None))
             if trial.t.shape[0] >= 2:
                 groups["unassisted"].append({"metrics": movement_metrics(
                     trial.t, trial.position, trial.force, task, None)})
         row = entry_of(path, reader, rows, model, alone)
-    return {**row, "reaching": {g: reaching_values(e) for g, e in groups.items()},
+    return {**row, "layouts": sorted(layouts),
+            "reaching": {g: reaching_values(e) for g, e in groups.items()},
             "dose": dose(groups["assisted"], groups["unassisted"]), "run_fit_ids": fits,
             "schedule": None if schedule is None else stiffness_schedule(schedule)}
 

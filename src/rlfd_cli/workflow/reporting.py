@@ -151,6 +151,7 @@ class ReportData:
 def _trial_entry(trial: TrialRecord, task: Task | None, model: StoredModel | None) -> dict:
     outcome = outcome_attrs(evaluate_path(trial.position, task)) if task else None
     return {"name": trial.name, "source": trial.attrs.get("source"),
+            "task_id": None if task is None else task.task_id,
             "recorded_utc": trial.attrs.get("recorded_utc"),
             "seed": trial.attrs.get("seed"), "outcome": outcome,
             "metrics": movement_metrics(trial.t, trial.position, trial.force, task, model)}
@@ -315,9 +316,20 @@ def progress(path: Path, doc: dict[str, Any], history: Path | None) -> dict[str,
         out["previous"] = {k: last.get(k) for k in (
             "file", "session_id", "created_utc", "assistance_level",
             "assisted_mean_k_n_n_per_m", "assisted_success_rate", "unassisted_success_rate",
-            "model_fit_id", "model_adapted", "schedule", "dose", "run_fit_ids")}
-        out["changes"] = {group: reaching_changes(last["reaching"][group], now[group])
-                          for group in ("assisted", "unassisted")}
+            "model_fit_id", "model_adapted", "schedule", "dose", "run_fit_ids", "layouts")}
+        base = (doc.get("task") or {}).get("task_id")
+        named = {la["name"]: la["task_id"] for la in doc.get("run_layouts") or []}
+        here = sorted({str(named.get(r.get("layout"), base) if r.get("layout") else base)
+                       for r in doc["assisted"] if r.get("mode") == "patient"} |
+                      {str(t.get("task_id")) for t in doc["unassisted"]})
+        if last.get("layouts") and here and last["layouts"] != here:
+            out["layout_differs"] = (
+                f"the previous visit's runs were on layout {', '.join(last['layouts'])}, "
+                f"this one's on {', '.join(here)}: the reaching measures depend on the "
+                "layout, so they are not compared")
+        else:
+            out["changes"] = {group: reaching_changes(last["reaching"][group], now[group])
+                              for group in ("assisted", "unassisted")}
     return out
 
 
