@@ -699,3 +699,18 @@ def test_repeating_samples_changes_nothing(scene: tuple[Task, np.ndarray], repea
     outcome, other = evaluate_path(path, task), evaluate_path(slow, task)
     assert other.collisions_by_gap == outcome.collisions_by_gap
     assert other.passed == outcome.passed and other.success == outcome.success
+
+
+def test_the_collision_points_drawn_are_the_collisions_counted():
+    """Fig. 7 marks where each collision began; its legend counted 8 where the outcome said
+    10 (it measured contact with the handle's radius, not the reach, and split episodes
+    its own way). One episode definition now gives both."""
+    from rlfd_cli.workflow.drawn import collision_points
+
+    task = load_task(SAMPLE).task
+    rng = np.random.default_rng(7)
+    for _ in range(40):  # wandering paths that graze, cross and touch the walls
+        steps = rng.normal(0.0, 0.004, size=(600, 2)) + np.array([0.0004, 0.0003])
+        path = np.cumsum(steps, axis=0) + task.start
+        counted = evaluate_path(path, task).collisions
+        assert collision_points(path, task).shape == (counted, 2)

@@ -385,11 +385,16 @@ class _GapResult:
     clearance: float  # m, smallest swept distance minus the reach (negative: overlap)
 
     @property
+    def collision_starts(self) -> IndexArray:
+        """The sample each collision episode began at (a step through a wall: the sample
+        before it): episodes of the timeline sample 0, step 0-1, sample 1, ..."""
+        flags = np.empty(2 * self.touching.size - 1, dtype=bool)
+        flags[0::2], flags[1::2] = self.touching, self.contact
+        return np.flatnonzero(flags & ~np.r_[False, flags[:-1]]) // 2
+
+    @property
     def collisions(self) -> int:
-        timeline = np.empty(2 * self.touching.size - 1, dtype=bool)
-        timeline[0::2] = self.touching
-        timeline[1::2] = self.contact
-        return count_episodes(timeline)
+        return int(self.collision_starts.size)
 
 
 def _gap_result(points: FloatArray, gap: Gap, reach: float) -> _GapResult:
@@ -420,6 +425,13 @@ def wall_contact(
     """
     result = _gap_result(_as_points(path, "path"), gap, handle_radius)
     return result.touching, result.contact
+
+
+def collision_starts(path: ArrayLike, gap: Gap, reach: float) -> IndexArray:
+    """The sample (index into ``path`` (n, 2), m) at which each collision episode with the
+    gap's wall began, ``reach`` m being the handle's radius plus half the wall: one per
+    episode :func:`evaluate_path` counts."""
+    return _gap_result(_as_points(path, "path"), gap, reach).collision_starts
 
 
 def collision_episodes(path: ArrayLike, gap: Gap, handle_radius: float = 0.0) -> int:

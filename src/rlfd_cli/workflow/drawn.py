@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from rlfd_cli.geometry import wall_contact
+from rlfd_cli.geometry import collision_starts
 from rlfd_cli.task.model import Task
 
 #: 1 kHz trajectories are drawn thinned to this many points: the same picture, faster.
@@ -29,17 +29,12 @@ def thin(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
 
 def collision_points(path: np.ndarray, task: Task | None) -> np.ndarray:
     """Where each collision episode began (m, shape (k, 2)): the first sample in contact
-    with a wall, or the start of a step through one (see rlfd_cli.geometry)."""
+    with a wall, or the start of a step through one, one per collision the outcome counts
+    (rlfd_cli.geometry.collision_starts, with the task's reach)."""
     if task is None or path.shape[0] < 2:
         return np.empty((0, 2))
-    found: list[np.ndarray] = []
-    for gap in task.gaps:
-        touching, steps = wall_contact(path, gap, task.handle_radius)
-        flag = touching.copy()
-        flag[:-1] |= steps
-        starts = np.flatnonzero(flag & ~np.r_[False, flag[:-1]])
-        found.extend(path[i] for i in starts)
-    return np.array(found).reshape(-1, 2)
+    found = [path[collision_starts(path, gap, task.reach)] for gap in task.gaps]
+    return np.concatenate(found).reshape(-1, 2)
 
 
 def median_index(values: Sequence[float | None]) -> int | None:
