@@ -904,7 +904,7 @@ def test_collisions_are_marked_where_the_path_met_the_wall():
     path = hit_at + np.linspace(-0.01, 0.01, 201)[:, None] * across
     points = collision_points(path, task)
     assert points.shape == (1, 2)
-    assert np.hypot(*(points[0] - hit_at)) <= task.handle_radius + 1e-4
+    assert np.hypot(*(points[0] - hit_at)) <= task.reach + 1e-4  # first within the reach
 
 
 @pytest.mark.slow
