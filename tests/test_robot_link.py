@@ -206,6 +206,26 @@ def test_silence_is_a_link_loss_after_the_timeout(scripted):
     assert LINK_TIMEOUT_S * 0.9 <= waited < LINK_TIMEOUT_S + 0.5
 
 
+@pytest.mark.parametrize("jump", [52, 3000, 2**32 - 100])
+def test_a_jump_in_the_robots_seq_beyond_the_timeout_is_a_link_loss(scripted, jump):
+    """Ticks the robot's stream skipped would each be run at once on a held reading: a
+    burst of commands moving the set-point up to 220 mm in one robot tick, stored as a
+    successful run (and a seq near 2**32 broke the stored link statistics). More missing
+    ticks than the 50 ms timeout holds (50: a jump of 51) stop the run; 50 do not."""
+    robot, link = scripted
+    start(robot, link)
+    link.read()
+    robot.send(51)  # 50 ticks lost: within the timeout, held as before
+    for _ in range(51):
+        link.read()
+    robot.send(51 + jump)
+    with pytest.raises(ProtectiveStopError) as stop:
+        link.read()
+    assert stop.value.reason == "link_lost"
+    assert f"seq jumped from 51 to {51 + jump} ({jump - 1} ticks missing" in str(stop.value)
+    assert link.link_stats()["dropped"] == 50
+
+
 def test_a_stall_of_rlfd_itself_is_not_a_link_loss(scripted):
     """rlfd does not read for 3x the timeout while the robot goes on sending: what is queued
     is read first, so nothing is lost and no stop is raised."""

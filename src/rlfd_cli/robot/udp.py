@@ -131,7 +131,16 @@ class UdpRobot:
                 if state.seq < self.last.seq:
                     self.counts["reordered"] += 1
                     continue
-                self.counts["dropped"] += state.seq - self.last.seq - 1
+                missing = state.seq - self.last.seq - 1
+                if missing * self.dt > self.timeout:
+                    # more robot ticks than the link may go silent for: the ticks between
+                    # would be run at once (a zero-order hold each), a burst of commands
+                    # moving the set-point that far in no real time
+                    raise ProtectiveStopError(STOP_LINK_LOST, (
+                        f"link lost: the robot's seq jumped from {self.last.seq} to "
+                        f"{state.seq} ({missing} ticks missing, more than the "
+                        f"{self.timeout * 1000:.0f} ms link timeout)"))
+                self.counts["dropped"] += missing
             self._silent = 0.0
             return state
 
