@@ -660,3 +660,34 @@ def test_emulator_ends_on_sigterm_with_exit_0():
         proc.send_signal(signal.SIGTERM)
         out, _ = proc.communicate(timeout=15)
         assert proc.returncode == 0 and "rlfd robot-emulator stopped" in out
+
+
+@pytest.mark.slow  # two 4 s runs at 1 kHz in real time, through an emulator process
+def test_a_run_measured_on_the_robot_is_kept_when_a_later_one_is_interrupted(
+        sessions, capsys, monkeypatch):
+    """assist --robot commits each run as it ends: a Ctrl-C during the second run kept only
+    what was committed before the command, so the first run, measured on a person, was
+    lost (exit 130, 'everything committed before is kept')."""
+    import rlfd_cli.workflow.assisting as assisting
+
+    _, linked = sessions
+    real = assisting.assisted_over_link
+    calls = []
+
+    def second_interrupted(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(assisting, "assisted_over_link", second_interrupted)
+    with emulator() as (_, url):
+        code, out, err = rlfd("assist", linked, "--trials", "2", "--seed", "2", "--robot",
+                              url, capsys=capsys)
+    assert code == 130, err
+    with h5py.File(linked, "r") as h5:
+        assert sorted(h5["assistance"]) == ["run_001", "run_002", "run_003"]  # run 0 kept
+        assert h5["assistance"]["run_003"].attrs["backend"] == url
+        entries = [json.loads(e) for e in h5["audit"]]
+    assert entries[-1]["summary"].startswith("1 patient run(s)")
+    verify(linked, capsys)

@@ -6,6 +6,7 @@ import math
 import shutil
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, replace
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -249,6 +250,13 @@ def _run_attrs(log: AssistLog, table: ControlTable, limits: SafetyLimits, task: 
     return attrs, label, len(events)
 
 
+def _commit_details(labels: list[str], first: int, decision: gate.Decision,
+                    ) -> dict[str, Any]:
+    """The audit details of one commit: its runs' labels (from ``first`` on) and the gate's
+    decision."""
+    return {"runs": labels[first:], **decision.attrs()}
+
+
 def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
                    task_override: LoadedTask | None = None,
                    progress: Callable[[Iterable[Any], int], Iterable[Any]] = lambda x, n: x,
@@ -328,61 +336,73 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         summaries: list[RunSummary] = []
         labels: list[str] = []
 
+        committed = 0  # runs in the commits before the current one
+
         def summary() -> str:
-            successes = sum(r.success for r in summaries)
+            these = summaries[committed:]
+            successes = sum(r.success for r in these)
             drawn = f"at {options.robot}" if options.robot is not None else \
                 f"seed {options.seed}"
-            return f"{len(summaries)} {mode} run(s), {successes} successful ({drawn})"
+            return f"{len(these)} {mode} run(s), {successes} successful ({drawn})"
 
-        # One atomic change for the whole command, as before; runs are simulated in chunks
+        # Simulated: one atomic change for the whole command; runs are simulated in chunks
         # and stored (compressed) as each chunk ends, so memory stays bounded by a chunk.
-        with writer.change("assist", summary, details=lambda: {"runs": labels,
-                                                              **decision.attrs()}) as h5:
-            layout = layout_for_runs(h5, on_layout, task_override, str(
-                model.attrs.get("fit_id")), session)
-            starts = list(range(0, len(indices), chunk))
-            for begin in progress(starts, len(starts)):
-                part = indices[begin:begin + chunk]
-                part_forces = forces[begin:begin + chunk] if forces else None
-                links: list[dict[str, Any]] = []
-                if options.robot is not None:
-                    linked = assisted_over_link(options.robot, table, limits, options.tank,
-                                                part, n_ticks)
-                    logs, links, refused = linked.logs, linked.links, linked.refused
-                    if refused and not logs and not summaries:  # nothing done: write nothing
-                        raise RunStoppedError(f"{refused}; nothing was run or written",
-                                              path=session)
-                else:
-                    logs = simulate_assisted(table, limits, task, profile.f_max,
-                                             options.seed, part, worst_case=part_forces,
-                                             style=style, params=params,
-                                             side_by_side=options.side_by_side,
-                                             tank=options.tank)
-                for k, log in enumerate(logs):
-                    force = part_forces[k] if part_forces else None
-                    attrs, label, n_events = _run_attrs(
-                        log, table, limits, task, task_source, model.attrs.get("fit_id"),
-                        options, profile, mode, part[k], force, style, params,
-                        on_arrays(len(logs), options.side_by_side), floor_of(settings.tuning))
-                    if floor_factor:
-                        attrs["stiffness_floor_factor"] = floor_factor
-                    attrs.update(decision.attrs())
-                    if layout is not None:
-                        attrs["layout"] = layout
-                    if links:  # the robot over the link: its address and the link's timing
-                        attrs.update(backend=options.robot, robot={"backend": options.robot},
-                                     person={"held_by": "whoever is at the robot"},
-                                     link=links[k])
-                    name = add_run(h5, run_arrays(log, table), attrs)
-                    labels.append(label)
-                    summaries.append(RunSummary(
-                        name, mode, label, bool(attrs["success"]), int(attrs["collisions"]),
-                        bool(attrs["goal_reached"]), float(attrs["final_distance_m"]),
-                        log.stop_reason, n_events, attrs.get("min_clearance_m")))
-                del logs
-                if options.robot is not None and (refused or any(
-                        s.stop_reason != "none" for s in summaries)):
-                    break  # over a link, no run starts after a stop: look at the robot first
+        # Over the robot link one change per run, committed as it ends: a run measured on
+        # a person is never lost to a later Ctrl-C or failure (as record --robot keeps each
+        # trial).
+        starts = list(range(0, len(indices), chunk))
+        commits = [starts] if options.robot is None else [[b] for b in starts]
+        for group in progress(commits, len(commits)):
+            committed = len(summaries)
+            with writer.change("assist", summary, details=partial(
+                    _commit_details, labels, committed, decision)) as h5:
+                layout = layout_for_runs(h5, on_layout, task_override, str(
+                    model.attrs.get("fit_id")), session)
+                for begin in group:
+                    part = indices[begin:begin + chunk]
+                    part_forces = forces[begin:begin + chunk] if forces else None
+                    links: list[dict[str, Any]] = []
+                    if options.robot is not None:
+                        linked = assisted_over_link(options.robot, table, limits,
+                                                    options.tank, part, n_ticks)
+                        logs, links, refused = linked.logs, linked.links, linked.refused
+                        if refused and not logs and not summaries:  # nothing done
+                            raise RunStoppedError(f"{refused}; nothing was run or written",
+                                                  path=session)
+                    else:
+                        logs = simulate_assisted(table, limits, task, profile.f_max,
+                                                 options.seed, part, worst_case=part_forces,
+                                                 style=style, params=params,
+                                                 side_by_side=options.side_by_side,
+                                                 tank=options.tank)
+                    for k, log in enumerate(logs):
+                        force = part_forces[k] if part_forces else None
+                        attrs, label, n_events = _run_attrs(
+                            log, table, limits, task, task_source, model.attrs.get("fit_id"),
+                            options, profile, mode, part[k], force, style, params,
+                            on_arrays(len(logs), options.side_by_side),
+                            floor_of(settings.tuning))
+                        if floor_factor:
+                            attrs["stiffness_floor_factor"] = floor_factor
+                        attrs.update(decision.attrs())
+                        if layout is not None:
+                            attrs["layout"] = layout
+                        if links:  # over the link: its address and the link's timing
+                            attrs.update(backend=options.robot,
+                                         robot={"backend": options.robot},
+                                         person={"held_by": "whoever is at the robot"},
+                                         link=links[k])
+                        name = add_run(h5, run_arrays(log, table), attrs)
+                        labels.append(label)
+                        summaries.append(RunSummary(
+                            name, mode, label, bool(attrs["success"]),
+                            int(attrs["collisions"]), bool(attrs["goal_reached"]),
+                            float(attrs["final_distance_m"]), log.stop_reason, n_events,
+                            attrs.get("min_clearance_m")))
+                    del logs
+            if options.robot is not None and (refused or any(
+                    s.stop_reason != "none" for s in summaries)):
+                break  # over a link, no run starts after a stop: look at the robot first
     if refused:
         raise RunStoppedError(f"{refused}; {len(summaries)} run(s) done and stored",
                               path=session)
