@@ -291,9 +291,14 @@ def test_output_stdout_refuses_is_exit_5_and_says_what_was_committed(tmp_path, u
             "error: cannot write the output to stdout: disk full"), proc.stderr
     assert "the change was committed and is kept (" in noted.stderr
     assert "do not run it again" in noted.stderr
-    assert "no change to a session was committed" in looked.stderr
+    assert "nothing was committed or written" in looked.stderr
     audit = json.loads(run_cli("inspect", session, "--json").stdout)["audit"]
     assert [e["summary"] for e in audit if e["action"] == "note"] == ["full disk"]
+    with open("/dev/full", "w") as full:  # files written, not a session: said too
+        laid = _rlfd_to(full, "layouts", SAMPLE_SESSION.with_name("task_two_gaps.yaml"), "--out",
+                        tmp_path / "lay", "--count", "2", "--json", unbuffered=unbuffered)
+    assert laid.returncode == 5 and "the change was committed and is kept (2 layout " \
+        f"file(s) in {tmp_path / 'lay'}): do not run it again" in laid.stderr, laid.stderr
 
 
 def test_a_reader_that_goes_away_is_still_a_quiet_exit_0(tmp_path):
@@ -358,3 +363,29 @@ def test_tank_max_with_tank_and_worst_case_alone_still_run(tmp_path):
                    "--unchecked", "--json")
     assert done.returncode in (0, 7, 9), done.stderr
     assert len(json.loads(done.stdout)["runs"]) == 4
+
+
+def test_verify_json_prints_the_problems_when_the_session_does_not_verify(tmp_path):
+    """docs/json-output.md documents verify.ok false with its problems; stdout was empty."""
+    import h5py
+
+    session = tmp_path / "s.h5"
+    shutil.copy(SAMPLE_SESSION, session)
+    with h5py.File(session, "r+") as h5:
+        h5["profile"].attrs["f_max"] = 99.0  # under the seal: an integrity problem
+    done = run_cli("inspect", session, "--verify", "--json")
+    assert done.returncode == 4, done.stderr
+    doc = json.loads(done.stdout)
+    assert doc["file"] == str(session) and doc["verify"]["ok"] is False
+    assert doc["verify"]["problems"] and all(str(session) not in p
+                                             for p in doc["verify"]["problems"])
+    assert done.stderr.startswith("error: ")
+
+
+def test_a_note_that_is_not_utf8_is_called_so(tmp_path):
+    import os
+
+    session = tmp_path / "s.h5"
+    shutil.copy(SAMPLE_SESSION, session)
+    done = run_cli("note", session, os.fsdecode(b"\xff\xfe bad"))
+    assert done.returncode == 2 and "the note is not valid UTF-8 (byte 0xFF)" in done.stderr

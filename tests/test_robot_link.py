@@ -682,7 +682,7 @@ def test_a_run_measured_on_the_robot_is_kept_when_a_later_one_is_interrupted(
 
     monkeypatch.setattr(assisting, "assisted_over_link", second_interrupted)
     with emulator() as (_, url):
-        code, out, err = rlfd("assist", linked, "--trials", "2", "--seed", "2", "--robot",
+        code, _, err = rlfd("assist", linked, "--trials", "2", "--seed", "2", "--robot",
                               url, capsys=capsys)
     assert code == 130, err
     with h5py.File(linked, "r") as h5:

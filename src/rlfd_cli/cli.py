@@ -302,7 +302,7 @@ def _changes_made() -> str:
     (a second note, a second set of runs) only because its output did not arrive."""
     changes = interrupts.committed_changes()
     if not changes:
-        return "no change to a session was committed"
+        return "nothing was committed or written"
     if len(changes) == 1:
         return f"the change was committed and is kept ({changes[0]}): do not run it again"
     return (f"its {len(changes)} changes were committed and are kept (the last: "

@@ -43,6 +43,10 @@ def inspect(
     with read_session(session, structure=not verify) as reader:
         problems = verify_session(reader) if verify else []
         checked = getattr(reader, "datasets_checked", 0)
+        if problems and json_output:  # the verdict as data too (the summary may not read)
+            console.emit_json({"file": str(session), "verify": {
+                "ok": False, "datasets_checked": checked,
+                "problems": [p.removeprefix(f"{session}: ") for p in problems]}})
         if len(problems) == 1:  # one problem: it is the error line
             raise IntegrityError("1 integrity problem(s) found: "
                                  f"{problems[0].removeprefix(f'{session}: ')}", path=session)

@@ -84,7 +84,9 @@ def active_key() -> SealKey | None:
     if not stat.S_ISREG(st.st_mode):
         raise InputError("the seal key file is not a regular file", path=path)
     if st.st_mode & 0o077:
-        raise InputError(f"the seal key file has mode {stat.S_IMODE(st.st_mode):04o}: others "
+        who = " and ".join(w for w, bits in (("its group", 0o070), ("others", 0o007))
+                           if st.st_mode & bits)
+        raise InputError(f"the seal key file has mode {stat.S_IMODE(st.st_mode):04o}: {who} "
                          "may read or change it, so it is not used; make it 0600 "
                          f"(chmod 600 {path})", path=path)
     try:

@@ -131,5 +131,8 @@ def export_session(session: Path, out: Path, *, unassisted: bool = False,
         for target in done:
             target.unlink(missing_ok=True)
         raise
+    from rlfd_cli import interrupts
+
+    interrupts.committed(f"{len(done)} exported file(s) in {out}")  # said if output fails
     return {"session": str(session), "kind": kind, "files": written,
             "measures_file": str(extra[0]) if extra else None}

@@ -83,6 +83,9 @@ def write_layouts(task_path: Path, out: Path, *, count: int, seed: int,
         written.append(variant_doc(variant, target))
         if profile is not None:
             written[-1]["capacity"] = capacity_doc(variant.task, profile)
+    from rlfd_cli import interrupts
+
+    interrupts.committed(f"{len(targets)} layout file(s) in {out}")  # said if output fails
     return {"base": str(task_path), "base_task_id": loaded.task.task_id, "out": str(out),
             "seed": seed, "count": count,
             "ranges": {"shift_m": ranges.shift, "rotate_deg": ranges.rotate,

@@ -43,6 +43,9 @@ def clean_note(text: str) -> str:
         category = unicodedata.category(c)
         if (category == "Cf" and ord(c) in TEXT_FORMAT_CHARACTERS) or c in "\n\t":
             continue
+        if 0xDC80 <= ord(c) <= 0xDCFF:  # a byte the command line could not decode
+            raise InputError(f"the note is not valid UTF-8 (byte 0x{ord(c) - 0xDC00:02X}): "
+                             "write it in UTF-8, as the terminal normally does")
         if category in ("Cc", "Cf", "Cs", "Co"):
             what = ("a directional override" if 0x202A <= ord(c) <= 0x202E else
                     "a control character")
