@@ -78,13 +78,14 @@ def demonstration_page(data: ReportData) -> plt.Figure:
     elsewhere = len(data.demonstrations) - len(demos)
     ax = fig.add_axes((0.05, rows[-1][0], left_w, rows[-1][1]))
     paths = [tr.position for tr in demos]
+    letters = "abc" if data.unassisted else "-ab"  # no patient-alone panel: no gap in them
     handles = plot_paths(ax, paths, run_styles([tr.name for tr in demos]),
-                         data.task, "(b) Demonstrations (therapist with patient)")
+                         data.task, f"({letters[1]}) Demonstrations (therapist with patient)")
     ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
               frameon=False)
     ax = fig.add_axes((0.43, 0.20, 0.54, 0.68))
     handles = plot_demonstrations(ax, demos, data.model.gmm if data.model else None,
-                                  title="(c) GMM", task=data.task)
+                                  title=f"({letters[2]}) GMM", task=data.task)
     _legend_below(ax, handles, ncol=3)
     if elsewhere and data.task is not None:
         note = (f"{elsewhere} of the {len(data.demonstrations)} demonstrations were made on "
@@ -303,8 +304,8 @@ def oscillation_notes(measured: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
             k_min = float(min(np.min(schedule.k_t), np.min(schedule.k_n)))
             text = f"v_N oscillates at about {peak:.1f} Hz"
             tremor = (attrs.get("person") or {}).get("tremor_hz")
-            if tremor and len(tremor) == 2:
-                inside = tremor[0] <= peak <= tremor[1]
+            if tremor and len(tremor) == 2:  # judged as shown: 3.96 Hz reads "4.0", within
+                inside = tremor[0] <= round(peak, 1) <= tremor[1]
                 text += (f", {'within' if inside else 'outside'} the simulated patient's "
                          f"tremor band ({tremor[0]:g}-{tremor[1]:g} Hz)"
                          + (": the handle follows the patient's tremor" if inside else ""))

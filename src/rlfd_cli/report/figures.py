@@ -263,10 +263,10 @@ def plot_demonstrations(ax: Axes, trials: Sequence[TrialRecord], gmm: GaussianMi
             handles.append(line)
     points = [tr.position for tr in trials]
     if gmm is not None:
-        colours = plt.get_cmap("tab10")
+        colours = plt.get_cmap("tab10" if gmm.means.shape[0] <= 10 else "tab20")
         order = np.argsort(gmm.means[:, 0])
-        for number, i in enumerate(order, start=1):
-            colour = colours(number % 10)
+        for number, i in enumerate(order, start=1):  # K <= 20: no two components alike
+            colour = colours(number % colours.N)
             mean, cov = gmm.means[i, 1:], gmm.covariances[i, 1:, 1:]
             add_shape(ax, _ellipse(mean * MM, cov * MM * MM, n_std, facecolor=colour,
                                    alpha=0.3, edgecolor=colour, lw=1.5, zorder=2))
