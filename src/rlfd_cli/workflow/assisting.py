@@ -351,14 +351,15 @@ def assist_session(session: Path, options: AssistOptions, argv: list[str], *,
         # a person is never lost to a later Ctrl-C or failure (as record --robot keeps each
         # trial).
         starts = list(range(0, len(indices), chunk))
-        commits = [starts] if options.robot is None else [[b] for b in starts]
-        for group in progress(commits, len(commits)):
+        over_link = options.robot is not None  # the bar counts runs, or the chunks of one commit
+        commits = [[b] for b in starts] if over_link else [starts]
+        for group in (progress(commits, len(commits)) if over_link else commits):
             committed = len(summaries)
             with writer.change("assist", summary, details=partial(
                     _commit_details, labels, committed, decision)) as h5:
                 layout = layout_for_runs(h5, on_layout, task_override, str(
                     model.attrs.get("fit_id")), session)
-                for begin in group:
+                for begin in (group if over_link else progress(group, len(group))):
                     part = indices[begin:begin + chunk]
                     part_forces = forces[begin:begin + chunk] if forces else None
                     links: list[dict[str, Any]] = []
