@@ -279,7 +279,9 @@ def test_edited_audit_makes_cli_inspect_fail(three_commits):
     proc = run_cli("inspect", three_commits, "--verify", "--json")
     assert proc.returncode == 4
     assert "hash chain" in proc.stderr and "Traceback" not in proc.stderr
-    assert proc.stdout == ""
+    verdict = json.loads(proc.stdout)["verify"]  # the verdict as data (docs/json-output.md)
+    assert verdict["ok"] is False
+    assert any("breaks the hash chain" in p for p in verdict["problems"]), verdict
 
 
 # -- trials are appended, never overwritten --------------------------------------------------
