@@ -201,3 +201,23 @@ def test_the_gaps_are_counted_from_the_layout_not_assumed_two():
     assert gap_times_phrase({"C": 2.8, "E": 5.0, "D": 8.0}) == \
         "Dotted lines: t_C, t_E, t_D, when the mean path is in gaps C, E and D. "
     assert gap_times_phrase({}) == ""
+
+
+def test_fig7_letters_its_panels_and_caption_alike_without_patient_alone_trials(tmp_path):
+    """Without patient-alone trials Fig. 7 has two panels, (a) and (b); the caption that
+    explains the GMM's ellipses said (c)."""
+    from conftest import run_cli
+    from pdf_tools import pdf_page_texts
+
+    root = Path(__file__).resolve().parents[1]
+    session = tmp_path / "s.h5"
+    for args in (("record", session, "--profile", root / "profiles" / "paper.yaml", "--task",
+                  root / "sample_data" / "task_two_gaps.yaml", "--trials", "3", "-q"),
+                 ("fit", session, "--k", "2", "-q"),
+                 ("report", session, "--out", tmp_path / "rep", "-q")):
+        done = run_cli(*args)
+        assert done.returncode == 0, done.stderr
+    fig7 = next(t for t in pdf_page_texts(tmp_path / "rep" / "s.pdf") if "Fig. 7" in t)
+    text = " ".join(fig7.split())
+    assert "(a) Demonstrations" in text and "(b) GMM" in text, text[:400]
+    assert "(b) Each ellipse spans" in text and "(c)" not in text, text[:600]

@@ -98,7 +98,8 @@ def demonstration_page(data: ReportData) -> plt.Figure:
         source = ("learnt from them" if data.model.attrs.get("band", "gmr") == "gmr" else
                   "taken from the aligned demonstrations themselves (not from these "
                   "components)")
-        note = ("(c) Each ellipse spans 2 standard deviations (2σ) of one Gaussian, so that "
+        note = (f"({letters[2]}) Each ellipse spans 2 standard deviations (2σ) of one "
+                "Gaussian, so that "
                 f"neighbouring components stay apart; the 3σ band of the path {source} is in "
                 "Fig. 8 (a).")
         for i, line in enumerate(textwrap.wrap(note, 120)):
