@@ -428,6 +428,7 @@ def _read_visit(path: Path) -> dict[str, Any]:
         schedule = None if model is None else model.schedule
         fits: list[str] = []
         layouts: set[str] = set()  # where its measured runs and trials were made
+        stored: set[str | None] = set()  # the runs' layouts, each read once below
         rows: list[dict[str, Any]] = []
         cache: dict[str, np.ndarray | None] = {}
         for name in reader.run_names():
@@ -435,15 +436,15 @@ def _read_visit(path: Path) -> dict[str, Any]:
                 continue
             run = reader.run_columns(name, RUN_ROW_COLUMNS)
             rows.append(run_row(run, reader, cache, models))
-            where = run.attrs.get("layout")  # None: /task; else a stored layout's name
-            layouts.add(str(read_layout(reader, where).task.task_id if where else
-                            task.task_id if task else None))
+            stored.add(run.attrs.get("layout"))  # None: /task; else a stored layout's name
             if str(run.attrs.get("fit_id")) not in fits:
                 fits.append(str(run.attrs.get("fit_id")))
             a = run.arrays
             if a["t"].shape[0] >= 2:
                 groups["assisted"].append({"metrics": movement_metrics(
                     a["t"], a["position"], a["force"], task, None)})
+        layouts |= {str(read_layout(reader, where).task.task_id if where else
+                        task.task_id if task else None) for where in stored}
         alone = [reader.trial(name, ALONE) for name in reader.trial_names(ALONE)]
         for trial in alone:
             on = reader.trial_task(trial.name, ALONE)
