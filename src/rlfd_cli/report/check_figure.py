@@ -23,9 +23,12 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from rlfd_cli.geometry import wall_pieces
-from rlfd_cli.report.figures import MM, plot_task
+from rlfd_cli.report.figures import MM, label_plane, plot_task
+from rlfd_cli.report.placement import place_legend_below
 from rlfd_cli.report.verdict import allowed_phrase
 from rlfd_cli.task.model import Task
+
+FOOTER_TOP = 0.04  # figure fraction: the top of the footer's text (report.pdf.add_footer)
 
 WORST_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
 
@@ -49,13 +52,7 @@ def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list
         # costs a report a second of CPU to build
         bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
         bar.ax.yaxis.set_minor_formatter(NullFormatter())
-    if task.reach > 0:
-        for gap in task.gaps:
-            for piece in wall_pieces(gap):
-                ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color="tab:red", alpha=0.25,
-                        lw=2 * task.reach * MM * _points_per_mm(ax), solid_capstyle="round",
-                        zorder=2)
-    if task.reach > 0:  # a proxy artist: the band drawn above in round-capped lines
+    if task.reach > 0:  # a proxy artist: the band drawn below in round-capped lines
         ax.plot([], [], color="tab:red", alpha=0.25, lw=6,
                 label=f"wall + handle reach ({task.reach * MM:.1f} mm): inside = collision")
     for k, path in enumerate(worst_paths):
@@ -66,8 +63,18 @@ def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list
     if mean is not None:
         ax.plot(mean[::20, 0] * MM, mean[::20, 1] * MM, "--", color="tab:blue", lw=1.0,
                 label="learnt mean path (target)", zorder=3)
-    ax.legend(loc="upper left", bbox_to_anchor=(0.0, -0.09), ncol=2, fontsize=7.5,
-              frameon=False)  # below the axes: never over a wall
+    fig = ax.get_figure(root=True)
+    assert isinstance(fig, Figure)
+    # below the axes (never over a wall), above the footer; the axes' box is final after it
+    place_legend_below(fig, ax, ax.get_legend_handles_labels()[0], FOOTER_TOP,
+                       ncols=(2, 3), fontsize=7.5)
+    if task.reach > 0:  # to scale: drawn once the box is final
+        for gap in task.gaps:
+            for piece in wall_pieces(gap):
+                ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color="tab:red", alpha=0.25,
+                        lw=2 * task.reach * MM * _points_per_mm(ax), solid_capstyle="round",
+                        zorder=2)
+    label_plane(ax, task)
 
 
 def _points_per_mm(ax: Axes) -> float:

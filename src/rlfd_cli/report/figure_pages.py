@@ -16,12 +16,14 @@ from rlfd_cli.files.records import RunRecord
 from rlfd_cli.report.figures import (
     MM,
     PathStyle,
+    label_plane,
     plot_demonstrations,
     plot_gmr_band,
     plot_paths,
     run_styles,
     task_legend_handles,
 )
+from rlfd_cli.report.placement import place_legend_below
 from rlfd_cli.report.schedule_figures import (
     corner_peaks,
     corners,
@@ -48,10 +50,18 @@ def gap_times_phrase(times: dict[str, float]) -> str:
     return (f"Dotted lines: {', '.join(f't_{g}' for g in names)}, when the mean path is in "
             f"gap{'s' if len(names) > 1 else ''} {listed}. ")
 
-def _legend_below(ax, handles: list, ncol: int = 2) -> None:
-    if handles:
-        ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13),
-                  fontsize=7, ncol=ncol, frameon=False)
+#: Figure fraction: the top of the footer's text (report.pdf.add_footer: a rule at 0.03),
+#: which no legend may reach.
+FOOTER_TOP = 0.04
+#: Figure fraction a caption line of 8 pt rises above its baseline (its cap height and a
+#: little room): a legend above a caption whose first baseline is at y keeps above y + this.
+CAPTION_RISE = 0.022
+
+
+def _legend_below(fig: plt.Figure, ax, handles: list, floor: float,
+                  ncols: tuple[int, ...] = (2, 3)) -> None:
+    """The legend under ``ax``, above ``floor`` (the caption's or footer's top)."""
+    place_legend_below(fig, ax, handles, floor, ncols=ncols)
 
 
 def demonstration_page(data: ReportData) -> plt.Figure:
@@ -71,6 +81,7 @@ def demonstration_page(data: ReportData) -> plt.Figure:
                              "(a) Patient alone (aims at B′)")
         ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
                   frameon=False)
+        label_plane(ax, data.task)
     # Only trials made on the drawn task go over its walls (and have their collisions
     # marked); trials of unknown layout (CSV imports) were checked against it.
     demos = [tr for tr in data.demonstrations
@@ -83,10 +94,12 @@ def demonstration_page(data: ReportData) -> plt.Figure:
                          data.task, f"({letters[1]}) Demonstrations (therapist with patient)")
     ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0),
               frameon=False)
+    label_plane(ax, data.task)
     ax = fig.add_axes((0.43, 0.20, 0.54, 0.68))
     handles = plot_demonstrations(ax, demos, data.model.gmm if data.model else None,
                                   title=f"({letters[2]}) GMM", task=data.task)
-    _legend_below(ax, handles, ncol=3)
+    _legend_below(fig, ax, handles, 0.07 + CAPTION_RISE, ncols=(3, 4, 5))
+    label_plane(ax, data.task)
     if elsewhere and data.task is not None:
         note = (f"{elsewhere} of the {len(data.demonstrations)} demonstrations were made on "
                 f"other layouts and are not drawn over this task's walls "
@@ -107,6 +120,10 @@ def demonstration_page(data: ReportData) -> plt.Figure:
     return fig
 
 
+#: Figure fraction: the first baseline of Fig. 8's notes.
+NOTES_TOP = 0.205
+
+
 def schedule_page(data: ReportData) -> plt.Figure:
     model = data.model
     assert model is not None  # the page is drawn only for a session with a model
@@ -116,7 +133,9 @@ def schedule_page(data: ReportData) -> plt.Figure:
                  fontsize=13, weight="bold")
     ax = fig.add_axes((0.06, 0.34, 0.39, 0.54))
     handles = plot_gmr_band(ax, schedule, data.demonstrations, task=data.task)
-    _legend_below(ax, handles + task_legend_handles(data.task)[:1])
+    _legend_below(fig, ax, handles + task_legend_handles(data.task)[:1],
+                  NOTES_TOP + CAPTION_RISE)
+    label_plane(ax, data.task, (schedule, 3.0))
     times = gap_times(schedule, data.task) if data.task else {}
     fit = str(model.attrs.get("fit_id"))
     applied = [a for a in data.applied if a["fit_id"] == fit and a["layout"] == data.layout_name]
@@ -163,7 +182,7 @@ def schedule_page(data: ReportData) -> plt.Figure:
             f"At t ≈ {peak.t_s:.1f} s the mean path nearly stands still (speed "
             f"{peak.speed_m_per_s * MM:.0f} mm/s); the demonstrations are all at nearly the "
             f"same place then, so σ_t is small and k_t peaks ({peak.k_n_per_m:.0f} N/m).")
-    y = 0.205
+    y = NOTES_TOP
     for note in notes:
         for line in textwrap.wrap(note, 165):
             fig.text(0.05, y, line, fontsize=8)
@@ -197,7 +216,8 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     ax = fig.add_axes((0.05, 0.24, 0.36, 0.64))
     handles = plot_paths(ax, [r.arrays["position"] for r in runs], styles, data.task,
                          "(a) Assisted paths", mean=schedule.mu, collisions=collisions)
-    _legend_below(ax, handles)
+    _legend_below(fig, ax, handles, 0.035 + CAPTION_RISE)
+    label_plane(ax, data.task)
     median_rms = None if median is None else rms.get(runs[median].name)
     if median_rms is not None and len(runs) >= 7:
         drawn = ("" if len(runs) == total else f" Drawn: {len(runs)} of {total} runs, "
@@ -342,7 +362,8 @@ def worst_case_page(data: ReportData, runs: list[RunRecord], doc_entries: dict[s
                          end_markers=True,
                          collisions=[r.arrays["collision_points"] for r in runs]
                          if all("collision_points" in r.arrays for r in runs) else None)
-    _legend_below(ax, handles)
+    _legend_below(fig, ax, handles, FOOTER_TOP)
+    label_plane(ax, data.task)
     notes = ("Each run replaces the patient by a constant force of magnitude f_max, the same "
              "in the tangent-normal frame all along (paper, Fig. 10). The stiffness "
              "k = f_max / (3σ) is chosen so that such a push holds the handle near the edge "

@@ -22,9 +22,10 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Ellipse, Patch, Polygon, Rectangle
 
 from rlfd_cli.files.records import TrialRecord
-from rlfd_cli.geometry import passage_normal, wall_direction, wall_pieces
+from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.report.wall_labels import label_along, label_gaps
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.drawn import collision_points, thin
 
@@ -81,14 +82,31 @@ def fit_limits(ax: Axes, points: Sequence[np.ndarray], margin: float = 0.08) -> 
 
 
 def task_points(task: Task) -> list[np.ndarray]:
-    """A, B and B′ (m): what every path figure must show."""
-    return [np.asarray(task.start), np.asarray(task.goal.position), np.asarray(task.decoy)]
+    """A, B, B′ and both ends of every wall (m): what every figure of the plane must show,
+    so that a panel zoomed to its paths still shows the walls they were made among."""
+    ends = [np.asarray(piece) for gap in task.gaps for piece in wall_pieces(gap)]
+    return [np.asarray(task.start), np.asarray(task.goal.position), np.asarray(task.decoy),
+            *ends]
+
+
+def label_plane(ax: Axes, task: Task | None, band: tuple[Schedule, float] | None = None,
+                ) -> None:
+    """The labels placed last on a figure of the plane, once its box and limits are final
+    (after its legend, which may shrink the axes): each gap's name beside its own opening
+    clear of every wall (report.wall_labels), then, with ``band`` (the schedule and n of
+    the n-sigma band of Fig. 8a), the times along the band clear of walls and labels."""
+    if task is not None:
+        label_gaps(ax, task, WALL_COLOUR, MM)
+    if band is not None:
+        label_band_times(ax, *band, task)
 
 
 # -- the task ---------------------------------------------------------------------------------
 def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
     """The game (Fig. 7): workspace, walls with their openings, A, B with its tolerance, B′.
-    Limits are the workspace; callers may zoom with :func:`fit_limits`."""
+    Limits are the workspace; callers may zoom with :func:`fit_limits` (task_points keeps
+    every wall in view). The gaps are named by :func:`label_plane`, once the axes' box and
+    limits are final."""
     (x_lo, x_hi), (y_lo, y_hi) = task.workspace.x1, task.workspace.x2
     add_shape(ax, Rectangle((x_lo * MM, y_lo * MM), (x_hi - x_lo) * MM, (y_hi - y_lo) * MM,
                             fill=False, ls="--", lw=0.8, edgecolor="0.6"))
@@ -96,18 +114,7 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
         for piece in wall_pieces(gap):
             ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color=WALL_COLOUR, lw=4,
                     solid_capstyle="butt", zorder=3)
-        if labels:  # beside a solid piece, 30 mm from the opening (inside any zoomed view)
-            offset = min(gap.width / 2 + 0.03, gap.wall_length / 2)
-            middle = (np.asarray(gap.centre) + offset * wall_direction(gap)) * MM
-            normal = passage_normal(gap)
-            side = normal if normal @ np.array([1.0, 1.0]) > 0 else -normal
-            ax.annotate(f"gap {gap.name}", middle, fontsize=8, xytext=tuple(7 * side),
-                        textcoords="offset points", color=WALL_COLOUR, weight="bold",
-                        ha="left" if side[0] > 0.5 else "center",
-                        va="bottom" if side[1] > 0.5 else "center",
-                        bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
-                              "alpha": 0.8}, zorder=7, annotation_clip=True)
-    a, b, decoy = (np.asarray(p) * MM for p in task_points(task))
+    a, b, decoy = (np.asarray(p) * MM for p in task_points(task)[:3])
     ax.plot(*a, "o", color="tab:green", ms=7, zorder=5)
     add_shape(ax, Circle(tuple(b), task.goal.tolerance * MM, facecolor="tab:green", alpha=0.2,
                          edgecolor="tab:green", zorder=2))
@@ -116,11 +123,11 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
     if labels:
         box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}
         ax.annotate("A", a, xytext=(-13, -4), textcoords="offset points", weight="bold",
-                    bbox=box, zorder=7)
+                    bbox=box, zorder=7, gid="task-label")
         ax.annotate("B", b, xytext=(-14, 6), textcoords="offset points", weight="bold",
-                    color="darkgreen", bbox=box, zorder=7)
+                    color="darkgreen", bbox=box, zorder=7, gid="task-label")
         ax.annotate("B′", decoy, xytext=(-7, 5), textcoords="offset points", ha="right",
-                    color="tab:purple", weight="bold", bbox=box, zorder=7)
+                    color="tab:purple", weight="bold", bbox=box, zorder=7, gid="task-label")
     ax.set_xlim(x_lo * MM, x_hi * MM)
     ax.set_ylim(y_lo * MM, y_hi * MM)
     ax.set_aspect("equal")
@@ -313,7 +320,8 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
                   n_std: float = 3.0, ellipses_every: float = 1.0,
                   task: Task | None = None) -> list:
     """The learnt mean path with its n-sigma band across the path, and full n-sigma ellipses
-    every ``ellipses_every`` s (Fig. 8a), over the task when given. Returns legend handles."""
+    every ``ellipses_every`` s (Fig. 8a), over the task when given. Returns legend handles;
+    the times along the band are labelled by :func:`label_plane`."""
     if task is not None:
         plot_task(ax, task)
     left, right = band_edges(schedule, n_std)
@@ -343,18 +351,34 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
     if task is not None:
         points += task_points(task)
     fit_limits(ax, points, margin=0.05)
-    # time labels: beside the band (along the normal, outside it), never two on one spot
-    x_span = np.diff(ax.get_xlim())[0]
-    normal = np.column_stack([-np.sin(schedule.theta), np.cos(schedule.theta)])
-    at = (left[ticks] + 0.004 * normal[ticks]) * MM
-    for k in spaced_labels(at, 0.045 * x_span):
-        i = ticks[k]
-        ax.annotate(f"{schedule.t[i]:.0f} s", at[k], fontsize=7, color="navy", ha="center",
-                    va="center", zorder=8,
-                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
-                          "alpha": 0.85})
     ax.set_xlabel("x1 [mm]")
     ax.set_ylabel("x2 [mm]")
     ax.set_title(f"(a) Learnt mean path and its {n_std:g}σ band", fontsize=10)
     ax.grid(True, alpha=0.3)
     return handles
+
+
+def label_band_times(ax: Axes, schedule: Schedule, n_std: float, task: Task | None,
+                     ellipses_every: float = 1.0) -> None:
+    """Fig. 8a's time labels ("3 s") at the ellipses' ticks, never two on one spot: each
+    just outside the band, on its left edge or else its right, wherever it meets no wall
+    and no label already placed (A, B, B′, the gaps); left out where neither side is
+    clear."""
+    left, right = band_edges(schedule, n_std)
+    step = max(1, round(ellipses_every / schedule.dt))
+    ticks = np.arange(0, schedule.t.shape[0], step)
+    x_span = np.diff(ax.get_xlim())[0]
+    kept = [ticks[k] for k in spaced_labels(left[ticks] * MM, 0.045 * x_span)]
+    ax.apply_aspect()
+    to = ax.transData.transform
+    spots = []
+    for i in kept:
+        out = to(left[i] * MM) - to(schedule.mu[i] * MM)
+        size = max(float(np.hypot(*out)), 1e-9)
+        unit = out / size if size > 1e-6 else np.array([-np.sin(schedule.theta[i]),
+                                                         np.cos(schedule.theta[i])])
+        spots.append([(to(left[i] * MM), unit), (to(right[i] * MM), -unit)])
+    label_along(ax, [f"{schedule.t[i]:.0f} s" for i in kept], spots, task, MM, fontsize=7,
+                color="navy", zorder=8, gid="time-label",
+                bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
+                      "alpha": 0.85})

@@ -4,7 +4,7 @@ normal components of force and velocity. Conventions: report.figures."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
@@ -23,6 +23,7 @@ from rlfd_cli.report.figures import (
     STIFFNESS_COLOUR,
     WALL_COLOUR,
 )
+from rlfd_cli.report.placement import figure_of, renderer
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.drawn import thin
 
@@ -99,31 +100,90 @@ def slow_peak(schedule: Schedule, slow: float = 0.15, high: float = 1.5) -> Slow
     return SlowPeak(float(t[i]), float(schedule.k_t[i]), float(speed[i]))
 
 
-#: Width (inches) a corner's label needs ("corner" at 7 pt and a little space).
-CORNER_LABEL_IN = 0.45
+#: Rows of corner labels above the curves before close corners share one label.
+CORNER_ROWS = 2
+
+
+def corner_groups(spans: Sequence[Corner], width_s: Callable[[str], float],
+                  pad_s: float = 0.0) -> list[tuple[float, str, int]]:
+    """(middle time s, text, row) of the corner labels: one label per corner ("corner
+    95°") in time order, each in the lowest of CORNER_ROWS rows where it clears the
+    labels before it (``width_s``: a text's width in seconds on the axes, ``pad_s``
+    between labels); corners whose labels would nearly coincide, or find no row, share one
+    label ("corners 95°, 99°") centred on them."""
+    def label(group: list[Corner]) -> tuple[float, str]:
+        middle = sum((c.start_s + c.end_s) / 2 for c in group) / len(group)
+        angles = ", ".join(f"{c.turn_deg:.0f}°" for c in group)
+        return middle, f"corner{'s' if len(group) > 1 else ''} {angles}"
+
+    groups: list[list[Corner]] = []
+    for c in sorted(spans, key=lambda c: c.start_s + c.end_s):
+        if groups and (label([c])[0] - label(groups[-1])[0]
+                       < width_s(label([c])[1]) / 2):
+            groups[-1].append(c)  # nearly on one spot: one label
+        else:
+            groups.append([c])
+    while True:
+        ends: list[float] = []
+        out = []
+        for i, group in enumerate(groups):
+            middle, text = label(group)
+            half = width_s(text) / 2
+            row = next((r for r, end in enumerate(ends) if middle - half >= end + pad_s),
+                       len(ends))
+            if row == CORNER_ROWS:
+                groups[i - 1:i + 1] = [groups[i - 1] + group]
+                break
+            if row == len(ends):
+                ends.append(middle + half)
+            ends[row] = middle + half
+            out.append((middle, text, row))
+        else:
+            return out
 
 
 def mark_corners(ax: Axes, spans: Sequence[Corner], label: bool) -> None:
-    """Shade each corner's span; its label is raised above the previous one's when the
-    two would touch, measured on the page (the label's width in the axes' time units), so
-    labels of corners close in time never overprint however narrow the axes are."""
-    if not spans:
-        return
-    width = max(c.end_s for c in spans) - min(c.start_s for c in spans)
-    span = max(ax.get_xlim()[1] - ax.get_xlim()[0], width)
-    figure = ax.get_figure(root=True)
-    axes_in = ax.get_position().width * (figure.get_figwidth() if figure else 11.69)
-    room = max(CORNER_LABEL_IN / max(axes_in, 1e-9) * span, 1e-9)
-    last, level = -np.inf, 0
+    """Shade each corner's span; with ``label``, name the corners in a band of their own
+    above every curve of the axes and below its legend (the y range is raised to make
+    room), in up to CORNER_ROWS rows (corner_groups), so that labels overlap neither each
+    other, nor a curve, nor the legend."""
     for c in spans:
         ax.axvspan(c.start_s, c.end_s, color="0.85", zorder=0)
-        if label:
-            middle = (c.start_s + c.end_s) / 2
-            level = level + 1 if middle - last < room else 0
-            last = middle
-            ax.text(middle, 0.03 + 0.13 * level, f"corner\n{c.turn_deg:.0f}°",
-                    transform=ax.get_xaxis_transform(), fontsize=7, ha="center",
-                    va="bottom", color="0.3")
+    if not label or not spans:
+        return
+    fig = figure_of(ax)
+    r = renderer(fig)
+    probe = ax.text(0, 0, "", fontsize=7, transform=None)
+    x0, x1 = ax.get_xlim()
+    s_per_px = (x1 - x0) / max(ax.bbox.width, 1e-9)
+
+    def width_s(text: str) -> float:
+        probe.set_text(text)
+        return (probe.get_window_extent(r).width + 4.0) * s_per_px  # with its box's pad
+
+    groups = [(middle, text, row, width_s(text))
+              for middle, text, row in corner_groups(spans, width_s, pad_s=4 * s_per_px)]
+    probe.set_text("corner")
+    row_px = probe.get_window_extent(r).height + 4.0
+    probe.remove()
+    rows = 1 + max(g[2] for g in groups)
+    tops = [float(np.nanmax(line.get_ydata())) for line in ax.lines
+            if np.size(line.get_ydata())]
+    curves = max(tops, default=ax.get_ylim()[1])
+    legend = ax.get_legend()
+    legend_px = (legend.get_window_extent(r).height + 0.5 * 7 * fig.dpi / 72
+                 if legend is not None else 0.0)
+    room = ax.bbox.height - legend_px - rows * row_px - 6.0  # px left for the curves
+    bottom, top = ax.get_ylim()
+    top = max(top, bottom + (curves - bottom) * ax.bbox.height / max(room, 1.0))
+    ax.set_ylim(bottom, top)
+    per_px = (top - bottom) / ax.bbox.height
+    for middle, text, row, width in groups:
+        half = width / 2
+        middle = min(max(middle, x0 + half), x1 - half)  # inside the axes
+        ax.text(middle, curves + (4.0 + row * row_px) * per_px, text, fontsize=7,
+                ha="center", va="bottom", color="0.3", gid="corner-label", zorder=8,
+                bbox={"boxstyle": "square,pad=0.1", "fc": "white", "ec": "none"})
 
 
 def plot_sigma(ax: Axes, schedule: Schedule, axis: str) -> None:

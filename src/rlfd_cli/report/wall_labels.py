@@ -1,0 +1,138 @@
+"""Labels on the task's plane: each gap's name beside its own opening, clear of every wall,
+and labels along a path (Fig. 8a's times) clear of the walls and of the labels already
+there (A, B, B′, the gaps). Placed once the axes' limits are final (report.placement)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
+
+# isort: split
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.text import Text
+
+from rlfd_cli.geometry import wall_direction, wall_pieces
+from rlfd_cli.report.placement import (
+    best_spot,
+    figure_of,
+    line_points,
+    taken_boxes,
+    text_half_size,
+)
+from rlfd_cli.task.model import Task
+
+#: Half the walls' drawn line width (points; figures.plot_task draws them 4 pt wide) and
+#: the room kept between a label and a wall (points).
+WALL_HALF_PT = 2.0
+WALL_ROOM_PT = 2.0
+LABEL_BOX = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}
+
+
+def wall_segments(ax: Axes, task: Task, scale: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Every solid wall piece of ``task`` as a display segment (p, q)."""
+    out = []
+    for gap in task.gaps:
+        for piece in wall_pieces(gap):
+            p, q = ax.transData.transform(np.asarray(piece) * scale)
+            out.append((p, q))
+    return out
+
+
+def _px(ax: Axes, points: float) -> float:
+    return points * figure_of(ax).dpi / 72.0
+
+
+def gap_candidates(ax: Axes, gap, half: np.ndarray, scale: float,
+                   room_px: float) -> tuple[list[np.ndarray], list[float]]:
+    """Display centres for the label of ``gap`` (half sizes ``half``) and the cost of each
+    (its distance from the opening's centre): beside either solid piece, on either side of
+    the wall, starting at the opening's edge and moving out along the piece; then beyond
+    either end of the wall."""
+    to = ax.transData.transform
+    centre = to(np.asarray(gap.centre) * scale)
+    ahead = to((np.asarray(gap.centre) + 0.01 * wall_direction(gap)) * scale) - centre
+    px_per_m = float(np.hypot(*ahead)) / 0.01
+    u = ahead / max(np.hypot(*ahead), 1e-9)
+    n = np.array([-u[1], u[0]])
+    along = abs(u[0]) * half[0] + abs(u[1]) * half[1]  # the box's half extent along u
+    across = abs(n[0]) * half[0] + abs(n[1]) * half[1]
+    half_w, half_l = gap.width / 2 * px_per_m, gap.wall_length / 2 * px_per_m
+    out, cost = [], []
+    for step in range(4):
+        a = half_w + along + room_px + step * 2 * along
+        if a + along > half_l + along:  # past the wall's end: handled below
+            break
+        for su in (1, -1):
+            for sn in (1, -1):
+                out.append(centre + su * a * u + sn * (across + room_px) * n)
+                cost.append(a)
+    for su in (1, -1):
+        a = half_l + along + room_px
+        out.append(centre + su * a * u)
+        cost.append(a)
+    for sn in (1, -1):  # in front of the opening: last, it sits where paths go through
+        b = across + room_px * 3
+        out.append(centre + sn * b * n)
+        cost.append(4 * (half_l + b))
+    return out, cost
+
+
+def label_gaps(ax: Axes, task: Task, colour: str, scale: float) -> list[Text]:
+    """Name each gap beside its own opening: of the candidate spots (gap_candidates), the
+    nearest whose box stays inside the axes, meets no wall and no label already placed,
+    and is nearer this gap's opening than any other's, hiding the fewest points of the
+    lines drawn."""
+    ax.apply_aspect()
+    segments = wall_segments(ax, task, scale)
+    pad = _px(ax, WALL_HALF_PT + 0.5)
+    room = _px(ax, WALL_HALF_PT + WALL_ROOM_PT)
+    points = line_points(ax)
+    centres = [ax.transData.transform(np.asarray(g.centre) * scale) for g in task.gaps]
+    placed = []
+    for k, gap in enumerate(task.gaps):
+        text = ax.text(0, 0, f"gap {gap.name}", fontsize=8, color=colour, weight="bold",
+                       ha="center", va="center", bbox=LABEL_BOX, zorder=7, gid="gap-label",
+                       transform=None)
+        half = text_half_size(text)
+        spots, cost = gap_candidates(ax, gap, half, scale, room)
+        for i, spot in enumerate(spots):  # a spot nearer another gap is read as its label
+            own = np.hypot(*(spot - centres[k]))
+            if any(np.hypot(*(spot - c)) < own for j, c in enumerate(centres) if j != k):
+                cost[i] += 1e6
+        spot, _ = best_spot(spots, half, ax.bbox, segments, pad, taken_boxes(ax, [text]),
+                            points, [c / 10 for c in cost])
+        text.set_transform(ax.transData)
+        text.set_position(tuple(ax.transData.inverted().transform(spot)))
+        placed.append(text)
+    return placed
+
+
+def label_along(ax: Axes, texts: Sequence[str],
+                spots: Sequence[Sequence[tuple[np.ndarray, np.ndarray]]],
+                task: Task | None, scale: float, **style) -> list[Text]:
+    """Label ``texts[i]`` beside the first of its candidate spots ``spots[i]`` (display
+    anchor and unit direction: the box is put just beyond the anchor that way) whose box
+    stays in the axes and meets no wall and no label already placed; a label with no such
+    spot is left out (a time label is a guide, not data)."""
+    ax.apply_aspect()
+    segments = wall_segments(ax, task, scale) if task is not None else []
+    pad = _px(ax, WALL_HALF_PT + 0.5)
+    placed = []
+    for label, options in zip(texts, spots, strict=True):
+        text = ax.text(0, 0, label, ha="center", va="center", transform=None, **style)
+        half = text_half_size(text)
+        centres = [anchor + direction * (abs(direction[0]) * half[0]
+                                         + abs(direction[1]) * half[1] + 2.0)
+                   for anchor, direction in options]
+        spot, clear = best_spot(centres, half, ax.bbox, segments, pad,
+                                taken_boxes(ax, [text]), np.empty((0, 2)),
+                                list(range(len(options))))
+        if not clear:
+            text.remove()
+            continue
+        text.set_transform(ax.transData)
+        text.set_position(tuple(ax.transData.inverted().transform(spot)))
+        placed.append(text)
+    return placed
