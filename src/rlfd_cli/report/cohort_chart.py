@@ -11,10 +11,16 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 # isort: split
 import matplotlib.dates as mdates
 import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.text import Text
 from matplotlib.ticker import MaxNLocator
+from matplotlib.transforms import Bbox
 
 from rlfd_cli.report.figure_pages import PAGE
 from rlfd_cli.report.figures import RUN_COLOURS
+from rlfd_cli.report.placement import box_at, boxes_overlap, text_half_size
 
 
 def _when(text: str | None) -> datetime | None:
@@ -82,6 +88,58 @@ def cohort_heading(rows: list[dict[str, Any]], unreadable: int) -> str:
             f"{states.count('not_checked')} not checked, {unreadable} could not be read")
 
 
+#: Offsets (points) tried for a session's label, nearest first: ending left of its point,
+#: below or above it, then stacked further down and up (with a leader line); to the right
+#: only when no spot on the left is clear. Labels are placed in time order, so that a later
+#: session's leader line passes right of every earlier label (which ends left of its own,
+#: earlier point) and crosses none.
+LABEL_OFFSETS = [(dx, dy) for dx in (-5, 5)
+                 for dy in (-11, 5, -21, 15, -31, 25, -41, 35, -51, -61, -71)]
+
+
+def name_points(ax: Axes, named: list[tuple[datetime, float, str, str]]) -> list[Text]:
+    """Label each (time, y, name, colour) point with its session's name where the label's
+    box meets no other label and no point and stays inside the axes (the first clear spot
+    of LABEL_OFFSETS; a leader line joins a label moved away from its point), so sessions
+    made minutes apart do not overprint."""
+    fig = ax.get_figure(root=True)
+    assert isinstance(fig, Figure)
+    to = ax.transData.transform
+    points = np.array([to((mdates.date2num(w), y)) for w, y, _, _ in named]).reshape(-1, 2)
+    dots = [Bbox.from_extents(x - 4, y - 4, x + 4, y + 4) for x, y in points]
+    placed: list[Bbox] = []
+    texts = []
+    px = fig.dpi / 72.0
+    order = sorted(range(len(named)), key=lambda i: (named[i][0], -named[i][1]))
+    for i in order:
+        (when, y, name, colour), at = named[i], points[i]
+        probe = ax.text(0, 0, name, fontsize=6.5, transform=None)
+        half = text_half_size(probe, 1.0)
+        probe.remove()
+        best, best_key = None, None
+        for k, (dx, dy) in enumerate(LABEL_OFFSETS):
+            centre = at + np.array([dx * px + np.sign(dx) * half[0], dy * px + half[1]])
+            box = box_at(centre, half)
+            clashes = (sum(boxes_overlap(box, b) for b in placed)
+                       + sum(boxes_overlap(box, d) for d in dots)
+                       + (0 if ax.bbox.x0 <= box.x0 and box.x1 <= ax.bbox.x1
+                          and ax.bbox.y0 <= box.y0 and box.y1 <= ax.bbox.y1 else 1))
+            if best_key is None or (clashes, k) < best_key:
+                best, best_key = (dx, dy, box), (clashes, k)
+        assert best is not None
+        dx, dy, box = best
+        # from the label's corner nearest the point (top, on the point's side)
+        leader = ({"arrowstyle": "-", "color": colour, "lw": 0.5, "shrinkA": 0,
+                   "shrinkB": 3, "relpos": (1.0 if dx < 0 else 0.0, 1.0 if dy < 0 else 0.0)}
+                  if abs(dy) > 15 else None)
+        texts.append(ax.annotate(name, (mdates.date2num(when), y), xytext=(dx, dy),
+                                 textcoords="offset points", fontsize=6.5, color=colour,
+                                 ha="left" if dx > 0 else "right", va="bottom",
+                                 gid="session-label", arrowprops=leader))
+        placed.append(box)
+    return texts
+
+
 def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], heading: str,
                       ) -> plt.Figure:
     fig = plt.figure(figsize=PAGE)
@@ -90,6 +148,7 @@ def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], heading: str
     top = fig.add_axes((0.07, 0.53, 0.70, 0.34))
     bottom = fig.add_axes((0.07, 0.12, 0.70, 0.34), sharex=top)
     label_of = {r["session_file"]: n for r, n in zip(rows, names, strict=True)}
+    named: list[tuple[datetime, float, str, str]] = []
     for k, (patient, points) in enumerate(sorted(series.items())):
         colour = RUN_COLOURS[k % len(RUN_COLOURS)]
         when = [p["_when"] for p in points]
@@ -97,11 +156,9 @@ def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], heading: str
         collisions = [p.get("assisted_total_collisions") or 0 for p in points]
         top.plot(when, success, "o-", color=colour, label=f"patient {patient}")
         bottom.plot(when, collisions, "s-", color=colour, label=f"patient {patient}")
-        if len(rows) <= 12:  # name the points; stagger labels of sessions at one time
-            for i, (p, y) in enumerate(zip(points, success, strict=True)):
-                top.annotate(label_of[p["session_file"]], (p["_when"], y), fontsize=6.5,
-                             xytext=(4, -10 - 9 * (i % 4)), textcoords="offset points",
-                             color=colour)
+        if len(rows) <= 12:  # name the points, once the axes' limits are final
+            named += [(p["_when"], y, label_of[p["session_file"]], colour)
+                      for p, y in zip(points, success, strict=True)]
     top.set_ylabel("assisted runs that reached B\nwithout a wall collision [%]")
     top.set_ylim(-5, 105)
     bottom.set_ylabel("wall collisions in\nassisted runs (count)")
@@ -123,6 +180,7 @@ def cohort_chart_page(rows: list[dict[str, Any]], names: list[str], heading: str
     for ax in (top, bottom):
         ax.grid(True, alpha=0.3)
     top.tick_params(labelbottom=False)
+    name_points(top, named)
     if series:
         top.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
     else:
