@@ -12,7 +12,7 @@ about 0.4 s).
 
 ``report.phases`` splits one report's CPU time, in a fresh process, into imports,
 reading and verifying the session with its metrics, building each page's figure and
-saving it (with the page's garbage collection, as ``report.pdf.save_pages`` collects);
+saving it (with the page's garbage collection, as ``report.page_writer.save_pages`` collects);
 the saving is timed twice in that process, with the report's text in the PDF core fonts
 (report/pdf_text.py, what rlfd writes) and with matplotlib's own PDF text (DejaVu Sans
 laid out glyph by glyph), alternately, so that the two share the load.
@@ -49,7 +49,7 @@ import_report_modules(False)  # as rlfd report imports them (the collector off)
 from rlfd_cli.workflow.reporting import session_report
 import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
-from rlfd_cli.report import pdf
+from rlfd_cli.report import page_writer, pdf
 from rlfd_cli.report.pdf_text import BACKEND
 out = {"import": time.process_time() - t0}
 t = time.process_time()
@@ -73,7 +73,7 @@ for k in range(int(sys.argv[2])):
                 fig.savefig(pages, format="pdf", backend=backend)
                 plt.close(fig)
                 del fig
-                gc.collect(pdf.PAGE_COLLECTION)
+                gc.collect(page_writer.PAGE_COLLECTION)
                 saves.append(time.process_time() - t)
             gc.enable()
             t = time.process_time()

@@ -21,7 +21,7 @@ import matplotlib.pyplot as plt
 from matplotlib.backends.backend_pdf import PdfPages
 
 from rlfd_cli.report import pdf_text
-from rlfd_cli.report.pdf import save_pages
+from rlfd_cli.report.page_writer import save_pages
 
 #: Characters the core fonts show, and some they do not (Greek, minus, prime, approx, a
 #: newline, a tab, a CJK character, an emoji).

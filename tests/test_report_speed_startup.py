@@ -19,7 +19,7 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (as the report modules impo
 # isort: split
 import matplotlib.pyplot as plt
 
-from rlfd_cli.report import pdf
+from rlfd_cli.report import page_writer
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLE_SESSION = ROOT / "sample_data" / "session.h5"
@@ -77,12 +77,12 @@ def test_pages_are_collected_once_each_and_freed(tmp_path: Path, enabled: bool) 
     (gc.enable if enabled else gc.disable)()
     gc.callbacks.append(count)
     try:
-        assert pdf.save_pages([maker, maker, maker], tmp_path / "p.pdf") == 3
+        assert page_writer.save_pages([maker, maker, maker], tmp_path / "p.pdf") == 3
         assert gc.isenabled() is enabled
     finally:
         gc.callbacks.remove(count)
         (gc.enable if was else gc.disable)()
-    assert collections == [pdf.PAGE_COLLECTION] * 3
+    assert collections == [page_writer.PAGE_COLLECTION] * 3
     assert len(alive) == 3 and all(ref() is None for ref in alive)
 
 
@@ -92,6 +92,6 @@ def test_the_collector_is_restored_when_a_page_fails(tmp_path: Path) -> None:
 
     assert gc.isenabled()
     with pytest.raises(RuntimeError, match="drawing failed"):
-        pdf.save_pages([_page, broken], tmp_path / "p.pdf")
+        page_writer.save_pages([_page, broken], tmp_path / "p.pdf")
     assert gc.isenabled()
     assert not (tmp_path / "p.pdf").exists()

@@ -140,10 +140,13 @@ def cohort_row(path: Path, doc: dict[str, Any] | None, error: str | None = None,
 
 
 def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
-               history: Path | None = None, with_progress: bool = False) -> dict[str, Any]:
+               history: Path | None = None, with_progress: bool = False,
+               page_workers: int = 1) -> dict[str, Any]:
     """Report one session. A session that cannot be read gives an error row (the batch goes
     on); an output that cannot be written raises StorageError (the batch stops: exit 5),
-    after removing what was written for this session."""
+    after removing what was written for this session. ``page_workers`` 2: its PDF's later
+    pages are drawn by a second process (a single report; a batch runs reports side by
+    side instead)."""
     from rlfd_cli.workflow.reporting import session_report
 
     try:
@@ -161,7 +164,7 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
         if not json_only:
             from rlfd_cli.report.pdf import write_pdf
 
-            outputs["pages"] = write_pdf(doc, data, pdf_path)
+            outputs["pages"] = write_pdf(doc, data, pdf_path, workers=page_workers)
             outputs["report_pdf"] = str(pdf_path)
             written.append(pdf_path)
         write_atomic(json_path, (to_json(doc) + "\n").encode("utf-8"))
@@ -231,7 +234,8 @@ def _run_batch(paths: list[Path], stems: list[str], out_dir: Path, json_only: bo
     if len(paths) <= 1 or workers <= 1:
         made = []
         for p, s in progress(list(zip(paths, stems, strict=True)), len(paths)):
-            made.append(report_one(p, out_dir, s, json_only, history, with_progress))
+            made.append(report_one(p, out_dir, s, json_only, history, with_progress,
+                                   page_workers=workers))
             _kept(made[-1])
         return made
     from rlfd_cli.files.atomic import remove_stale_temps
@@ -322,7 +326,8 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
 
     from rlfd_cli.report.cohort_chart import cohort_chart_page, cohort_heading, patient_keys
     from rlfd_cli.report.figure_pages import PAGE
-    from rlfd_cli.report.pdf import add_footers, save_pages
+    from rlfd_cli.report.page_writer import save_pages
+    from rlfd_cli.report.pdf import add_footers
     from rlfd_cli.report.progress_figure import progress_figures
     from rlfd_cli.report.tables import ROW_HEIGHT, draw_table
     from rlfd_cli.report.verdict import local_time

@@ -6,9 +6,8 @@ Written atomically (temp file, then rename)."""
 
 from __future__ import annotations
 
-import gc
 import textwrap
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,6 @@ from matplotlib.colors import to_rgba
 from matplotlib.typing import RcKeyType
 
 from rlfd_cli.console import range_text
-from rlfd_cli.files.atomic import atomic_path
 from rlfd_cli.report.check_figure import check_page
 from rlfd_cli.report.figure_pages import (
     PAGE,
@@ -30,8 +28,7 @@ from rlfd_cli.report.figure_pages import (
     schedule_page,
     worst_case_page,
 )
-from rlfd_cli.report.pdf_text import BACKEND as TEXT_BACKEND
-from rlfd_cli.report.pdf_text import CorePdfPages
+from rlfd_cli.report.page_writer import FigurePage, PageMaker, save_pages
 from rlfd_cli.report.tables import (
     HEADER_ROWS,
     RUN_ROW_HEIGHT,
@@ -186,11 +183,6 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
     return pages
 
 
-#: A page drawn when it is saved (save_pages): one figure, built, saved and closed in turn,
-#: so that a report of many runs never holds more than one of its pages.
-PageMaker = Callable[[], plt.Figure]
-
-
 def run_table_pages(doc: dict[str, Any]) -> list[PageMaker]:
     """The per-run table on its own pages (as many as the rows need)."""
     columns, rows = run_table(doc)
@@ -219,16 +211,16 @@ def run_table_pages(doc: dict[str, Any]) -> list[PageMaker]:
 def figure_pages(doc: dict[str, Any], data: ReportData) -> list[PageMaker]:
     """Fig. 7, Fig. 8, then Fig. 9 and Fig. 10 for each condition (a Fig. 10 page per 4
     worst-case runs), each page naming its condition when there are several."""
-    pages: list[PageMaker] = [partial(demonstration_page, data)]
+    pages: list[PageMaker] = [FigurePage(demonstration_page, data)]
     if data.model is None:
         return pages
-    pages.append(partial(schedule_page, data))
+    pages.append(FigurePage(schedule_page, data))
     for name in used_layouts(data):  # Fig. 8 again on each other layout runs were made on
         layout = data.layouts[name]
         how = ("schedule reproduced for it by the task-parameterised model"
                if layout.schedule is not None else
                "the plain model's schedule, learnt on the session's layout, unchanged")
-        pages.append(partial(_with_subtitle, schedule_page, (data.on_layout(name),),
+        pages.append(FigurePage(_with_subtitle, schedule_page, (data.on_layout(name),),
                              f"On layout {name} (task {layout.task.task_id}, "
                              f"{layout.attrs.get('task_source')}): {how}"))
     entries = {e["name"]: e for e in doc["assisted"] + doc["worst_case"]}
@@ -247,10 +239,10 @@ def figure_pages(doc: dict[str, Any], data: ReportData) -> list[PageMaker]:
             if mode == "patient":
                 rms = {r.name: (entries[r.name].get("metrics") or {}).get("rms_deviation_m")
                        for r in runs}
-                pages.append(partial(_with_subtitle, assisted_page, (seen, runs, rms), note))
+                pages.append(FigurePage(_with_subtitle, assisted_page, (seen, runs, rms), note))
                 continue
             for start in range(0, len(runs), 4):
-                pages.append(partial(_with_subtitle, worst_case_page,
+                pages.append(FigurePage(_with_subtitle, worst_case_page,
                                      (seen, runs[start:start + 4], entries, tolerance), note))
     return pages
 
@@ -292,7 +284,7 @@ def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure 
     """
     from rlfd_cli.report.visits_page import notes_pages, visits_page
 
-    check: list[PageMaker] = ([partial(check_page, data.check, data.task,
+    check: list[PageMaker] = ([FigurePage(check_page, data.check, data.task,
                                        data.model.schedule.mu if data.model else None, PAGE)]
                               if data.check is not None else [])
     pages: list[plt.Figure | PageMaker] = [*first_page(doc), partial(visits_page, doc),
@@ -312,54 +304,13 @@ def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
     return pages
 
 
-#: The generations collected after each page is saved and closed, with the automatic collection
-#: off while a page is built and drawn. A page makes some 10^5 objects, most of them short-lived
-#: and many in reference cycles (figure, axes, artists, transforms): collected automatically,
-#: every 700 allocations, they were traversed again and again, some 140 collections and 10 %
-#: of a report's CPU. A page's garbage is young (generation 0, or 1 when something still held
-#: it at the previous page's collection), so collecting up to generation 1 frees it; the
-#: long-lived objects (the imported modules, the session's data) are not traversed. Memory
-#: stays bounded by one page.
-PAGE_COLLECTION = 1
-
-
-def save_pages(pages: Sequence[plt.Figure | PageMaker], path: Path,
-               metadata: dict[str, str] | None = None,
-               footer: tuple[str, str] | None = None) -> int:
-    """Write the pages of one PDF, atomically, in order: each a figure or a PageMaker drawn
-    just before it is saved; each closed once saved (a failure closes those left). With
-    ``footer`` (origin text, place), add_footer numbers the pages. Returns the count."""
-    pending: list[plt.Figure | PageMaker | None] = list(pages)
-    n = len(pending)
-    current = None
-    collecting = gc.isenabled()
-    gc.disable()  # collected once per page instead (PAGE_COLLECTION)
-    try:
-        with atomic_path(path) as temp, CorePdfPages(temp, metadata=metadata) as pdf:
-            for i in range(n):
-                page, pending[i] = pending[i], None  # nothing keeps a saved page alive
-                assert page is not None
-                current = page if isinstance(page, plt.Figure) else page()
-                if footer is not None:
-                    add_footer(current, *footer, i + 1, n)
-                current.savefig(pdf, format="pdf", backend=TEXT_BACKEND)  # core fonts
-                plt.close(current)
-                current = None
-                gc.collect(PAGE_COLLECTION)  # the closed page's artists (reference cycles)
-    finally:
-        for left in (current, *pending):
-            if isinstance(left, plt.Figure):
-                plt.close(left)
-        if collecting:
-            gc.enable()
-    return n
-
-
-def write_pdf(doc: dict[str, Any], data: ReportData, path: Path) -> int:
+def write_pdf(doc: dict[str, Any], data: ReportData, path: Path, workers: int = 1) -> int:
     """Write the session report PDF atomically, one page in memory at a time (besides page
-    1's, drawn first); returns the number of pages."""
+    1's, drawn first); ``workers`` 2: the later pages drawn by a second process
+    (page_writer.save_pages). Returns the number of pages."""
     title = f"rlfd session report {doc['session']['session_id']}"
     with plt.rc_context(REPORT_RC):
         plan, origin, where = report_plan(doc, data)
         return save_pages(plan, path, {"Title": title, "Creator": doc["generated_by"]},
-                          footer=(origin, where))
+                          footer=lambda fig, i, n: add_footer(fig, origin, where, i, n),
+                          workers=workers)
