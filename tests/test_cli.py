@@ -301,6 +301,19 @@ def test_output_stdout_refuses_is_exit_5_and_says_what_was_committed(tmp_path, u
         f"file(s) in {tmp_path / 'lay'}): do not run it again" in laid.stderr, laid.stderr
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full")
+@pytest.mark.parametrize("args", [["--help"], ["report", "-h"], ["--version"]])
+def test_a_help_or_version_stdout_refuses_is_exit_5_not_a_bug(args):
+    """click writes the help and the version itself (not through console): a refusing
+    stdout is still the one-line exit 5, not "internal error"."""
+    with open("/dev/full", "w") as full:
+        proc = _rlfd_to(full, *args, unbuffered=False)
+    assert proc.returncode == 5, proc.stderr
+    assert proc.stderr.splitlines() == ["error: cannot write the output to stdout: disk full "
+                                        "(or file size limit reached); nothing was "
+                                        "committed or written"]
+
+
 def test_a_reader_that_goes_away_is_still_a_quiet_exit_0(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "rlfd_cli", "inspect", SAMPLE_SESSION, "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE,

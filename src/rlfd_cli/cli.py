@@ -262,11 +262,7 @@ def run(args: list[str], *, debug: bool = False) -> int:
             sys.stderr.write(f"error: {exc.format_message()}{hint}\n")
         return int(exc.exit_code)
     except OutputError as exc:
-        if debug:
-            traceback.print_exception(exc.cause)
-        _drop_stdout()  # what stdout would not take is dropped: the exit flush cannot fail
-        sys.stderr.write(f"error: {exc}; {_changes_made()}\n")
-        return int(exc.exit_code)
+        return run_output_error(exc, debug)
     except RlfdError as exc:
         if debug:
             traceback.print_exc()
@@ -277,6 +273,8 @@ def run(args: list[str], *, debug: bool = False) -> int:
         _drop_stdout()
         return ExitCode.OK
     except OSError as exc:
+        if _only_prints(args):  # the help or the version: stdout is all it writes
+            return run_output_error(OutputError(exc), debug)
         if exc.errno != errno.ENAMETOOLONG:  # not the user's input: handled below
             return _internal(exc, debug)
         name = os.path.basename(os.fsdecode(exc.filename or "")) or "?"
@@ -286,6 +284,21 @@ def run(args: list[str], *, debug: bool = False) -> int:
         return int(ExitCode.INVALID_INPUT)
     except Exception as exc:
         return _internal(exc, debug)
+
+
+def run_output_error(exc: OutputError, debug: bool) -> int:
+    """stdout refused the output: one line saying what was committed, exit 5."""
+    if debug:
+        traceback.print_exception(exc.cause)
+    _drop_stdout()  # what stdout would not take is dropped: the exit flush cannot fail
+    sys.stderr.write(f"error: {exc}; {_changes_made()}\n")
+    return int(exc.exit_code)
+
+
+def _only_prints(args: list[str]) -> bool:
+    """Whether ``rlfd ARGS`` only prints a help or the version (click writes them itself,
+    not through console, so a refusing stdout surfaces as a bare OSError)."""
+    return not args or any(a in ("--help", "-h", "--version") for a in args)
 
 
 def _drop_stdout() -> None:
