@@ -361,9 +361,9 @@ def plot_gmr_band(ax: Axes, schedule: Schedule, trials: Sequence[TrialRecord] = 
 def label_band_times(ax: Axes, schedule: Schedule, n_std: float, task: Task | None,
                      ellipses_every: float = 1.0) -> None:
     """Fig. 8a's time labels ("3 s") at the ellipses' ticks, never two on one spot: each
-    just outside the band, on its left edge or else its right, wherever it meets no wall
-    and no label already placed (A, B, B′, the gaps); left out where neither side is
-    clear."""
+    just outside the band, on its left edge or else its right (or a little further out,
+    past a marker), wherever it meets no wall, no A/B/B′ marker and no label already placed
+    (A, B, B′, the gaps); left out where no spot is clear."""
     left, right = band_edges(schedule, n_std)
     step = max(1, round(ellipses_every / schedule.dt))
     ticks = np.arange(0, schedule.t.shape[0], step)
@@ -377,7 +377,9 @@ def label_band_times(ax: Axes, schedule: Schedule, n_std: float, task: Task | No
         size = max(float(np.hypot(*out)), 1e-9)
         unit = out / size if size > 1e-6 else np.array([-np.sin(schedule.theta[i]),
                                                          np.cos(schedule.theta[i])])
-        spots.append([(to(left[i] * MM), unit), (to(right[i] * MM), -unit)])
+        far = 12.0 * unit  # px: past a marker (A, B) that sits on the band's edge
+        spots.append([(to(left[i] * MM), unit), (to(right[i] * MM), -unit),
+                      (to(left[i] * MM) + far, unit), (to(right[i] * MM) - far, -unit)])
     label_along(ax, [f"{schedule.t[i]:.0f} s" for i in kept], spots, task, MM, fontsize=7,
                 color="navy", zorder=8, gid="time-label",
                 bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",

@@ -1,6 +1,7 @@
 """Labels on the task's plane: each gap's name beside its own opening, clear of every wall,
-and labels along a path (Fig. 8a's times) clear of the walls and of the labels already
-there (A, B, B′, the gaps). Placed once the axes' limits are final (report.placement)."""
+and labels along a path (Fig. 8a's times) clear of the walls, of the A, B and B′ markers
+and of the labels already there (A, B, B′, the gaps). Placed once the axes' limits are
+final (report.placement)."""
 
 from __future__ import annotations
 
@@ -12,10 +13,12 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.text import Text
+from matplotlib.transforms import Bbox
 
 from rlfd_cli.geometry import wall_direction, wall_pieces
 from rlfd_cli.report.placement import (
     best_spot,
+    box_at,
     figure_of,
     line_points,
     taken_boxes,
@@ -38,6 +41,19 @@ def wall_segments(ax: Axes, task: Task, scale: float) -> list[tuple[np.ndarray, 
             p, q = ax.transData.transform(np.asarray(piece) * scale)
             out.append((p, q))
     return out
+
+
+#: Points: half the size of the A, B and B′ markers (plot_task: B's star is 11 pt).
+MARKER_HALF_PT = 6.0
+
+
+def marker_boxes(ax: Axes, task: Task | None, scale: float) -> list[Bbox]:
+    """Display boxes of the A, B and B′ markers, which no label may hide."""
+    if task is None:
+        return []
+    half = np.full(2, _px(ax, MARKER_HALF_PT))
+    return [box_at(ax.transData.transform(np.asarray(p) * scale), half)
+            for p in (task.start, task.goal.position, task.decoy)]
 
 
 def _px(ax: Axes, points: float) -> float:
@@ -90,6 +106,7 @@ def label_gaps(ax: Axes, task: Task, colour: str, scale: float) -> list[Text]:
     room = _px(ax, WALL_HALF_PT + WALL_ROOM_PT)
     points = line_points(ax)
     centres = [ax.transData.transform(np.asarray(g.centre) * scale) for g in task.gaps]
+    markers = marker_boxes(ax, task, scale)
     placed = []
     for k, gap in enumerate(task.gaps):
         text = ax.text(0, 0, f"gap {gap.name}", fontsize=8, color=colour, weight="bold",
@@ -101,8 +118,8 @@ def label_gaps(ax: Axes, task: Task, colour: str, scale: float) -> list[Text]:
             own = np.hypot(*(spot - centres[k]))
             if any(np.hypot(*(spot - c)) < own for j, c in enumerate(centres) if j != k):
                 cost[i] += 1e6
-        spot, _ = best_spot(spots, half, ax.bbox, segments, pad, taken_boxes(ax, [text]),
-                            points, [c / 10 for c in cost])
+        spot, _ = best_spot(spots, half, ax.bbox, segments, pad,
+                            taken_boxes(ax, [text]) + markers, points, [c / 10 for c in cost])
         text.set_transform(ax.transData)
         text.set_position(tuple(ax.transData.inverted().transform(spot)))
         placed.append(text)
@@ -119,6 +136,7 @@ def label_along(ax: Axes, texts: Sequence[str],
     ax.apply_aspect()
     segments = wall_segments(ax, task, scale) if task is not None else []
     pad = _px(ax, WALL_HALF_PT + 0.5)
+    markers = marker_boxes(ax, task, scale)
     placed = []
     for label, options in zip(texts, spots, strict=True):
         text = ax.text(0, 0, label, ha="center", va="center", transform=None, **style)
@@ -127,7 +145,7 @@ def label_along(ax: Axes, texts: Sequence[str],
                                          + abs(direction[1]) * half[1] + 2.0)
                    for anchor, direction in options]
         spot, clear = best_spot(centres, half, ax.bbox, segments, pad,
-                                taken_boxes(ax, [text]), np.empty((0, 2)),
+                                taken_boxes(ax, [text]) + markers, np.empty((0, 2)),
                                 list(range(len(options))))
         if not clear:
             text.remove()
