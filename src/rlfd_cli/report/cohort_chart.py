@@ -108,7 +108,7 @@ def name_points(ax: Axes, named: list[tuple[datetime, float, str, str]]) -> list
     points = np.array([to((mdates.date2num(w), y)) for w, y, _, _ in named]).reshape(-1, 2)
     dots = [Bbox.from_extents(x - 4, y - 4, x + 4, y + 4) for x, y in points]
     placed: list[Bbox] = []
-    texts = []
+    texts: list[Text] = []
     px = fig.dpi / 72.0
     order = sorted(range(len(named)), key=lambda i: (named[i][0], -named[i][1]))
     for i in order:
