@@ -63,8 +63,9 @@ def test_measures_of_a_minimum_jerk_reach_match_the_closed_form(tmp_path):
     """A straight minimum-jerk reach A -> B of T = 1.5 s after a 0.3 s wait, at 1 kHz:
     speed 30 D s^2 (1 - s)^2 / T, peak 1.875 D / T at s = 1/2; above 5 % of the peak for
     s(1 - s) > sqrt(0.05 / 16), so onset at s0 = 0.0593 (reaction 0.3 + s0 T) and movement
-    time T (1 - 2 s0); one speed maximum, no initial direction error, path-length ratio 1,
-    initial speed ratio 1."""
+    time T (1 - 2 s0), ended in B and slow on the tremor-free speed (2 Hz low-pass), which
+    rounds off a stop this fast: up to 20 ms later (12 ms measured; metrics.segment); one
+    speed maximum, no initial direction error, path-length ratio 1, initial speed ratio 1."""
     rate, wait, duration, hold = 1000.0, 0.3, 1.5, 0.4
     t = np.arange(round((wait + duration + hold) * rate) + 1) / rate
     s = np.clip((t - wait) / duration, 0.0, 1.0)
@@ -83,7 +84,8 @@ def test_measures_of_a_minimum_jerk_reach_match_the_closed_form(tmp_path):
     s0 = (1 - np.sqrt(1 - 4 * np.sqrt(0.05 / 16))) / 2
     assert m["peak_speed_m_per_s"] == pytest.approx(1.875 * distance / duration, rel=1e-3)
     assert m["reaction_time_s"] == pytest.approx(wait + s0 * duration, abs=2 / rate)
-    assert m["movement_time_s"] == pytest.approx(duration * (1 - 2 * s0), abs=2 / rate)
+    assert duration * (1 - 2 * s0) - 1 / rate <= m["movement_time_s"] \
+        <= duration * (1 - 2 * s0) + 0.020
     assert m["speed_maxima"] == 1
     assert m["initial_direction_error_rad"] == pytest.approx(0.0, abs=1e-6)
     assert m["path_length_ratio"] == pytest.approx(1.0, abs=1e-6)

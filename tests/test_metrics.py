@@ -508,6 +508,8 @@ KEYS = {
     "movement_time_s",
     "path_length_m",
     "path_length_ratio",
+    "rms_path_deviation_m",
+    "max_path_deviation_m",
     "rms_deviation_m",
     "max_deviation_m",
     "share_within_3sigma",
@@ -552,18 +554,33 @@ def test_trajectory_metrics_of_a_minimum_jerk_reach():
     plain(out)
     assert out["duration_s"] == pytest.approx(1.8)
     mt = out["movement_time_s"]
-    assert MINJERK_MT_FRACTION * duration - 2e-3 < mt <= MINJERK_MT_FRACTION * duration + 1e-6
+    # from the first sample above 5% to the first in the target whose tremor-free speed (a
+    # 2 Hz low-pass) is back at or below it: that rounds off the stop of a reach this fast
+    # (1.2 s; 12 ms later measured, metrics.segment), so up to 20 ms over the closed form
+    assert MINJERK_MT_FRACTION * duration - 1e-3 < mt <= MINJERK_MT_FRACTION * duration + 0.020
     assert out["path_length_m"] == pytest.approx(reach, rel=1e-9)
     assert out["path_length_ratio"] == pytest.approx(1.0, rel=1e-9)
     assert out["rms_deviation_m"] == pytest.approx(0.002, rel=1e-3)
     assert out["max_deviation_m"] == pytest.approx(0.002, rel=1e-3)
+    # The mean path is the segment A' B' = A B moved by e = (0, 2 mm); with u = (0.6, 0.8)
+    # along A B, a sample x = A + s u has x - A' = s u - e, whose component along u is
+    # s - 1.6 mm: past A' (s >= 1.6 mm) it is 2 mm * 0.6 = 1.2 mm across the path, before
+    # it at |s u - e| = sqrt(s^2 - 3.2 mm s + 4 mm^2) from A' (2 mm at rest on A). RMS over
+    # every 10th sample (metrics.PATH_SAMPLES).
+    along_s = minjerk(t, duration, reach, t0=0.3)[0][:: m.PATH_SAMPLES]
+    d = np.where(along_s >= 1.6e-3, 1.2e-3,
+                 np.sqrt(np.maximum(along_s**2 - 3.2e-3 * along_s + 4e-6, 0.0)))
+    assert out["rms_path_deviation_m"] == pytest.approx(np.sqrt(np.mean(d**2)), rel=1e-6)
+    assert out["max_path_deviation_m"] == pytest.approx(0.002, rel=1e-6)
     assert out["share_within_3sigma"] == 1.0
     assert (out["peak_force_n"], out["mean_force_n"]) == pytest.approx((5.0, 5.0))
     assert out["peak_speed_m_per_s"] == pytest.approx(15 * reach / (8 * duration), rel=1e-5)
     assert (out["mean_k_t_n_per_m"], out["mean_k_n_n_per_m"]) == (200.0, 500.0)
-    # Smoothness over the movement segment (first to last sample above 5% of the peak).
+    # Smoothness over the movement segment, onset to end (checked against the closed form
+    # above): the sample above 5% of the peak first, and mt later.
     speed = m.speed_profile(t, x)
-    seg = slice(*(np.flatnonzero(speed > 0.05 * speed.max())[[0, -1]] + [0, 1]))
+    onset = int(np.argmax(speed > 0.05 * speed.max()))
+    seg = slice(onset, onset + round(mt * fs) + 1)
     assert out["sparc"] == pytest.approx(m.sparc(speed[seg], fs), abs=1e-9)
     assert out["ldlj"] == pytest.approx(m.log_dimensionless_jerk(t[seg], speed[seg]), abs=1e-9)
     assert -1.5 < out["sparc"] < -1.3
@@ -575,7 +592,8 @@ def test_trajectory_metrics_without_optional_inputs():
     x = along(0.2 * t, [0, 0], [1, 0])
     out = m.trajectory_metrics(t, x, start=[0.0, 0.0], goal=[0.2, 0.0])
     plain(out)
-    for key in ("rms_deviation_m", "max_deviation_m", "share_within_3sigma",
+    for key in ("rms_path_deviation_m", "max_path_deviation_m", "rms_deviation_m",
+                "max_deviation_m", "share_within_3sigma",
                 "share_within_3sigma_of_path", "peak_force_n",
                 "mean_force_n", "mean_k_t_n_per_m", "mean_k_n_n_per_m", "ldlj"):  # fmt: skip
         assert out[key] is None, key

@@ -51,7 +51,11 @@ def test_straight_minimum_jerk_reach() -> None:
     full = trajectory_metrics(t, x, start=a, goal=b)
     assert full["peak_speed_m_per_s"] == pytest.approx(1.875 * big_d / big_t, rel=1e-5)
     assert full["path_length_ratio"] == pytest.approx(1.0, rel=1e-9)
-    assert full["movement_time_s"] == pytest.approx(big_t * (1 - 2 * S_ONSET), abs=2 * DT)
+    # the end: in B and slow on the tremor-free speed (a 2 Hz low-pass), which rounds off the
+    # stop of a reach this fast (0.8 s): 28 ms after the measured speed's 5 % point when this
+    # was written (a 10 s reach: within a tick, test_metrics_path_and_end)
+    assert big_t * (1 - 2 * S_ONSET) - DT <= full["movement_time_s"] \
+        <= big_t * (1 - 2 * S_ONSET) + 0.035
     assert full["reaction_time_s"] == m.reaction_time_s
 
 

@@ -158,9 +158,11 @@ def test_artists_keep_their_set_signature_without_the_docstrings() -> None:
 
 def test_trajectory_metrics_compute_the_speed_once_with_the_same_results(monkeypatch) -> None:
     """movement time and the reaching measures, given the speed trajectory_metrics computed,
-    equal the same functions computing it themselves (on reaches with pauses and wiggles)."""
+    equal the same functions computing it themselves (on reaches with pauses and wiggles).
+    (The tremor-free speed the movement's end also reads is another speed, of the low-passed
+    positions: metrics.segment.tremor_free_speed.)"""
     import rlfd_cli.metrics as metrics
-    from rlfd_cli.metrics import core, reaching
+    from rlfd_cli.metrics import core, reaching, segment
 
     rng = np.random.default_rng(7)
     for _ in range(20):
@@ -169,7 +171,7 @@ def test_trajectory_metrics_compute_the_speed_once_with_the_same_results(monkeyp
         x = np.cumsum(rng.normal(0.0, 1e-3, (n, 2)) + rng.uniform(0, 2e-3, 2), axis=0)
         x[n // 3:n // 2] = x[n // 3]  # a pause
         goal = x[-1] + rng.normal(0, 0.01, 2)
-        own = {"movement_time_s": core.movement_time(t - t[0], x),
+        own = {"movement_time_s": segment.movement_time(t - t[0], x, goal=goal),
                **reaching.reaching_measures(t - t[0], x, goal)._asdict()}
         calls = []
         real = core.speed_profile

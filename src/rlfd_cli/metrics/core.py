@@ -10,7 +10,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from rlfd_cli.polyline import nearest_vertex
+from rlfd_cli.polyline import nearest_vertex, path_distance
 
 FloatArray = NDArray[np.float64]
 
@@ -30,7 +30,9 @@ MIN_DIMENSIONLESS_JERK = 1e-9
 
 
 class Deviation(NamedTuple):
-    """RMS and maximum Euclidean deviation from the mean path, both in m."""
+    """RMS and maximum Euclidean distance (m) from the mean: at the same moment
+    (:func:`deviation_from_mean`) or from the nearest point of the path
+    (:func:`path_deviation`)."""
 
     rms_m: float
     max_m: float
@@ -130,33 +132,6 @@ def _moving_samples(speed: FloatArray, speed_threshold: float,
     return np.flatnonzero(speed > max(threshold, MIN_MOVING_SPEED_M_PER_S))
 
 
-def movement_time(
-    t: ArrayLike, position: ArrayLike, speed_threshold: float = 0.05, *, relative: bool = True,
-    speed: FloatArray | None = None,
-) -> float | None:
-    """Movement time in s: t[last] - t[first] over the samples whose speed exceeds a threshold.
-
-    The threshold is ``speed_threshold * peak speed`` when ``relative`` (default: 5% of the
-    peak speed), else ``speed_threshold`` in m/s. Onset is the first sample strictly above
-    it, end the last one, so pauses in between count as movement; the resolution is one
-    sample period (no interpolation of the crossing). A run at constant non-zero speed has
-    movement time == duration. Speeds <= MIN_MOVING_SPEED_M_PER_S (1e-6 m/s, round-off of
-    a handle at rest) never count. None when no sample exceeds the threshold: the handle
-    never moved.
-
-    Args:
-        t: (n,) sample times in s. position: (n, D) positions in m. speed: (n,) m/s,
-        :func:`speed_profile` of ``t`` and ``position`` when the caller has it already.
-    """
-    t = _times(t)
-    if speed is None:
-        speed = speed_profile(t, position)
-    moving = _moving_samples(speed, speed_threshold, relative)
-    if moving.size == 0:
-        return None
-    return float(t[moving[-1]] - t[moving[0]])
-
-
 def path_length(position: ArrayLike) -> float:
     """Length in m of the polyline through position (n, D) m (0 for n <= 1)."""
     x = _points(position)
@@ -232,6 +207,41 @@ def deviation_from_mean(
     if ref.shape[1] != x.shape[1]:
         raise ValueError(f"mu has {ref.shape[1]} columns, position {x.shape[1]}")
     distance = np.linalg.norm(x - ref, axis=1)
+    return Deviation(float(np.sqrt(np.mean(distance**2))), float(np.max(distance)))
+
+
+#: m: :func:`path_deviation` takes a vertex of the mean path every so many of its ticks that
+#: no chord is longer than this (sagitta c^2 / 8R: 0.05 mm on a 10 mm radius turn), and
+#: measures every PATH_SAMPLES-th sample of the run (10 ms at 1 kHz: on a hairpin layout's
+#: assisted run the RMS moved by 0.5 um and the max by 3 um against every sample on every tick of
+#: mu, in 3 ms a run against 46 ms).
+PATH_CHORD_M = 0.002
+PATH_SAMPLES = 10
+
+
+def path_deviation(position: ArrayLike, mu: ArrayLike) -> Deviation:
+    """RMS and max distance (m) from each sample to the mean path mu as a curve in space,
+    whatever the timing: sqrt(mean_i d_i^2) and max_i d_i with d_i the distance from x_i to
+    the nearest point of the polyline mu (:func:`rlfd_cli.polyline.path_distance`, the
+    check's distance to the mean path: the exact distance to the segments at the nearest
+    vertex), through every k-th tick of mu with k the largest that keeps every chord within
+    PATH_CHORD_M (2 mm; k = 1 for a coarse mu), over every PATH_SAMPLES-th sample (10) of
+    the run from the first. A run on the path at any pace reads ~0 here, however far it is
+    from mu at the same moment (:func:`deviation_from_mean`).
+
+    Args:
+        position: (n, 2) m, n >= 1. mu: (m, 2) m, the GMR mean at its ticks, m >= 1.
+    """
+    x = _points(position)
+    path = _points(mu, name="mu")
+    if x.shape[1] != 2 or path.shape[1] != 2:
+        raise ValueError(f"path_deviation is planar: position {x.shape}, mu {path.shape}")
+    if x.shape[0] == 0 or path.shape[0] == 0:
+        raise ValueError("position and mu need at least one sample each")
+    step = np.hypot(*np.diff(path, axis=0).T)
+    longest = float(np.max(step)) if step.size else 0.0
+    every = max(1, int(PATH_CHORD_M // longest)) if longest > 0 else max(1, path.shape[0])
+    distance = path_distance(x[::PATH_SAMPLES, 0], x[::PATH_SAMPLES, 1], path, every=every)
     return Deviation(float(np.sqrt(np.mean(distance**2))), float(np.max(distance)))
 
 

@@ -12,16 +12,21 @@ from numpy.typing import ArrayLike
 
 from rlfd_cli.metrics.core import (
     FloatArray,
-    _moving_samples,
     _points,
     _times,
     _vector,
     path_length,
     speed_profile,
 )
+from rlfd_cli.metrics.segment import (
+    GOAL_RADIUS_M,
+    ONSET_FRACTION,
+    MovementBounds,
+    movement_bounds,
+)
 
-#: Movement onset and offset: speed above this share of the peak speed (as movement_time).
-ONSET_FRACTION = 0.05
+__all__ = ["EXTREMUM_FRACTION", "ONSET_FRACTION", "ReachingMeasures",
+           "minimal_detectable_change", "reaching_measures", "speed_extrema"]
 #: A speed maximum (or minimum) counts when the speed falls (rises) by at least this share
 #: of the peak speed on both sides of it: sensor-level wiggles are not sub-movements.
 EXTREMUM_FRACTION = 0.10
@@ -73,14 +78,17 @@ def speed_extrema(speed: ArrayLike, delta: float) -> tuple[list[int], list[int]]
     return maxima, minima
 
 
-def reaching_measures(t: ArrayLike, position: ArrayLike, goal: ArrayLike, *,
+def reaching_measures(t: ArrayLike, position: ArrayLike, goal: ArrayLike,
+                      goal_radius: float = GOAL_RADIUS_M, *,
                       speed: FloatArray | None = None) -> ReachingMeasures | None:
     """The reaching measures of one movement whose go cue is t[0] (None: it never moves).
 
-    Onset and offset are the first and last samples whose speed exceeds ONSET_FRACTION
-    (5 %) of the peak speed (as :func:`movement_time`); the initial phase runs from onset to
-    the first speed minimum after the first speed maximum (:func:`speed_extrema` with
-    EXTREMUM_FRACTION of the peak speed), or to offset when there is none.
+    Onset and offset are those of the movement time,
+    :func:`rlfd_cli.metrics.segment.movement_bounds` (onset: speed above ONSET_FRACTION,
+    5 %, of the peak; offset: the hand in the target and slow, so a tremor at B adds no
+    speed maxima); the initial phase runs from onset to the first speed minimum after the
+    first speed maximum (:func:`speed_extrema` with EXTREMUM_FRACTION of the peak speed
+    between onset and offset), or to offset when there is none.
 
     * reaction time: t[onset] - t[0] (s);
     * initial direction error: the angle (0..pi rad) between goal - x[onset] and
@@ -92,18 +100,24 @@ def reaching_measures(t: ArrayLike, position: ArrayLike, goal: ArrayLike, *,
       bell-shaped reach; each corrective sub-movement adds one).
 
     Args:
-        t: (n,) s. position: (n, D) m. goal: (D,) m (the target, B). speed: (n,) m/s,
-        :func:`speed_profile` of ``t`` and ``position`` when the caller has it already.
+        t: (n,) s. position: (n, D) m. goal: (D,) m (the target, B). goal_radius: m, its
+        radius. speed: (n,) m/s, :func:`speed_profile` of ``t`` and ``position`` when the
+        caller has it already.
     """
     t = _times(t)
     x = _points(position, t.size)
     goal = _vector(goal, x.shape[1], "goal")
     if speed is None:
         speed = speed_profile(t, x)
-    moving = _moving_samples(speed, ONSET_FRACTION, relative=True)
-    if moving.size < 2:
+    return _measures(t, x, goal, speed, movement_bounds(t, x, goal, goal_radius, speed=speed))
+
+
+def _measures(t: FloatArray, x: FloatArray, goal: FloatArray, speed: FloatArray,
+              bounds: MovementBounds | None) -> ReachingMeasures | None:
+    """:func:`reaching_measures` of checked inputs whose movement_bounds are known."""
+    if bounds is None or bounds.end <= bounds.onset:
         return None
-    onset, offset = int(moving[0]), int(moving[-1])
+    onset, offset = bounds.onset, bounds.end
     segment = speed[onset:offset + 1]
     peak = float(np.max(segment))
     maxima, minima = speed_extrema(segment, EXTREMUM_FRACTION * peak)
