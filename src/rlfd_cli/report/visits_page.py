@@ -9,7 +9,7 @@ computed there; this module only words and draws them.
 from __future__ import annotations
 
 import textwrap
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
 
@@ -19,7 +19,8 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 import matplotlib.pyplot as plt
 
 from rlfd_cli.report.figure_pages import PAGE
-from rlfd_cli.report.tables import HEADER_ROWS, draw_table, fmt, wrapped_text
+from rlfd_cli.report.reaching_chart import CHART_MIN_HEIGHT, reaching_chart
+from rlfd_cli.report.tables import CHAR_EM, HEADER_ROWS, draw_table, fmt, wrapped_text
 from rlfd_cli.report.verdict import local_time
 from rlfd_cli.workflow.history import REACHING
 
@@ -153,8 +154,11 @@ def _trend_axes(fig: plt.Figure, rect: tuple[float, float, float, float],
     ax.set_title("Trend over the visits", fontsize=9)
 
 
-def visits_page(doc: dict[str, Any]) -> plt.Figure:
-    """Page 2: assistance and dose (vs the previous visit), reaching measures, trend, notes."""
+def visits_page(doc: dict[str, Any], measures: Sequence[str] = ()) -> plt.Figure:
+    """Page 2: assistance and dose (vs the previous visit), reaching measures (the table,
+    then run by run where the page has room), trend, notes; and ``measures``, page 1's
+    "What the measures mean" when page 1 has no room for it (a page of its own would hold
+    only these few lines)."""
     fig = plt.figure(figsize=PAGE)
     fig.text(0.04, 0.95, "Assistance, progress over visits and reaching measures",
              fontsize=13, weight="bold")
@@ -203,27 +207,70 @@ def visits_page(doc: dict[str, Any]) -> plt.Figure:
                     "beyond the minimal detectable change MDC95 = 1.96 √(SEM₁² + SEM₂²), "
                     "SEM from the spread of the runs within each visit; smaller changes may "
                     "be measurement noise.")
-    wrapped_text(fig, 0.04, bottom - 0.02, explain, 125, 7, 0.016, color="0.25")
+    chars = column_chars(fig, width, 7)
+    left_y = wrapped_text(fig, 0.04, bottom - 0.02, explain, chars, 7, 0.016, color="0.25")
     trend = (progress or {}).get("trend") or []
     x0 = 0.04 + width + 0.05
     if len(trend) >= 2:
         _trend_axes(fig, (x0 + 0.02, 0.5, 0.93 - x0 - 0.02, 0.25), trend)
-    notes = doc.get("notes") or []
-    ny = NOTES_TOP if len(trend) >= 2 else y  # below the trend chart, or under the text
+        ny = NOTES_TOP  # below the trend chart
+    else:  # where the trend will be: a line saying when, then the notes under it
+        fig.text(x0, y, "Trend over the visits", fontsize=11, weight="bold")
+        ny = wrapped_text(fig, x0, y - 0.028, NO_TREND, 60, 8.5, 0.02, color="0.3") - 0.025
+    ny = _notes(fig, x0, ny, doc.get("notes") or [])
+    if measures and len(trend) < 2:  # the right column has room under the notes
+        _measures(fig, x0, ny - 0.02, measures, 62)
+    elif measures:
+        left_y = _measures(fig, 0.04, left_y - 0.02, measures, column_chars(fig, width, 7.5))
+    chart_top = left_y - 0.015
+    if chart_top - CHART_BOTTOM >= CHART_MIN_HEIGHT:
+        height = min(chart_top - CHART_BOTTOM, CHART_MAX_HEIGHT)  # under the text above
+        reaching_chart(fig, (0.05, chart_top - height, width - 0.01, height), doc)
+    return fig
+
+
+#: What stands where the trend chart will be while this is the patient's only visit found.
+NO_TREND = ("One visit found so far: success and assistance level over the visits are "
+            "drawn here from the second visit on (rlfd report S.h5 --history DIR, or the "
+            "patient's sessions kept in one folder).")
+#: Figure fraction: the bottom of page 2's run-by-run chart (above the footer) and its
+#: tallest height.
+CHART_BOTTOM = 0.07
+CHART_MAX_HEIGHT = 0.3
+
+
+def column_chars(fig: plt.Figure, width: float, size: float) -> int:
+    """Characters of ``size`` points a line ``width`` (figure fraction) wide holds, in the
+    widest of the fonts the page is measured or drawn in (tables.CHAR_EM), so that text
+    wrapped at it stays in its column."""
+    return max(40, int(width * fig.get_figwidth() * 72.0 / (CHAR_EM * size)))
+
+
+def _notes(fig: plt.Figure, x0: float, ny: float, notes: list[dict[str, Any]]) -> float:
+    """The therapist's notes from ``ny`` down (or where to find them); returns the y below."""
     fig.text(x0, ny, "Therapist's notes" + (" (newest first)" if len(notes) > 1 else ""),
              fontsize=11, weight="bold")
     ny -= 0.028
     lines = note_lines(notes)
     if not notes:
-        wrapped_text(fig, x0, ny, 'None yet (add one with rlfd note SESSION "text").', 60,
-                     8.5, 0.02, color="0.3")
-    elif len(lines) <= NOTE_LINES_ON_PAGE_2:
+        return wrapped_text(fig, x0, ny, 'None yet (add one with rlfd note SESSION "text").',
+                            60, 8.5, 0.02, color="0.3")
+    if len(lines) <= NOTE_LINES_ON_PAGE_2:
         _draw_note_lines(fig, x0, ny, lines)
-    else:
-        where = "page" if _notes_page_count(lines) == 1 else "pages"
-        wrapped_text(fig, x0, ny, f"{len(notes)} notes: all of them, newest first, on the "
-                     f"notes {where} after this one.", 60, 8.5, 0.02, color="0.3")
-    return fig
+        return ny - NOTE_STEP * len(lines)
+    where = "page" if _notes_page_count(lines) == 1 else "pages"
+    return wrapped_text(fig, x0, ny, f"{len(notes)} notes: all of them, newest first, on "
+                        f"the notes {where} after this one.", 60, 8.5, 0.02, color="0.3")
+
+
+def _measures(fig: plt.Figure, x: float, y: float, measures: Sequence[str],
+              chars: int) -> float:
+    """Page 1's "What the measures mean" from ``y`` down; returns the y below."""
+    fig.text(x, y, "What the measures mean (page 1)", fontsize=11, weight="bold")
+    y -= 0.028
+    for note in measures:
+        y = wrapped_text(fig, x, y, note, chars, 7.5, 0.018) - 0.006
+    return y
 
 
 #: A note's lines: characters per line, the line step (figure fraction), the top of the
