@@ -143,17 +143,17 @@ def latest_check(reader: Any, digest: str, fit_id: Any, task: Task,
     return next(checks_of(reader, digest, fit_id, task, reference), None)
 
 
-def model_checks(reader: Any, digest: str, fit_id: Any, reference: str,
+def model_checks(reader: Any, digest: str, fit_id: Any, reference: str | None,
                  ) -> Iterator[tuple[str, dict[str, Any], Task | None]]:
     """(name, attrs, layout) of every check of this model (fit id and schedule digest) with
-    this reference, the latest first; ``layout`` is the task it was made on (its stored
-    text, else the session's /task)."""
+    this reference (None: any), the latest first; ``layout`` is the task it was made on
+    (its stored text, else the session's /task)."""
     session_task = reader.task()
     for name in reversed(reader.check_names()):
         attrs = reader.check_attrs(name)
         if attrs.get("fit_id") != fit_id or attrs.get("schedule_sha256") != digest:
             continue
-        if checked_reference(attrs) != reference:
+        if reference is not None and checked_reference(attrs) != reference:
             continue
         text = attrs.get("task_yaml")
         yield name, attrs, (task_from_text(text, f"{reader.path}:/checks/{name}") if text
@@ -185,8 +185,8 @@ def _namesake_check(reader: Any, digest: str, fit_id: Any, task: Task,
     return None
 
 
-def _failure_not_undone(reader: Any, digest: str, fit_id: Any, task: Task, run: Settings,
-                        reference: str) -> tuple[str, dict[str, Any]] | None:
+def failure_not_undone(reader: Any, digest: str, fit_id: Any, task: Task, run: Settings,
+                       reference: str) -> tuple[str, dict[str, Any]] | None:
     """A failed check of this model, layout and reference whose settings were at least as
     strict as ``run``'s: runs with them collided, so no later pass of settings as loose
     (fewer runs, another seed, a looser --max-collision-probability) clears them."""
@@ -309,7 +309,7 @@ def decide(reader: Any, digest: str, fit_id: Any, task: Task, *, k_max: float,
             else tested.floor_factor,
             tank=request.tank if request.tank is not None else tested.tank)
         looser = _looser(run, tested)
-        failed = None if looser is not None else _failure_not_undone(
+        failed = None if looser is not None else failure_not_undone(
             reader, digest, fit_id, task, run, request.reference)
         summary = attrs.get("summary") or {}
         allowed = float(summary.get("max_collision_probability") or 0.0)

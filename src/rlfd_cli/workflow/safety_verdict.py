@@ -11,13 +11,18 @@ from rlfd_cli.files.session import SessionReader
 
 
 def safety_verdict(reader: SessionReader, model: StoredModel | None) -> dict[str, Any]:
-    """Whether the current model passed its safety check: ``status`` passed / failed /
-    not_checked, from the latest ``rlfd check`` of this model (same fit and schedule) on
-    each layout it was checked on (``by_layout``); failed when it failed on any layout.
-    The top-level fields are those of the check that decides (the failed one, else the
-    latest): its layout, runs, collision probability with its 95 % Wilson interval, the
-    allowed probability and the settings it was made with."""
+    """Whether the current model passed its safety check, by the safety gate's own rules
+    (workflow.gate): ``status`` passed / failed / not_checked, from the latest ``rlfd
+    check`` of this model (same fit and schedule) on each layout and reference it was
+    checked with (``by_layout``); failed when it failed on any. A latest pass that an
+    earlier failure with settings at least as strict still stands against (the gate refuses
+    to assist then) counts as that failure, with the pass named in ``not_undone_by``. The
+    top-level fields are those of the check that decides (the failed one, else the latest):
+    its layout, runs, collision probability with its 95 % Wilson interval, the allowed
+    probability and the settings it was made with."""
+    from rlfd_cli.control.phase import checked_reference
     from rlfd_cli.model.schedule import schedule_digest
+    from rlfd_cli.workflow.gate import failure_not_undone, model_checks, tested_settings
 
     names = reader.check_names()
     fit_id = None if model is None else str(model.attrs.get("fit_id"))
@@ -27,24 +32,19 @@ def safety_verdict(reader: SessionReader, model: StoredModel | None) -> dict[str
         verdict["reason"] = "no model fitted yet"
         return verdict
     digest = schedule_digest(model.schedule)
-    seen: set[str] = set()
-    for name in reversed(names):
-        attrs = reader.check_attrs(name)
-        if attrs.get("fit_id") != fit_id or attrs.get("schedule_sha256") != digest:
-            continue
-        summary = attrs.get("summary") or {}
-        layout = str(attrs.get("task_id") or summary.get("task_id") or "")
-        if layout in seen:
-            continue  # an older check on a layout checked again since
-        seen.add(layout)
-        verdict["by_layout"].append({
-            "status": "passed" if attrs.get("passed") else "failed", "check": name,
-            "layout": layout or None, "runs": summary.get("runs"), "seed": summary.get("seed"),
-            "collisions": summary.get("collisions"),
-            "collision_probability": summary.get("collision_probability"),
-            "collision_ci95": summary.get("collision_ci95"),
-            "max_collision_probability": summary.get("max_collision_probability"),
-            "settings": summary.get("settings"), "recorded_utc": attrs.get("recorded_utc")})
+    seen: list[tuple[Any, str]] = []  # (layout, reference): a Task is compared by content
+    for name, attrs, layout in model_checks(reader, digest, fit_id, None):
+        reference = checked_reference(attrs)
+        if (layout, reference) in seen:
+            continue  # an older check of a layout and reference checked again since
+        seen.append((layout, reference))
+        entry = _entry(name, attrs, reference)
+        standing = (failure_not_undone(reader, digest, fit_id, layout, tested_settings(attrs),
+                                       reference)
+                    if attrs.get("passed") and layout is not None else None)
+        if standing is not None:
+            entry = {**_entry(*standing, reference), "not_undone_by": name}
+        verdict["by_layout"].append(entry)
     if verdict["by_layout"]:
         failed = [c for c in verdict["by_layout"] if c["status"] == "failed"]
         verdict.update((failed or verdict["by_layout"])[0])
@@ -60,6 +60,19 @@ def safety_verdict(reader: SessionReader, model: StoredModel | None) -> dict[str
     else:
         verdict["reason"] = "rlfd check was never run on this session"
     return verdict
+
+
+def _entry(name: str, attrs: dict[str, Any], reference: str) -> dict[str, Any]:
+    """One check's line of the verdict (``by_layout``)."""
+    summary = attrs.get("summary") or {}
+    layout = str(attrs.get("task_id") or summary.get("task_id") or "")
+    return {"status": "passed" if attrs.get("passed") else "failed", "check": name,
+            "layout": layout or None, "reference": reference, "runs": summary.get("runs"),
+            "seed": summary.get("seed"), "collisions": summary.get("collisions"),
+            "collision_probability": summary.get("collision_probability"),
+            "collision_ci95": summary.get("collision_ci95"),
+            "max_collision_probability": summary.get("max_collision_probability"),
+            "settings": summary.get("settings"), "recorded_utc": attrs.get("recorded_utc")}
 
 
 def _capacity(reader: SessionReader, model: StoredModel, check: str) -> list[str]:
