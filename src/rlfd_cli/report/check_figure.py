@@ -74,7 +74,7 @@ def plot_check_envelope(ax: Axes, task: Task, counts: np.ndarray, extent_m: list
                 ax.plot(piece[:, 0] * MM, piece[:, 1] * MM, color="tab:red", alpha=0.25,
                         lw=2 * task.reach * MM * _points_per_mm(ax), solid_capstyle="round",
                         zorder=2)
-    label_plane(ax, task)
+    label_plane(ax, task, clearance_m=task.reach)  # clear of the reach band too
 
 
 def _points_per_mm(ax: Axes) -> float:

@@ -90,13 +90,14 @@ def task_points(task: Task) -> list[np.ndarray]:
 
 
 def label_plane(ax: Axes, task: Task | None, band: tuple[Schedule, float] | None = None,
-                ) -> None:
+                clearance_m: float = 0.0) -> None:
     """The labels placed last on a figure of the plane, once its box and limits are final
     (after its legend, which may shrink the axes): each gap's name beside its own opening
     clear of every wall (report.wall_labels), then, with ``band`` (the schedule and n of
-    the n-sigma band of Fig. 8a), the times along the band clear of walls and labels."""
+    the n-sigma band of Fig. 8a), the times along the band clear of walls and labels;
+    ``clearance_m``: the room (m) kept between a gap's label and any wall."""
     if task is not None:
-        label_gaps(ax, task, WALL_COLOUR, MM)
+        label_gaps(ax, task, WALL_COLOUR, MM, clearance_m)
     if band is not None:
         label_band_times(ax, *band, task)
 

@@ -95,15 +95,19 @@ def gap_candidates(ax: Axes, gap, half: np.ndarray, scale: float,
     return out, cost
 
 
-def label_gaps(ax: Axes, task: Task, colour: str, scale: float) -> list[Text]:
+def label_gaps(ax: Axes, task: Task, colour: str, scale: float,
+               clearance_m: float = 0.0) -> list[Text]:
     """Name each gap beside its own opening: of the candidate spots (gap_candidates), the
-    nearest whose box stays inside the axes, meets no wall and no label already placed,
-    and is nearer this gap's opening than any other's, hiding the fewest points of the
-    lines drawn."""
+    nearest whose box stays inside the axes, meets no wall (nor comes within
+    ``clearance_m`` of one: the check page's band of the handle's reach) and no label
+    already placed, and is nearer this gap's opening than any other's, hiding the fewest
+    points of the lines drawn."""
     ax.apply_aspect()
     segments = wall_segments(ax, task, scale)
-    pad = _px(ax, WALL_HALF_PT + 0.5)
-    room = _px(ax, WALL_HALF_PT + WALL_ROOM_PT)
+    origin = ax.transData.transform((0.0, 0.0))
+    px_per_m = float(np.hypot(*(ax.transData.transform((scale, 0.0)) - origin)))
+    pad = _px(ax, WALL_HALF_PT + 0.5) + clearance_m * px_per_m
+    room = _px(ax, WALL_HALF_PT + WALL_ROOM_PT) + clearance_m * px_per_m
     points = line_points(ax)
     centres = [ax.transData.transform(np.asarray(g.centre) * scale) for g in task.gaps]
     markers = marker_boxes(ax, task, scale)
