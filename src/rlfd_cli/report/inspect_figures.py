@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 from rlfd_cli.files.atomic import atomic_path, output_folder
 from rlfd_cli.files.identity import refuse_if_input
 from rlfd_cli.files.session import SessionReader
-from rlfd_cli.report.figures import plot_demonstrations, plot_gmr_band
+from rlfd_cli.report.figures import label_plane, plot_demonstrations, plot_gmr_band
 from rlfd_cli.report.schedule_figures import plot_sigma_and_stiffness
 
 
@@ -43,12 +43,14 @@ def write_session_figures(reader: SessionReader, folder: Path) -> list[Path]:
         handles = plot_gmr_band(ax, model.schedule, trials)
         ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1), fontsize=7)
         fig.subplots_adjust(left=0.08, right=0.76, bottom=0.1, top=0.93)
+        label_plane(ax, None, (model.schedule, 3.0))  # the times, once the box is final
         written.append(save_figure(fig, folder / "fig8a_gmr_band.png"))
         fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+        # the axes' boxes first: the corner labels are placed by their size on the page
+        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.09, top=0.94, hspace=0.15,
+                            wspace=0.25)
         for col, axis in enumerate(("t", "n")):
             name = {"t": "(b) Tangential", "n": "(c) Normal"}[axis]
             plot_sigma_and_stiffness(axes[0, col], axes[1, col], model.schedule, axis, name)
-        fig.subplots_adjust(left=0.07, right=0.98, bottom=0.09, top=0.94, hspace=0.15,
-                            wspace=0.25)
         written.append(save_figure(fig, folder / "fig8bc_sigma_stiffness.png"))
     return written
