@@ -5,16 +5,17 @@ reads), robust to a tremor at the target. Conventions: the package docstring
 The end of a reach is where the hand is **in the target and slow** (after Kinarm's visually
 guided reaching, Coderre et al. 2009), not the last time its speed exceeds a threshold: a
 patient's tremor at B keeps the speed hovering around 5 % of the peak for as long as the
-recording lasts, which made the movement time read 15.5 s for a reach that had ended at
-10.7 s. "Slow" is judged on the speed of the position low-passed below the tremor band
+recording lasts, which made a 10.7 s reach's movement time read 15.6 s (an assisted run on
+a hairpin layout). "Slow" is judged on the speed of the position low-passed below the tremor band
 (:func:`tremor_free_speed`): a tremor of a few mm at 4-12 Hz keeps the measured speed far
 above 5 % of a slow reach's peak (2 mm at 5 Hz: 2 pi 5 Hz 2 mm = 63 mm/s, against 1.9 mm/s
 for a 10 s reach of 0.2 m), and a tremor in line with the hand stops it for an instant
 twice a period, which, while the hand is still coming in, would end the reach early (by up
 to 0.25 s in the tests). At this task's pace (reaches of about 10 s, content well below
-1 Hz) the low-passed speed is the measured one; on the sample sessions' runs the end comes
-20-100 ms after the first instant the measured speed dips below 5 % in the target, where
-the filter rounds off the last, sharpest part of the stop.
+1 Hz) the low-passed speed is the measured one; on the sample sessions' runs and
+demonstrations the end moved by -18 to +97 ms against the first instant the measured speed
+dips below 5 % in the target, where the filter rounds off the last, sharpest part of the
+stop, and on minimum-jerk reaches of 0.8-2 s it comes 29-8 ms after their 5 % point.
 """
 
 from __future__ import annotations
