@@ -10,14 +10,17 @@ will show.
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
+from typing import Any
 
 from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 
 # isort: split
+import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.backend_bases import RendererBase
 from matplotlib.figure import Figure
+from matplotlib.font_manager import FontProperties
 from matplotlib.legend import Legend
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
@@ -128,6 +131,19 @@ def to_figure(fig: Figure, box: Bbox) -> Bbox:
     return box.transformed(fig.transFigure.inverted())
 
 
+def xaxis_depth(fig: Figure, ax: Axes) -> float:
+    """Figure fraction the x axis's tick labels and label take below the axes, from the
+    settings they are drawn with (measuring them costs a page 0.1 s)."""
+    rc = plt.rcParams
+    def points(size: Any) -> float:
+        return float(FontProperties(size=size).get_size_in_points())
+    depth = (max(float(rc["xtick.major.size"]), 0.0) + float(rc["xtick.major.pad"])
+             + 1.25 * points(rc["xtick.labelsize"]))
+    if ax.get_xlabel():
+        depth += float(rc["axes.labelpad"]) + 1.25 * points(rc["axes.labelsize"])
+    return depth / 72.0 / fig.get_figheight()
+
+
 def _legend_under(fig: Figure, ax: Axes, handles: list, x: float, top: float, ncol: int,
                   fontsize: float) -> Legend:
     return ax.legend(handles=handles, loc="upper center", ncol=ncol,
@@ -151,8 +167,7 @@ def place_legend_below(fig: Figure, ax: Axes, handles: list, floor: float,
         ax.apply_aspect()
         r = renderer(fig)
         box = ax.get_position()
-        labels = ax.xaxis.get_tightbbox(r)
-        top = min(box.y0, to_figure(fig, labels).y0 if labels else box.y0) - gap
+        top = box.y0 - xaxis_depth(fig, ax) - gap
         across = None
         for ncol in ncols:
             legend = _legend_under(fig, ax, handles, box.x0 + box.width / 2, top, ncol,
@@ -173,6 +188,5 @@ def place_legend_below(fig: Figure, ax: Axes, handles: list, floor: float,
         ax.set_position((original.x0, bottom, original.width, original.y1 - bottom))
     ax.apply_aspect()
     box = ax.get_position()
-    labels = ax.xaxis.get_tightbbox(renderer(fig))
-    top = min(box.y0, to_figure(fig, labels).y0 if labels else box.y0) - gap
+    top = box.y0 - xaxis_depth(fig, ax) - gap
     return _legend_under(fig, ax, handles, box.x0 + box.width / 2, top, ncol, fontsize)

@@ -12,6 +12,7 @@ from rlfd_cli.report import mpl_setup  # noqa: F401  (first: see its docstring)
 # isort: split
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from rlfd_cli.workflow.history import REACHING
 
@@ -62,6 +63,7 @@ def reaching_chart(fig: plt.Figure, rect: tuple[float, float, float, float],
             ax.plot([j - 0.3, j + 0.3], [values.mean()] * 2, color=colour, lw=1.6)
         ax.set_xticks(range(len(groups)), [g[1] for g in groups], fontsize=7)
         ax.set_xlim(-0.6, len(groups) - 0.4)
+        ax.yaxis.set_major_locator(MaxNLocator(4))  # few ticks on a small panel
         ax.tick_params(axis="y", labelsize=7)
         ax.grid(axis="y", alpha=0.3)
         name = label.split(" (")[0]

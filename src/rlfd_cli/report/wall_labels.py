@@ -110,7 +110,7 @@ def label_gaps(ax: Axes, task: Task, colour: str, scale: float,
     room = _px(ax, WALL_HALF_PT + WALL_ROOM_PT) + clearance_m * px_per_m
     points = line_points(ax)
     centres = [ax.transData.transform(np.asarray(g.centre) * scale) for g in task.gaps]
-    markers = marker_boxes(ax, task, scale)
+    taken = taken_boxes(ax) + marker_boxes(ax, task, scale)
     placed = []
     for k, gap in enumerate(task.gaps):
         text = ax.text(0, 0, f"gap {gap.name}", fontsize=8, color=colour, weight="bold",
@@ -122,8 +122,9 @@ def label_gaps(ax: Axes, task: Task, colour: str, scale: float,
             own = np.hypot(*(spot - centres[k]))
             if any(np.hypot(*(spot - c)) < own for j, c in enumerate(centres) if j != k):
                 cost[i] += 1e6
-        spot, _ = best_spot(spots, half, ax.bbox, segments, pad,
-                            taken_boxes(ax, [text]) + markers, points, [c / 10 for c in cost])
+        spot, _ = best_spot(spots, half, ax.bbox, segments, pad, taken, points,
+                            [c / 10 for c in cost])
+        taken.append(box_at(spot, half))
         text.set_transform(ax.transData)
         text.set_position(tuple(ax.transData.inverted().transform(spot)))
         placed.append(text)
@@ -140,7 +141,7 @@ def label_along(ax: Axes, texts: Sequence[str],
     ax.apply_aspect()
     segments = wall_segments(ax, task, scale) if task is not None else []
     pad = _px(ax, WALL_HALF_PT + 0.5)
-    markers = marker_boxes(ax, task, scale)
+    taken = taken_boxes(ax) + marker_boxes(ax, task, scale)
     placed = []
     for label, options in zip(texts, spots, strict=True):
         text = ax.text(0, 0, label, ha="center", va="center", transform=None, **style)
@@ -149,12 +150,13 @@ def label_along(ax: Axes, texts: Sequence[str],
                                          + abs(direction[1]) * half[1] + 2.0)
                    for anchor, direction in options]
         spot, clear = best_spot(centres, half, ax.bbox, segments, pad,
-                                taken_boxes(ax, [text]) + markers, np.empty((0, 2)),
+                                taken, np.empty((0, 2)),
                                 list(range(len(options))))
         if not clear:
             text.remove()
             continue
         text.set_transform(ax.transData)
         text.set_position(tuple(ax.transData.inverted().transform(spot)))
+        taken.append(box_at(spot, half))
         placed.append(text)
     return placed
