@@ -20,14 +20,15 @@ Keys of :func:`trajectory_metrics` (flat dict of plain ``float`` or ``None``; th
 ``duration_s``
     t[-1] - t[0] (s), the whole recording.
 ``movement_time_s``
-    :func:`movement_time` with the goal: from movement onset (the first sample whose speed
-    exceeds 5% of the peak speed) to its end, the first sample from the peak on where the
-    hand is within the goal radius of B and slow (speed, measured or low-passed below the
-    tremor band, at or below that 5%; :func:`movement_bounds`), so a tremor at B does not
-    prolong it (s); when the hand never is in the target and slow, the end is the last
-    sample whose low-passed speed exceeds the threshold. None when the handle never moves.
-    (It used to end at the last sample above the threshold, which a tremor at B kept
-    going: same key, corrected definition.)
+    :func:`movement_time` with the goal (:func:`movement_bounds`), in s: from movement
+    onset (the first sample whose speed exceeds 5% of the reach's peak speed, the peak
+    before the hand reached B) to its end, the first sample from that peak on where the
+    hand is within the goal radius of B and slow, its speed low-passed below the tremor
+    band (:func:`tremor_free_speed`, 2 Hz) at or below that 5%; so a tremor at B neither
+    prolongs it nor ends it early. When the hand never is in the target and slow, the end
+    is the last sample whose low-passed speed exceeds the threshold. None when the handle
+    never moves. (It used to end at the last sample above the threshold, which a tremor at
+    B kept going: same key, corrected definition.)
 ``path_length_m``
     :func:`path_length`: length of the sampled polyline (m).
 ``path_length_ratio``
