@@ -124,11 +124,16 @@ def test_gap_labels_clear_every_wall_and_sit_beside_their_own_gap(pages, layout)
 
 
 @pytest.mark.parametrize("layout", ["sample", *LAYOUTS])
-def test_no_two_labels_of_the_plane_overlap(pages, layout):
+def test_no_two_labels_of_the_plane_overlap_and_all_stay_inside(pages, layout):
     for fig, ax in _plane_axes(pages[layout]):
         r = fig.canvas.get_renderer()
         boxes = [(t.get_text(), t.get_window_extent(r)) for t in ax.texts
                  if t.get_gid() in LABEL_GIDS and t.get_visible()]
+        assert {"A", "B", "B′"} <= {text for text, _ in boxes}
+        inside = ax.bbox
+        for text, box in boxes:
+            assert (inside.x0 - 1 <= box.x0 and box.x1 <= inside.x1 + 1
+                    and inside.y0 - 1 <= box.y0 and box.y1 <= inside.y1 + 1), (layout, text)
         for i, (a, box_a) in enumerate(boxes):
             for b, box_b in boxes[i + 1:]:
                 assert not boxes_overlap(box_a, box_b), (layout, a, b)

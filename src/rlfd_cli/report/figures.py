@@ -25,7 +25,7 @@ from rlfd_cli.files.records import TrialRecord
 from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
-from rlfd_cli.report.wall_labels import label_along, label_gaps
+from rlfd_cli.report.wall_labels import label_along, label_gaps, place_task_labels
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.drawn import collision_points, thin
 
@@ -92,11 +92,13 @@ def task_points(task: Task) -> list[np.ndarray]:
 def label_plane(ax: Axes, task: Task | None, band: tuple[Schedule, float] | None = None,
                 clearance_m: float = 0.0) -> None:
     """The labels placed last on a figure of the plane, once its box and limits are final
-    (after its legend, which may shrink the axes): each gap's name beside its own opening
+    (after its legend, which may shrink the axes): A, B and B′ named where their labels
+    fit (inside the axes, off the walls), each gap's name beside its own opening
     clear of every wall (report.wall_labels), then, with ``band`` (the schedule and n of
     the n-sigma band of Fig. 8a), the times along the band clear of walls and labels;
     ``clearance_m``: the room (m) kept between a gap's label and any wall."""
     if task is not None:
+        place_task_labels(ax, task, MM)
         label_gaps(ax, task, WALL_COLOUR, MM, clearance_m)
     if band is not None:
         label_band_times(ax, *band, task)

@@ -21,6 +21,7 @@ from rlfd_cli.report.placement import (
     box_at,
     figure_of,
     line_points,
+    renderer,
     taken_boxes,
     text_half_size,
 )
@@ -129,6 +130,45 @@ def label_gaps(ax: Axes, task: Task, colour: str, scale: float,
         text.set_position(tuple(ax.transData.inverted().transform(spot)))
         placed.append(text)
     return placed
+
+
+#: Directions tried for an A/B/B′ label around its marker after the one it is drawn in.
+COMPASS = [np.array(d, dtype=float) / np.hypot(*d) for d in
+           ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))]
+
+
+def place_task_labels(ax: Axes, task: Task, scale: float) -> None:
+    """Move each A, B and B′ label (plot_task draws it at a fixed offset) to the first
+    spot around its marker, its own direction first, whose box stays inside the axes and
+    meets no wall, no other marker and no label placed before it (B′ near the workspace's
+    corner ran over the axes' frame)."""
+    ax.apply_aspect()
+    segments = wall_segments(ax, task, scale)
+    pad = _px(ax, WALL_HALF_PT + 0.5)
+    markers = marker_boxes(ax, task, scale)
+    anchors = [ax.transData.transform(np.asarray(p) * scale)
+               for p in (task.start, task.goal.position, task.decoy)]
+    r = renderer(figure_of(ax))
+    labels = [t for t in ax.texts if t.get_gid() == "task-label"]
+    taken: list[Bbox] = []
+    px_per_pt = _px(ax, 1.0)
+    for text in labels:
+        at = ax.transData.transform(text.xy)  # type: ignore[attr-defined]
+        k = int(np.argmin([np.hypot(*(at - a)) for a in anchors]))
+        box = text.get_window_extent(r)
+        half = np.array([box.width / 2 + 1.0, box.height / 2 + 1.0])
+        own = np.array([(box.x0 + box.x1) / 2, (box.y0 + box.y1) / 2]) - at
+        ways = [own / max(np.hypot(*own), 1e-9), *COMPASS]
+        reach = _px(ax, MARKER_HALF_PT) + 1.0
+        spots = [at + d * (abs(d[0]) * half[0] + abs(d[1]) * half[1] + reach) for d in ways]
+        others = [m for j, m in enumerate(markers) if j != k]
+        spot, _ = best_spot(spots, half, ax.bbox, segments, pad, taken + others,
+                            np.empty((0, 2)), list(range(len(spots))))
+        offset = (spot - at) / px_per_pt
+        text.set_horizontalalignment("center")
+        text.set_verticalalignment("center")
+        text.xyann = (float(offset[0]), float(offset[1]))  # type: ignore[attr-defined]
+        taken.append(box_at(spot, half))
 
 
 def label_along(ax: Axes, texts: Sequence[str],
