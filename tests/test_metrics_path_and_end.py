@@ -254,3 +254,17 @@ def test_movement_bounds_rejects_a_bad_radius_and_returns_none_at_rest() -> None
     with pytest.raises(ValueError, match="goal_radius"):
         m.movement_bounds(t, np.zeros((100, 2)), [0.0, 0.0], 0.0)
     assert m.movement_bounds(t, np.zeros((100, 2)), [0.0, 0.0], 0.01) is None
+
+
+def test_the_tremor_free_speed_on_a_jittered_clock_is_the_uniform_one() -> None:
+    """The same 10 s reach sampled at 1 kHz with +-0.3 ms of jitter: resampled onto a
+    uniform grid and back, its tremor-free speed is the reach's speed
+    30 D s^2 (1 - s)^2 / T within 0.1 % of the peak (1.875 D / T)."""
+    rng = np.random.default_rng(4)
+    t = np.arange(12001) * DT + rng.uniform(-0.3e-3, 0.3e-3, 12001)
+    t[0], t[-1] = 0.0, 12.0
+    s = np.clip((t - 1.0) / 10.0, 0.0, 1.0)
+    d = 0.2 * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    x = np.column_stack([0.6 * d, 0.8 * d])
+    truth = 30 * 0.2 * s**2 * (1 - s) ** 2 / 10.0
+    assert np.max(np.abs(m.tremor_free_speed(t, x) - truth)) < 1e-3 * 1.875 * 0.2 / 10.0
