@@ -58,7 +58,7 @@ def test_run_columns_reads_only_the_asked_columns_and_verifies_them(sample_sessi
 def test_the_pdf_is_written_one_page_at_a_time(sample_session: Path, tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     doc, data = session_report(sample_session)
-    first = len(pdf.first_page(doc))
+    first = len(pdf.first_page(doc)[0])
     for fig in plt.get_fignums():
         plt.close(fig)
     open_at_save: list[int] = []

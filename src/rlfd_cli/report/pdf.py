@@ -96,10 +96,12 @@ def _banner(fig: plt.Figure, y: float, head: str, colour: str, lines: list[str])
     return y - height
 
 
-def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
+def first_page(doc: dict[str, Any]) -> tuple[list[plt.Figure], list[str]]:
     """Page 1: the safety verdict first, then what the runs and trials did (per
-    condition), the session's facts, the groups compared and what the measures mean (these
-    two on a page of their own when page 1 has no room left for them at full size)."""
+    condition), the session's facts, the groups compared and what the measures mean.
+    Returns its figures (a second one holds the groups compared and the notes when page 1
+    has no room for the table) and the notes page 1 had no room for: page 2 takes them (a
+    page of their own held only these few lines)."""
     s, p, model = doc["session"], doc["profile"], doc["model"]
     origin = doc.get("data_origin") or {}
     fig = plt.figure(figsize=PAGE)
@@ -172,15 +174,13 @@ def first_page(doc: dict[str, Any]) -> list[plt.Figure]:
                      "constant push of f_max; no wall collision is expected, reaching B is "
                      "not.", int(width * 200), 7, 0.016, color="0.3")
     ny = y
-    if ny - notes_height < 0.06:  # the notes do not fit beside the table: a page of their own
-        fig = next_page("What the measures mean")
-        x_notes, ny = 0.04, 0.9
-        chars = 150
+    if ny - notes_height < 0.06:  # the notes do not fit beside the table: page 2 takes them
+        return pages, notes
     fig.text(x_notes, ny, "What the measures mean", fontsize=11, weight="bold")
     ny -= 0.028
     for note in notes:
         ny = wrapped_text(fig, x_notes, ny, note, chars, 7.5, 0.018) - 0.006
-    return pages
+    return pages, []
 
 
 def run_table_pages(doc: dict[str, Any]) -> list[PageMaker]:
@@ -287,7 +287,8 @@ def report_plan(doc: dict[str, Any], data: ReportData) -> tuple[list[plt.Figure 
     check: list[PageMaker] = ([FigurePage(check_page, data.check, data.task,
                                        data.model.schedule.mu if data.model else None, PAGE)]
                               if data.check is not None else [])
-    pages: list[plt.Figure | PageMaker] = [*first_page(doc), partial(visits_page, doc),
+    first, leftover = first_page(doc)
+    pages: list[plt.Figure | PageMaker] = [*first, FigurePage(visits_page, doc, leftover),
                                            *notes_pages(doc), *run_table_pages(doc), *check,
                                            *figure_pages(doc, data)]
     return (pages, short_origin(doc.get("data_origin")),
