@@ -50,3 +50,17 @@ def test_each_layout_and_reference_has_its_own_line(sample_session: Path,
     assert verdict["status"] == "passed"
     assert sorted((c["check"], c["reference"]) for c in verdict["by_layout"]) == [
         ("check_001", "clock"), ("check_002", "progress")]
+
+
+def test_page_one_names_the_pass_that_does_not_undo_the_failure() -> None:
+    from rlfd_cli.report.verdict import safety_verdict_lines
+
+    verdict = {"status": "failed", "check": "check_001", "current_fit_id": "fit_001",
+               "layout": "two-gaps", "runs": 12, "collisions": 6, "seed": 0,
+               "collision_probability": 0.5, "collision_ci95": [0.25, 0.75],
+               "max_collision_probability": 0.0, "settings": None,
+               "not_undone_by": "check_002", "by_layout": []}
+    head, colour, lines = safety_verdict_lines({"safety_check": verdict})
+    assert head.startswith("SAFETY CHECK FAILED (check_001") and colour == "firebrick"
+    said = " ".join(lines)
+    assert "The later check_002 passed" in said and "does not undo a failure" in said

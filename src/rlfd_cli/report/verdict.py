@@ -63,6 +63,10 @@ def safety_verdict_lines(doc: dict[str, Any]) -> tuple[str, str, list[str]]:
             f"(95 % Wilson interval {_pct(lo)} to {_pct(hi)}); "
             f"{allowed_phrase(v.get('max_collision_probability'))}.")
         lines.append(f"Settings: {settings_phrase(v.get('settings'))}.")
+        if v.get("not_undone_by"):
+            lines.append(f"The later {v['not_undone_by']} passed with settings as loose as "
+                         "these (fewer runs, another seed or a looser limit): a later pass "
+                         "does not undo a failure, and rlfd assist refuses these settings.")
         others = [c for c in v.get("by_layout") or [] if c["check"] != v.get("check")]
         if others:
             lines.append("Other layouts: " + "; ".join(
