@@ -87,7 +87,7 @@ def test_many_runs_keep_only_the_series_fig9_draws(sample_session: Path, tmp_pat
     monkeypatch.setattr(drawn, "MAX_DRAWN_RUNS", 1)  # "many" runs: more than one
     capped_doc, capped = session_report(sample_session)
     kept = [r.name for r in capped.runs if "position" in r.arrays]
-    rms = [e["metrics"]["rms_deviation_m"] for e in capped_doc["assisted"]]
+    rms = [e["metrics"]["rms_path_deviation_m"] for e in capped_doc["assisted"]]
     chosen = [capped_doc["assisted"][i]["name"] for i in drawn.runs_to_draw(rms)]
     assert kept == chosen and len(kept) == 1
     assert all("collision_points" in r.arrays for r in capped.runs)

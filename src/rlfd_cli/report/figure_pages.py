@@ -196,9 +196,11 @@ def _median_by(runs: list[RunRecord], metric: dict[str, float | None]) -> int | 
 
 def assisted_page(data: ReportData, runs: list[RunRecord],
                   rms: dict[str, float | None]) -> plt.Figure:
-    """Fig. 9: paths (many runs in one style, the median by RMS deviation marked), normal
-    force and normal velocity. ``rms`` maps run name to its RMS deviation (m). At most
-    MAX_DRAWN_RUNS runs are drawn (runs_to_draw); every run's collisions are marked."""
+    """Fig. 9: paths (many runs in one style, the median by RMS distance from the mean path
+    marked), normal force and normal velocity. ``rms`` maps run name to its RMS distance
+    from the mean path (m, ``rms_path_deviation_m``: the curve in space, whatever the pace).
+    At most MAX_DRAWN_RUNS runs are drawn (runs_to_draw, spread by that distance); every
+    run's collisions are marked."""
     assert data.model is not None  # the page is drawn only for a session with a model
     schedule = data.model.schedule
     fig = plt.figure(figsize=PAGE)
@@ -221,8 +223,8 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     median_rms = None if median is None else rms.get(runs[median].name)
     if median_rms is not None and len(runs) >= 7:
         drawn = ("" if len(runs) == total else f" Drawn: {len(runs)} of {total} runs, "
-                 "spread from the least to the most deviating; collisions of all runs.")
-        fig.text(0.05, 0.035, f"Median run: the run with the median RMS deviation from the "
+                 "spread from the nearest to the farthest; collisions of all runs.")
+        fig.text(0.05, 0.035, f"Median run: the run with the median RMS distance from the "
                  f"mean path ({median_rms * MM:.1f} mm).{drawn}", fontsize=8)
     ax_f = fig.add_axes((0.50, 0.61, 0.46, 0.27))
     ax_v = fig.add_axes((0.50, 0.26, 0.46, 0.27), sharex=ax_f)

@@ -237,7 +237,7 @@ def figure_pages(doc: dict[str, Any], data: ReportData) -> list[PageMaker]:
                     else None)
             seen = data.on_layout(runs[0].attrs.get("layout"))  # a condition is one layout
             if mode == "patient":
-                rms = {r.name: (entries[r.name].get("metrics") or {}).get("rms_deviation_m")
+                rms = {r.name: (entries[r.name].get("metrics") or {}).get("rms_path_deviation_m")
                        for r in runs}
                 pages.append(FigurePage(_with_subtitle, assisted_page, (seen, runs, rms), note))
                 continue

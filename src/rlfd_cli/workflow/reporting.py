@@ -91,13 +91,17 @@ def _draw_chosen(reader: SessionReader, data: ReportData, entries: list[dict[str
     """Give the patient runs Fig. 9 draws (runs_to_draw, per condition, as the figure
     picks them) their thinned arrays, read again; every other patient run keeps only its
     collision points. So a report holds the drawn series of at most MAX_DRAWN_RUNS runs
-    per condition, whatever the session holds."""
+    per condition, whatever the session holds. The runs are picked by their RMS distance
+    from the mean path (``rms_path_deviation_m``), as report.pdf.figure_pages hands it to
+    Fig. 9: the typical and the worst runs are those far from the path, not those at
+    another pace (the clock-time ``rms_deviation_m`` ranks runs by their pace under the
+    progress reference)."""
     groups: dict[Any, list[int]] = {}
     for i, (entry, run) in enumerate(zip(entries, data.runs, strict=True)):
         if run.attrs.get("mode") == "patient":
             groups.setdefault(entry["condition"], []).append(i)
     for members in groups.values():
-        rms = [(entries[i].get("metrics") or {}).get("rms_deviation_m") for i in members]
+        rms = [(entries[i].get("metrics") or {}).get("rms_path_deviation_m") for i in members]
         for k in runs_to_draw(rms):
             i = members[k]
             run = data.runs[i]
