@@ -30,8 +30,9 @@ COHORT_COLUMNS = [
     "assisted_total_collisions", "assisted_protective_stops",
     "assisted_mean_collisions", "worst_case_collisions", "unassisted_mean_final_distance_mm",
     "assisted_mean_final_distance_mm", "assisted_mean_rms_deviation_mm",
-    "assisted_mean_peak_force_n", "assisted_mean_sparc", "assisted_mean_k_t_n_per_m",
-    "assisted_mean_k_n_n_per_m", "continued_from_session_id", "safety_check",
+    "assisted_mean_rms_path_deviation_mm", "assisted_mean_peak_force_n", "assisted_mean_sparc",
+    "assisted_mean_k_t_n_per_m", "assisted_mean_k_n_n_per_m", "continued_from_session_id",
+    "safety_check",
 ]
 #: The reaching measures' means per session (workflow.history.REACHING, SI units).
 REACHING_GROUPS = ("assisted", "unassisted")
@@ -125,7 +126,8 @@ def cohort_row(path: Path, doc: dict[str, Any] | None, error: str | None = None,
                                   if worst else None),
         "unassisted_mean_final_distance_mm": _mm(alone.get("mean_final_distance_m")),
         "assisted_mean_final_distance_mm": _mm(assisted.get("mean_final_distance_m")),
-        "assisted_mean_rms_deviation_mm": _mm(means.get("rms_deviation_m")),
+        "assisted_mean_rms_deviation_mm": _mm(means.get("rms_deviation_m")),  # mu(t): timing
+        "assisted_mean_rms_path_deviation_mm": _mm(means.get("rms_path_deviation_m")),
         "assisted_mean_peak_force_n": means.get("peak_force_n"),
         "assisted_mean_sparc": means.get("sparc"),
         "assisted_mean_k_t_n_per_m": means.get("mean_k_t_n_per_m"),
@@ -320,8 +322,10 @@ def cohort_csv(rows: list[dict[str, Any]]) -> bytes:
 
 def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
     """The cohort summary: a chart of each patient's sessions over time (assisted success
-    and collisions), the table, one row per session (more pages when needed), then a
-    progress page per patient with two or more sessions (assistance level, success alone)."""
+    and collisions), the table, one row per session (more pages when needed; its deviation
+    is the assisted runs' RMS distance from the mean path, the clock-time one stays in the
+    CSV), then a progress page per patient with two or more sessions (assistance level,
+    success alone, distance from the mean path)."""
     import matplotlib.pyplot as plt
 
     from rlfd_cli.report.cohort_chart import cohort_chart_page, cohort_heading, patient_keys
@@ -336,7 +340,7 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
                "Safety\ncheck", "Alone:\nsuccess [%]",
                "Assisted:\nreached B [%]", "Assisted: no\ncollision [%]",
                "Assisted:\ncollisions", "Worst case:\ncollisions", "Assisted: dist.\nto B [mm]",
-               "Assisted: RMS\ndev. [mm]"]
+               "Assisted: RMS\nfrom path [mm]"]
 
     def pct(v: Any) -> str:
         return "-" if v is None else f"{100 * v:.0f}"
@@ -354,7 +358,7 @@ def write_cohort_pdf(rows: list[dict[str, Any]], path: Path) -> int:
               pct(r.get("assisted_collision_free_rate")),
               num(r.get("assisted_total_collisions"), 0), num(r["worst_case_collisions"], 0),
               num(r["assisted_mean_final_distance_mm"]),
-              num(r["assisted_mean_rms_deviation_mm"])]
+              num(r.get("assisted_mean_rms_path_deviation_mm"))]
              for name, r, key in zip(names, rows, patient_keys(rows), strict=True)]
     failed = [(n, r) for n, r in zip(names, rows, strict=True) if r["status"] != "ok"]
     heading = cohort_heading(rows, len(failed))

@@ -3,11 +3,13 @@
 :func:`progress_figures` takes cohort rows (the dicts of ``report.cohort.cohort_row``: keys
 ``patient_id``, ``created_utc``, ``status``, ``assisted_success_rate``,
 ``unassisted_success_rate``, ``assisted_mean_collisions``,
-``assisted_mean_rms_deviation_mm``, ``assisted_mean_k_n_n_per_m``), groups them by patient,
-orders each patient's sessions by creation time and draws three panels: success (assisted
-and alone), RMS deviation from the mean path [mm] with collisions per run, and the mean
-normal stiffness [N/m] (the assistance level). Patients with a single session get no
-figure. :func:`history_rows` turns ``rlfd history`` entries into the same rows.
+``assisted_mean_rms_path_deviation_mm``, ``assisted_mean_k_n_n_per_m``), groups them by
+patient, orders each patient's sessions by creation time and draws three panels: success
+(assisted and alone), the RMS distance from the mean path [mm] (the curve in space, whatever
+the pace; not the clock-time ``assisted_mean_rms_deviation_mm``, which a run on the path at
+another pace inflates) with collisions per run, and the mean normal stiffness [N/m] (the
+assistance level). Patients with a single session get no figure. :func:`history_rows` turns
+``rlfd history`` entries into the same rows.
 
 To add the pages to the cohort PDF: ``figures += progress_figures(rows)`` in
 ``write_cohort_pdf`` before ``save_pages``.
@@ -61,9 +63,10 @@ def progress_figure(patient_id: str, rows: list[dict[str, Any]]) -> plt.Figure:
     ax.set_ylim(-5, 105)
     ax.legend(fontsize=8)
     ax = axes[1]
-    xs, ys = _series(rows, "assisted_mean_rms_deviation_mm")
-    ax.plot(xs, ys, marker="o", color="tab:purple", label="RMS deviation (assisted)")
-    ax.set_ylabel("RMS deviation [mm]")
+    xs, ys = _series(rows, "assisted_mean_rms_path_deviation_mm")
+    ax.plot(xs, ys, marker="o", color="tab:purple",
+            label="RMS distance from the mean path (assisted)")
+    ax.set_ylabel("RMS distance from\nthe mean path [mm]")
     twin = ax.twinx()
     xs, ys = _series(rows, "assisted_mean_collisions")
     twin.bar(xs, ys, alpha=0.3, color="tab:red", label="collisions per run")
@@ -94,12 +97,14 @@ def history_rows(sessions: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """``rlfd history`` session entries as cohort-style rows for :func:`progress_figures`."""
     out = []
     for s in sessions:
-        rms = s.get("assisted_rms_deviation_m")
+        rms, on_path = s.get("assisted_rms_deviation_m"), s.get("assisted_rms_path_deviation_m")
         out.append({"patient_id": s.get("patient_id"), "created_utc": s.get("created_utc"),
                     "session_file": s.get("file"), "status": "ok",
                     "assisted_success_rate": s.get("assisted_success_rate"),
                     "unassisted_success_rate": s.get("unassisted_success_rate"),
                     "assisted_mean_collisions": s.get("assisted_mean_collisions"),
                     "assisted_mean_rms_deviation_mm": None if rms is None else rms * 1000,
+                    "assisted_mean_rms_path_deviation_mm":
+                        None if on_path is None else on_path * 1000,
                     "assisted_mean_k_n_n_per_m": s.get("assisted_mean_k_n_n_per_m")})
     return out
