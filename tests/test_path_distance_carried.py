@@ -99,3 +99,72 @@ def test_fig9_draws_the_runs_picked_by_their_distance_from_the_path(monkeypatch)
     fig9 = [p for p in pdf.figure_pages(doc, data)[1:] if p.args[0] is pdf.assisted_page]
     (page,) = fig9
     assert page.args[1][2] == {"run_001": 0.004, "run_002": 0.005, "run_003": 0.009}
+
+
+def test_path_rms_against_a_hand_computed_offset() -> None:
+    """A hand 3 mm to the side of a straight mean path, at any pace: 3 mm from the path."""
+    from rlfd_cli.workflow.run_rows import path_rms
+
+    mu = np.c_[np.linspace(0.0, 0.2, 201), np.zeros(201)]
+    hand = np.c_[0.2 * np.linspace(0.0, 1.0, 500) ** 2, np.full(500, 0.003)]
+    assert path_rms(hand, mu) == pytest.approx(0.003, abs=1e-9)
+    assert path_rms(hand, None) is None and path_rms(hand[:1], mu) is None
+
+
+def test_rlfd_history_prints_the_path_distance_and_keeps_the_target_one() -> None:
+    from rlfd_cli.workflow.history import format_history
+
+    session = {"file": "/x/s.h5", "created_utc": "2026-12-01T10:00:00Z", "n_assisted": 2,
+               "assisted_success_rate": 1.0, "assisted_mean_collisions": 0.0,
+               "assisted_rms_deviation_m": 0.0661, "assisted_rms_path_deviation_m": 0.0047,
+               "assisted_peak_force_n": 10.1, "assisted_mean_k_n_n_per_m": 1561.0,
+               "assistance_level": 1.0, "unassisted_success_rate": 0.0,
+               "model_fit_id": "fit_001", "model_adapted": False}
+    text = format_history([{"patient_id": "P-1", "sessions": [session]}])
+    header, units, row = text.splitlines()[1:4]
+    at = header.index("RMS from")
+    assert units[at - 1:at + 9].strip() == "path [mm]"
+    assert row[at - 1:at + 9].strip() == "4.7" and "66.1" not in row
+
+
+@pytest.fixture(scope="module")
+def on_two_layouts(tmp_path_factory) -> Path:
+    """The sample session with one more assisted run on another layout (a stored layout:
+    its runs are measured against the layout's model)."""
+    import shutil
+
+    from conftest import SAMPLE_SESSION, run_cli
+
+    root = Path(__file__).resolve().parents[1]
+    path = Path(shutil.copyfile(SAMPLE_SESSION, tmp_path_factory.mktemp("layouts") / "s.h5"))
+    done = run_cli("assist", "--unchecked", path, "--task",
+                   root / "sample_data" / "layouts" / "two-gaps-v04.yaml", "--trials", "1",
+                   "--seed", "1", "-q")
+    assert done.returncode in (0, 9), done.stderr
+    return path
+
+
+def test_the_history_path_distance_is_the_reports(on_two_layouts: Path) -> None:
+    """rlfd history, an earlier visit's row and the report's progress read each run's
+    distance from the mean path the report measures it against, on either layout."""
+    from rlfd_cli.files.session import read_session
+    from rlfd_cli.workflow import history, reporting
+    from rlfd_cli.workflow.run_rows import RUN_ROW_COLUMNS, run_row
+
+    doc, _ = reporting.session_report(on_two_layouts)
+    runs = doc["assisted"]
+    assert {r["layout"] for r in runs} == {None, "layout_001"}
+    expected = doc["comparison"]["assisted"]["metric_means"]["rms_path_deviation_m"]
+    assert expected == pytest.approx(np.mean([r["metrics"]["rms_path_deviation_m"]
+                                              for r in runs]))
+    with read_session(on_two_layouts) as reader:
+        cache: dict = {}
+        each = [run_row(reader.run_columns(r["name"], RUN_ROW_COLUMNS), reader, cache)
+                for r in runs]
+    assert [e["path_rms"] for e in each] == pytest.approx(
+        [r["metrics"]["rms_path_deviation_m"] for r in runs], rel=1e-12)
+    entry = history.session_entry(on_two_layouts)
+    assert entry["assisted_rms_path_deviation_m"] == pytest.approx(expected, rel=1e-12)
+    assert entry["assisted_rms_deviation_m"] is not None  # kept, as before
+    visit = history.visit_measures(on_two_layouts)
+    assert visit["assisted_rms_path_deviation_m"] == pytest.approx(expected, rel=1e-12)

@@ -1,8 +1,9 @@
 """``rlfd history``: a patient's sessions in time order, with the measures that matter.
 
 Per session (files read-only): assisted patient runs (success rate, mean collisions, RMS
-deviation from the target mu(t) in m, peak |force| in N, mean applied k_n in N/m and as a
-share of the learnt k_n: the assistance level), the patient alone (success rate), the model
+distance from the mean path in m, the one a therapist reads, and RMS deviation from the
+target the controller read, peak |force| in N, mean applied k_n in N/m and as a share of the
+learnt k_n: the assistance level), the patient alone (success rate), the model
 and whether it was adapted, and which session it continued from. Sessions are linked by
 ``patient_id`` and ordered by ``created_utc``.
 """
@@ -17,15 +18,15 @@ from typing import Any
 
 import numpy as np
 
-from rlfd_cli.control.phase import read_indices
 from rlfd_cli.errors import InputError, RlfdError
 from rlfd_cli.files.adaptation_store import read_adaptation
 from rlfd_cli.files.hdf5_data import printable
 from rlfd_cli.files.identity import distinct_files
-from rlfd_cli.files.records import RunRecord, StoredModel, TrialRecord
+from rlfd_cli.files.records import StoredModel, TrialRecord
 from rlfd_cli.files.session import SessionReader, read_session
 from rlfd_cli.files.spec import UNASSISTED
 from rlfd_cli.workflow.movement import movement_metrics
+from rlfd_cli.workflow.run_rows import RUN_ROW_COLUMNS, run_row
 
 
 def expand(paths: Iterable[Path]) -> list[Path]:
@@ -44,58 +45,6 @@ def expand(paths: Iterable[Path]) -> list[Path]:
 
 def _mean(values: list[float]) -> float | None:
     return float(np.mean(values)) if values else None
-
-
-def _learnt_k_n(reader: SessionReader, fit_id: str, cache: dict,
-                models: dict[str, StoredModel] | None = None) -> np.ndarray | None:
-    """The learnt (fitted) k_n of the model a run used: its adaptation's upper bound, or
-    the model's own schedule when it was not adapted. ``models``: the session's models
-    already read, by where they are stored ("model", "model_history/<fit_id>"); without
-    it they are read here."""
-    if fit_id in cache:
-        return cache[fit_id]
-
-    def stored(where: str) -> StoredModel:
-        return models[where] if models is not None and where in models else reader.model(where)
-
-    where = None
-    if reader.has_model() and str(stored("model").attrs.get("fit_id")) == fit_id:
-        where = "model"
-    elif f"model_history/{fit_id}" in reader.model_history():
-        where = f"model_history/{fit_id}"
-    value = None
-    if where is not None:
-        record = read_adaptation(reader, where)
-        value = (record.arrays["k_n_learnt"] if record is not None
-                 else stored(where).schedule.k_n)
-    cache[fit_id] = value
-    return value
-
-
-#: The arrays of a run that run_row computes with (SessionReader.run_columns).
-RUN_ROW_COLUMNS = ("t", "position", "target", "force", "k_n", "phase")
-
-
-def run_row(run: RunRecord, reader: SessionReader, cache: dict,
-            models: dict[str, StoredModel] | None = None) -> dict[str, Any]:
-    """The history's numbers of one patient run (its full-rate RUN_ROW_COLUMNS): success,
-    collisions, RMS deviation from the target (m), peak |force| (N), mean k_n (N/m) and its
-    share of the learnt k_n where each tick read it (the assistance level). ``models``: as
-    for _learnt_k_n."""
-    a = run.arrays
-    k_n = a["k_n"]
-    learnt = _learnt_k_n(reader, str(run.attrs.get("fit_id")), cache, models)
-    share = None
-    if learnt is not None and k_n.shape[0]:  # the learnt k_n where each tick read
-        dt = float(a["t"][1] - a["t"][0]) if a["t"].shape[0] > 1 else 1e-3
-        idx = read_indices(k_n.shape[0], learnt.shape[0], dt, a.get("phase"))
-        share = float(np.mean(k_n) / np.mean(learnt[idx]))
-    deviation = np.hypot(*(a["position"] - a["target"]).T)
-    return {"success": bool(run.attrs.get("success")),
-            "collisions": int(run.attrs.get("collisions", 0)),
-            "rms": float(np.sqrt(np.mean(deviation ** 2))) if deviation.size else None,
-            "peak_force": float(np.max(np.hypot(*a["force"].T))) if deviation.size else None,
-            "k_n": float(np.mean(k_n)) if k_n.size else None, "share": share}
 
 
 def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
@@ -125,6 +74,7 @@ def entry_of(path: Path, reader: SessionReader, runs: list[dict[str, Any]],
         "assisted_success_rate": _mean([float(r["success"]) for r in runs]),
         "assisted_mean_collisions": _mean([float(r["collisions"]) for r in runs]),
         "assisted_rms_deviation_m": pick("rms"),
+        "assisted_rms_path_deviation_m": pick("path_rms"),
         "assisted_peak_force_n": pick("peak_force"),
         "assisted_mean_k_n_n_per_m": pick("k_n"),
         "assistance_level": pick("share"),
@@ -235,12 +185,12 @@ def format_history(groups: list[dict[str, Any]]) -> str:
         lines.append(f"{len(groups)} patients: {', '.join(g['patient_id'] for g in groups)} "
                      "(listed separately; give one patient's sessions to see one history)")
     header = (f"  {'#':>2}  {'created (UTC)':<24} {'session':<24} {'runs':>4} {'success':>7} "
-              f"{'collis.':>7} {'RMS dev':>8} {'peak F':>6} {'k_n':>6} {'assist':>6} "
+              f"{'collis.':>7} {'RMS from':>9} {'peak F':>6} {'k_n':>6} {'assist':>6} "
               f"{'alone':>6}  model")
     for group in groups:
         lines.append(f"patient {group['patient_id']} ({len(group['sessions'])} session(s))")
         lines.append(header)
-        lines.append(f"  {'':>2}  {'':<24} {'':<24} {'':>4} {'':>7} {'':>7} {'[mm]':>8} "
+        lines.append(f"  {'':>2}  {'':<24} {'':<24} {'':>4} {'':>7} {'':>7} {'path [mm]':>9} "
                      f"{'[N]':>6} {'[N/m]':>6} {'level':>6} {'succ.':>6}")
         for i, s in enumerate(group["sessions"], 1):
             name = Path(s["file"]).name
@@ -248,7 +198,7 @@ def format_history(groups: list[dict[str, Any]]) -> str:
                 f"  {i:>2}  {s['created_utc']!s:<24} {name[:24]:<24} {s['n_assisted']:>4} "
                 f"{_cell(s['assisted_success_rate'], pct=True):>7} "
                 f"{_cell(s['assisted_mean_collisions'], digits=2):>7} "
-                f"{_cell(s['assisted_rms_deviation_m'], 1000):>8} "
+                f"{_cell(s.get('assisted_rms_path_deviation_m'), 1000):>9} "
                 f"{_cell(s['assisted_peak_force_n']):>6} "
                 f"{_cell(s['assisted_mean_k_n_n_per_m'], digits=0):>6} "
                 f"{_cell(s['assistance_level'], pct=True):>6} "

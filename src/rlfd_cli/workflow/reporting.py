@@ -26,10 +26,11 @@ from rlfd_cli.task.model import Task
 from rlfd_cli.workflow import drawn as drawn_series
 from rlfd_cli.workflow.conditions import data_origin, run_conditions
 from rlfd_cli.workflow.drawn import collision_points, runs_to_draw, thin
-from rlfd_cli.workflow.history import RUN_ROW_COLUMNS, dose, entry_of, run_row
+from rlfd_cli.workflow.history import dose, entry_of
 from rlfd_cli.workflow.layout_schedules import layout_summary, stored_layouts
 from rlfd_cli.workflow.movement import movement_metrics
 from rlfd_cli.workflow.outcomes import outcome_attrs
+from rlfd_cli.workflow.run_rows import RUN_ROW_COLUMNS, run_row
 from rlfd_cli.workflow.safety_verdict import safety_verdict
 from rlfd_cli.workflow.summary import model_summary
 
@@ -381,13 +382,14 @@ def session_report(path: str | Path, history: Path | None = None, *,
         keep_all = len(names) <= drawn_series.MAX_DRAWN_RUNS
         for name in names:  # each run against the task and schedule it used
             run = reader.run_columns(name, columns)
-            if with_progress and run.attrs.get("mode") == "patient":
-                history_runs.append(run_row(run, reader, learnt_cache, stored))
             seen = data.on_layout(run.attrs.get("layout"))
             fit = str(run.attrs.get("fit_id"))
             used = seen.model if run.attrs.get("layout") in data.layouts else models.get(
                 fit, model)
             runs.append(_run_entry(run, seen.task or task, used))
+            if with_progress and run.attrs.get("mode") == "patient":  # (the path distance:
+                on_path = runs[-1]["metrics"].get("rms_path_deviation_m")  # the report's)
+                history_runs.append(run_row(run, reader, learnt_cache, stored, on_path))
             _keep_applied(data.applied, run, reader)
             data.runs.append(drawn_run(run, seen.task or task,
                                        keep_all or run.attrs.get("mode") != "patient"))
