@@ -168,3 +168,13 @@ def test_the_history_path_distance_is_the_reports(on_two_layouts: Path) -> None:
     assert entry["assisted_rms_deviation_m"] is not None  # kept, as before
     visit = history.visit_measures(on_two_layouts)
     assert visit["assisted_rms_path_deviation_m"] == pytest.approx(expected, rel=1e-12)
+
+
+def test_page_2_defines_the_movement_end_and_what_the_speed_maxima_count() -> None:
+    from rlfd_cli.report.visits_page import visits_page
+
+    fig = visits_page({"assisted": [], "unassisted": [], "reaching": {}, "notes": []})
+    text = " ".join(t.get_text() for t in fig.texts).replace("\n", " ")
+    assert "Movement time: from onset to the movement's end, the hand in B's goal " in text
+    assert "tremor-free speed ≤ 5 % of the reach's peak" in text
+    assert "sub-movements (and tremor)" not in text and "offset" not in text

@@ -197,11 +197,15 @@ def visits_page(doc: dict[str, Any], measures: Sequence[str] = ()) -> plt.Figure
         fig.text(0.05, y - 0.03, "No assisted runs or patient-alone trials yet.", fontsize=9)
         bottom = y - 0.04
     explain = ("Reaction time: from the start of the run to movement onset (speed above 5 % "
-               "of its peak). Initial direction error: angle between the line to B and the "
-               "hand's first sub-movement (onset to the first speed minimum). Initial speed "
-               "ratio: that sub-movement's peak speed / the peak speed. Speed maxima: "
-               "sub-movements (and tremor) between onset and offset. Path-length ratio: "
-               "path length / straight distance A-B (this task's gaps make it above 1). ")
+               "of the reach's peak). Movement time: from onset to the movement's end, the "
+               "hand in B's goal tolerance and slow (tremor-free speed ≤ 5 % of the reach's "
+               "peak), so a tremor at B does not prolong it. Initial direction error: angle "
+               "between the line to B and the hand's first sub-movement (onset to the first "
+               "speed minimum). Initial speed ratio: that sub-movement's peak speed / the "
+               "peak speed. Speed maxima: peaks standing out by 10 % of the peak speed "
+               "between onset and the end (sub-movements; a tremor during the reach adds "
+               "maxima, one at B after the end does not). Path-length ratio: path length / "
+               "straight distance A-B (this task's gaps make it above 1). ")
     if compared:
         explain += ("Change: this visit's mean minus the previous one's; * marks a change "
                     "beyond the minimal detectable change MDC95 = 1.96 √(SEM₁² + SEM₂²), "
