@@ -18,7 +18,7 @@ import pypdf
 
 from pdf_tools import pdf_page_texts_drawn
 from rlfd_cli.report import page_writer
-from rlfd_cli.report.page_writer import FigurePage, save_pages, split_point
+from rlfd_cli.report.page_writer import FigurePage, join_pdfs, save_pages, split_point
 
 
 @pytest.fixture(autouse=True)
@@ -54,13 +54,17 @@ def _footer(fig: plt.Figure, i: int, n: int) -> None:
     fig.text(0.5, 0.02, f"footer {i} of {n}", ha="center")
 
 
-def _pages(kill_in_worker: int | None = None, fail: int | None = None) -> list:
+def _pages(die_in_worker: bool = False, fail_in: str | None = None) -> list:
+    """Six pages (the first built, the second a text page, four plot pages). The worker
+    dies (as killed) at its first page with ``die_in_worker``; ``fail_in`` "parent",
+    "worker" or "both": every page that process draws raises."""
     parent = os.getpid()
 
     def make(k: int) -> plt.Figure:
-        if k == kill_in_worker and os.getpid() != parent:
-            os._exit(3)  # the worker dies (as killed) while drawing this page
-        if k == fail:
+        here = "parent" if os.getpid() == parent else "worker"
+        if die_in_worker and here == "worker":
+            os._exit(3)
+        if fail_in in (here, "both"):
             raise RuntimeError(f"drawing page {k} failed")
         return _page(str(k))
 
@@ -85,42 +89,51 @@ def test_two_processes_write_the_same_pages_as_one(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["one.pdf", "two.pdf"]
 
 
-def test_the_split_is_where_split_point_says(tmp_path: Path,
-                                             monkeypatch: pytest.MonkeyPatch) -> None:
-    """The worker draws pages split_point on (its pages are drawn in another process)."""
-    drawn_by: dict[int, int] = {}
-    original = page_writer.draw_pages
+def test_both_processes_draw_and_the_pages_keep_their_order(tmp_path: Path) -> None:
+    """Each process takes the next page not taken (the costliest first): both draw some,
+    every page is drawn once, and the PDF has them in order, each footer its own number."""
+    parent = os.getpid()
 
-    def recording(pending: list, first: int, *args: object) -> None:
-        drawn_by.update({first + i: os.getpid() for i in range(len(pending))})
-        original(pending, first, *args)
+    def signed(k: int) -> plt.Figure:
+        fig = _page(str(k))
+        fig.text(0.02, 0.95, "worker" if os.getpid() != parent else "parent")
+        return fig
 
-    monkeypatch.setattr(page_writer, "draw_pages", recording)
-    pages = _pages()
-    cut = split_point([page_writer.page_cost(p) for p in pages])
-    assert 0 < cut < len(pages)
+    pages = [partial(signed, 0), *(FigurePage(signed, k) for k in range(1, 7))]
     path = tmp_path / "r.pdf"
-    save_pages(pages, path, footer=_footer, workers=2)
-    # the worker's record stays in the worker; this process recorded only its own pages
-    assert sorted(drawn_by) == list(range(cut))
-    assert set(drawn_by.values()) == {os.getpid()}
-    assert len(_texts(path)) == len(pages)
+    assert save_pages(pages, path, footer=_footer, workers=2) == 7
+    texts = _texts(path)
+    assert [f"page {k}" in t and f"footer {k + 1} of 7" in t for k, t in enumerate(texts)] \
+        == [True] * 7
+    by = ["worker" if "worker" in t else "parent" for t in texts]
+    assert {"worker", "parent"} == set(by), by
+    assert plt.get_fignums() == []
 
 
 def test_a_worker_that_dies_leaves_its_pages_to_this_process(tmp_path: Path) -> None:
     path = tmp_path / "r.pdf"
-    assert save_pages(_pages(kill_in_worker=5), path, footer=_footer, workers=2) == 6
+    assert save_pages(_pages(die_in_worker=True), path, footer=_footer, workers=2) == 6
     texts = _texts(path)
     assert [f"page {k}" in t for k, t in enumerate(texts)] == [True] * 6
 
 
-@pytest.mark.parametrize("fail", [1, 5])  # one of this process's pages, one of the worker's
+@pytest.mark.parametrize("fail_in", ["parent", "both"])
 def test_a_failing_page_is_raised_as_itself_and_nothing_is_written(tmp_path: Path,
-                                                                   fail: int) -> None:
+                                                                   fail_in: str) -> None:
+    """Pages that fail in this process, or in both (a worker's failed page is drawn here
+    again, where it fails as itself): the failure is raised, no file is left, no figure
+    stays open."""
     path = tmp_path / "r.pdf"
-    with pytest.raises(RuntimeError, match=f"drawing page {fail} failed"):
-        save_pages(_pages(fail=fail), path, footer=_footer, workers=2)
+    with pytest.raises(RuntimeError, match=r"drawing page \d failed"):
+        save_pages(_pages(fail_in=fail_in), path, footer=_footer, workers=2)
     assert list(tmp_path.iterdir()) == []
+    assert plt.get_fignums() == []
+
+
+def test_a_worker_whose_pages_fail_leaves_them_to_this_process(tmp_path: Path) -> None:
+    path = tmp_path / "r.pdf"
+    assert save_pages(_pages(fail_in="worker"), path, footer=_footer, workers=2) == 6
+    assert [f"page {k}" in t for k, t in enumerate(_texts(path))] == [True] * 6
     assert plt.get_fignums() == []
 
 
@@ -138,3 +151,25 @@ def test_a_stop_while_drawing_kills_the_worker_and_writes_nothing(tmp_path: Path
     assert multiprocessing.active_children() == []
     assert list(tmp_path.iterdir()) == []
     assert plt.get_fignums() == []
+
+
+def test_join_puts_the_pages_of_the_parts_in_index_order(tmp_path: Path) -> None:
+    """join_pdfs: parts drawn out of order (pages 2, 0 and 1, 3) give pages 0-3 in order,
+    with the first part's title."""
+    import io
+
+    from rlfd_cli.report.page_writer import draw_pages
+
+    def part(indices: list[int], title: str) -> tuple[bytes, list[int]]:
+        pending: list = [partial(_page, str(k)) for k in range(4)]
+        out = io.BytesIO()
+        assert draw_pages(pending, indices, out, {"Title": title}, _footer) == indices
+        return out.getvalue(), indices
+
+    target = tmp_path / "j.pdf"
+    join_pdfs([part([2, 0], "first"), part([1, 3], "second")], target)
+    texts = _texts(target)
+    assert [f"page {k}" in t and f"footer {k + 1} of 4" in t for k, t in enumerate(texts)] \
+        == [True] * 4
+    info = pypdf.PdfReader(target).metadata
+    assert info is not None and info.title == "first"

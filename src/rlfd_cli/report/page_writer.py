@@ -1,9 +1,9 @@
 """Saving a report's pages into one PDF, atomically, one page in memory at a time: each page
 is drawn just before it is saved and closed after it. With two workers, a forked worker
-(workflow.batch_pool) draws the later pages while this process draws the first ones, and the
-two parts are joined into one PDF with pypdf: on two cores a report's pages take about half
-the wall time. A worker that dies or fails leaves its pages to this process, which draws them
-itself (a drawing bug is then raised here, as itself)."""
+(workflow.batch_pool) and this process draw the pages side by side, each taking the next one
+not yet taken, and the two parts are joined into one PDF with pypdf: on two cores a report's
+pages take about half the wall time. A worker that dies or fails leaves its pages to this
+process, which draws them itself (a drawing bug is then raised here, as itself)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import gc
 import io
 import multiprocessing
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from functools import partial
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -62,9 +62,10 @@ def page_cost(page: Page) -> float:
 
 
 def split_point(costs: Sequence[float], join_cost: float = JOIN_COST) -> int:
-    """Where the worker's pages begin: the index that makes the longer of the two parts
-    (this process's first pages plus the join, the worker's last pages) shortest, or
-    ``len(costs)`` (no worker) when no split is shorter than drawing every page here."""
+    """The best split into first pages (here, plus the join) and last pages (a worker):
+    the index that makes the longer part shortest, or ``len(costs)`` when no split is
+    shorter than drawing every page here. save_pages forks a worker only when some split
+    is shorter (the pages are then shared out as they are drawn: _draw_in_two)."""
     total = float(sum(costs))
     best, best_span, head = len(costs), total, 0.0
     for cut in range(1, len(costs)):
@@ -85,96 +86,125 @@ def save_pages(pages: Sequence[Page], path: Path, metadata: dict[str, str] | Non
                footer: Footer | None = None, workers: int = 1) -> int:
     """Write the pages of one PDF at ``path``, atomically, in order: each a figure or a
     PageMaker drawn just before it is saved; each closed once saved (a failure closes those
-    left). ``footer`` adds each page's footer; ``workers`` >= 2: the later pages are drawn
-    by a forked worker when that is expected to be quicker (split_point). Returns the count."""
+    left). ``footer`` adds each page's footer; ``workers`` >= 2: a forked worker draws
+    pages beside this process when that is expected to be quicker (split_point). Returns
+    the count."""
     pending: list[Page | None] = list(pages)
     n = len(pending)
-    cut = n
-    if workers >= 2 and n >= 2 and can_fork():
-        cut = split_point([page_cost(p) for p in pages])
+    costs = [page_cost(p) for p in pages]
+    two = workers >= 2 and n >= 2 and can_fork() and split_point(costs) < n
     try:
         with atomic_path(path) as temp:
-            if cut == n:
-                draw_pages(pending, 0, n, temp, metadata, footer)
+            if two:
+                _draw_in_two(pending, costs, temp, metadata, footer)
             else:
-                _draw_in_two(pending, cut, temp, metadata, footer)
+                draw_pages(pending, range(n), temp, metadata, footer)
     finally:
         _close(pending)
     return n
 
 
-def draw_pages(pending: list[Page | None], first: int, total: int, target: Path | BinaryIO,
-               metadata: dict[str, str] | None, footer: Footer | None) -> None:
-    """Draw ``pending`` (pages ``first + 1`` on, of ``total``) into the PDF ``target`` (a
-    path or a binary file), each entry set to None once taken: nothing keeps a saved page
-    alive. The automatic garbage collection is off meanwhile (PAGE_COLLECTION)."""
-    current = None
+def draw_pages(pending: list[Page | None], indices: Iterable[int], target: Path | BinaryIO,
+               metadata: dict[str, str] | None, footer: Footer | None) -> list[int]:
+    """Draw the pages ``pending[i]`` for i in ``indices`` (in that order; page i + 1 of
+    ``len(pending)``) into the PDF ``target`` (a path or a binary file), each entry set to
+    None once taken: nothing keeps a saved page alive. The automatic garbage collection is
+    off meanwhile (PAGE_COLLECTION). Returns the indices drawn, in order."""
+    current, drawn = None, []
     collecting = gc.isenabled()
     gc.disable()  # collected once per page instead (PAGE_COLLECTION)
     try:
         with CorePdfPages(target, metadata=metadata) as pdf:
-            for i in range(len(pending)):
+            for i in indices:
                 page, pending[i] = pending[i], None
                 assert page is not None
                 current = page if isinstance(page, plt.Figure) else page()
                 if footer is not None:
-                    footer(current, first + i + 1, total)
+                    footer(current, i + 1, len(pending))
                 current.savefig(pdf, format="pdf", backend=TEXT_BACKEND)  # core fonts
                 plt.close(current)
                 current = None
+                drawn.append(i)
                 gc.collect(PAGE_COLLECTION)  # the closed page's artists (reference cycles)
     finally:
         _close([current])
         if collecting:
             gc.enable()
+    return drawn
 
 
-def _draw_in_two(pending: list[Page | None], cut: int, temp: Path,
+def _draw_in_two(pending: list[Page | None], costs: Sequence[float], temp: Path,
                  metadata: dict[str, str] | None, footer: Footer | None) -> None:
-    """Pages ``cut`` on drawn by a forked worker while this process draws the first ``cut``,
-    then both parts joined into ``temp``. A stop (Ctrl-C) kills the worker at once."""
+    """The pages drawn by this process and a forked worker side by side, then joined into
+    ``temp``. Each takes the next page not yet taken, the costliest first (longest
+    processing time first: the two end within about one text page of each other, whatever
+    the cost model's error on each page); this process then imports pypdf while the worker
+    ends its last page. A stop (Ctrl-C) kills the worker at once. Pages the worker did not
+    deliver (it died or failed) are drawn here: a drawing bug is raised here, as itself."""
     from rlfd_cli.workflow.batch_pool import run_jobs
 
     n = len(pending)
-    tail = pending[cut:]
-    head, mine = io.BytesIO(), pending[:cut]
+    order = sorted(range(n), key=lambda i: (-costs[i], i))
+    counter = multiprocessing.get_context("fork").Value("i", 0)  # shared with the worker
 
-    def worker() -> bytes:  # in the forked worker: its copy of the tail's pages
+    def taken() -> Iterator[int]:
+        while True:
+            with counter.get_lock():
+                k = counter.value
+                counter.value = k + 1
+            if k >= n:
+                return
+            yield order[k]
+
+    def worker_draws() -> tuple[bytes, list[int]]:  # in the worker, on its copy of pending
         out = io.BytesIO()
-        draw_pages(tail, cut, n, out, metadata, footer)
-        return out.getvalue()
+        drawn = draw_pages(pending, taken(), out, metadata, footer)
+        return out.getvalue(), drawn
 
-    mine_done: list[bool] = []
+    mine, parts = io.BytesIO(), []
+    mine_drawn: list[int] | None = None
 
     def meanwhile() -> None:
-        draw_pages(mine, 0, n, head, metadata, footer)
-        mine_done.append(True)
-        import pypdf  # noqa: F401  # for join_pdfs, while the worker is likely still drawing
+        nonlocal mine_drawn
+        mine_drawn = draw_pages(pending, taken(), mine, metadata, footer)
+        import pypdf  # noqa: F401  # for join_pdfs, while the worker ends its last page
 
-    drawn: Any = None
+    result: Any = None
     try:
-        drawn = run_jobs(worker, [()], 1, meanwhile=meanwhile, finish_in_flight=False)[0]
+        result = run_jobs(worker_draws, [()], 1, meanwhile=meanwhile,
+                          finish_in_flight=False)[0]
     except Exception:
-        if not mine_done:
+        if mine_drawn is None:
             raise  # this process's own pages failed
         # the worker failed: its pages are drawn below, where the failure is raised as itself
-    pending[:cut] = mine  # drawn (None), or the figures left for save_pages to close
-    if not isinstance(drawn, bytes):  # failed, or a WorkerDied: the worker was killed
+    assert mine_drawn is not None
+    parts.append((mine.getvalue(), mine_drawn))
+    if isinstance(result, tuple):
+        parts.append(result)
+    done = {i for _, drawn in parts for i in drawn}
+    left = [i for i in range(n) if i not in done]  # the worker's, when it died or failed
+    if left:  # (the worker's own pages stay in pending here: save_pages closes them)
         out = io.BytesIO()
-        draw_pages(tail, cut, n, out, metadata, footer)
-        drawn = out.getvalue()
-    pending[cut:] = [None] * (n - cut)
-    join_pdfs([head.getvalue(), drawn], temp)
+        drawn = draw_pages(pending, left, out, metadata, footer)
+        parts.append((out.getvalue(), drawn))
+    join_pdfs(parts, temp)
 
 
-def join_pdfs(parts: Sequence[bytes], target: Path) -> None:
-    """Write the PDFs ``parts`` as one PDF at ``target``, their pages in order; the document
-    information (title, creator) is the first part's."""
+def join_pdfs(parts: Sequence[tuple[bytes, Sequence[int]]], target: Path) -> None:
+    """Write one PDF at ``target`` from the PDFs ``parts``, each (bytes, the page index of
+    each of its pages): the pages in index order; the document information (title,
+    creator) is the first part's."""
     from pypdf import PdfReader, PdfWriter
 
-    writer = PdfWriter(clone_from=PdfReader(io.BytesIO(parts[0])))
-    for part in parts[1:]:
-        writer.append(PdfReader(io.BytesIO(part)))
+    readers = [PdfReader(io.BytesIO(data)) for data, _ in parts]
+    where = {i: (r, k) for r, (_, indices) in enumerate(parts) for k, i in enumerate(indices)}
+    writer = PdfWriter()
+    for i in sorted(where):
+        r, k = where[i]
+        writer.add_page(readers[r].pages[k])
+    info = readers[0].metadata
+    if info:
+        writer.add_metadata({key: str(value) for key, value in info.items()})
     with open(target, "wb") as fh:
         writer.write(fh)
 
