@@ -178,3 +178,12 @@ def test_page_2_defines_the_movement_end_and_what_the_speed_maxima_count() -> No
     assert "Movement time: from onset to the movement's end, the hand in B's goal " in text
     assert "tremor-free speed ≤ 5 % of the reach's peak" in text
     assert "sub-movements (and tremor)" not in text and "offset" not in text
+
+
+def test_docs_name_every_cohort_column_and_history_key_and_the_verdicts_new_fields() -> None:
+    text = (Path(__file__).resolve().parents[1] / "docs" / "json-output.md").read_text()
+    for column in cohort.COHORT_COLUMNS:
+        assert f"`{column}`" in text, column
+    for key in ("assisted_rms_deviation_m", "assisted_rms_path_deviation_m", "reference",
+                "not_undone_by", "failure_not_undone"):
+        assert f"`{key}`" in text or f"`workflow.gate.{key}`" in text, key
