@@ -47,16 +47,16 @@ def median_index(values: Sequence[float | None]) -> int | None:
 
 
 #: Fig. 9 draws at most this many runs' paths, forces and velocities (spread over the runs
-#: by RMS deviation, the median among them): more lines add nothing a reader can see, and
+#: by their RMS distance from the mean path, the median among them): more lines add nothing a reader can see, and
 #: cost memory and time in proportion (1000 runs at 1500 points each held 1.2 GB).
 MAX_DRAWN_RUNS = 40
 
 
 def runs_to_draw(rms: list[float | None], cap: int | None = None) -> list[int]:
     """Indices (ascending) of at most ``cap`` (default MAX_DRAWN_RUNS) runs to draw out of
-    ``len(rms)``: evenly spaced in the order of RMS deviation (``rms``, m; None or not
-    finite last), so the least and the most deviating are drawn, and the median run
-    (median_index) always."""
+    ``len(rms)``: evenly spaced in the order of ``rms`` (m: the report passes each run's
+    RMS distance from the mean path, rms_path_deviation_m; None or not finite last), so
+    the nearest and the farthest are drawn, and the median run (median_index) always."""
     cap = MAX_DRAWN_RUNS if cap is None else cap
     n = len(rms)
     if n <= cap:
