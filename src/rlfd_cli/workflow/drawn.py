@@ -47,8 +47,9 @@ def median_index(values: Sequence[float | None]) -> int | None:
 
 
 #: Fig. 9 draws at most this many runs' paths, forces and velocities (spread over the runs
-#: by their RMS distance from the mean path, the median among them): more lines add nothing a reader can see, and
-#: cost memory and time in proportion (1000 runs at 1500 points each held 1.2 GB).
+#: by their RMS distance from the mean path, the median among them): more lines add nothing
+#: a reader can see, and cost memory and time in proportion (1000 runs at 1500 points each
+#: held 1.2 GB).
 MAX_DRAWN_RUNS = 40
 
 
