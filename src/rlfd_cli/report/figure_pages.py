@@ -218,14 +218,18 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     ax = fig.add_axes((0.05, 0.24, 0.36, 0.64))
     handles = plot_paths(ax, [r.arrays["position"] for r in runs], styles, data.task,
                          "(a) Assisted paths", mean=schedule.mu, collisions=collisions)
-    _legend_below(fig, ax, handles, 0.035 + CAPTION_RISE)
-    label_plane(ax, data.task)
     median_rms = None if median is None else rms.get(runs[median].name)
+    said: list[str] = []  # the median's caption, in the left column under the legend
     if median_rms is not None and len(runs) >= 7:
         drawn = ("" if len(runs) == total else f" Drawn: {len(runs)} of {total} runs, "
                  "spread from the nearest to the farthest; collisions of all runs.")
-        fig.text(0.05, 0.035, f"Median run: the run with the median RMS distance from the "
-                 f"mean path ({median_rms * MM:.1f} mm).{drawn}", fontsize=8)
+        said = textwrap.wrap(f"Median run: the run with the median RMS distance from the "
+                             f"mean path ({median_rms * MM:.1f} mm).{drawn}", 80)
+    top = 0.042 + LEFT_LINE * max(len(said) - 1, 0)  # the caption's first baseline
+    _legend_below(fig, ax, handles, top + CAPTION_RISE)
+    label_plane(ax, data.task)
+    for k, line in enumerate(said):
+        fig.text(0.05, top - k * LEFT_LINE, line, fontsize=8)
     ax_f = fig.add_axes((0.50, 0.61, 0.46, 0.27))
     ax_v = fig.add_axes((0.50, 0.26, 0.46, 0.27), sharex=ax_f)
     measured = []  # (t, F_N, v_N) at full rate, for the caption's numbers
@@ -257,13 +261,28 @@ def assisted_page(data: ReportData, runs: list[RunRecord],
     caption = [("Sign: F_N and v_N are positive to the left of the direction of travel "
                 "(the path's normal is its tangent turned by +90°). Colours as in (a).")]
     caption += oscillation_notes(measured, schedule, runs[0].attrs)
-    y = 0.165
-    for text in caption:
-        for line in textwrap.wrap(text, 100):
-            fig.text(0.50, y, line, fontsize=7.5)
-            y -= 0.017
-        y -= 0.004
+    _right_caption(fig, caption, 0.165)
     return fig
+
+
+#: Figure fraction between the baselines of the left column's 8 pt caption lines.
+LEFT_LINE = 0.016
+
+
+def _right_caption(fig: plt.Figure, caption: list[str], y: float) -> None:
+    """The notes under (b)-(c), from baseline ``y`` down: at 7.5 pt, or at 6.5 pt on
+    longer lines when that would run into the footer (FOOTER_TOP)."""
+    def wrapped(chars: int) -> list[list[str]]:
+        return [textwrap.wrap(text, chars) for text in caption]
+
+    size, step, lines = 7.5, 0.017, wrapped(100)
+    if y - step * (sum(map(len, lines)) - 1) - 0.004 * (len(lines) - 1) < FOOTER_TOP + 0.006:
+        size, step, lines = 6.5, 0.0145, wrapped(116)
+    for paragraph in lines:
+        for line in paragraph:
+            fig.text(0.50, y, line, fontsize=size)
+            y -= step
+        y -= 0.004
 
 
 #: s: the moving average taken off v_N before its spectrum (its first zero is at 2 Hz):
