@@ -52,10 +52,18 @@ if [ ! -e "$work/visits/visit2.h5" ]; then
   ok rlfd assist "$work/visits/visit2.h5" --unchecked --trials 3 --seed 4 -q >/dev/null
 fi
 
+# 6. Fig. 9 of many runs: the demo's session with 200 assisted runs (about 3 min of CPU)
+if [ ! -e "$work/many/session.h5" ]; then
+  mkdir -p "$work/many"
+  cp "$work/demo/session.h5" "$work/many/session.h5"
+  ok rlfd assist "$work/many/session.h5" --trials 197 --seed 8 -q >/dev/null
+fi
+
 rm -rf "$work/out" "$work/cohort"
 rlfd report "$work/demo/session.h5" --out "$work/out" -q >/dev/null
 for s in failed layouts conditions; do rlfd report "$work/$s.h5" --out "$work/out" -q >/dev/null; done
 rlfd report "$work/visits/visit2.h5" --out "$work/out" -q >/dev/null
+rlfd report "$work/many/session.h5" --out "$work/many" -q >/dev/null
 # a cohort: the two visits (one chain of --continue-from) and the demo (another person with
 # the bundled profile's patient id)
 rlfd report "$work/visits" "$work/demo/session.h5" --out "$work/cohort" -q >/dev/null
@@ -68,7 +76,7 @@ from pathlib import Path
 import pypdfium2 as pdfium
 
 work, docs = Path(sys.argv[1]), Path(sys.argv[2])
-pages = {  # (PDF, page number from 1) -> image
+pages = {  # (PDF, page number from 1, or the first words of the page's title) -> image
     ("out/session.pdf", 1): "report-page1.png",
     ("out/failed.pdf", 1): "report-failed-check-p1.png",
     ("out/layouts.pdf", 1): "report-multi-layout-p1.png",
@@ -76,9 +84,25 @@ pages = {  # (PDF, page number from 1) -> image
     ("out/visit2.pdf", 1): "report-visits-p1.png",
     ("out/visit2.pdf", 2): "report-visits-p2.png",
     ("cohort/cohort.pdf", 1): "report-cohort-p1.png",
+    ("out/failed.pdf", "Safety check"): "report-check-page.png",
+    ("out/session.pdf", "Fig. 8"): "report-fig8.png",
+    ("out/session.pdf", "Fig. 9"): "report-fig9.png",
+    ("many/session.pdf", "Fig. 9"): "report-fig9-many-runs.png",
 }
-for (pdf, number), name in pages.items():
-    page = pdfium.PdfDocument(str(work / pdf))[number - 1]
+
+
+def page_of(document: pdfium.PdfDocument, where: int | str) -> pdfium.PdfPage:
+    """The page numbered ``where`` (from 1), or the first page holding the text ``where``."""
+    if isinstance(where, int):
+        return document[where - 1]
+    for page in document:
+        if where in page.get_textpage().get_text_range():
+            return page
+    raise SystemExit(f"no page with {where!r}")
+
+
+for (pdf, where), name in pages.items():
+    page = page_of(pdfium.PdfDocument(str(work / pdf)), where)
     image = page.render(scale=100 / 72).to_pil().convert("RGB")
     image.quantize(colors=128).save(docs / name, optimize=True)
     print(f"{name}: {(docs / name).stat().st_size / 1024:.0f} KB")
