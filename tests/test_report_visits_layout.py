@@ -14,7 +14,7 @@ import pytest
 
 from rlfd_cli.report import pdf
 from rlfd_cli.report.placement import boxes_overlap
-from rlfd_cli.report.reaching_chart import CHART_MEASURES
+from rlfd_cli.report.reaching_chart import CHART_GID, CHART_MEASURES, tick_digits
 from rlfd_cli.report.verdict import measure_notes
 from rlfd_cli.report.visits_page import visits_page
 from rlfd_cli.workflow.reporting import session_report
@@ -41,8 +41,12 @@ def _draw(doc: dict, measures=()) -> plt.Figure:
 
 
 def _chart_axes(fig: plt.Figure) -> list:
-    """The panels of the run-by-run chart (the table is an axes of its own, untitled)."""
-    return [ax for ax in fig.axes if ax.get_title()]
+    """The run-by-run chart's axes (its panels are columns of it)."""
+    return [ax for ax in fig.axes if ax.get_gid() == CHART_GID]
+
+
+def _panel_titles(ax) -> list[str]:
+    return [t.get_text() for t in ax.texts if t.get_va() == "bottom"]
 
 
 def _text_boxes(fig: plt.Figure):
@@ -56,7 +60,8 @@ def test_a_single_visit_gets_the_run_by_run_chart_clear_of_the_text(doc):
     fig = _draw(doc)
     r = fig.canvas.get_renderer()
     inverse = fig.transFigure.inverted()
-    assert len(_chart_axes(fig)) == len(CHART_MEASURES)
+    assert len(_chart_axes(fig)) == 1
+    assert len(_panel_titles(_chart_axes(fig)[0])) == len(CHART_MEASURES)
     texts = _text_boxes(fig)
     lowest_text = min(box.y0 for text, box in texts if not text.startswith("The same"))
     for ax in _chart_axes(fig):
@@ -87,3 +92,44 @@ def test_page_1s_measure_notes_on_page_2_overlap_no_other_text_or_chart(doc):
         for text, other in texts:
             assert not boxes_overlap(box, other), text
     plt.close(fig)
+
+
+def test_each_panel_plots_its_values_on_its_own_tick_scale(doc):
+    """Hand check of the hand-drawn scale: in every panel each dot's height lies between
+    the labelled ticks (linear in the value) at its run's value, and each mean bar is at
+    the mean of its group's dots."""
+    import numpy as np
+
+    from rlfd_cli.report.reaching_chart import GROUPS, per_run
+    from rlfd_cli.workflow.history import REACHING
+
+    measures = [m for m in REACHING if m[0] in CHART_MEASURES]
+    fig = _draw(doc)
+    (ax,) = _chart_axes(fig)
+    for column in range(len(CHART_MEASURES)):
+        labels = [t for t in ax.texts if t.get_ha() == "right"
+                  and column < t.get_position()[0] + 0.2 < column + 1]
+        ys = [t.get_position()[1] for t in labels]
+        values = [float(t.get_text()) for t in labels]
+        assert len(values) >= 2 and np.all(np.diff(values) > 0) and np.all(np.diff(ys) > 0)
+        slope = (ys[-1] - ys[0]) / (values[-1] - values[0])  # figure height per unit
+        assert np.allclose(np.diff(ys), slope * np.diff(values), rtol=1e-9)
+        inside = [line for line in ax.lines if line.get_linestyle() == "None"
+                  and column < float(np.mean(line.get_xdata())) < column + 1]
+        bars = [line for line in ax.lines if len(line.get_xdata()) == 2 and line.get_lw() > 1.5
+                and column < float(np.mean(line.get_xdata())) < column + 1]
+        assert inside and len(bars) == len(inside)
+        key, _, scale, _, _ = measures[column]
+        for (group, *_), dots, bar in zip(GROUPS, inside, bars, strict=True):
+            assert np.isclose(float(np.mean(dots.get_ydata())), bar.get_ydata()[0])
+            # each dot's height, read back through the labelled ticks, is its run's value
+            read = values[0] + (np.asarray(dots.get_ydata()) - ys[0]) / slope
+            expected = np.array(per_run(doc, group, key)) * scale
+            assert np.allclose(read, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+    plt.close(fig)
+
+
+def test_tick_labels_write_every_tick_exactly():
+    assert tick_digits([8.0, 8.25, 8.5]) == 2
+    assert tick_digits([90.0, 105.0, 120.0]) == 0
+    assert tick_digits([-3.6, -3.2, -2.8]) == 1
