@@ -173,3 +173,23 @@ def test_join_puts_the_pages_of_the_parts_in_index_order(tmp_path: Path) -> None
         == [True] * 4
     info = pypdf.PdfReader(target).metadata
     assert info is not None and info.title == "first"
+
+
+def test_a_process_that_drew_no_page_is_left_out_of_the_join(tmp_path: Path,
+                                                           monkeypatch: pytest.MonkeyPatch,
+                                                           ) -> None:
+    """The worker may take every page before this process takes one (a fast worker, a slow
+    start here): this process's part is then empty (PdfPages writes nothing without a
+    page) and the PDF is the worker's pages alone."""
+    import io
+
+    from rlfd_cli.report.page_writer import draw_pages
+
+    pending: list = [partial(_page, str(k)) for k in range(3)]
+    out = io.BytesIO()
+    drawn = draw_pages(pending, [0, 1, 2], out, {"Title": "worker"}, _footer)
+    empty = io.BytesIO()
+    assert draw_pages([], [], empty, None, None) == [] and empty.getvalue() == b""
+    target = tmp_path / "j.pdf"
+    join_pdfs([(empty.getvalue(), []), (out.getvalue(), drawn)], target)
+    assert [f"page {k}" in t for k, t in enumerate(_texts(target))] == [True] * 3

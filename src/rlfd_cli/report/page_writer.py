@@ -192,10 +192,11 @@ def _draw_in_two(pending: list[Page | None], costs: Sequence[float], temp: Path,
 
 def join_pdfs(parts: Sequence[tuple[bytes, Sequence[int]]], target: Path) -> None:
     """Write one PDF at ``target`` from the PDFs ``parts``, each (bytes, the page index of
-    each of its pages): the pages in index order; the document information (title,
-    creator) is the first part's."""
+    each of its pages; a part without pages is skipped, its bytes are empty): the pages in
+    index order; the document information (title, creator) is the first part's."""
     from pypdf import PdfReader, PdfWriter
 
+    parts = [part for part in parts if part[1]]  # a process that drew no page wrote no PDF
     readers = [PdfReader(io.BytesIO(data)) for data, _ in parts]
     where = {i: (r, k) for r, (_, indices) in enumerate(parts) for k, i in enumerate(indices)}
     writer = PdfWriter()
