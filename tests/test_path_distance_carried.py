@@ -170,6 +170,35 @@ def test_the_history_path_distance_is_the_reports(on_two_layouts: Path) -> None:
     assert visit["assisted_rms_path_deviation_m"] == pytest.approx(expected, rel=1e-12)
 
 
+def test_history_measures_each_run_on_its_own_layout(on_two_layouts: Path,
+                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    """A visit's reaching measures (the movement end depends on B and its tolerance) are
+    taken on the layout each run was made on, as the report takes them: the task passed
+    for the run on the stored layout is that layout's, not /task's."""
+    from rlfd_cli.files.layout_store import read_layout
+    from rlfd_cli.files.session import read_session
+    from rlfd_cli.workflow import history
+
+    seen: list[str | None] = []
+    real = history.movement_metrics
+
+    def recording(t, position, force, task, *args):
+        seen.append(None if task is None else task.task_id)
+        return real(t, position, force, task, *args)
+
+    monkeypatch.setattr(history, "movement_metrics", recording)
+    visit = history.visit_measures(on_two_layouts)
+    with read_session(on_two_layouts) as reader:
+        session_task = reader.task().task_id
+        runs = [n for n in reader.run_names() if reader.run_attrs(n).get("mode") == "patient"]
+        on = [reader.run_attrs(n).get("layout") for n in runs]
+        layout_task = read_layout(reader, "layout_001").task.task_id
+    assert layout_task != session_task and "layout_001" in on
+    expected = [layout_task if where else session_task for where in on]
+    assert seen[:len(runs)] == expected
+    assert sorted(visit["layouts"]) == sorted({session_task, layout_task})
+
+
 def test_page_2_defines_the_movement_end_and_what_the_speed_maxima_count() -> None:
     from rlfd_cli.report.visits_page import visits_page
 

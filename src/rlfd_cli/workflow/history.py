@@ -378,7 +378,8 @@ def _read_visit(path: Path) -> dict[str, Any]:
         schedule = None if model is None else model.schedule
         fits: list[str] = []
         layouts: set[str] = set()  # where its measured runs and trials were made
-        stored: set[str | None] = set()  # the runs' layouts, each read once below
+        stored: set[str | None] = set()  # the runs' layouts
+        tasks: dict[str | None, Any] = {}  # layout name (None: /task) -> its task
         rows: list[dict[str, Any]] = []
         cache: dict[str, np.ndarray | None] = {}
         for name in reader.run_names():
@@ -389,19 +390,21 @@ def _read_visit(path: Path) -> dict[str, Any]:
             stored.add(run.attrs.get("layout"))  # None: /task; else a stored layout's name
             if str(run.attrs.get("fit_id")) not in fits:
                 fits.append(str(run.attrs.get("fit_id")))
+            where = run.attrs.get("layout")
+            if where not in tasks:  # each stored layout read once
+                tasks[where] = read_layout(reader, where).task if where else task
             a = run.arrays
-            if a["t"].shape[0] >= 2:
+            if a["t"].shape[0] >= 2:  # measured on the layout it was made on (its B)
                 groups["assisted"].append({"metrics": movement_metrics(
-                    a["t"], a["position"], a["force"], task, None)})
-        layouts |= {str(read_layout(reader, where).task.task_id if where else
-                        task.task_id if task else None) for where in stored}
+                    a["t"], a["position"], a["force"], tasks[where], None)})
+        layouts |= {str(tasks[where].task_id if tasks[where] else None) for where in stored}
         alone = [reader.trial(name, ALONE) for name in reader.trial_names(ALONE)]
         for trial in alone:
             on = reader.trial_task(trial.name, ALONE)
             layouts.add(str(on.task_id if on else None))
             if trial.t.shape[0] >= 2:
                 groups["unassisted"].append({"metrics": movement_metrics(
-                    trial.t, trial.position, trial.force, task, None)})
+                    trial.t, trial.position, trial.force, on or task, None)})
         row = entry_of(path, reader, rows, model, alone)
     return {**row, "layouts": sorted(layouts),
             "reaching": {g: reaching_values(e) for g, e in groups.items()},
