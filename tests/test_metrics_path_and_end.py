@@ -268,3 +268,19 @@ def test_the_tremor_free_speed_on_a_jittered_clock_is_the_uniform_one() -> None:
     x = np.column_stack([0.6 * d, 0.8 * d])
     truth = 30 * 0.2 * s**2 * (1 - s) ** 2 / 10.0
     assert np.max(np.abs(m.tremor_free_speed(t, x) - truth)) < 1e-3 * 1.875 * 0.2 / 10.0
+
+
+def test_a_movement_that_ends_where_it_begins_has_no_movement_time() -> None:
+    """A hand that starts inside B, its peak speed at the first sample, and settles there:
+    the movement ends at its onset, so there is no movement time (None, as SPARC and the
+    reaching measures say), not 0 s."""
+    from rlfd_cli.metrics import trajectory_metrics
+    from rlfd_cli.metrics.segment import movement_bounds, movement_time
+
+    t = np.arange(0.0, 1.0, 0.001)
+    x = np.stack([0.003 * np.exp(-10.0 * t), np.zeros_like(t)], axis=1)
+    goal = np.zeros(2)
+    bounds = movement_bounds(t, x, goal, 0.01)
+    assert bounds is not None and bounds.end <= bounds.onset
+    assert movement_time(t, x, goal=goal) is None
+    assert trajectory_metrics(t, x, start=x[0], goal=goal)["movement_time_s"] is None

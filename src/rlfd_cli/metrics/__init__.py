@@ -211,7 +211,8 @@ def trajectory_metrics(
     reach = _measures(t, x, goal, speed, bounds)  # the speed and bounds computed once, above
     return {
         "duration_s": duration(t),
-        "movement_time_s": None if bounds is None else float(t[bounds.end] - t[bounds.onset]),
+        "movement_time_s": (None if bounds is None or bounds.end <= bounds.onset
+                            else float(t[bounds.end] - t[bounds.onset])),
         "path_length_m": path_length(x),
         "path_length_ratio": path_length_ratio(x, start, goal),
         "rms_path_deviation_m": None if on_path is None else on_path.rms_m,

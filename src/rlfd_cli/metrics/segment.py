@@ -196,7 +196,9 @@ def movement_time(
         speed = speed_profile(t, position)
     if goal is not None:
         bounds = movement_bounds(t, position, goal, goal_radius, speed=speed)
-        return None if bounds is None else float(t[bounds.end] - t[bounds.onset])
+        if bounds is None or bounds.end <= bounds.onset:  # no movement between them
+            return None
+        return float(t[bounds.end] - t[bounds.onset])
     moving = _moving_samples(speed, speed_threshold, relative)
     if moving.size == 0:
         return None
