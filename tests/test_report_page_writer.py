@@ -5,6 +5,7 @@ worker that dies or fails leaves its pages to this process, with nothing half-wr
 from __future__ import annotations
 
 import os
+import time
 from functools import partial
 from pathlib import Path
 
@@ -95,6 +96,7 @@ def test_both_processes_draw_and_the_pages_keep_their_order(tmp_path: Path) -> N
     parent = os.getpid()
 
     def signed(k: int) -> plt.Figure:
+        time.sleep(0.05)  # long enough that a worker slow to start still takes some
         fig = _page(str(k))
         fig.text(0.02, 0.95, "worker" if os.getpid() != parent else "parent")
         return fig
@@ -142,10 +144,15 @@ def test_a_stop_while_drawing_kills_the_worker_and_writes_nothing(tmp_path: Path
     others: it is raised, the worker is ended at once, and no file is left."""
     import multiprocessing
 
-    def stopped() -> plt.Figure:
-        raise KeyboardInterrupt
+    parent = os.getpid()
 
-    pages = [_page("0"), stopped, *(FigurePage(_page, str(k)) for k in range(2, 6))]
+    def stopped(k: int) -> plt.Figure:
+        if os.getpid() == parent:  # this process's first page (the costliest, taken first)
+            raise KeyboardInterrupt
+        time.sleep(0.05)  # the worker is still drawing when the stop comes
+        return _page(str(k))
+
+    pages = [_page("0"), *(FigurePage(stopped, k) for k in range(1, 6))]
     with pytest.raises(KeyboardInterrupt):
         save_pages(pages, tmp_path / "r.pdf", footer=_footer, workers=2)
     assert multiprocessing.active_children() == []

@@ -146,9 +146,9 @@ def report_one(path: Path, out_dir: Path, stem: str, json_only: bool,
                page_workers: int = 1) -> dict[str, Any]:
     """Report one session. A session that cannot be read gives an error row (the batch goes
     on); an output that cannot be written raises StorageError (the batch stops: exit 5),
-    after removing what was written for this session. ``page_workers`` 2: its PDF's later
-    pages are drawn by a second process (a single report; a batch runs reports side by
-    side instead)."""
+    after removing what was written for this session. ``page_workers`` 2: its PDF's pages are
+    shared with a second process as they are drawn (a single report; a batch runs reports
+    side by side instead)."""
     from rlfd_cli.workflow.reporting import session_report
 
     try:

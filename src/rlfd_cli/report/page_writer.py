@@ -43,6 +43,10 @@ FIGURE_PAGE_COST = 5.0
 #: 0.07 s once numpy and matplotlib are imported) and the join itself (0.01 s for 6 pages).
 JOIN_COST = 2.5
 
+#: s: the longest a process waits for the page counter's lock, which the other holds for a
+#: few instructions; longer means its holder died holding it.
+COUNTER_WAIT_S = 5.0
+
 #: The generations collected after each page is saved and closed, with the automatic collection
 #: off while a page is built and drawn. A page makes some 10^5 objects, most of them short-lived
 #: and many in reference cycles (figure, axes, artists, transforms): collected automatically,
@@ -62,10 +66,11 @@ def page_cost(page: Page) -> float:
 
 
 def split_point(costs: Sequence[float], join_cost: float = JOIN_COST) -> int:
-    """The best split into first pages (here, plus the join) and last pages (a worker):
-    the index that makes the longer part shortest, or ``len(costs)`` when no split is
-    shorter than drawing every page here. save_pages forks a worker only when some split
-    is shorter (the pages are then shared out as they are drawn: _draw_in_two)."""
+    """Where a split of the pages into a first part (here, plus the join) and a last part
+    (a worker) makes the longer part shortest, or ``len(costs)`` when none is shorter than
+    drawing every page here. save_pages uses it only to decide whether a worker is worth
+    forking (split_point < len): the pages are then shared out as they are drawn
+    (_draw_in_two), which is never longer than the best fixed split."""
     total = float(sum(costs))
     best, best_span, head = len(costs), total, 0.0
     for cut in range(1, len(costs)):
@@ -147,11 +152,20 @@ def _draw_in_two(pending: list[Page | None], costs: Sequence[float], temp: Path,
     order = sorted(range(n), key=lambda i: (-costs[i], i))
     counter = multiprocessing.get_context("fork").Value("i", 0)  # shared with the worker
 
+    lock = counter.get_lock()
+
     def taken() -> Iterator[int]:
         while True:
-            with counter.get_lock():
+            # held for a few instructions: one not released within COUNTER_WAIT_S died with
+            # its holder (a killed worker); this process then stops taking, and draws what
+            # the worker did not deliver
+            if not lock.acquire(timeout=COUNTER_WAIT_S):
+                return
+            try:
                 k = counter.value
                 counter.value = k + 1
+            finally:
+                lock.release()
             if k >= n:
                 return
             yield order[k]
@@ -166,8 +180,10 @@ def _draw_in_two(pending: list[Page | None], costs: Sequence[float], temp: Path,
 
     def meanwhile() -> None:
         nonlocal mine_drawn
-        mine_drawn = draw_pages(pending, taken(), mine, metadata, footer)
+        drawn = draw_pages(pending, taken(), mine, metadata, footer)
         import pypdf  # noqa: F401  # for join_pdfs, while the worker ends its last page
+
+        mine_drawn = drawn  # set last: a failure here is this process's own
 
     result: Any = None
     try:

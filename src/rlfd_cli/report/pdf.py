@@ -307,8 +307,8 @@ def report_pages(doc: dict[str, Any], data: ReportData) -> list[plt.Figure]:
 
 def write_pdf(doc: dict[str, Any], data: ReportData, path: Path, workers: int = 1) -> int:
     """Write the session report PDF atomically, one page in memory at a time (besides page
-    1's, drawn first); ``workers`` 2: the later pages drawn by a second process
-    (page_writer.save_pages). Returns the number of pages."""
+    1's, drawn first); ``workers`` 2: the pages shared with a second process as they
+    are drawn (page_writer.save_pages). Returns the number of pages."""
     title = f"rlfd session report {doc['session']['session_id']}"
     with plt.rc_context(REPORT_RC):
         plan, origin, where = report_plan(doc, data)
