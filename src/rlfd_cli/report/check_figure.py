@@ -24,11 +24,9 @@ from matplotlib.ticker import FuncFormatter, NullFormatter
 
 from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.report.figures import MM, label_plane, plot_task
-from rlfd_cli.report.placement import place_legend_below
+from rlfd_cli.report.placement import FOOTER_TOP, place_legend_below
 from rlfd_cli.report.verdict import allowed_phrase
 from rlfd_cli.task.model import Task
-
-FOOTER_TOP = 0.04  # figure fraction: the top of the footer's text (report.pdf.add_footer)
 
 WORST_COLOURS = ("tab:red", "tab:orange", "tab:purple", "tab:brown", "tab:pink")
 

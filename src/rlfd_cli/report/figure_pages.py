@@ -23,7 +23,7 @@ from rlfd_cli.report.figures import (
     run_styles,
     task_legend_handles,
 )
-from rlfd_cli.report.placement import place_legend_below
+from rlfd_cli.report.placement import FOOTER_TOP, place_legend_below
 from rlfd_cli.report.schedule_figures import (
     corner_peaks,
     corners,
@@ -50,9 +50,6 @@ def gap_times_phrase(times: dict[str, float]) -> str:
     return (f"Dotted lines: {', '.join(f't_{g}' for g in names)}, when the mean path is in "
             f"gap{'s' if len(names) > 1 else ''} {listed}. ")
 
-#: Figure fraction: the top of the footer's text (report.pdf.add_footer: a rule at 0.03),
-#: which no legend may reach.
-FOOTER_TOP = 0.04
 #: Figure fraction a caption line of 8 pt rises above its baseline (its cap height and a
 #: little room): a legend above a caption whose first baseline is at y keeps above y + this.
 CAPTION_RISE = 0.022

@@ -25,6 +25,7 @@ from rlfd_cli.files.records import TrialRecord
 from rlfd_cli.geometry import wall_pieces
 from rlfd_cli.model.gmm import GaussianMixture
 from rlfd_cli.model.schedule import Schedule
+from rlfd_cli.report.placement import LABEL_BOX
 from rlfd_cli.report.wall_labels import label_along, label_gaps, place_task_labels
 from rlfd_cli.task.model import Task
 from rlfd_cli.workflow.drawn import collision_points, thin
@@ -124,7 +125,7 @@ def plot_task(ax: Axes, task: Task, *, labels: bool = True) -> None:
     ax.plot(*b, "*", color="tab:green", ms=11, zorder=5)
     ax.plot(*decoy, "x", color="tab:purple", ms=8, mew=2, zorder=5)
     if labels:
-        box = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}
+        box = LABEL_BOX
         ax.annotate("A", a, xytext=(-13, -4), textcoords="offset points", weight="bold",
                     bbox=box, zorder=7, gid="task-label")
         ax.annotate("B", b, xytext=(-14, 6), textcoords="offset points", weight="bold",
@@ -385,5 +386,4 @@ def label_band_times(ax: Axes, schedule: Schedule, n_std: float, task: Task | No
                       (to(left[i] * MM) + far, unit), (to(right[i] * MM) - far, -unit)])
     label_along(ax, [f"{schedule.t[i]:.0f} s" for i in kept], spots, task, MM, fontsize=7,
                 color="navy", zorder=8, gid="time-label",
-                bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none",
-                      "alpha": 0.85})
+                bbox=LABEL_BOX)

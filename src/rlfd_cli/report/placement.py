@@ -25,6 +25,12 @@ from matplotlib.legend import Legend
 from matplotlib.text import Text
 from matplotlib.transforms import Bbox
 
+#: The white box behind a placed label (it hides a grid or dotted line passing under it).
+LABEL_BOX = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}
+#: Figure fraction: the top of a page's footer text (report.pdf.add_footer draws its rule at
+#: 0.03): legends and captions stay above it.
+FOOTER_TOP = 0.04
+
 #: gid of every label placed so that others avoid it (gap, A/B/B′, time and corner labels).
 LABEL_GIDS = ("task-label", "gap-label", "time-label", "corner-label")
 
@@ -168,18 +174,19 @@ def place_legend_below(fig: Figure, ax: Axes, handles: list, floor: float,
         r = renderer(fig)
         box = ax.get_position()
         top = box.y0 - xaxis_depth(fig, ax) - gap
-        across = None
+        across, first = None, None
         for ncol in ncols:
             legend = _legend_under(fig, ax, handles, box.x0 + box.width / 2, top, ncol,
                                    fontsize)
             extent = to_figure(fig, legend.get_window_extent(r))
+            first = first or (ncol, extent)
             if extent.x0 >= left and extent.x1 <= right:
                 if extent.y0 >= floor:
                     return legend
                 across = (ncol, extent)
             legend.remove()
-        ncol, extent = across or (ncols[0], extent)
-        assert extent is not None
+        assert first is not None
+        ncol, extent = across or first  # the extent measured for the ncol kept
         short = floor - extent.y0 + 0.004
         original = ax.get_position(original=True)
         bottom = box.y0 + short

@@ -17,6 +17,7 @@ from matplotlib.transforms import Bbox
 
 from rlfd_cli.geometry import wall_direction, wall_pieces
 from rlfd_cli.report.placement import (
+    LABEL_BOX,
     best_spot,
     box_at,
     figure_of,
@@ -31,7 +32,6 @@ from rlfd_cli.task.model import Task
 #: the room kept between a label and a wall (points).
 WALL_HALF_PT = 2.0
 WALL_ROOM_PT = 2.0
-LABEL_BOX = {"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.8}
 
 
 def wall_segments(ax: Axes, task: Task, scale: float) -> list[tuple[np.ndarray, np.ndarray]]:
