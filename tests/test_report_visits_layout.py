@@ -100,7 +100,7 @@ def test_each_panel_plots_its_values_on_its_own_tick_scale(doc):
     the mean of its group's dots."""
     import numpy as np
 
-    from rlfd_cli.report.reaching_chart import GROUPS, per_run
+    from rlfd_cli.report.reaching_chart import GROUPS
     from rlfd_cli.workflow.history import REACHING
 
     measures = [m for m in REACHING if m[0] in CHART_MEASURES]
@@ -124,7 +124,8 @@ def test_each_panel_plots_its_values_on_its_own_tick_scale(doc):
             assert np.isclose(float(np.mean(dots.get_ydata())), bar.get_ydata()[0])
             # each dot's height, read back through the labelled ticks, is its run's value
             read = values[0] + (np.asarray(dots.get_ydata()) - ys[0]) / slope
-            expected = np.array(per_run(doc, group, key)) * scale
+            expected = np.array([e["metrics"][key] for e in doc[group]
+                                 if e["metrics"].get(key) is not None]) * scale
             assert np.allclose(read, expected, rtol=1e-9, atol=1e-9 * np.abs(expected).max())
     plt.close(fig)
 

@@ -15,7 +15,7 @@ import numpy as np
 from matplotlib.collections import LineCollection
 from matplotlib.ticker import MaxNLocator
 
-from rlfd_cli.workflow.history import REACHING
+from rlfd_cli.workflow.history import REACHING, reaching_values
 
 #: The measures drawn (of REACHING), in its order.
 CHART_MEASURES = ("initial_direction_error_rad", "peak_speed_m_per_s", "movement_time_s",
@@ -27,14 +27,11 @@ GROUPS = (("unassisted", "alone", "s", "tab:orange"), ("assisted", "assisted", "
 CHART_MIN_HEIGHT = 0.22
 
 
-def per_run(doc: dict[str, Any], group: str, key: str) -> list[float]:
-    """The finite values of measure ``key`` over the runs (or trials) of ``group``."""
-    out = []
-    for entry in doc.get(group) or []:
-        value = (entry.get("metrics") or {}).get(key)
-        if isinstance(value, int | float) and np.isfinite(value):
-            out.append(float(value))
-    return out
+def per_run(doc: dict[str, Any], group: str) -> dict[str, np.ndarray]:
+    """Per reaching measure, its finite values over the runs (or trials) of ``group``: the
+    values of the table above it (history.reaching_values)."""
+    return {key: np.array([v for v in values if np.isfinite(v)])
+            for key, values in reaching_values(doc.get(group) or []).items()}
 
 
 #: gid of the chart's one axes (its panels are columns of it, drawn by hand: five real axes,
@@ -53,7 +50,8 @@ def reaching_chart(fig: plt.Figure, rect: tuple[float, float, float, float],
     one per measure, each on its own scale: a frame, three to five y ticks with their
     labels and grid lines, a dot per run and a bar at each group's mean."""
     left, bottom, width, height = rect
-    groups = [g for g in GROUPS if any(per_run(doc, g[0], k) for k in CHART_MEASURES)]
+    found_by = {g[0]: per_run(doc, g[0]) for g in GROUPS}
+    groups = [g for g in GROUPS if any(found_by[g[0]][k].size for k in CHART_MEASURES)]
     if not groups or height < CHART_MIN_HEIGHT:
         return False
     measures = [m for m in REACHING if m[0] in CHART_MEASURES]
@@ -67,7 +65,7 @@ def reaching_chart(fig: plt.Figure, rect: tuple[float, float, float, float],
     grid: list[list[tuple[float, float]]] = []  # drawn as two collections: one artist each
     marks: list[list[tuple[float, float]]] = []  # frames and tick marks
     for i, (key, label, scale, unit, _) in enumerate(measures):
-        values = [np.array(per_run(doc, g[0], key)) * scale for g in groups]
+        values = [found_by[g[0]][key] * scale for g in groups]
         found = np.concatenate(values)
         if not found.size:
             continue
