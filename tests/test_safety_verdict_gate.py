@@ -64,3 +64,24 @@ def test_page_one_names_the_pass_that_does_not_undo_the_failure() -> None:
     assert head.startswith("SAFETY CHECK FAILED (check_001") and colour == "firebrick"
     said = " ".join(lines)
     assert "The later check_002 passed" in said and "does not undo a failure" in said
+
+
+def test_a_pass_stored_without_its_limits_is_weighed_with_the_models_and_the_layouts() -> None:
+    """An old-format pass (no limits.k_max, no handle_radius_m: NaN, which the gate's
+    comparison counts as looser) is weighed as the run the gate would make: the model's
+    k_max and the layout's handle, so a standing failure is not missed on page 1."""
+    import math
+    from types import SimpleNamespace
+
+    from rlfd_cli.workflow.gate import tested_settings
+    from rlfd_cli.workflow.safety_verdict import as_run
+
+    old = tested_settings({"summary": {}, "passed": True})
+    assert math.isnan(old.k_max) and math.isnan(old.handle_radius)
+    model = SimpleNamespace(schedule=SimpleNamespace(k_max=1800.0))
+    run = as_run(old, model, SimpleNamespace(handle_radius=0.005))
+    assert (run.k_max, run.handle_radius) == (1800.0, 0.005)
+    kept = as_run(tested_settings({"summary": {"handle_radius_m": 0.004},
+                                   "limits": {"k_max": 1500.0}}), model,
+                  SimpleNamespace(handle_radius=0.005))
+    assert (kept.k_max, kept.handle_radius) == (1500.0, 0.004)

@@ -39,8 +39,8 @@ def safety_verdict(reader: SessionReader, model: StoredModel | None) -> dict[str
             continue  # an older check of a layout and reference checked again since
         seen.append((layout, reference))
         entry = _entry(name, attrs, reference)
-        standing = (failure_not_undone(reader, digest, fit_id, layout, tested_settings(attrs),
-                                       reference)
+        standing = (failure_not_undone(reader, digest, fit_id, layout,
+                                       as_run(tested_settings(attrs), model, layout), reference)
                     if attrs.get("passed") and layout is not None else None)
         if standing is not None:
             entry = {**_entry(*standing, reference), "not_undone_by": name}
@@ -60,6 +60,21 @@ def safety_verdict(reader: SessionReader, model: StoredModel | None) -> dict[str
     else:
         verdict["reason"] = "rlfd check was never run on this session"
     return verdict
+
+
+def as_run(tested: Any, model: StoredModel, layout: Any) -> Any:
+    """A passing check's settings as the run the gate would weigh them as: a check stored
+    before its limits were (no k_max, no handle radius: NaN) runs with the model's k_max
+    and the layout's handle, as gate.decide fills them from the profile and the task."""
+    from dataclasses import replace
+
+    def known(value: float) -> bool:
+        return value == value  # not NaN
+
+    return replace(tested,
+                   k_max=tested.k_max if known(tested.k_max) else model.schedule.k_max,
+                   handle_radius=(tested.handle_radius if known(tested.handle_radius)
+                                  else layout.handle_radius))
 
 
 def _entry(name: str, attrs: dict[str, Any], reference: str) -> dict[str, Any]:
