@@ -402,3 +402,12 @@ def test_a_note_that_is_not_utf8_is_called_so(tmp_path):
     shutil.copy(SAMPLE_SESSION, session)
     done = run_cli("note", session, os.fsdecode(b"\xff\xfe bad"))
     assert done.returncode == 2 and "the note is not valid UTF-8 (byte 0xFF)" in done.stderr
+
+
+def test_only_a_help_or_version_before_dash_dash_counts_as_printing_only():
+    """After ``--`` a "--help" is a value (a note's text), not the help: a failure of that
+    command is not taken for stdout refusing the help."""
+    from rlfd_cli.cli import _only_prints
+
+    assert _only_prints(["--help"]) and _only_prints(["report", "-h"]) and _only_prints([])
+    assert not _only_prints(["note", "s.h5", "--", "--help"])

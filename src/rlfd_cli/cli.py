@@ -298,7 +298,8 @@ def run_output_error(exc: OutputError, debug: bool) -> int:
 def _only_prints(args: list[str]) -> bool:
     """Whether ``rlfd ARGS`` only prints a help or the version (click writes them itself,
     not through console, so a refusing stdout surfaces as a bare OSError)."""
-    return not args or any(a in ("--help", "-h", "--version") for a in args)
+    options = args[:args.index("--")] if "--" in args else args  # after it: plain values
+    return not args or any(a in ("--help", "-h", "--version") for a in options)
 
 
 def _drop_stdout() -> None:
