@@ -277,10 +277,23 @@ def test_a_movement_that_ends_where_it_begins_has_no_movement_time() -> None:
     from rlfd_cli.metrics import trajectory_metrics
     from rlfd_cli.metrics.segment import movement_bounds, movement_time
 
-    t = np.arange(0.0, 1.0, 0.001)
+    t = np.arange(0.0, 3.0, 0.001)
     x = np.stack([0.003 * np.exp(-10.0 * t), np.zeros_like(t)], axis=1)
     goal = np.zeros(2)
     bounds = movement_bounds(t, x, goal, 0.01)
     assert bounds is not None and bounds.end <= bounds.onset
     assert movement_time(t, x, goal=goal) is None
     assert trajectory_metrics(t, x, start=x[0], goal=goal)["movement_time_s"] is None
+
+
+def test_a_record_too_short_to_filter_is_judged_on_its_measured_speed() -> None:
+    """A 50-sample (49 ms) record at a constant 0.1 m/s: mirrored whole into its padding
+    the low-pass read a third of that speed; shorter than MIN_FILTERED_S it is not filtered."""
+    from rlfd_cli.metrics.core import speed_profile
+    from rlfd_cli.metrics.segment import MIN_FILTERED_S, tremor_free_speed
+
+    t = np.arange(50) * 0.001
+    x = np.stack([0.1 * t, np.zeros_like(t)], axis=1)
+    assert t[-1] < MIN_FILTERED_S
+    np.testing.assert_allclose(tremor_free_speed(t, x), speed_profile(t, x), rtol=1e-12)
+    np.testing.assert_allclose(tremor_free_speed(t, x), 0.1, rtol=1e-9)

@@ -16,6 +16,9 @@ to 0.25 s in the tests). At this task's pace (reaches of about 10 s, content wel
 demonstrations the end moved by -18 to +97 ms against the first instant the measured speed
 dips below 5 % in the target, where the filter rounds off the last, sharpest part of the
 stop, and on minimum-jerk reaches of 0.8-2 s it comes 29-8 ms after their 5 % point.
+Faster reaches are lengthened more (a 0.5 s reach read 0.51 s against 0.44 s to its 5 %
+point): the measure is made for this task's slow reaches. A record shorter than
+MIN_FILTERED_S is judged on its measured speed.
 """
 
 from __future__ import annotations
@@ -54,6 +57,10 @@ TREMOR_FILTER_ORDER = 4
 #: 5 mm tremor at the end of a 10 s reach read up to 1.6 x the reach's peak speed in its
 #: last 2 s; mirrored, 0.29 x, from the kink at the very end).
 TREMOR_PAD_S = 1.0
+#: s: a record shorter than this is not filtered (its measured speed is judged): mirrored
+#: whole into its padding it is smoothed out of shape (a constant-speed record of 3-50
+#: samples read a third of its speed). Four periods of the cut-off.
+MIN_FILTERED_S = 2.0
 #: m: the target radius when the caller knows none (the paper's goal tolerance, 10 mm).
 GOAL_RADIUS_M = 0.01
 
@@ -61,7 +68,8 @@ GOAL_RADIUS_M = 0.01
 class MovementBounds(NamedTuple):
     """Sample indices of the movement's onset and end (inclusive), and whether the end is
     the hand in the target and slow (False: it never was; the end is then the last sample
-    whose tremor-free speed exceeds the threshold)."""
+    whose tremor-free speed exceeds the threshold, or, when that speed never does, whose
+    measured speed does)."""
 
     onset: int
     end: int
@@ -79,14 +87,14 @@ def tremor_free_speed(t: ArrayLike, position: ArrayLike) -> FloatArray:
     1 / (1 + (f / TREMOR_CUTOFF_HZ)^(2 TREMOR_FILTER_ORDER)) (numpy.fft, zero-padded to the
     next 2^a 3^b 5^c: 18000 for a 15.7 s run at 1 kHz, 0.8 ms against 2.3 ms at 32768);
     then differentiated as :func:`speed_profile` (central differences, one-sided of second
-    order at the ends) and interpolated back at t. Fewer than 3 samples, or a rate at or
-    below 2.5 x the cutoff: the measured speed.
+    order at the ends) and interpolated back at t. Fewer than 3 samples, a record shorter
+    than MIN_FILTERED_S, or a rate at or below 2.5 x the cutoff: the measured speed.
     """
     t = _times(t)
     x = _points(position, t.size)
     n = t.size
     rate = (n - 1) / float(t[-1] - t[0]) if n > 1 else 0.0
-    if n < 3 or rate <= 2.5 * TREMOR_CUTOFF_HZ:
+    if n < 3 or rate <= 2.5 * TREMOR_CUTOFF_HZ or t[-1] - t[0] < MIN_FILTERED_S:
         return speed_profile(t, x)
     step = np.diff(t)
     uniform = float(np.max(np.abs(step * rate - 1.0))) <= 1e-6
