@@ -200,3 +200,42 @@ def test_a_process_that_drew_no_page_is_left_out_of_the_join(tmp_path: Path,
     target = tmp_path / "j.pdf"
     join_pdfs([(empty.getvalue(), []), (out.getvalue(), drawn)], target)
     assert [f"page {k}" in t for k, t in enumerate(_texts(target))] == [True] * 3
+
+
+def test_a_worker_killed_holding_the_counter_lock_does_not_hang_this_process(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The worker dies while it holds the page counter's lock (killed at that instant): this
+    process stops taking after COUNTER_WAIT_S and draws the pages the worker did not
+    deliver, instead of waiting for the lock for ever."""
+    import multiprocessing
+
+    monkeypatch.setattr(page_writer, "COUNTER_WAIT_S", 0.3)
+    counters: list = []
+    real = multiprocessing.get_context
+
+    class Context:
+        def __init__(self, method: str) -> None:
+            self.context = real(method)
+
+        def __getattr__(self, name: str):  # Pipe, Process: batch_pool's, as they are
+            return getattr(self.context, name)
+
+        def Value(self, *args: object):  # noqa: N802  (multiprocessing's name)
+            value = self.context.Value(*args)
+            counters.append(value)
+            return value
+
+    monkeypatch.setattr(page_writer.multiprocessing, "get_context", Context)
+    parent = os.getpid()
+
+    def make(k: int) -> plt.Figure:
+        if os.getpid() != parent:
+            counters[0].get_lock().acquire()
+            os._exit(3)  # dies holding it
+        time.sleep(0.05)
+        return _page(str(k))
+
+    pages = [_page("0"), *(FigurePage(make, k) for k in range(1, 6))]
+    path = tmp_path / "r.pdf"
+    assert save_pages(pages, path, footer=_footer, workers=2) == 6
+    assert [f"page {k}" in t for k, t in enumerate(_texts(path))] == [True] * 6
