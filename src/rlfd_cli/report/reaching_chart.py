@@ -38,8 +38,9 @@ def per_run(doc: dict[str, Any], group: str) -> dict[str, np.ndarray]:
 #: with their tick machinery, cost a report about 0.13 s of CPU, a tenth of its pages).
 CHART_GID = "reaching-chart"
 #: A panel's frame within its column of the chart's axes (x from the column's left, data
-#: units: a column is 1 wide), and the panel's height (the data's y runs 0 to 1 in it).
-FRAME = (0.2, 0.95)
+#: units: a column is 1 wide; the room on its left holds tick labels of up to six
+#: characters, "1.3450"), and the panel's height (the data's y runs 0 to 1 in it).
+FRAME = (0.3, 0.96)
 
 
 def reaching_chart(fig: plt.Figure, rect: tuple[float, float, float, float],
