@@ -84,15 +84,16 @@ pages = {  # (PDF, page number from 1, or the first words of the page's title) -
     ("out/visit2.pdf", 1): "report-visits-p1.png",
     ("out/visit2.pdf", 2): "report-visits-p2.png",
     ("cohort/cohort.pdf", 1): "report-cohort-p1.png",
-    ("out/failed.pdf", "Safety check"): "report-check-page.png",
-    ("out/session.pdf", "Fig. 8"): "report-fig8.png",
-    ("out/session.pdf", "Fig. 9"): "report-fig9.png",
-    ("many/session.pdf", "Fig. 9"): "report-fig9-many-runs.png",
+    ("out/failed.pdf", "Safety check check_"): "report-check-page.png",
+    ("out/session.pdf", "Fig. 8 - "): "report-fig8.png",
+    ("out/session.pdf", "Fig. 9 - "): "report-fig9.png",
+    ("many/session.pdf", "Fig. 9 - "): "report-fig9-many-runs.png",
 }
 
 
 def page_of(document: pdfium.PdfDocument, where: int | str) -> pdfium.PdfPage:
-    """The page numbered ``where`` (from 1), or the first page holding the text ``where``."""
+    """The page numbered ``where`` (from 1), or the first page holding the text ``where``
+    (a figure's title, "Fig. 8 - ...": other pages name "Fig. 8a" in their text)."""
     if isinstance(where, int):
         return document[where - 1]
     for page in document:
