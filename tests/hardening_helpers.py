@@ -429,8 +429,9 @@ def check_transition(before: State | None, after: State | None, command: str, *,
                      max_commits: int, new_per_commit: int = 1,
                      reference: dict[int, dict[str, str]] | None = None,
                      reference_model: dict[str, str] | None = None,
-                     min_commits: int = 0) -> int:
-    """Check ``after`` is ``before`` plus 0..max_commits whole commits of ``command``.
+                     min_commits: int = 0, per_command: int | None = None) -> int:
+    """Check ``after`` is ``before`` plus 0..max_commits whole commits of ``command``
+    (``per_command``: the trials each of several commands recorded; None: one command).
 
     Everything in ``before`` is still there with the same checksums (a refitted model moved
     to /model_history); new trials/runs continue the numbering, carry their index within
@@ -472,7 +473,9 @@ def check_transition(before: State | None, after: State | None, command: str, *,
         added = new[len(old):]
         assert len(added) == commits * new_per_commit, (len(added), commits)
         for j, trial in enumerate(added):
-            assert trial.index == j, (trial.name, trial.index)  # index within the command
+            # index within its command (commands of ``per_command`` trials each start at 0)
+            expected = j if per_command is None else j % per_command
+            assert trial.index == expected, (trial.name, trial.index)
             if reference is not None and trial.index in reference:
                 assert trial.data == reference[trial.index], f"{trial.name} differs from ref"
             expected_new |= {f"demonstrations/{trial.name}/{p}" for p in trial.data}

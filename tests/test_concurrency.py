@@ -126,7 +126,9 @@ def test_writers_started_together_are_serialised(base: Path, tmp_path: Path) -> 
             _assert_in_use(rc, out, err)
     assert ok, "no writer got the lock"
     after = read_state(session)
-    commits = check_transition(before, after, "record", max_commits=4, min_commits=len(ok))
+    # a writer that started after another had finished records too: each its trial 0
+    commits = check_transition(before, after, "record", max_commits=4, min_commits=len(ok),
+                               per_command=1)
     assert commits == len(ok)
     assert not list(tmp_path.glob(".*.tmp"))
 
